@@ -1,0 +1,52 @@
+"""tether_jax: a differentiable lumped-mass simulator of space-elevator tethers.
+
+Implements Wang, Cui, Fan & Liu, "Modal and Dynamic Analysis of a Tether for a
+Nonequatorial Space Elevator", IEEE Access 6 (2018). float64 is enabled on
+import: positions of 1e8 m and displacements of 1 m need it.
+"""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+from .constants import Earth  # noqa: E402
+from .dynamics import (  # noqa: E402
+    TetherState,
+    TetherSystem,
+    accelerations,
+    jacobi_integral,
+    potential_energy,
+    static_residual,
+    tether_forces,
+    vector_field,
+)
+from .equilibrium import (  # noqa: E402
+    Equilibrium,
+    EquilibriumError,
+    LatitudeError,
+    closure_residual,
+    max_latitude,
+    solve_equilibrium,
+)
+from .params import TetherParams  # noqa: E402
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Earth",
+    "TetherParams",
+    "TetherState",
+    "TetherSystem",
+    "Equilibrium",
+    "EquilibriumError",
+    "LatitudeError",
+    "accelerations",
+    "closure_residual",
+    "jacobi_integral",
+    "max_latitude",
+    "potential_energy",
+    "solve_equilibrium",
+    "static_residual",
+    "tether_forces",
+    "vector_field",
+]
