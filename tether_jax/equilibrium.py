@@ -93,11 +93,11 @@ class Equilibrium(eqx.Module):
     @property
     def masses(self) -> Float[Array, " N"]:
         """Masses of all moving nodes, counterweight last (kg)."""
-        return jnp.concatenate([self.node_masses, self.counterweight_mass[None]])
+        return jnp.concatenate([self.node_masses, self.counterweight_mass[..., None]], axis=-1)
 
     @property
     def tether_mass(self) -> Float[Array, ""]:
-        return jnp.sum(self.node_masses)
+        return jnp.sum(self.node_masses, axis=-1)
 
     @property
     def mass_ratio(self) -> Float[Array, ""]:
@@ -196,30 +196,45 @@ def _droop_deg(latitude_rad, launch_angle):
 @eqx.filter_jit
 def _solve(params: TetherParams, latitude_deg, rtol, atol, max_steps):
     lat = jnp.deg2rad(latitude_deg)
-    # The launch direction tilts toward the equator by roughly 2/3 of the
-    # latitude (Fig. 6); Newton converges from there over the whole range.
-    guess = -0.66 * lat
+    hemi = _hemisphere(lat)
 
-    def fn(phi, args):
+    def fn(droop, args):
         p, la = args
-        return _closure(p, la, phi)
+        # In terms of the droop angle (rad), mirrored so that the residual
+        # increases with the droop in either hemisphere.
+        return -_hemisphere(la) * _closure(p, la, -_hemisphere(la) * droop)
 
+    # The closure residual is smooth and monotone in the droop angle (Fig. 6).
+    # A coarse bisection over [-margin, tangent + margin] finds the basin for
+    # any stress and latitude; Newton then converges quadratically, and only
+    # the Newton solve is differentiated (implicit adjoint).
+    tangent = 0.5 * jnp.pi - jnp.abs(lat)
+    margin = 0.2
+    coarse = optx.root_find(
+        fn,
+        optx.Bisection(rtol=0.0, atol=1e-4, flip=False),
+        jax.lax.stop_gradient(0.5 * tangent),
+        jax.lax.stop_gradient((params, lat)),
+        options=dict(lower=-margin, upper=jax.lax.stop_gradient(tangent) + margin),
+        max_steps=64,
+        throw=False,
+    )
     sol = optx.root_find(
         fn,
         optx.Newton(rtol=rtol, atol=atol),
-        guess,
+        jax.lax.stop_gradient(coarse.value),
         (params, lat),
         max_steps=max_steps,
         throw=False,
     )
-    phi = sol.value
+    phi = -hemi * sol.value
     r0, positions, areas, masses, _ = _march(params, lat, phi)
     rest = params.spring_rest_lengths
     g_top = forces.specific_force(positions[-1], params.earth)
     m_c = params.design_stress * areas[-1] / forces.safe_norm(g_top)
     stiffness = params.youngs_modulus * areas / rest
     droop = _droop_deg(lat, phi)
-    feasible = droop <= 90.0 - jnp.abs(latitude_deg)
+    feasible = (sol.result == optx.RESULTS.successful) & (droop <= 90.0 - jnp.abs(latitude_deg))
 
     system = TetherSystem(
         anchor=r0,
@@ -255,8 +270,8 @@ def solve_equilibrium(
     params: TetherParams,
     latitude_deg,
     *,
-    rtol: float = 1e-13,
-    atol: float = 1e-15,
+    rtol: float = 1e-12,
+    atol: float = 1e-14,
     max_steps: int = 64,
     throw: bool = True,
 ) -> Equilibrium:
