@@ -201,7 +201,7 @@ def test_gradients_match_finite_differences(params):
     for i, field in enumerate(FIELDS):
         e = np.zeros(len(FIELDS))
         e[i] = 1.0
-        fd = central_difference(lambda h: np.asarray(outputs(ones + h * e)), 0.0, 1e-4)
+        fd = central_difference(lambda h, e=e: np.asarray(outputs(ones + h * e)), 0.0, 1e-4)
         np.testing.assert_allclose(jac[:, i], fd, rtol=2e-5, atol=1e-9 * np.max(np.abs(fd)), err_msg=field)
 
 
