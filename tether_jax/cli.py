@@ -88,6 +88,20 @@ def cmd_max_latitude(args) -> int:
     return 0
 
 
+def cmd_reproduce(args) -> int:
+    from .params import TetherParams
+    from .reproduce import PARTS, reproduce
+
+    parts = args.parts.split(",") if args.parts else None
+    for name in parts or []:
+        if name not in PARTS:
+            raise ValueError(f"--parts: unknown part {name!r}; valid parts are {', '.join(PARTS)}")
+    params = TetherParams() if args.segments is None else TetherParams(n_segments=args.segments)
+    reproduce(args.out, params, parts, log=lambda m: print(m, file=sys.stderr, flush=True))
+    print(f"{args.out}/report.md")
+    return 0
+
+
 # ---------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="tether-jax", description="Nonequatorial space-elevator tether (Wang et al. 2018)")
@@ -101,6 +115,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("max-latitude", help="maximum reachable anchor latitude")
     _add_params(p)
     p.set_defaults(func=cmd_max_latitude)
+
+    p = sub.add_parser("reproduce", help="write the paper's figures and tables with ours beside them")
+    p.add_argument("--out", default="reproduce_out", help="output folder (default: reproduce_out)")
+    p.add_argument("--segments", type=int, default=None, help="number of segments n, default 1000")
+    p.add_argument(
+        "--parts", default=None, help="comma-separated subset of parts (default: all); see tether_jax.reproduce"
+    )
+    p.set_defaults(func=cmd_reproduce)
 
     # Further subcommands register here (modal, simulate, reproduce).
     for register in _EXTRA_COMMANDS:

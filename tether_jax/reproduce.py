@@ -1,0 +1,150 @@
+"""Reproduce the paper's figures and tables, ours beside the paper's.
+
+``tether-jax reproduce --out DIR`` writes PNG figures and ``report.md``. Each
+part is a function returning report lines, so the modal and climb studies plug
+in beside the equilibrium one.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import plots
+from .equilibrium import max_latitude, solve_equilibrium
+from .params import TetherParams
+
+#: Numbers the paper prints (MODEL.md section 8).
+PAPER = {
+    "max_latitude_deg": {20e9: 21.5, 70e9: 51.8},
+    "mass_ratio": 0.742,
+}
+
+FIG6_STRESSES = (20e9, 30e9, 40e9, 50e9, 60e9, 70e9)
+FIG7_LATITUDES = (0.0, 10.0, 20.0, 30.0, 40.0)
+
+
+def max_latitude_curve(base: TetherParams, stresses) -> np.ndarray:
+    """Maximum latitude (deg) for each design stress (Pa); one compilation."""
+    out = []
+    for s in stresses:
+        p = TetherParams(**{**_fields(base), "design_stress": float(s)})
+        out.append(float(max_latitude(p)))
+    return np.array(out)
+
+
+def droop_curves(base: TetherParams, stresses, n_lat: int = 40):
+    """alpha_1 vs latitude for each stress, up to 0.1 deg below its maximum."""
+    curves = []
+    for s in stresses:
+        p = TetherParams(**{**_fields(base), "design_stress": float(s)})
+        lim = float(max_latitude(p))
+        lats = jnp.linspace(0.0, lim - 0.1, n_lat)
+        eqs = jax.vmap(lambda lat, p=p: solve_equilibrium(p, lat, throw=False))(lats)
+        curves.append((float(s), np.asarray(lats), np.asarray(eqs.droop_angle_deg), lim))
+    return curves
+
+
+def equilibrium_part(out: pathlib.Path, base: TetherParams) -> list[str]:
+    """Fig. 6, Fig. 7 and the equilibrium table."""
+    t0 = time.perf_counter()
+    curves = droop_curves(base, FIG6_STRESSES)
+    stresses = np.linspace(10e9, 100e9, 19)
+    limits = max_latitude_curve(base, stresses)
+
+    fig, (ax1, ax2) = plots.new_figure(1, 2, figsize=(10, 4))
+    for s, lats, droop, lim in curves:
+        ax1.plot(lats, droop, label=f"{s / 1e9:.0f} GPa (max {lim:.1f} deg)")
+    th = np.linspace(0, 90, 91)
+    ax1.plot(th, 90 - th, "k--", lw=1.2, label="tangency: alpha_1 = 90 - theta0")
+    ax1.set(xlabel="anchor latitude theta0 (deg)", ylabel="droop angle alpha_1 (deg)", xlim=(0, 60), ylim=(0, 90))
+    ax1.set_title("Fig. 6a: droop angle at the anchor")
+    ax1.legend()
+    ax2.plot(stresses / 1e9, limits, color=plots.OURS_COLOR, label="ours")
+    for s, v in PAPER["max_latitude_deg"].items():
+        ax2.plot(s / 1e9, v, "o", color=plots.PAPER_COLOR, label=f"paper {s / 1e9:.0f} GPa: {v} deg")
+    ax2.set(xlabel="design stress (GPa)", ylabel="maximum latitude (deg)")
+    ax2.set_title("Fig. 6b: maximum reachable latitude")
+    ax2.legend()
+    plots.save(fig, out / "fig06_droop_and_max_latitude.png")
+
+    p60 = TetherParams(**{**_fields(base), "design_stress": 60e9})
+    eqs = [solve_equilibrium(p60, lat) for lat in FIG7_LATITUDES]
+    fig, ax = plots.new_figure(figsize=(8, 4))
+    for lat, eq in zip(FIG7_LATITUDES, eqs, strict=True):
+        x = np.vstack([eq.anchor, eq.positions]) / 1e3
+        ax.plot(x[:, 0], x[:, 2], label=f"{lat:.0f} deg: m_c/m_t = {float(eq.mass_ratio):.3f}")
+        ax.plot(x[-1, 0], x[-1, 2], "s", color="k", ms=3)
+    phi = np.linspace(0, np.pi / 2, 100)
+    re = float(base.earth.radius) / 1e3
+    ax.plot(re * np.cos(phi), re * np.sin(phi), color="0.4", lw=2, label="Earth surface")
+    ax.set(xlabel="X (km)", ylabel="Z (km)", title=f"Fig. 7: equilibrium shapes, 60 GPa (paper m_c/m_t ~ {PAPER['mass_ratio']})")
+    ax.legend()
+    plots.save(fig, out / "fig07_equilibrium_shapes.png")
+
+    ours20, ours70 = max_latitude_curve(base, [20e9, 70e9])
+    ratio0 = float(eqs[0].mass_ratio)
+    lines = [
+        "## Equilibrium (Figs. 6-7)",
+        "",
+        f"n = {base.n_segments}, E = {float(base.youngs_modulus) / 1e9:.0f} GPa, L = "
+        f"{float(base.length) / 1e3:.0f} km, A_1 = {float(base.anchor_area) * 1e6:.1f} mm^2.",
+        "",
+        "| quantity | ours | paper | why they differ |",
+        "|---|---|---|---|",
+        f"| max latitude at 20 GPa (deg) | {ours20:.2f} | 21.5 | see note (a) |",
+        f"| max latitude at 70 GPa (deg) | {ours70:.2f} | 51.8 | see note (a) |",
+        f"| m_c / m_tether at 0 deg, 60 GPa | {ratio0:.4f} | ~0.742 | agrees (E = 1000 GPa, MODEL.md 4) |",
+        "| m_c / m_tether at 10/20/30/40 deg | "
+        + " / ".join(f"{float(e.mass_ratio):.3f}" for e in eqs[1:])
+        + " | ~0.742 at all | note (b) |",
+        "",
+        "(a) The paper does not print everything its Fig. 6 holds fixed: it says the counterweights "
+        "sit \"at the same height\" while we keep the unstrained length L = 100,000 km and n fixed "
+        "(MODEL.md section 4), and E for the 20 and 70 GPa runs is not given. A shorter or "
+        "longer tether moves the tangency latitude; we did not tune anything to match.",
+        "(b) With L fixed, the counterweight that closes the top grows with latitude; the paper "
+        "instead places the counterweights at one height so that the ratios stay about equal.",
+        "",
+        "![Fig. 6](fig06_droop_and_max_latitude.png)",
+        "![Fig. 7](fig07_equilibrium_shapes.png)",
+        "",
+        f"(equilibrium part: {time.perf_counter() - t0:.1f} s)",
+        "",
+    ]
+    return lines
+
+
+def _fields(p: TetherParams) -> dict:
+    return {
+        "design_stress": float(p.design_stress),
+        "youngs_modulus": float(p.youngs_modulus),
+        "density": float(p.density),
+        "anchor_area": float(p.anchor_area),
+        "length": float(p.length),
+        "n_segments": p.n_segments,
+        "damping_time": float(p.damping_time),
+        "earth": p.earth,
+    }
+
+
+PARTS = {"equilibrium": equilibrium_part}
+
+
+def reproduce(out_dir, params: TetherParams | None = None, parts=None, log=print) -> pathlib.Path:
+    """Run the selected parts and write ``report.md`` in ``out_dir``."""
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    params = params or TetherParams()
+    lines = ["# tether_jax: reproduction of Wang et al. (2018)", ""]
+    for name in parts or PARTS:
+        log(f"[reproduce] {name} ...")
+        lines += PARTS[name](out, params)
+    report = out / "report.md"
+    report.write_text("\n".join(lines))
+    log(f"[reproduce] wrote {report}")
+    return report
