@@ -82,7 +82,10 @@ def main() -> str:
     for n in (250, 1000):
         for lat in (0.0, 30.0):
             proc = subprocess.run(
-                [sys.executable, "-c", FIRST_CALL.format(n=n, lat=lat)], capture_output=True, text=True, check=True
+                [sys.executable, "-c", FIRST_CALL.format(n=n, lat=lat)],
+                capture_output=True,
+                text=True,
+                check=True,
             )
             first, _ = map(float, proc.stdout.split())
             p = tj.TetherParams(n_segments=n)

@@ -37,7 +37,7 @@ def machine() -> str:
 
 def main(names: list[str]) -> None:
     (HERE / "results").mkdir(exist_ok=True)
-    available = sorted(p.stem[len("bench_"):] for p in HERE.glob("bench_*.py"))
+    available = sorted(p.stem[len("bench_") :] for p in HERE.glob("bench_*.py"))
     for name in names or available:
         if name not in available:
             sys.exit(f"unknown benchmark {name!r}; available: {', '.join(available)}")

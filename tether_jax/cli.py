@@ -120,7 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="reproduce_out", help="output folder (default: reproduce_out)")
     p.add_argument("--segments", type=int, default=None, help="number of segments n, default 1000")
     p.add_argument(
-        "--parts", default=None, help="comma-separated subset of parts (default: all); see tether_jax.reproduce"
+        "--parts",
+        default=None,
+        help="comma-separated subset of parts (default: all); see tether_jax.reproduce",
     )
     p.set_defaults(func=cmd_reproduce)
 

@@ -162,9 +162,7 @@ def _march(params: TetherParams, latitude_rad, launch_angle):
         r_next = r + rest_next * stretch * unit
         return (r_next, area_next, tension_next), (r, area_next, mass)
 
-    (r_top, _, t_top), (r_nodes, areas_rest, masses) = jax.lax.scan(
-        step, (r1, a1, t1), (seg, rest[1:])
-    )
+    (r_top, _, t_top), (r_nodes, areas_rest, masses) = jax.lax.scan(step, (r1, a1, t1), (seg, rest[1:]))
     positions = jnp.concatenate([r_nodes, r_top[None]], axis=0)
     areas = jnp.concatenate([a1[None], areas_rest])
     return r0, positions, areas, masses, t_top

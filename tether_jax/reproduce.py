@@ -61,7 +61,9 @@ def equilibrium_part(out: pathlib.Path, base: TetherParams) -> list[str]:
         ax1.plot(lats, droop, label=f"{s / 1e9:.0f} GPa (max {lim:.1f} deg)")
     th = np.linspace(0, 90, 91)
     ax1.plot(th, 90 - th, "k--", lw=1.2, label="tangency: alpha_1 = 90 - theta0")
-    ax1.set(xlabel="anchor latitude theta0 (deg)", ylabel="droop angle alpha_1 (deg)", xlim=(0, 60), ylim=(0, 90))
+    ax1.set(
+        xlabel="anchor latitude theta0 (deg)", ylabel="droop angle alpha_1 (deg)", xlim=(0, 60), ylim=(0, 90)
+    )
     ax1.set_title("Fig. 6a: droop angle at the anchor")
     ax1.legend()
     ax2.plot(stresses / 1e9, limits, color=plots.OURS_COLOR, label="ours")
@@ -82,7 +84,11 @@ def equilibrium_part(out: pathlib.Path, base: TetherParams) -> list[str]:
     phi = np.linspace(0, np.pi / 2, 100)
     re = float(base.earth.radius) / 1e3
     ax.plot(re * np.cos(phi), re * np.sin(phi), color="0.4", lw=2, label="Earth surface")
-    ax.set(xlabel="X (km)", ylabel="Z (km)", title=f"Fig. 7: equilibrium shapes, 60 GPa (paper m_c/m_t ~ {PAPER['mass_ratio']})")
+    ax.set(
+        xlabel="X (km)",
+        ylabel="Z (km)",
+        title=f"Fig. 7: equilibrium shapes, 60 GPa (paper m_c/m_t ~ {PAPER['mass_ratio']})",
+    )
     ax.legend()
     plots.save(fig, out / "fig07_equilibrium_shapes.png")
 
@@ -104,7 +110,7 @@ def equilibrium_part(out: pathlib.Path, base: TetherParams) -> list[str]:
         + " | ~0.742 at all | note (b) |",
         "",
         "(a) The paper does not print everything its Fig. 6 holds fixed: it says the counterweights "
-        "sit \"at the same height\" while we keep the unstrained length L = 100,000 km and n fixed "
+        'sit "at the same height" while we keep the unstrained length L = 100,000 km and n fixed '
         "(MODEL.md section 4), and E for the 20 and 70 GPa runs is not given. A shorter or "
         "longer tether moves the tangency latitude; we did not tune anything to match.",
         "(b) With L fixed, the counterweight that closes the top grows with latitude; the paper "
