@@ -152,7 +152,7 @@ def test_paper_mass_ratio_full_size():
 def test_full_size_converges_over_latitude_range():
     p = tj.TetherParams()
     top = float(tj.max_latitude(p)) - 0.5
-    lats = jnp.linspace(-top, top, 15)
+    lats = jnp.linspace(-top, top, 41)
     eqs = jax.vmap(lambda lat: tj.solve_equilibrium(p, lat, throw=False))(lats)
     assert bool(jnp.all(eqs.feasible))
     assert float(jnp.max(eqs.max_force_residual)) < 1e-9
