@@ -236,3 +236,12 @@ def eqx_set(params, field, value):
     import equinox as eqx
 
     return eqx.tree_at(lambda p: getattr(p, field), params, jnp.asarray(value))
+
+
+def test_traced_infeasible_latitude_raises_under_jit_vmap(params):
+    import equinox as eqx
+
+    f = eqx.filter_jit(jax.vmap(lambda lat: tj.solve_equilibrium(params, lat).counterweight_mass))
+    assert np.all(np.asarray(f(jnp.array([10.0, 20.0]))) > 0)
+    with pytest.raises(Exception, match="beyond the maximum reachable latitude"):
+        f(jnp.array([10.0, 80.0])).block_until_ready()

@@ -319,17 +319,15 @@ def solve_equilibrium(
                 f"[-{limit:.4f}, {limit:.4f}] deg"
             )
         return eq
-    droop = eqx.error_if(
-        eq.droop_angle_deg,
-        eq.result != optx.RESULTS.successful,
-        "equilibrium root find did not converge",
-    )
-    droop = eqx.error_if(
-        droop,
-        ~eq.feasible,
+    # Traced: attach the checks to every output leaf, so that whichever one the
+    # caller uses carries them (an unused error_if would be removed).
+    failed = eq.result != optx.RESULTS.successful
+    eq = eqx.error_if(eq, failed, "equilibrium root find did not converge")
+    return eqx.error_if(
+        eq,
+        ~failed & ~eq.feasible,
         "latitude is beyond the maximum reachable latitude (see max_latitude(params))",
     )
-    return eqx.tree_at(lambda e: e.droop_angle_deg, eq, droop)
 
 
 def _first(values, mask):
