@@ -245,3 +245,11 @@ def test_traced_infeasible_latitude_raises_under_jit_vmap(params):
     assert np.all(np.asarray(f(jnp.array([10.0, 20.0]))) > 0)
     with pytest.raises(Exception, match="beyond the maximum reachable latitude"):
         f(jnp.array([10.0, 80.0])).block_until_ready()
+
+
+def test_feasible_flag_matches_max_latitude_everywhere(params):
+    lim = float(tj.max_latitude(params))
+    lats = jnp.concatenate([jnp.linspace(-89.0, 89.0, 37), jnp.array([lim - 0.05, lim + 0.05])])
+    eqs = jax.vmap(lambda lat: tj.solve_equilibrium(params, lat, throw=False))(lats)
+    expected = np.abs(np.asarray(lats)) < lim
+    np.testing.assert_array_equal(np.asarray(eqs.feasible), expected)

@@ -232,7 +232,12 @@ def _solve(params: TetherParams, latitude_deg, rtol, atol, max_steps):
     m_c = params.design_stress * areas[-1] / forces.safe_norm(g_top)
     stiffness = params.youngs_modulus * areas / rest
     droop = _droop_deg(lat, phi)
-    feasible = (sol.result == optx.RESULTS.successful) & (droop <= 90.0 - jnp.abs(latitude_deg))
+    # Every feasible droop lies in [0, 90 - |theta0|] deg, inside the bisection
+    # bracket; a Newton root outside it (the closure is periodic in the angle)
+    # means there is no equilibrium that clears the ground.
+    feasible = (
+        (sol.result == optx.RESULTS.successful) & (droop >= -1e-9) & (droop <= 90.0 - jnp.abs(latitude_deg))
+    )
 
     system = TetherSystem(
         anchor=r0,
