@@ -97,3 +97,96 @@ def potential_energy(system: TetherSystem, positions: Float[Array, "N 3"]) -> Fl
     stretch = jnp.maximum(forces.safe_norm(d) - system.rest_lengths, 0.0)
     elastic = 0.5 * jnp.sum(system.stiffness * stretch**2)
     return elastic + jnp.sum(system.masses * forces.effective_potential(positions, system.earth))
+
+
+# ---------------------------------------------------------------- displacement form
+# Positions are 1e7-1e8 m while the motion of interest is metres, so the
+# simulator integrates the displacement dx from a reference configuration
+# (the equilibrium). Spring vectors are formed as d_ref + (dx_j - dx_{j-1}), so
+# the round-off of 1e8 m coordinates never enters the spring stretch, and the
+# energy of the motion is computed as a difference H(x) - H(ref) term by term.
+# The forces are the same functions of forces.py as above.
+
+
+class Reference(eqx.Module):
+    """A reference configuration for the displacement form (SI units).
+
+    Attributes:
+        positions: (N, 3) reference node positions, counterweight last (m).
+        differences: (N, 3) reference spring vectors d_j = r_j - r_{j-1} (m).
+    """
+
+    positions: Float[Array, "N 3"]
+    differences: Float[Array, "N 3"]
+
+
+def make_reference(system: TetherSystem, positions: Float[Array, "N 3"]) -> Reference:
+    """The reference configuration of ``positions`` (for example the equilibrium)."""
+    return Reference(positions, forces.chain_differences(system.anchor, positions))
+
+
+def displacement_accelerations(
+    system: TetherSystem,
+    reference: Reference,
+    displacements: Float[Array, "N 3"],
+    velocities: Float[Array, "N 3"],
+) -> Float[Array, "N 3"]:
+    """r'' at r = r_ref + dx, with spring vectors d_ref + (dx_j - dx_{j-1}) (eq. 4-10).
+
+    The same forces as :func:`accelerations`, evaluated without forming the
+    difference of two 1e8 m positions.
+    """
+    zero = jnp.zeros(3, displacements.dtype)
+    d = reference.differences + forces.chain_differences(zero, displacements)
+    d_dot = forces.chain_differences(zero, velocities)
+    r = reference.positions + displacements
+    f_spring = forces.spring_forces(d, d_dot, system.stiffness, system.rest_lengths, system.damping)
+    f = forces.net_spring_force(f_spring) + system.masses[:, None] * forces.gravity(r, system.earth)
+    return (
+        f / system.masses[:, None]
+        + forces.coriolis(velocities, system.earth)
+        + forces.centrifugal(r, system.earth)
+    )
+
+
+def _norm_increment(a, b):
+    """|a + b| - |a| without cancellation: (2 a.b + |b|^2) / (|a + b| + |a|)."""
+    na = forces.safe_norm(a)
+    nab = forces.safe_norm(a + b)
+    num = 2.0 * jnp.sum(a * b, axis=-1) + jnp.sum(b * b, axis=-1)
+    den = nab + na
+    return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0), na, nab
+
+
+def perturbation_energy(
+    system: TetherSystem,
+    reference: Reference,
+    displacements: Float[Array, "N 3"],
+    velocities: Float[Array, "N 3"],
+) -> Float[Array, ""]:
+    """H(r_ref + dx, v) - H(r_ref, 0): the Jacobi integral of MODEL.md 3 relative to the reference (J).
+
+    Each term is a difference taken in closed form, so a 1e2 J perturbation is
+    resolved next to a 1e13 J total.
+    """
+    m = system.masses
+    kinetic = 0.5 * jnp.sum(m * jnp.sum(velocities**2, axis=-1))
+    zero = jnp.zeros(3, displacements.dtype)
+    delta = forces.chain_differences(zero, displacements)
+    dlen, len_ref, _ = _norm_increment(reference.differences, delta)
+    s_ref = len_ref - system.rest_lengths
+    s_new = s_ref + dlen
+    # (s_new)_+^2 - (s_ref)_+^2, exact when both are taut: dlen (2 s_ref + dlen).
+    both = (s_ref >= 0) & (s_new >= 0)
+    sq_diff = jnp.where(
+        both,
+        dlen * (2.0 * s_ref + dlen),
+        jnp.maximum(s_new, 0.0) ** 2 - jnp.maximum(s_ref, 0.0) ** 2,
+    )
+    elastic = 0.5 * jnp.sum(system.stiffness * sq_diff)
+    dr, r_ref, r_new = _norm_increment(reference.positions, displacements)
+    # -mu/|r| + mu/|r_ref| = mu (|r| - |r_ref|) / (|r| |r_ref|)
+    gravity = jnp.sum(m * system.earth.mu * dr / (r_new * r_ref))
+    x, dxy = reference.positions[:, :2], displacements[:, :2]
+    centrifugal = -0.5 * system.earth.omega**2 * jnp.sum(m * jnp.sum(dxy * (2.0 * x + dxy), axis=-1))
+    return kinetic + elastic + gravity + centrifugal

@@ -1,0 +1,713 @@
+"""Nonlinear time simulation of the tether (issue 4; MODEL.md sections 1-3).
+
+The state is the *displacement* from the equilibrium and the velocity of every
+moving node (:class:`TetherDeviation`), wrapped in :class:`SimState` so the
+elevator's fields can join it later. The vector field is the one of
+:mod:`tether_jax.dynamics` (its displacement form, which forms spring vectors
+as d_eq + (dx_j - dx_{j-1}) so the round-off of 1e8 m coordinates never enters
+the 1 m motions). Solves are jit-compiled :func:`diffrax.diffeqsolve` calls,
+one per chunk of the time span; each chunk's reduced output and final state
+can be written to a checkpoint directory, and the same call resumes there.
+
+Units: SI (s, m, m/s, J).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from typing import ClassVar
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+from jaxtyping import Array, Float, Int
+
+from .dynamics import Reference, TetherSystem, displacement_accelerations, make_reference, perturbation_energy
+from .equilibrium import Equilibrium
+from .params import TetherParams
+
+__all__ = [
+    "RK4",
+    "SOLVERS",
+    "CheckpointError",
+    "MaxStepsError",
+    "NonFiniteError",
+    "SimState",
+    "Simulation",
+    "SimulationError",
+    "TetherDeviation",
+    "initial_state",
+    "rhs_evaluations",
+    "simulate",
+    "state_field",
+]
+
+CHECKPOINT_FORMAT = "tether_jax.simulate/1"
+
+
+# ---------------------------------------------------------------- errors
+class SimulationError(RuntimeError):
+    """A solve did not reach its end time; the message says when and why."""
+
+
+class MaxStepsError(SimulationError):
+    """The step limit was hit before the end of a chunk."""
+
+
+class NonFiniteError(SimulationError):
+    """The state or its derivative became NaN or inf."""
+
+
+class CheckpointError(ValueError):
+    """A checkpoint directory does not belong to these inputs (or is corrupt)."""
+
+
+# ---------------------------------------------------------------- state
+class TetherDeviation(eqx.Module):
+    """The tether's part of the state: displacement from the reference and velocity.
+
+    Attributes:
+        displacements: (N, 3) dx = r - r_eq of every moving node, counterweight last (m).
+        velocities: (N, 3) r' in the rotating frame (m/s).
+    """
+
+    displacements: Float[Array, "N 3"]
+    velocities: Float[Array, "N 3"]
+
+
+class SimState(eqx.Module):
+    """The integrated state pytree. The climbing elevator adds its own field here."""
+
+    tether: TetherDeviation
+
+
+def state_field(t, y: SimState, args) -> SimState:
+    """d/dt of the state (diffrax signature); ``args = (system, reference)``."""
+    del t
+    system, reference = args
+    dev = y.tether
+    acc = displacement_accelerations(system, reference, dev.displacements, dev.velocities)
+    return SimState(TetherDeviation(dev.velocities, acc))
+
+
+# ---------------------------------------------------------------- RK4
+_rk4_tableau = diffrax.ButcherTableau(
+    a_lower=(np.array([0.5]), np.array([0.0, 0.5]), np.array([0.0, 0.0, 1.0])),
+    b_sol=np.array([1 / 6, 1 / 3, 1 / 3, 1 / 6]),
+    # No embedded method: RK4 is used with a constant step only.
+    b_error=np.array([0.0, 0.0, 0.0, 0.0]),
+    c=np.array([0.5, 0.5, 1.0]),
+)
+
+
+class RK4(diffrax.AbstractERK):
+    """The classical 4th-order Runge-Kutta method (constant step only), the paper's scheme."""
+
+    tableau: ClassVar[diffrax.ButcherTableau] = _rk4_tableau
+    interpolation_cls: ClassVar[Callable[..., diffrax.ThirdOrderHermitePolynomialInterpolation]] = (
+        diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
+    )
+
+    def order(self, terms):
+        del terms
+        return 4
+
+
+SOLVERS = {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "rk4_fixed": RK4}
+
+
+def rhs_evaluations(solver: str, steps: int, *, automatic_dt0: bool) -> int:
+    """Vector-field evaluations of an explicit RK solve with ``steps`` steps (accepted + rejected).
+
+    Counted from the tableau: s stages per step, one fewer when the last stage
+    is reused (FSAL, whose first evaluation is made once at the start), and two
+    more when diffrax chooses the initial step.
+    """
+    tab = SOLVERS[solver].tableau
+    stages = len(tab.c) + 1
+    fsal = 1 if tab.fsal else 0
+    return steps * (stages - fsal) + fsal + (2 if automatic_dt0 else 0)
+
+
+# ---------------------------------------------------------------- initial conditions
+def initial_state(
+    equilibrium: Equilibrium,
+    *,
+    displacement=None,
+    velocity=None,
+    counterweight_offset=None,
+) -> SimState:
+    """The equilibrium at rest, plus an optional perturbation.
+
+    Args:
+        equilibrium: the reference configuration.
+        displacement: optional (N, 3) displacement field (m), for example a mode shape.
+        velocity: optional (N, 3) initial velocity field (m/s).
+        counterweight_offset: optional displacement of the counterweight alone (m):
+            a 3-vector in the rotating frame, or a scalar meaning that many
+            metres east (+y, out of the meridian plane).
+    """
+    n_nodes = equilibrium.positions.shape[0]
+    dx = np.zeros((n_nodes, 3))
+    v = np.zeros((n_nodes, 3))
+    if displacement is not None:
+        dx = dx + _check_field("displacement", displacement, n_nodes, "m")
+    if velocity is not None:
+        v = v + _check_field("velocity", velocity, n_nodes, "m/s")
+    if counterweight_offset is not None:
+        off = np.asarray(counterweight_offset, dtype=float)
+        if off.shape == ():
+            off = np.array([0.0, float(off), 0.0])
+        if off.shape != (3,) or not np.all(np.isfinite(off)):
+            raise ValueError(
+                f"counterweight_offset = {counterweight_offset!r} is invalid: it must be a finite "
+                "scalar (m east) or a finite 3-vector (m)"
+            )
+        dx[-1] += off
+    return SimState(TetherDeviation(jnp.asarray(dx), jnp.asarray(v)))
+
+
+def _check_field(name, value, n_nodes, unit):
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (n_nodes, 3):
+        raise ValueError(f"{name} has shape {arr.shape}: it must be ({n_nodes}, 3) ({unit}), one row per node")
+    if not np.all(np.isfinite(arr)):
+        i = int(np.argwhere(~np.isfinite(arr))[0, 0])
+        raise ValueError(f"{name} is not finite at node {i}: every entry must be a finite number ({unit})")
+    return arr
+
+
+# ---------------------------------------------------------------- result
+class Simulation(eqx.Module):
+    """The result of :func:`simulate` (SI units).
+
+    Attributes:
+        ts: (T,) save times, t = 0 first (s).
+        node_indices: (K,) indices of the saved nodes (the counterweight, N - 1, is last).
+        reference_positions: (K, 3) equilibrium positions of the saved nodes (m).
+        displacements: (T, K, 3) saved displacements from equilibrium (m).
+        velocities: (T, K, 3) saved velocities (m/s).
+        energy: (T,) perturbation Jacobi integral H(t) - H(equilibrium) (J).
+        final_state: the full state at t1.
+        stats: steps, accepted_steps, rejected_steps, rhs_evaluations, chunks,
+            chunks_resumed (int); wall_time_s, compile_time_s (float, this call).
+        result: "successful" (failures raise; with throw=False a message).
+    """
+
+    ts: Float[Array, " T"]
+    node_indices: Int[Array, " K"]
+    reference_positions: Float[Array, "K 3"]
+    displacements: Float[Array, "T K 3"]
+    velocities: Float[Array, "T K 3"]
+    energy: Float[Array, " T"]
+    final_state: SimState
+    stats: dict = eqx.field(static=True)
+    result: str = eqx.field(static=True)
+
+    @property
+    def positions(self) -> Float[Array, "T K 3"]:
+        """Absolute positions of the saved nodes (m), formed only for output."""
+        return self.reference_positions[None] + self.displacements
+
+    @property
+    def counterweight_displacement(self) -> Float[Array, "T 3"]:
+        return self.displacements[:, -1, :]
+
+    @property
+    def jacobi_drift(self) -> float:
+        """max |H(t) - H(0)| / |H(0) - H(eq)|: the drift relative to the perturbation's energy."""
+        e = np.asarray(self.energy)
+        scale = abs(e[0])
+        return float(np.max(np.abs(e - e[0])) / scale) if scale > 0 else float(np.max(np.abs(e - e[0])))
+
+
+# ---------------------------------------------------------------- compiled chunk
+def _flat_field(unravel):
+    # diffrax's per-step cost grows with the number of leaves (each tree_map
+    # over the stages is one kernel per leaf): the solver sees one flat vector,
+    # the physics sees the state pytree.
+    def field(t, y_flat, args):
+        return ravel_pytree(state_field(t, unravel(y_flat), args))[0]
+
+    return field
+
+
+def _save_fn(unravel, node_indices):
+    def fn(t, y_flat, args):
+        del t
+        system, reference = args
+        dev = unravel(y_flat).tether
+        return (
+            dev.displacements[node_indices],
+            dev.velocities[node_indices],
+            perturbation_energy(system, reference, dev.displacements, dev.velocities),
+        )
+
+    return fn
+
+
+def _nonfinite(t, y_flat, args, **kwargs):
+    del t, args, kwargs
+    return jnp.logical_not(jnp.all(jnp.isfinite(y_flat)))
+
+
+@eqx.filter_jit
+def _solve_chunk(y0, t0, t1, ts, dt0, system, reference, node_indices, solver, controller, max_steps):
+    y0_flat, unravel = ravel_pytree(y0)
+    saveat = diffrax.SaveAt(
+        subs=[diffrax.SubSaveAt(ts=ts, fn=_save_fn(unravel, node_indices)), diffrax.SubSaveAt(t1=True)]
+    )
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(_flat_field(unravel)),
+        solver,
+        t0,
+        t1,
+        dt0,
+        y0_flat,
+        args=(system, reference),
+        saveat=saveat,
+        stepsize_controller=controller,
+        max_steps=max_steps,
+        # Stop at the first non-finite accepted state (constant-step solvers
+        # accept every step, so this is where a NaN is caught there).
+        event=diffrax.Event(_nonfinite),
+        adjoint=diffrax.ForwardMode(),
+        throw=False,
+    )
+    saved, last = sol.ys
+    stats = {k: sol.stats[k] for k in ("num_steps", "num_accepted_steps", "num_rejected_steps")}
+    ok = sol.result == diffrax.RESULTS.successful
+    hit_max = sol.result == diffrax.RESULTS.max_steps_reached
+    return saved, sol.ts[1][0], unravel(last[0]), ok, hit_max, stats
+
+
+# ---------------------------------------------------------------- simulate
+def simulate(
+    params: TetherParams,
+    equilibrium: Equilibrium,
+    t1: float,
+    *,
+    y0: SimState | None = None,
+    displacement=None,
+    velocity=None,
+    counterweight_offset=None,
+    solver: str = "tsit5",
+    rtol: float = 1e-8,
+    atol: float = 1e-6,
+    dt0: float | None = None,
+    fixed_dt: float = 0.05,
+    chunk_duration: float = 3600.0,
+    saves_per_chunk: int = 60,
+    node_stride: int | None = None,
+    max_steps: int | None = None,
+    checkpoint_dir: str | os.PathLike | None = None,
+    progress: bool | None = None,
+    on_chunk: Callable[[int, dict], None] | None = None,
+    throw: bool = True,
+) -> Simulation:
+    """Integrate the free tether from its equilibrium (plus a perturbation) over [0, t1] s.
+
+    Args:
+        params: the tether (its ``damping_time`` sets C_j = eta K_j).
+        equilibrium: ``solve_equilibrium(params, latitude)``: the reference.
+        t1: end time (s).
+        y0: a full initial :class:`SimState`; otherwise built by
+            :func:`initial_state` from ``displacement``, ``velocity`` and
+            ``counterweight_offset`` (all optional; none = at rest at equilibrium).
+        solver: "tsit5", "dopri5", "dopri8" (adaptive, PID step control) or
+            "rk4_fixed" (classical RK4 at the constant step ``fixed_dt``, the paper's scheme).
+        rtol, atol: error tolerances of the adaptive solvers; the error norm is
+            the RMS over all displacement (m) and velocity (m/s) components.
+        dt0: first step (s); None lets diffrax choose.
+        fixed_dt: the constant step of "rk4_fixed" (s); the paper's is 0.05 s.
+        chunk_duration: the span is split into ceil(t1 / chunk_duration) equal
+            chunks (s); each is one compiled solve, a progress tick and a checkpoint.
+        saves_per_chunk: equally spaced save times per chunk (the chunk's end included).
+        node_stride: save every k-th tether node and the counterweight; None
+            saves all nodes when N <= 101, else about 100 nodes.
+        max_steps: step limit per chunk; None allows a mean step of 1 ms.
+        checkpoint_dir: write each chunk's output there (atomically) and resume
+            from the last finished chunk when called again with the same inputs.
+        progress: a tqdm bar over chunks; None shows it on a terminal when there
+            is more than one chunk.
+        on_chunk: called as ``on_chunk(index, record)`` after each chunk is
+            finished (and written); for logging, or to interrupt a run.
+        throw: raise :class:`SimulationError` on failure; else return what was
+            finished with ``result`` giving the message (never labelled successful).
+
+    Returns:
+        A :class:`Simulation`.
+
+    Raises:
+        ValueError: invalid input (before anything is compiled).
+        CheckpointError: ``checkpoint_dir`` holds a run with other inputs.
+        MaxStepsError, NonFiniteError: the solve failed; the message says at
+            which time, where and why.
+    """
+    t1 = _check_pos("t1", t1, "s")
+    if solver not in SOLVERS:
+        raise ValueError(f"solver = {solver!r} is invalid: valid choices are {', '.join(SOLVERS)}")
+    adaptive = solver != "rk4_fixed"
+    if adaptive:
+        rtol = _check_pos("rtol", rtol, "")
+        atol = _check_pos("atol", atol, "")
+        if rtol >= 1:
+            raise ValueError(f"rtol = {rtol} is invalid: valid range is (0, 1)")
+    fixed_dt = _check_pos("fixed_dt", fixed_dt, "s")
+    if dt0 is not None:
+        dt0 = _check_pos("dt0", dt0, "s")
+    chunk_duration = _check_pos("chunk_duration", chunk_duration, "s")
+    saves_per_chunk = _check_count("saves_per_chunk", saves_per_chunk, 1, 10_000_000)
+    n_nodes = equilibrium.positions.shape[0]
+    if equilibrium.positions.shape != (params.n_segments + 1, 3):
+        raise ValueError(
+            f"equilibrium has {n_nodes} nodes but params.n_segments = {params.n_segments} needs "
+            f"{params.n_segments + 1}: solve the equilibrium with these params"
+        )
+    if node_stride is None:
+        node_stride = 1 if n_nodes <= 101 else math.ceil((n_nodes - 1) / 100)
+    node_stride = _check_count("node_stride", node_stride, 1, n_nodes)
+    node_indices = np.unique(np.concatenate([np.arange(0, n_nodes - 1, node_stride), [n_nodes - 1]]))
+
+    n_chunks = max(1, math.ceil(t1 / chunk_duration - 1e-9))
+    chunk_len = t1 / n_chunks
+    if not adaptive and fixed_dt > chunk_len:
+        raise ValueError(f"fixed_dt = {fixed_dt} s is invalid: it exceeds the chunk length {chunk_len} s")
+    steps_per_chunk = math.ceil(chunk_len / fixed_dt - 1e-9) if not adaptive else None
+    if max_steps is None:
+        max_steps = steps_per_chunk + 16 if not adaptive else max(16_384, math.ceil(chunk_len / 1e-3))
+    max_steps = _check_count("max_steps", max_steps, 1, 2**31 - 1)
+
+    if y0 is None:
+        y0 = initial_state(
+            equilibrium, displacement=displacement, velocity=velocity, counterweight_offset=counterweight_offset
+        )
+    elif any(x is not None for x in (displacement, velocity, counterweight_offset)):
+        raise ValueError("give either y0 or displacement/velocity/counterweight_offset, not both")
+    else:
+        _check_field("y0.tether.displacements", y0.tether.displacements, n_nodes, "m")
+        _check_field("y0.tether.velocities", y0.tether.velocities, n_nodes, "m/s")
+
+    system = equilibrium.system(params)
+    reference = make_reference(system, equilibrium.positions)
+    node_idx = jnp.asarray(node_indices)
+    if adaptive:
+        solver_obj = SOLVERS[solver]()
+        controller = diffrax.PIDController(rtol=rtol, atol=atol)
+        dt0_arr = None if dt0 is None else jnp.asarray(dt0)
+    else:
+        solver_obj = RK4()
+        controller = diffrax.ConstantStepSize()
+        dt0_arr = jnp.asarray(fixed_dt)
+
+    fingerprint = _fingerprint(
+        params, equilibrium, y0, t1, solver, rtol, atol, dt0, fixed_dt, n_chunks, saves_per_chunk, node_indices, max_steps
+    )
+    store = _Checkpoints(checkpoint_dir, fingerprint, n_chunks) if checkpoint_dir is not None else None
+    records = store.load() if store is not None else []
+
+    if progress is None:
+        progress = n_chunks > 1 and sys.stderr.isatty()
+    from tqdm.auto import tqdm
+
+    bar = tqdm(
+        total=n_chunks, initial=len(records), disable=not progress, unit="chunk", desc=f"simulate {t1 / 3600:.3g} h"
+    )
+    y = y0 if not records else _state_from_record(records[-1])
+    start = time.perf_counter()
+    compile_time = 0.0
+    failure = None
+    first = len(records)
+    try:
+        for k in range(first, n_chunks):
+            ta, tb = k * chunk_len, (k + 1) * chunk_len if k + 1 < n_chunks else t1
+            ts = ta + (tb - ta) * np.arange(1, saves_per_chunk + 1) / saves_per_chunk
+            ts[-1] = tb
+            args = (y, jnp.asarray(ta), jnp.asarray(tb), jnp.asarray(ts), dt0_arr, system, reference, node_idx,
+                    solver_obj, controller, max_steps)
+            if k == first:
+                c0 = time.perf_counter()
+                _solve_chunk.lower(*args).compile()
+                compile_time = time.perf_counter() - c0
+            c0 = time.perf_counter()
+            saved, t_end, y_end, ok, hit_max, stats = _solve_chunk(*args)
+            saved = jax.block_until_ready(saved)
+            wall = time.perf_counter() - c0
+            ok, hit_max = bool(ok), bool(hit_max)
+            record = {
+                "index": k,
+                "t_start": ta,
+                "t_end": float(t_end),
+                "ts": ts,
+                "displacements": np.asarray(saved[0]),
+                "velocities": np.asarray(saved[1]),
+                "energy": np.asarray(saved[2]),
+                "final_displacements": np.asarray(y_end.tether.displacements),
+                "final_velocities": np.asarray(y_end.tether.velocities),
+                "steps": int(stats["num_steps"]),
+                "accepted_steps": int(stats["num_accepted_steps"]),
+                "rejected_steps": int(stats["num_rejected_steps"]),
+                "wall_time_s": wall,
+            }
+            if not ok or not _all_finite(record):
+                failure = _diagnose(record, ok, hit_max, system, reference, solver, max_steps, tb, node_indices)
+                break
+            if store is not None:
+                store.write(record)
+            records.append(record)
+            bar.update(1)
+            bar.set_postfix(steps=sum(r["steps"] for r in records), t_h=f"{tb / 3600:.3g}")
+            if on_chunk is not None:
+                on_chunk(k, record)
+            y = y_end
+    finally:
+        bar.close()
+    wall_total = time.perf_counter() - start
+    if failure is not None and throw:
+        raise failure
+    return _assemble(records, y0, equilibrium, system, reference, node_indices, solver, dt0 is None and adaptive, n_chunks,
+                     wall_total, compile_time, "successful" if failure is None else str(failure))
+
+
+# ---------------------------------------------------------------- helpers
+def _check_pos(name, value, unit):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        u = f" ({unit})" if unit else ""
+        raise ValueError(f"{name} = {v} is invalid: valid range is (0, inf){u}")
+    return v
+
+
+def _check_count(name, value, lo, hi):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
+        raise ValueError(f"{name} = {value!r} is invalid: it must be an integer in [{lo}, {hi}]")
+    return int(value)
+
+
+def _all_finite(record):
+    return all(
+        np.all(np.isfinite(record[k]))
+        for k in ("displacements", "velocities", "energy", "final_displacements", "final_velocities")
+    )
+
+
+def _state_from_record(record) -> SimState:
+    return SimState(
+        TetherDeviation(jnp.asarray(record["final_displacements"]), jnp.asarray(record["final_velocities"]))
+    )
+
+
+def _first_bad_node(arr):
+    bad = ~np.isfinite(arr)
+    if arr.ndim == 3:  # (T, K, 3): first row with a bad entry
+        bad = bad[np.argmax(bad.any(axis=(1, 2)))]
+    rows = np.argwhere(bad.any(axis=-1)).ravel()
+    return rows
+
+
+def _diagnose(record, ok, hit_max, system, reference, solver, max_steps, t_goal, node_indices):
+    """A SimulationError that says when, where and why the chunk failed."""
+    k, ta, t_stop = record["index"], record["t_start"], record["t_end"]
+    where_chunk = f"in chunk {k} ([{ta:.6g}, {t_goal:.6g}] s)"
+    for name, key, idx in (
+        ("displacement", "final_displacements", None),
+        ("velocity", "final_velocities", None),
+    ):
+        nodes = _first_bad_node(record[key])
+        if nodes.size:
+            return NonFiniteError(
+                f"the {name} became non-finite (NaN/inf) at t = {t_stop:.6g} s {where_chunk}, first at "
+                f"node {_node_span(nodes, idx)} of {record[key].shape[0]} (the counterweight is node "
+                f"{record[key].shape[0] - 1}); the solve stopped there and no result for t > {t_stop:.6g} s exists"
+            )
+    y = SimState(TetherDeviation(jnp.asarray(record["final_displacements"]), jnp.asarray(record["final_velocities"])))
+    acc = np.asarray(state_field(0.0, y, (system, reference)).tether.velocities)
+    nodes = _first_bad_node(acc)
+    if nodes.size:
+        return NonFiniteError(
+            f"the acceleration is non-finite (NaN/inf) at t = {t_stop:.6g} s {where_chunk} at node "
+            f"{_node_span(nodes, None)} of {acc.shape[0]}: every step from there was rejected until "
+            f"max_steps = {max_steps} ran out; no result for t > {t_stop:.6g} s exists"
+        )
+    if hit_max:
+        steps = record["steps"]
+        mean_dt = (t_stop - ta) / max(steps, 1)
+        return MaxStepsError(
+            f"max_steps = {max_steps} reached at t = {t_stop:.6g} s {where_chunk} with solver {solver!r} "
+            f"(mean step {mean_dt:.3g} s, {record['rejected_steps']} rejected): the solve stopped before "
+            f"t = {t_goal:.6g} s; raise max_steps or loosen rtol/atol"
+        )
+    for name in ("displacements", "velocities", "energy"):
+        arr = record[name]
+        if not np.all(np.isfinite(arr)):
+            row = int(np.argmax(~np.isfinite(arr.reshape(arr.shape[0], -1)).any(axis=1)))
+            return NonFiniteError(
+                f"the saved {name} are non-finite from t = {record['ts'][row]:.6g} s {where_chunk}"
+            )
+    return SimulationError(f"the solve failed at t = {t_stop:.6g} s {where_chunk} (diffrax result not successful)")
+
+
+def _node_span(nodes, idx):
+    nodes = np.asarray(nodes if idx is None else idx[nodes])
+    return f"{int(nodes[0])}" if nodes.size == 1 else f"{int(nodes[0])} (non-finite at nodes {int(nodes[0])}-{int(nodes[-1])})"
+
+
+def _assemble(records, y0, equilibrium, system, reference, node_indices, solver, automatic_dt0, n_chunks, wall, compile_time, result):
+    dev0 = y0.tether
+    d0 = np.asarray(dev0.displacements)[node_indices][None]
+    v0 = np.asarray(dev0.velocities)[node_indices][None]
+    system_energy = None
+    if records:
+        ts = np.concatenate([[0.0]] + [r["ts"] for r in records])
+        disp = np.concatenate([d0] + [r["displacements"] for r in records])
+        vel = np.concatenate([v0] + [r["velocities"] for r in records])
+        system_energy = [r["energy"] for r in records]
+        final = _state_from_record(records[-1])
+    else:
+        ts, disp, vel, final = np.zeros(1), d0, v0, y0
+    e0 = np.asarray(_energy_jit(system, reference, y0))
+    energy = np.concatenate([[e0]] + (system_energy or []))
+    steps = sum(r["steps"] for r in records)
+    stats = {
+        "steps": steps,
+        "accepted_steps": sum(r["accepted_steps"] for r in records),
+        "rejected_steps": sum(r["rejected_steps"] for r in records),
+        "rhs_evaluations": sum(
+            rhs_evaluations(solver, r["steps"], automatic_dt0=automatic_dt0) for r in records
+        ),
+        "chunks": n_chunks,
+        "chunks_done": len(records),
+        "wall_time_s": wall,
+        "compile_time_s": compile_time,
+        "solve_time_s": sum(r["wall_time_s"] for r in records),
+    }
+    return Simulation(
+        ts=jnp.asarray(ts),
+        node_indices=jnp.asarray(node_indices),
+        reference_positions=jnp.asarray(np.asarray(equilibrium.positions)[node_indices]),
+        displacements=jnp.asarray(disp),
+        velocities=jnp.asarray(vel),
+        energy=jnp.asarray(energy),
+        final_state=final,
+        stats=stats,
+        result=result,
+    )
+
+
+_energy_jit = eqx.filter_jit(
+    lambda system, reference, y: perturbation_energy(
+        system, reference, y.tether.displacements, y.tether.velocities
+    )
+)
+
+
+# ---------------------------------------------------------------- checkpoints
+def _fingerprint(params, equilibrium, y0, *scalars) -> str:
+    import diffrax as _dfx
+
+    from . import __version__
+
+    h = hashlib.sha256()
+    h.update(f"{CHECKPOINT_FORMAT} tether_jax {__version__} diffrax {_dfx.__version__} jax {jax.__version__}".encode())
+    h.update(repr(params.n_segments).encode())
+    for leaf in jax.tree_util.tree_leaves((params, equilibrium.positions, equilibrium.masses, y0)):
+        a = np.ascontiguousarray(np.asarray(leaf, dtype=np.float64))
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    for s in scalars:
+        h.update(repr(np.asarray(s).tolist() if isinstance(s, np.ndarray) else s).encode())
+    return h.hexdigest()
+
+
+def _atomic_write(path: str, write: Callable[[str], None]) -> None:
+    directory = os.path.dirname(path)
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.splitext(path)[1])
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+_ARRAY_KEYS = ("ts", "displacements", "velocities", "energy", "final_displacements", "final_velocities")
+_SCALAR_KEYS = ("index", "t_start", "t_end", "steps", "accepted_steps", "rejected_steps", "wall_time_s")
+
+
+class _Checkpoints:
+    """A directory with ``manifest.json`` and one ``chunk_NNNNN.npz`` per finished chunk."""
+
+    def __init__(self, directory, fingerprint, n_chunks):
+        self.dir = os.fspath(directory)
+        self.fingerprint = fingerprint
+        self.n_chunks = n_chunks
+        os.makedirs(self.dir, exist_ok=True)
+        self.manifest = os.path.join(self.dir, "manifest.json")
+
+    def _chunk_path(self, k):
+        return os.path.join(self.dir, f"chunk_{k:05d}.npz")
+
+    def load(self) -> list[dict]:
+        if not os.path.exists(self.manifest):
+            self._write_manifest(0)
+            return []
+        with open(self.manifest) as f:
+            man = json.load(f)
+        if man.get("format") != CHECKPOINT_FORMAT or man.get("fingerprint") != self.fingerprint:
+            raise CheckpointError(
+                f"checkpoint directory {self.dir!r} holds a run with different inputs (fingerprint "
+                f"{str(man.get('fingerprint'))[:12]}..., these inputs give {self.fingerprint[:12]}...): "
+                "use another directory, or delete it to start over"
+            )
+        records = []
+        for k in range(int(man["completed"])):
+            with np.load(self._chunk_path(k)) as z:
+                if str(z["fingerprint"]) != self.fingerprint:
+                    raise CheckpointError(f"{self._chunk_path(k)!r} belongs to another run")
+                rec = {key: np.array(z[key]) for key in _ARRAY_KEYS}
+                rec.update({key: z[key].item() for key in _SCALAR_KEYS})
+            records.append(rec)
+        return records
+
+    def write(self, record: dict) -> None:
+        k = record["index"]
+        payload = {key: record[key] for key in _ARRAY_KEYS}
+        payload.update({key: np.asarray(record[key]) for key in _SCALAR_KEYS})
+        payload["fingerprint"] = np.asarray(self.fingerprint)
+
+        def write_npz(tmp):
+            with open(tmp, "wb") as f:
+                np.savez(f, **payload)
+
+        _atomic_write(self._chunk_path(k), write_npz)
+        self._write_manifest(k + 1)
+
+    def _write_manifest(self, completed):
+        man = {
+            "format": CHECKPOINT_FORMAT,
+            "fingerprint": self.fingerprint,
+            "n_chunks": self.n_chunks,
+            "completed": completed,
+            "units": {"ts": "s", "displacements": "m", "velocities": "m/s", "energy": "J"},
+        }
+
+        def write_json(tmp):
+            with open(tmp, "w") as f:
+                json.dump(man, f, indent=1)
+
+        _atomic_write(self.manifest, write_json)
