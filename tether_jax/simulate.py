@@ -32,7 +32,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float, Int
 
-from .dynamics import Reference, TetherSystem, displacement_accelerations, make_reference, perturbation_energy
+from .dynamics import displacement_accelerations, make_reference, perturbation_energy
 from .equilibrium import Equilibrium
 from .params import TetherParams
 
@@ -130,13 +130,15 @@ def rhs_evaluations(solver: str, steps: int, *, automatic_dt0: bool) -> int:
     """Vector-field evaluations of an explicit RK solve with ``steps`` steps (accepted + rejected).
 
     Counted from the tableau: s stages per step, one fewer when the last stage
-    is reused (FSAL, whose first evaluation is made once at the start), and two
-    more when diffrax chooses the initial step.
+    is reused (FSAL, whose first evaluation is made once at the start).
+    diffrax's automatic first step adds none (checked by a direct count in
+    the tests); ``automatic_dt0`` is kept so the count can change with it.
     """
+    del automatic_dt0
     tab = SOLVERS[solver].tableau
     stages = len(tab.c) + 1
     fsal = 1 if tab.fsal else 0
-    return steps * (stages - fsal) + fsal + (2 if automatic_dt0 else 0)
+    return steps * (stages - fsal) + fsal
 
 
 # ---------------------------------------------------------------- initial conditions
@@ -180,7 +182,9 @@ def initial_state(
 def _check_field(name, value, n_nodes, unit):
     arr = np.asarray(value, dtype=float)
     if arr.shape != (n_nodes, 3):
-        raise ValueError(f"{name} has shape {arr.shape}: it must be ({n_nodes}, 3) ({unit}), one row per node")
+        raise ValueError(
+            f"{name} has shape {arr.shape}: it must be ({n_nodes}, 3) ({unit}), one row per node"
+        )
     if not np.all(np.isfinite(arr)):
         i = int(np.argwhere(~np.isfinite(arr))[0, 0])
         raise ValueError(f"{name} is not finite at node {i}: every entry must be a finite number ({unit})")
@@ -390,7 +394,10 @@ def simulate(
 
     if y0 is None:
         y0 = initial_state(
-            equilibrium, displacement=displacement, velocity=velocity, counterweight_offset=counterweight_offset
+            equilibrium,
+            displacement=displacement,
+            velocity=velocity,
+            counterweight_offset=counterweight_offset,
         )
     elif any(x is not None for x in (displacement, velocity, counterweight_offset)):
         raise ValueError("give either y0 or displacement/velocity/counterweight_offset, not both")
@@ -411,7 +418,19 @@ def simulate(
         dt0_arr = jnp.asarray(fixed_dt)
 
     fingerprint = _fingerprint(
-        params, equilibrium, y0, t1, solver, rtol, atol, dt0, fixed_dt, n_chunks, saves_per_chunk, node_indices, max_steps
+        params,
+        equilibrium,
+        y0,
+        t1,
+        solver,
+        rtol,
+        atol,
+        dt0,
+        fixed_dt,
+        n_chunks,
+        saves_per_chunk,
+        node_indices,
+        max_steps,
     )
     store = _Checkpoints(checkpoint_dir, fingerprint, n_chunks) if checkpoint_dir is not None else None
     records = store.load() if store is not None else []
@@ -421,7 +440,11 @@ def simulate(
     from tqdm.auto import tqdm
 
     bar = tqdm(
-        total=n_chunks, initial=len(records), disable=not progress, unit="chunk", desc=f"simulate {t1 / 3600:.3g} h"
+        total=n_chunks,
+        initial=len(records),
+        disable=not progress,
+        unit="chunk",
+        desc=f"simulate {t1 / 3600:.3g} h",
     )
     y = y0 if not records else _state_from_record(records[-1])
     start = time.perf_counter()
@@ -433,8 +456,19 @@ def simulate(
             ta, tb = k * chunk_len, (k + 1) * chunk_len if k + 1 < n_chunks else t1
             ts = ta + (tb - ta) * np.arange(1, saves_per_chunk + 1) / saves_per_chunk
             ts[-1] = tb
-            args = (y, jnp.asarray(ta), jnp.asarray(tb), jnp.asarray(ts), dt0_arr, system, reference, node_idx,
-                    solver_obj, controller, max_steps)
+            args = (
+                y,
+                jnp.asarray(ta),
+                jnp.asarray(tb),
+                jnp.asarray(ts),
+                dt0_arr,
+                system,
+                reference,
+                node_idx,
+                solver_obj,
+                controller,
+                max_steps,
+            )
             if k == first:
                 c0 = time.perf_counter()
                 _solve_chunk.lower(*args).compile()
@@ -459,8 +493,20 @@ def simulate(
                 "rejected_steps": int(stats["num_rejected_steps"]),
                 "wall_time_s": wall,
             }
+            record_start = y
             if not ok or not _all_finite(record):
-                failure = _diagnose(record, ok, hit_max, system, reference, solver, max_steps, tb, node_indices)
+
+                def rerun(t_end, args=args):
+                    out = _solve_chunk(
+                        *args[:2], jnp.asarray(t_end), jnp.full_like(args[3], t_end), *args[4:]
+                    )
+                    return out[2]
+
+                record["initial_displacements"] = np.asarray(record_start.tether.displacements)
+                record["initial_velocities"] = np.asarray(record_start.tether.velocities)
+                failure = _diagnose(
+                    record, hit_max, system, reference, solver, max_steps, tb, fixed_dt, rerun
+                )
                 break
             if store is not None:
                 store.write(record)
@@ -475,8 +521,20 @@ def simulate(
     wall_total = time.perf_counter() - start
     if failure is not None and throw:
         raise failure
-    return _assemble(records, y0, equilibrium, system, reference, node_indices, solver, dt0 is None and adaptive, n_chunks,
-                     wall_total, compile_time, "successful" if failure is None else str(failure))
+    return _assemble(
+        records,
+        y0,
+        equilibrium,
+        system,
+        reference,
+        node_indices,
+        solver,
+        dt0 is None and adaptive,
+        n_chunks,
+        wall_total,
+        compile_time,
+        "successful" if failure is None else str(failure),
+    )
 
 
 # ---------------------------------------------------------------- helpers
@@ -510,37 +568,72 @@ def _state_from_record(record) -> SimState:
     )
 
 
-def _first_bad_node(arr):
-    bad = ~np.isfinite(arr)
-    if arr.ndim == 3:  # (T, K, 3): first row with a bad entry
-        bad = bad[np.argmax(bad.any(axis=(1, 2)))]
-    rows = np.argwhere(bad.any(axis=-1)).ravel()
-    return rows
+def _bad_nodes(arr):
+    """Indices of the nodes (rows) of an (N, 3) array with a non-finite entry."""
+    return np.nonzero(~np.all(np.isfinite(arr), axis=-1))[0]
 
 
-def _diagnose(record, ok, hit_max, system, reference, solver, max_steps, t_goal, node_indices):
+def _nodes_text(nodes, n_nodes):
+    span = f"node {int(nodes[0])}" if nodes.size == 1 else f"nodes {int(nodes[0])}-{int(nodes[-1])}"
+    return f"{span} of {n_nodes} (the counterweight is node {n_nodes - 1})"
+
+
+def _field_np(system, reference, y: SimState):
+    return np.asarray(state_field(0.0, y, (system, reference)).tether.velocities)
+
+
+def _locate_in_step(system, reference, y: SimState, dt, solver):
+    """The first RK stage of one step from finite ``y`` whose acceleration is non-finite, and where."""
+    tab = SOLVERS[solver].tableau
+    x0 = np.asarray(y.tether.displacements)
+    v0 = np.asarray(y.tether.velocities)
+    ks = []
+    for stage, a_row in enumerate([np.zeros(0)] + [np.asarray(a) for a in tab.a_lower]):
+        x = x0 + dt * sum((a * kv for a, (kv, _) in zip(a_row, ks, strict=True)), np.zeros_like(x0))
+        v = v0 + dt * sum((a * ka for a, (_, ka) in zip(a_row, ks, strict=True)), np.zeros_like(v0))
+        for name, arr in (("displacement", x), ("velocity", v)):
+            nodes = _bad_nodes(arr)
+            if nodes.size:
+                return f"the {name} of stage {stage + 1}", nodes
+        acc = _field_np(system, reference, SimState(TetherDeviation(jnp.asarray(x), jnp.asarray(v))))
+        nodes = _bad_nodes(acc)
+        if nodes.size:
+            return f"the acceleration (gravity, springs) of stage {stage + 1}", nodes
+        ks.append((v, acc))
+    return None, np.zeros(0, int)
+
+
+def _diagnose(record, hit_max, system, reference, solver, max_steps, t_goal, fixed_dt, rerun):
     """A SimulationError that says when, where and why the chunk failed."""
     k, ta, t_stop = record["index"], record["t_start"], record["t_end"]
     where_chunk = f"in chunk {k} ([{ta:.6g}, {t_goal:.6g}] s)"
-    for name, key, idx in (
-        ("displacement", "final_displacements", None),
-        ("velocity", "final_velocities", None),
-    ):
-        nodes = _first_bad_node(record[key])
-        if nodes.size:
-            return NonFiniteError(
-                f"the {name} became non-finite (NaN/inf) at t = {t_stop:.6g} s {where_chunk}, first at "
-                f"node {_node_span(nodes, idx)} of {record[key].shape[0]} (the counterweight is node "
-                f"{record[key].shape[0] - 1}); the solve stopped there and no result for t > {t_stop:.6g} s exists"
-            )
-    y = SimState(TetherDeviation(jnp.asarray(record["final_displacements"]), jnp.asarray(record["final_velocities"])))
-    acc = np.asarray(state_field(0.0, y, (system, reference)).tether.velocities)
-    nodes = _first_bad_node(acc)
+    tail = f"the solve stopped there; no result for t > {t_stop:.6g} s exists"
+    n_nodes = record["final_displacements"].shape[0]
+    final_bad = np.union1d(_bad_nodes(record["final_displacements"]), _bad_nodes(record["final_velocities"]))
+    if final_bad.size:
+        # Constant step: the event stopped at the first non-finite state. Re-run
+        # to the step before and replay that step stage by stage to find where
+        # it began (a NaN spreads one node per stage).
+        t_prev = t_stop - fixed_dt if solver == "rk4_fixed" else None
+        if t_prev is not None and t_prev >= ta:
+            y_prev = rerun(t_prev) if t_prev > ta else _state_from_arrays(record, initial=True)
+            what, nodes = _locate_in_step(system, reference, y_prev, fixed_dt, solver)
+            if nodes.size:
+                return NonFiniteError(
+                    f"{what} became non-finite (NaN/inf) in the step from t = {t_prev:.6g} s to "
+                    f"t = {t_stop:.6g} s {where_chunk}, at {_nodes_text(nodes, n_nodes)}; {tail}"
+                )
+        return NonFiniteError(
+            f"the state became non-finite (NaN/inf) by t = {t_stop:.6g} s {where_chunk}, at "
+            f"{_nodes_text(final_bad, n_nodes)}; {tail}"
+        )
+    y = _state_from_record(record)
+    nodes = _bad_nodes(_field_np(system, reference, y))
     if nodes.size:
         return NonFiniteError(
-            f"the acceleration is non-finite (NaN/inf) at t = {t_stop:.6g} s {where_chunk} at node "
-            f"{_node_span(nodes, None)} of {acc.shape[0]}: every step from there was rejected until "
-            f"max_steps = {max_steps} ran out; no result for t > {t_stop:.6g} s exists"
+            f"the acceleration (gravity, springs) is non-finite (NaN/inf) at t = {t_stop:.6g} s "
+            f"{where_chunk}, at {_nodes_text(nodes, n_nodes)}: every step from there was rejected until "
+            f"max_steps = {max_steps} ran out; {tail}"
         )
     if hit_max:
         steps = record["steps"]
@@ -557,15 +650,34 @@ def _diagnose(record, ok, hit_max, system, reference, solver, max_steps, t_goal,
             return NonFiniteError(
                 f"the saved {name} are non-finite from t = {record['ts'][row]:.6g} s {where_chunk}"
             )
-    return SimulationError(f"the solve failed at t = {t_stop:.6g} s {where_chunk} (diffrax result not successful)")
+    return SimulationError(
+        f"the solve failed at t = {t_stop:.6g} s {where_chunk} (diffrax result not successful)"
+    )
 
 
-def _node_span(nodes, idx):
-    nodes = np.asarray(nodes if idx is None else idx[nodes])
-    return f"{int(nodes[0])}" if nodes.size == 1 else f"{int(nodes[0])} (non-finite at nodes {int(nodes[0])}-{int(nodes[-1])})"
+def _state_from_arrays(record, initial):
+    del initial
+    return SimState(
+        TetherDeviation(
+            jnp.asarray(record["initial_displacements"]), jnp.asarray(record["initial_velocities"])
+        )
+    )
 
 
-def _assemble(records, y0, equilibrium, system, reference, node_indices, solver, automatic_dt0, n_chunks, wall, compile_time, result):
+def _assemble(
+    records,
+    y0,
+    equilibrium,
+    system,
+    reference,
+    node_indices,
+    solver,
+    automatic_dt0,
+    n_chunks,
+    wall,
+    compile_time,
+    result,
+):
     dev0 = y0.tether
     d0 = np.asarray(dev0.displacements)[node_indices][None]
     v0 = np.asarray(dev0.velocities)[node_indices][None]
@@ -621,7 +733,8 @@ def _fingerprint(params, equilibrium, y0, *scalars) -> str:
     from . import __version__
 
     h = hashlib.sha256()
-    h.update(f"{CHECKPOINT_FORMAT} tether_jax {__version__} diffrax {_dfx.__version__} jax {jax.__version__}".encode())
+    versions = f"tether_jax {__version__} diffrax {_dfx.__version__} jax {jax.__version__}"
+    h.update(f"{CHECKPOINT_FORMAT} {versions}".encode())
     h.update(repr(params.n_segments).encode())
     for leaf in jax.tree_util.tree_leaves((params, equilibrium.positions, equilibrium.masses, y0)):
         a = np.ascontiguousarray(np.asarray(leaf, dtype=np.float64))
