@@ -370,3 +370,123 @@ def test_reduced_output_keeps_counterweight_and_every_kth_node(tether20):
     assert sim.displacements.shape == (4, 5, 3)
     np.testing.assert_allclose(np.asarray(sim.counterweight_displacement[0]), [0.0, 100.0, 0.0])
     np.testing.assert_allclose(np.asarray(sim.positions[0, -1]), np.asarray(eq.positions[-1]) + [0, 100.0, 0])
+
+
+# ---------------------------------------------------------------- CLI
+def test_cli_simulate_counterweight_offset(tmp_path, capsys):
+    from tether_jax.cli import main
+
+    out = tmp_path / "sim"
+    rc = main(
+        [
+            "simulate",
+            "--latitude",
+            "10",
+            "--hours",
+            "0.5",
+            "--counterweight-offset",
+            "200",
+            "--segments",
+            "10",
+            "--chunk-hours",
+            "0.25",
+            "--out",
+            str(out),
+            "--json",
+        ]
+    )
+    assert rc == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["steps"] > 0 and record["wall_time_s"] > 0
+    assert 0 <= record["jacobi_drift"] < 1e-4
+    with np.load(out / "simulation.npz") as z:
+        ts, disp, energy = z["ts_s"], z["displacements_m"], z["energy_J"]
+        assert ts[0] == 0 and ts[-1] == pytest.approx(1800.0)
+        np.testing.assert_allclose(disp[0, -1], [0.0, 200.0, 0.0])
+        assert energy[0] == pytest.approx(record["perturbation_energy_J"])
+    sidecar = json.loads((out / "simulation.json").read_text())
+    assert sidecar["inputs"]["counterweight_offset_m_east"] == 200.0
+    assert sidecar["inputs"]["params"]["n_segments"] == 10
+    assert (out / "counterweight.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--latitude", "10", "--hours", "-1"],
+        ["--latitude", "10", "--hours", "1", "--amplitude", "5"],
+        ["--latitude", "95", "--hours", "1"],
+        ["--latitude", "10", "--hours", "1", "--perturb-mode", "0"],
+    ],
+)
+def test_cli_simulate_bad_input_exits_2(argv, capsys, tmp_path):
+    from tether_jax.cli import main
+
+    rc = main(["simulate", *argv, "--segments", "10", "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.startswith("tether-jax: error:") and err.count("\n") == 1
+
+
+def test_cli_perturb_mode_without_modal_module_is_a_clear_error(monkeypatch, capsys, tmp_path):
+    import sys
+
+    from tether_jax.cli import main
+
+    monkeypatch.setitem(sys.modules, "tether_jax.modal", None)  # import fails
+    rc = main(
+        [
+            "simulate",
+            "--latitude",
+            "10",
+            "--hours",
+            "0.1",
+            "--perturb-mode",
+            "2",
+            "--segments",
+            "10",
+            "--out",
+            str(tmp_path / "x"),
+        ]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2 and "tether_jax.modal" in err and "--counterweight-offset" in err
+
+
+def test_cli_perturb_mode_uses_the_modal_shape(monkeypatch, capsys, tmp_path):
+    import sys
+    import types
+
+    from tether_jax.cli import main
+
+    shape = np.zeros((11, 3))
+    shape[:, 1] = np.linspace(0.0, 1.0, 11) ** 2  # any shape: the CLI scales it to the amplitude
+    fake = types.ModuleType("tether_jax.modal")
+    fake.modal_analysis = lambda params, eq, n_modes: types.SimpleNamespace(
+        shapes=np.stack([shape * (k + 1) for k in range(n_modes)]), periods_h=np.arange(n_modes, 0, -1.0)
+    )
+    monkeypatch.setitem(sys.modules, "tether_jax.modal", fake)
+    out = tmp_path / "m"
+    rc = main(
+        [
+            "simulate",
+            "--latitude",
+            "10",
+            "--hours",
+            "0.1",
+            "--perturb-mode",
+            "2",
+            "--amplitude",
+            "50",
+            "--segments",
+            "10",
+            "--out",
+            str(out),
+            "--json",
+        ]
+    )
+    assert rc == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["mode_period_h"] == 1.0
+    with np.load(out / "simulation.npz") as z:
+        np.testing.assert_allclose(z["displacements_m"][0], 50.0 * shape, atol=1e-12)

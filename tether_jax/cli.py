@@ -88,6 +88,168 @@ def cmd_max_latitude(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- simulate
+SIMULATION_FILES = """Output of `tether-jax simulate` (in --out DIR):
+  simulation.npz   arrays (SI units; T save times, K saved nodes, counterweight last):
+                   ts_s (T,), node_indices (K,), reference_positions_m (K, 3) equilibrium positions,
+                   displacements_m (T, K, 3) r - r_eq, velocities_m_s (T, K, 3),
+                   energy_J (T,) Jacobi integral minus its equilibrium value
+  simulation.json  inputs (parameters, latitude, perturbation, solver, tolerances) and stats
+  counterweight.png  the counterweight's displacement from equilibrium against time"""
+
+
+def _perturbation_mode(params, eq, mode: int, amplitude: float):
+    try:
+        from . import modal
+    except ImportError as exc:
+        raise ValueError(
+            f"--perturb-mode needs the modal analysis (tether_jax.modal), which this installation lacks "
+            f"({exc}); use --counterweight-offset instead"
+        ) from None
+    analysis = modal.modal_analysis(params, eq, mode)
+    shape = np.real(np.asarray(analysis.shapes[mode - 1]))
+    peak = float(np.max(np.linalg.norm(shape, axis=-1)))
+    if not peak > 0:
+        raise ValueError(f"--perturb-mode {mode}: the mode shape is zero")
+    return amplitude * shape / peak, float(np.asarray(analysis.periods_h)[mode - 1])
+
+
+def cmd_simulate(args) -> int:
+    import os
+
+    from .equilibrium import solve_equilibrium
+    from .simulate import SimulationError, simulate
+
+    for name, value in (
+        ("--hours", args.hours),
+        ("--rtol", args.rtol),
+        ("--atol", args.atol),
+        ("--fixed-dt", args.fixed_dt),
+        ("--chunk-hours", args.chunk_hours),
+    ):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} = {value} is invalid: valid range is (0, inf)")
+    if args.perturb_mode is not None and args.perturb_mode < 1:
+        raise ValueError(f"--perturb-mode = {args.perturb_mode} is invalid: modes are numbered from 1")
+    if args.amplitude is not None and args.perturb_mode is None:
+        raise ValueError("--amplitude needs --perturb-mode")
+    if args.counterweight_offset is not None and not np.isfinite(args.counterweight_offset):
+        raise ValueError(
+            f"--counterweight-offset = {args.counterweight_offset} is invalid: it must be finite"
+        )
+    params = _params(args)
+    eq = solve_equilibrium(params, args.latitude)
+    displacement, mode_period_h = None, None
+    amplitude = 100.0 if args.amplitude is None else args.amplitude
+    if args.perturb_mode is not None:
+        displacement, mode_period_h = _perturbation_mode(params, eq, args.perturb_mode, amplitude)
+    os.makedirs(args.out, exist_ok=True)
+    try:
+        sim = simulate(
+            params,
+            eq,
+            args.hours * 3600.0,
+            displacement=displacement,
+            counterweight_offset=args.counterweight_offset,
+            solver=args.solver,
+            rtol=args.rtol,
+            atol=args.atol,
+            fixed_dt=args.fixed_dt,
+            chunk_duration=args.chunk_hours * 3600.0,
+            node_stride=args.node_stride,
+            checkpoint_dir=args.checkpoint,
+            progress=None if not args.json else False,
+        )
+    except SimulationError as exc:
+        print(f"tether-jax: simulation failed: {_one_line(exc)}", file=sys.stderr)
+        return 1
+    energy = np.asarray(sim.energy)
+    drift_j = float(np.max(np.abs(energy - energy[0])))
+    cw = np.asarray(sim.counterweight_displacement)
+    record = {
+        "latitude_deg": float(args.latitude),
+        "hours": float(args.hours),
+        "solver": args.solver,
+        "steps": int(sim.stats["steps"]),
+        "rejected_steps": int(sim.stats["rejected_steps"]),
+        "rhs_evaluations": int(sim.stats["rhs_evaluations"]),
+        "wall_time_s": float(sim.stats["wall_time_s"]),
+        "compile_time_s": float(sim.stats["compile_time_s"]),
+        "perturbation_energy_J": float(energy[0]),
+        "jacobi_drift": (drift_j / abs(float(energy[0]))) if energy[0] != 0 else None,
+        "jacobi_drift_J": drift_j,
+        "max_counterweight_displacement_m": float(np.max(np.linalg.norm(cw, axis=-1))),
+        "out": os.path.abspath(args.out),
+    }
+    if mode_period_h is not None:
+        record["mode_period_h"] = mode_period_h
+    _write_simulation(args, params, sim, record)
+    _emit(args, record, _fmt_table(record))
+    return 0
+
+
+def _write_simulation(args, params, sim, record) -> None:
+    import os
+
+    from . import plots
+    from .simulate import _atomic_write
+
+    out = args.out
+    arrays = {
+        "ts_s": np.asarray(sim.ts),
+        "node_indices": np.asarray(sim.node_indices),
+        "reference_positions_m": np.asarray(sim.reference_positions),
+        "displacements_m": np.asarray(sim.displacements),
+        "velocities_m_s": np.asarray(sim.velocities),
+        "energy_J": np.asarray(sim.energy),
+    }
+
+    def write_npz(tmp):
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)
+
+    _atomic_write(os.path.join(out, "simulation.npz"), write_npz)
+    inputs = {
+        "params": {
+            f: (getattr(params, f) if f == "n_segments" else float(getattr(params, f)))
+            for _, f, _, _ in PARAM_OPTIONS
+        },
+        "latitude_deg": args.latitude,
+        "hours": args.hours,
+        "perturb_mode": args.perturb_mode,
+        "amplitude_m": args.amplitude,
+        "counterweight_offset_m_east": args.counterweight_offset,
+        "solver": args.solver,
+        "rtol": args.rtol,
+        "atol": args.atol,
+        "fixed_dt_s": args.fixed_dt,
+        "chunk_hours": args.chunk_hours,
+        "node_stride": args.node_stride,
+    }
+    sidecar = {
+        "format": "tether_jax simulation/1",
+        "files": SIMULATION_FILES,
+        "inputs": inputs,
+        "stats": record,
+    }
+
+    def write_json(tmp):
+        with open(tmp, "w") as f:
+            json.dump(sidecar, f, indent=1)
+
+    _atomic_write(os.path.join(out, "simulation.json"), write_json)
+    fig, ax = plots.new_figure(figsize=(6.4, 3.6))
+    t_h = np.asarray(sim.ts) / 3600.0
+    cw = np.asarray(sim.counterweight_displacement) / 1e3
+    for i, label in enumerate(("x (radial in the meridian plane)", "y (east)", "z (north)")):
+        ax.plot(t_h, cw[:, i], label=label)
+    ax.set_xlabel("time (h)")
+    ax.set_ylabel("counterweight displacement (km)")
+    ax.set_title(f"Counterweight motion, latitude {args.latitude:g} deg")
+    ax.legend()
+    plots.save(fig, os.path.join(out, "counterweight.png"))
+
+
 # ---------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="tether-jax", description="Nonequatorial space-elevator tether (Wang et al. 2018)")
@@ -101,6 +263,36 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("max-latitude", help="maximum reachable anchor latitude")
     _add_params(p)
     p.set_defaults(func=cmd_max_latitude)
+
+    p = sub.add_parser(
+        "simulate",
+        help="nonlinear time simulation from the equilibrium",
+        epilog=SIMULATION_FILES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--latitude", type=float, required=True, help="anchor latitude (deg)")
+    p.add_argument("--hours", type=float, required=True, help="simulated time (h)")
+    p.add_argument("--perturb-mode", type=int, default=None, help="start along mode K (1 = longest period)")
+    p.add_argument(
+        "--amplitude", type=float, default=None, help="largest node displacement of the mode (m), default 100"
+    )
+    p.add_argument(
+        "--counterweight-offset", type=float, default=None, help="displace the counterweight east (m)"
+    )
+    p.add_argument("--solver", choices=("tsit5", "dopri5", "dopri8", "rk4_fixed"), default="tsit5")
+    p.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance, default 1e-8")
+    p.add_argument("--atol", type=float, default=1e-6, help="absolute tolerance (m, m/s), default 1e-6")
+    p.add_argument(
+        "--fixed-dt", type=float, default=0.05, help="step of rk4_fixed (s), default 0.05 (the paper's)"
+    )
+    p.add_argument("--chunk-hours", type=float, default=1.0, help="checkpoint/progress chunk (h), default 1")
+    p.add_argument(
+        "--node-stride", type=int, default=None, help="save every k-th node (and the counterweight)"
+    )
+    p.add_argument("--checkpoint", default=None, help="checkpoint directory: resume there if interrupted")
+    p.add_argument("--out", default="tether-sim", help="output directory, default ./tether-sim")
+    _add_params(p)
+    p.set_defaults(func=cmd_simulate)
 
     # Further subcommands register here (modal, simulate, reproduce).
     for register in _EXTRA_COMMANDS:

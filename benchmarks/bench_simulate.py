@@ -1,0 +1,209 @@
+"""Benchmark of the time simulation: one simulated day of the free tether.
+
+For n = 250, 500, 1000 segments at 20 deg latitude, perturbed by a 1 km
+eastward displacement of the counterweight:
+
+* tether_jax (Tsit5, PID step control) over one simulated day: steps,
+  vector-field evaluations per second, wall time, compile time, Jacobi drift;
+* accuracy and speed over a shorter span against a tight-tolerance reference
+  (tether_jax Dopri8, rtol 1e-12): tether_jax Tsit5 / Dopri8 and the SciPy
+  baseline (``solve_ivp`` RK45 / DOP853 with a vectorised NumPy right-hand
+  side of the same displacement-form equations) at the same tolerances;
+* the paper's fixed 0.05 s RK4 step, timed over a short span and extrapolated.
+
+Run: ``PYTHONPATH=$PWD python3 benchmarks/run.py simulate``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+LATITUDE = 20.0
+DAY = 86400.0
+OFFSET = 1000.0  # m, counterweight east
+RTOL, ATOL = 1e-8, 1e-6
+SIZES = tuple(int(s) for s in os.environ.get("BENCH_SIM_SIZES", "250,500,1000").split(","))
+SPAN = float(os.environ.get("BENCH_SIM_SPAN", "3600"))  # s, accuracy / SciPy span
+RK4_SPAN = float(os.environ.get("BENCH_SIM_RK4_SPAN", "600"))  # s
+SAVES = 12
+
+
+def numpy_rhs(system, reference):
+    """The displacement-form equations of MODEL.md 3 in vectorised NumPy (the baseline)."""
+    dref = np.asarray(reference.differences)
+    rref = np.asarray(reference.positions)
+    k = np.asarray(system.stiffness)
+    rest = np.asarray(system.rest_lengths)
+    c = np.asarray(system.damping)
+    m = np.asarray(system.masses)[:, None]
+    mu, w = float(system.earth.mu), float(system.earth.omega)
+    n = len(rest)
+
+    def rhs(t, y):
+        dx = y[: 3 * n].reshape(n, 3)
+        v = y[3 * n :].reshape(n, 3)
+        dd = dx.copy()
+        dd[1:] -= dx[:-1]
+        d = dref + dd
+        vd = v.copy()
+        vd[1:] -= v[:-1]
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        u = d / length[:, None]
+        mag = np.where(length >= rest, k * (length - rest) + c * np.einsum("ij,ij->i", vd, u), 0.0)
+        fs = mag[:, None] * u
+        net = -fs
+        net[:-1] += fs[1:]
+        r = rref + dx
+        rn = np.sqrt(np.einsum("ij,ij->i", r, r))
+        a = net / m - mu * r / (rn**3)[:, None]
+        a[:, 0] += w * w * r[:, 0] + 2 * w * v[:, 1]
+        a[:, 1] += w * w * r[:, 1] - 2 * w * v[:, 0]
+        return np.concatenate([v.ravel(), a.ravel()])
+
+    return rhs
+
+
+def _err(disp, ref):
+    return float(np.max(np.abs(np.asarray(disp) - np.asarray(ref))) / np.max(np.abs(np.asarray(ref))))
+
+
+def run_size(n: int) -> dict:
+    from scipy.integrate import solve_ivp
+
+    import tether_jax as tj
+    from tether_jax.dynamics import make_reference
+    from tether_jax.simulate import simulate
+
+    p = tj.TetherParams(n_segments=n)
+    eq = tj.solve_equilibrium(p, LATITUDE)
+    system = eq.system(p)
+    reference = make_reference(system, eq.positions)
+    out: dict = {"n": n}
+    cmp = dict(counterweight_offset=OFFSET, chunk_duration=SPAN, saves_per_chunk=SAVES, node_stride=1)
+
+    # One simulated day, chunked by the hour, reduced output.
+    day = simulate(p, eq, DAY, counterweight_offset=OFFSET, rtol=RTOL, atol=ATOL)
+    st = day.stats
+    out["day"] = dict(
+        steps=st["steps"],
+        rejected=st["rejected_steps"],
+        rhs=st["rhs_evaluations"],
+        solve_s=st["solve_time_s"],
+        wall_s=st["wall_time_s"],
+        compile_s=st["compile_time_s"],
+        drift=day.jacobi_drift,
+        energy=float(day.energy[0]),
+    )
+    print(f"n={n} day: {out['day']}", flush=True)
+
+    ref = simulate(p, eq, SPAN, solver="dopri8", rtol=1e-12, atol=1e-10, **cmp)
+    ts = np.asarray(ref.ts)
+    ref_disp = np.asarray(ref.displacements)
+    rows = []
+    for solver, scipy_method in (("tsit5", "RK45"), ("dopri8", "DOP853")):
+        sim = simulate(p, eq, SPAN, solver=solver, rtol=RTOL, atol=ATOL, **cmp)
+        # A second call is the warm timing (the first includes compilation).
+        sim = simulate(p, eq, SPAN, solver=solver, rtol=RTOL, atol=ATOL, **cmp)
+        y0 = np.concatenate([np.zeros(3 * (n + 1)), np.zeros(3 * (n + 1))])
+        y0[3 * n + 1] = OFFSET  # counterweight, +y
+        rhs = numpy_rhs(system, reference)
+        t0 = time.perf_counter()
+        sol = solve_ivp(rhs, (0.0, SPAN), y0, method=scipy_method, rtol=RTOL, atol=ATOL, t_eval=ts)
+        scipy_s = time.perf_counter() - t0
+        assert sol.success, sol.message
+        scipy_disp = sol.y[: 3 * (n + 1)].T.reshape(len(ts), n + 1, 3)
+        rows.append(
+            dict(
+                solver=solver,
+                scipy=scipy_method,
+                jax_s=sim.stats["solve_time_s"],
+                jax_steps=sim.stats["steps"],
+                jax_rhs=sim.stats["rhs_evaluations"],
+                jax_err=_err(sim.displacements, ref_disp),
+                scipy_s=scipy_s,
+                scipy_rhs=int(sol.nfev),
+                scipy_err=_err(scipy_disp, ref_disp),
+            )
+        )
+        print(f"n={n} span {SPAN} s: {rows[-1]}", flush=True)
+    out["cmp"] = rows
+
+    # The paper's scheme: RK4 at 0.05 s, over a short span.
+    kw = dict(counterweight_offset=OFFSET, chunk_duration=RK4_SPAN, saves_per_chunk=2, node_stride=1)
+    simulate(p, eq, RK4_SPAN, solver="rk4_fixed", fixed_dt=0.05, **kw)
+    rk4 = simulate(p, eq, RK4_SPAN, solver="rk4_fixed", fixed_dt=0.05, **kw)
+    ref_rk = simulate(p, eq, RK4_SPAN, solver="dopri8", rtol=1e-12, atol=1e-10, **kw)
+    out["rk4"] = dict(
+        steps=rk4.stats["steps"],
+        solve_s=rk4.stats["solve_time_s"],
+        err=_err(rk4.displacements, ref_rk.displacements),
+        day_s=rk4.stats["solve_time_s"] * DAY / RK4_SPAN,
+    )
+    print(f"n={n} rk4: {out['rk4']}", flush=True)
+    return out
+
+
+def main() -> str:
+    results = [run_size(n) for n in SIZES]
+    lines = [
+        "## Time simulation (`benchmarks/bench_simulate.py`)",
+        "",
+        f"Free tether at {LATITUDE:g} deg, perturbed by a {OFFSET / 1e3:g} km eastward counterweight "
+        f"displacement; state = displacement from equilibrium and velocity; rtol = {RTOL:g}, "
+        f"atol = {ATOL:g} (m, m/s); wall-clock times on a shared 2-core machine (other jobs were "
+        "running, so times carry tens of per cent of noise; the ratios were measured back to back).",
+        "",
+        "### One simulated day (tether_jax, Tsit5 + PID, 24 one-hour chunks)",
+        "",
+        "| n | steps (rejected) | RHS evals | RHS evals / s | solve time (s) | compile (s) "
+        "| jacobi drift / perturbation energy | perturbation energy (J) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        d = r["day"]
+        lines.append(
+            f"| {r['n']} | {d['steps']} ({d['rejected']}) | {d['rhs']} | {d['rhs'] / d['solve_s']:.3g} "
+            f"| {d['solve_s']:.2f} | {d['compile_s']:.1f} | {d['drift']:.2g} | {d['energy']:.3g} |"
+        )
+    lines += [
+        "",
+        f"### Against the SciPy baseline at the same tolerance ({SPAN:g} s span, both measured)",
+        "",
+        "Error: max over nodes and 12 save times of |dx - dx_ref| / max |dx_ref|, against tether_jax "
+        "Dopri8 at rtol 1e-12, atol 1e-10. SciPy: `solve_ivp` with a vectorised NumPy right-hand side "
+        "of the same equations (`numpy_rhs` in the benchmark). The day estimate for SciPy scales its "
+        f"{SPAN:g} s time by {DAY / SPAN:g} (its step size is set by the same waves all day).",
+        "",
+        "| n | method | steps / RHS evals | error | time (s) | SciPy method | SciPy RHS evals | SciPy error "
+        "| SciPy time (s) | speed-up | SciPy day estimate (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        for c in r["cmp"]:
+            lines.append(
+                f"| {r['n']} | {c['solver']} | {c['jax_steps']} / {c['jax_rhs']} | {c['jax_err']:.2g} "
+                f"| {c['jax_s']:.3f} | {c['scipy']} | {c['scipy_rhs']} | {c['scipy_err']:.2g} "
+                f"| {c['scipy_s']:.2f} | **{c['scipy_s'] / c['jax_s']:.1f}x** | {c['scipy_s'] * DAY / SPAN:.0f} |"
+            )
+    lines += [
+        "",
+        f"### The paper's fixed step (RK4, 0.05 s), timed over {RK4_SPAN:g} s and extrapolated to a day",
+        "",
+        "| n | steps in span | error in span | time in span (s) | day estimate (s) | adaptive Tsit5 day (s) "
+        "| ratio |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        k, d = r["rk4"], r["day"]
+        lines.append(
+            f"| {r['n']} | {k['steps']} | {k['err']:.2g} | {k['solve_s']:.2f} | {k['day_s']:.0f} "
+            f"| {d['solve_s']:.1f} | {k['day_s'] / d['solve_s']:.0f}x |"
+        )
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(main())
