@@ -66,6 +66,39 @@ def numpy_rhs(system, reference):
     return rhs
 
 
+def rhs_costs(system, reference, n: int, repeats: int = 1000) -> tuple[float, float]:
+    """Cost of one right-hand side evaluation (us): tether_jax compiled (in a loop), NumPy."""
+    import jax
+    import jax.numpy as jnp
+
+    from tether_jax.simulate import SimState, TetherDeviation, state_field
+
+    big = n + 1
+
+    def flat(y):
+        s = SimState(TetherDeviation(y[: 3 * big].reshape(big, 3), y[3 * big :].reshape(big, 3)))
+        out = state_field(0.0, s, (system, reference)).tether
+        return jnp.concatenate([out.displacements.ravel(), out.velocities.ravel()])
+
+    loop = jax.jit(lambda y: jax.lax.fori_loop(0, repeats, lambda i, y: y + 1e-9 * flat(y), y))
+    y0 = jnp.zeros(6 * big).at[3 * n + 1].set(OFFSET)
+    jax.block_until_ready(loop(y0))
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(loop(y0))
+        best = min(best, time.perf_counter() - t0)
+    rhs = numpy_rhs(system, reference)
+    y = np.asarray(y0)
+    best_np = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(200):
+            rhs(0.0, y)
+        best_np = min(best_np, time.perf_counter() - t0)
+    return best / repeats * 1e6, best_np / 200 * 1e6
+
+
 def _err(disp, ref):
     return float(np.max(np.abs(np.asarray(disp) - np.asarray(ref))) / np.max(np.abs(np.asarray(ref))))
 
@@ -82,6 +115,8 @@ def run_size(n: int) -> dict:
     system = eq.system(p)
     reference = make_reference(system, eq.positions)
     out: dict = {"n": n}
+    out["rhs_jax_us"], out["rhs_numpy_us"] = rhs_costs(system, reference, n)
+    print(f"n={n} rhs: jax {out['rhs_jax_us']:.1f} us, numpy {out['rhs_numpy_us']:.1f} us", flush=True)
     cmp = dict(counterweight_offset=OFFSET, chunk_duration=SPAN, saves_per_chunk=SAVES, node_stride=1)
 
     # One simulated day, chunked by the hour, reduced output.
@@ -186,8 +221,25 @@ def main() -> str:
             lines.append(
                 f"| {r['n']} | {c['solver']} | {c['jax_steps']} / {c['jax_rhs']} | {c['jax_err']:.2g} "
                 f"| {c['jax_s']:.3f} | {c['scipy']} | {c['scipy_rhs']} | {c['scipy_err']:.2g} "
-                f"| {c['scipy_s']:.2f} | **{c['scipy_s'] / c['jax_s']:.1f}x** | {c['scipy_s'] * DAY / SPAN:.0f} |"
+                f"| {c['scipy_s']:.2f} | **{c['scipy_s'] / c['jax_s']:.1f}x** "
+                f"| {c['scipy_s'] * DAY / SPAN:.0f} |"
             )
+    lines += [
+        "",
+        "### Where the time goes (per right-hand side evaluation and per Tsit5 step)",
+        "",
+        "| n | RHS tether_jax (us) | RHS NumPy (us) | RHS ratio | Tsit5 step, day run (us) "
+        "| of which outside the 6 RHS evaluations (us) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        d = r["day"]
+        step_us = d["solve_s"] / d["steps"] * 1e6
+        ratio = r["rhs_numpy_us"] / r["rhs_jax_us"]
+        lines.append(
+            f"| {r['n']} | {r['rhs_jax_us']:.1f} | {r['rhs_numpy_us']:.1f} "
+            f"| {ratio:.1f}x | {step_us:.0f} | {step_us - 6 * r['rhs_jax_us']:.0f} |"
+        )
     lines += [
         "",
         f"### The paper's fixed step (RK4, 0.05 s), timed over {RK4_SPAN:g} s and extrapolated to a day",
