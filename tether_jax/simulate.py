@@ -430,8 +430,7 @@ def simulate(
         n_chunks,
         saves_per_chunk,
         node_indices,
-        max_steps,
-    )
+    )  # not max_steps: raising it to resume after a MaxStepsError changes no finished chunk
     store = _Checkpoints(checkpoint_dir, fingerprint, n_chunks) if checkpoint_dir is not None else None
     records = store.load() if store is not None else []
 
@@ -493,7 +492,6 @@ def simulate(
                 "rejected_steps": int(stats["num_rejected_steps"]),
                 "wall_time_s": wall,
             }
-            record_start = y
             if not ok or not _all_finite(record):
 
                 def rerun(t_end, args=args):
@@ -502,8 +500,7 @@ def simulate(
                     )
                     return out[2]
 
-                record["initial_displacements"] = np.asarray(record_start.tether.displacements)
-                record["initial_velocities"] = np.asarray(record_start.tether.velocities)
+                record["initial_state"] = y
                 failure = _diagnose(
                     record, hit_max, system, reference, solver, max_steps, tb, fixed_dt, rerun
                 )
@@ -616,7 +613,7 @@ def _diagnose(record, hit_max, system, reference, solver, max_steps, t_goal, fix
         # it began (a NaN spreads one node per stage).
         t_prev = t_stop - fixed_dt if solver == "rk4_fixed" else None
         if t_prev is not None and t_prev >= ta:
-            y_prev = rerun(t_prev) if t_prev > ta else _state_from_arrays(record, initial=True)
+            y_prev = rerun(t_prev) if t_prev > ta else record["initial_state"]
             what, nodes = _locate_in_step(system, reference, y_prev, fixed_dt, solver)
             if nodes.size:
                 return NonFiniteError(
@@ -652,15 +649,6 @@ def _diagnose(record, hit_max, system, reference, solver, max_steps, t_goal, fix
             )
     return SimulationError(
         f"the solve failed at t = {t_stop:.6g} s {where_chunk} (diffrax result not successful)"
-    )
-
-
-def _state_from_arrays(record, initial):
-    del initial
-    return SimState(
-        TetherDeviation(
-            jnp.asarray(record["initial_displacements"]), jnp.asarray(record["initial_velocities"])
-        )
     )
 
 
