@@ -490,3 +490,43 @@ def test_cli_perturb_mode_uses_the_modal_shape(monkeypatch, capsys, tmp_path):
     assert record["mode_period_h"] == 1.0
     with np.load(out / "simulation.npz") as z:
         np.testing.assert_allclose(z["displacements_m"][0], 50.0 * shape, atol=1e-12)
+
+
+def test_killed_process_resumes_to_the_same_result(tether10, tmp_path):
+    """SIGKILL a run after its second checkpoint appears; the directory stays consistent and resumes."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p, eq = tether10
+    ckpt = tmp_path / "killed"
+    script = f"""
+import time, tether_jax as tj
+from tether_jax.simulate import simulate
+p = tj.TetherParams(n_segments=10)
+eq = tj.solve_equilibrium(p, {LAT})
+simulate(p, eq, 7200.0, counterweight_offset=300.0, chunk_duration=900.0, saves_per_chunk=3,
+         checkpoint_dir={str(ckpt)!r}, on_chunk=lambda k, r: time.sleep(0.5))
+"""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen([sys.executable, "-c", script], env=env)
+    try:
+        deadline = time.time() + 120
+        while not (ckpt / "chunk_00001.npz").exists():
+            assert proc.poll() is None, "the run ended before it could be interrupted"
+            assert time.time() < deadline
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    done_before = json.loads((ckpt / "manifest.json").read_text())["completed"]
+    assert 2 <= done_before < 8
+    kw = dict(counterweight_offset=300.0, chunk_duration=900.0, saves_per_chunk=3)
+    resumed = simulate(p, eq, 7200.0, checkpoint_dir=ckpt, **kw)
+    whole = simulate(p, eq, 7200.0, **kw)
+    np.testing.assert_array_equal(np.asarray(resumed.displacements), np.asarray(whole.displacements))
+    np.testing.assert_array_equal(np.asarray(resumed.energy), np.asarray(whole.energy))

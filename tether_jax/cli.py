@@ -241,7 +241,7 @@ def _write_simulation(args, params, sim, record) -> None:
     fig, ax = plots.new_figure(figsize=(6.4, 3.6))
     t_h = np.asarray(sim.ts) / 3600.0
     cw = np.asarray(sim.counterweight_displacement) / 1e3
-    for i, label in enumerate(("x (radial in the meridian plane)", "y (east)", "z (north)")):
+    for i, label in enumerate(("x (equatorial, anchor meridian)", "y (east)", "z (north)")):
         ax.plot(t_h, cw[:, i], label=label)
     ax.set_xlabel("time (h)")
     ax.set_ylabel("counterweight displacement (km)")
