@@ -237,9 +237,9 @@ class Simulation(eqx.Module):
 
 # ---------------------------------------------------------------- compiled chunk
 def _flat_field(unravel):
-    # diffrax's per-step cost grows with the number of leaves (each tree_map
-    # over the stages is one kernel per leaf): the solver sees one flat vector,
-    # the physics sees the state pytree.
+    # The solver sees one flat vector (diffrax's per-stage tree_maps cost a
+    # kernel per leaf, and the state will gain the elevator's leaves); the
+    # physics sees the state pytree.
     def field(t, y_flat, args):
         return ravel_pytree(state_field(t, unravel(y_flat), args))[0]
 
