@@ -29,6 +29,7 @@ from .equilibrium import (  # noqa: E402
     solve_equilibrium,
 )
 from .params import TetherParams  # noqa: E402
+from .simulate import simulate  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -45,6 +46,7 @@ __all__ = [
     "jacobi_integral",
     "max_latitude",
     "potential_energy",
+    "simulate",
     "solve_equilibrium",
     "static_residual",
     "tether_forces",
