@@ -88,6 +88,59 @@ def cmd_max_latitude(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- modal
+def _modes_arg(value: str) -> int:
+    from .modal import MAX_MODES
+
+    try:
+        k = int(value)
+    except ValueError:
+        raise ValueError(
+            f"--modes = {value!r} is invalid: it must be an integer in [1, {MAX_MODES}]"
+        ) from None
+    if not 1 <= k <= MAX_MODES:
+        raise ValueError(f"--modes = {k} is invalid: valid range is [1, {MAX_MODES}]")
+    return k
+
+
+def cmd_modal(args) -> int:
+    from .equilibrium import solve_equilibrium
+    from .modal import modal_analysis
+
+    n_modes = _modes_arg(args.modes)
+    params = _params(args)
+    if n_modes > 3 * (params.n_segments + 1) - 1:
+        raise ValueError(
+            f"--modes = {n_modes} is invalid: at most {3 * (params.n_segments + 1) - 1} modes "
+            f"exist for --segments {params.n_segments}"
+        )
+    eq = solve_equilibrium(params, args.latitude)
+    res = modal_analysis(params, eq, n_modes)
+    modes = [
+        {
+            "mode": k + 1,
+            "period_h": float(res.periods_h[k]),
+            "real_part": float(res.real_parts[k]),
+            "kind": res.kinds[k],
+            "zero_crossings": int(res.zero_crossings[k]),
+        }
+        for k in range(len(res.kinds))
+    ]
+    record = {
+        "latitude_deg": float(eq.latitude_deg),
+        "n_segments": params.n_segments,
+        "stable": res.stable,
+        "max_real_part": res.max_real_part,
+        "modes": modes,
+    }
+    lines = [f"latitude {record['latitude_deg']:g} deg, n = {params.n_segments}, stable: {res.stable}"]
+    lines.append(f"{'mode':>4}  {'period_h':>12}  {'real_part_1/s':>14}  kind")
+    for m in modes:
+        lines.append(f"{m['mode']:>4}  {m['period_h']:>12.6f}  {m['real_part']:>14.3e}  {m['kind']}")
+    _emit(args, record, lines)
+    return 0
+
+
 # ---------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="tether-jax", description="Nonequatorial space-elevator tether (Wang et al. 2018)")
@@ -101,6 +154,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("max-latitude", help="maximum reachable anchor latitude")
     _add_params(p)
     p.set_defaults(func=cmd_max_latitude)
+
+    p = sub.add_parser("modal", help="modal analysis at the equilibrium (periods, kinds, stability)")
+    p.add_argument("--latitude", type=float, required=True, help="anchor latitude (deg)")
+    p.add_argument("--modes", default="7", help="number of oscillatory modes, 1..50 (default 7)")
+    _add_params(p)
+    p.set_defaults(func=cmd_modal)
 
     # Further subcommands register here (modal, simulate, reproduce).
     for register in _EXTRA_COMMANDS:

@@ -400,7 +400,14 @@ def _eigenpairs(blocks: BlockJacobian, n_modes: int):
         jax.ShapeDtypeStruct((n_modes, 6 * n), jnp.complex128),
         jax.ShapeDtypeStruct((n_modes, 6 * n), jnp.complex128),
     )
-    leaves = (blocks.kp_diag, blocks.kp_lower, blocks.kp_upper, blocks.kv_diag, blocks.kv_lower, blocks.kv_upper)
+    leaves = (
+        blocks.kp_diag,
+        blocks.kp_lower,
+        blocks.kp_upper,
+        blocks.kv_diag,
+        blocks.kv_lower,
+        blocks.kv_upper,
+    )
     return jax.pure_callback(functools.partial(_eig_callback, n_modes), shapes, *leaves)
 
 
