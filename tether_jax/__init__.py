@@ -28,6 +28,7 @@ from .equilibrium import (  # noqa: E402
     max_latitude,
     solve_equilibrium,
 )
+from .modal import ModalResult, modal_analysis, modal_table, mode_periods  # noqa: E402
 from .params import TetherParams  # noqa: E402
 
 __version__ = "0.1.0"
@@ -44,6 +45,10 @@ __all__ = [
     "closure_residual",
     "jacobi_integral",
     "max_latitude",
+    "modal_analysis",
+    "modal_table",
+    "mode_periods",
+    "ModalResult",
     "potential_energy",
     "solve_equilibrium",
     "static_residual",
