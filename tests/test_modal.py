@@ -180,6 +180,15 @@ def test_damping_gives_negative_real_parts(undamped_20):
     np.testing.assert_allclose(res2.real_parts / res.real_parts, 2.0, rtol=1e-2)
 
 
+def test_negative_damping_is_flagged_unstable(undamped_20):
+    params, eq, _ = undamped_20
+    # Anti-damping (not reachable through TetherParams) pumps energy in: every mode grows.
+    system = eqx.tree_at(lambda s: s.damping, eq.system(params), -5.0 * eq.stiffness)
+    res = modal.analyse_system(system, eq.positions, 6)
+    assert np.all(res.real_parts > 0)
+    assert not res.stable and res.max_real_part > 0
+
+
 def test_southern_mirror_has_the_same_modes(undamped_20):
     params, _, north = undamped_20
     south = modal.modal_analysis(params, solve_equilibrium(params, -20.0), 10)

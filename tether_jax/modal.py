@@ -53,6 +53,7 @@ __all__ = [
     "jacobian_dense",
     "jacobian_blocks",
     "modal_analysis",
+    "analyse_system",
     "mode_periods",
     "modal_table",
     "classify_mode",
@@ -241,8 +242,9 @@ class ModalResult(eqx.Module):
             tangent, the in-plane (x-z) normal and y.
         zero_crossings: sign changes of the dominant transverse component
             along the tether (0: pendular).
-        stable: every real part <= ``stability_rtol * |w|``.
-        max_real_part: the largest s (1/s).
+        stable: every computed eigenvalue (the oscillatory ones and any
+            real ones among those nearest zero) has s <= ``stability_rtol * |lambda|``.
+        max_real_part: the largest s among the computed eigenvalues (1/s).
         stability_rtol: the tolerance used for ``stable``.
     """
 
@@ -320,7 +322,7 @@ def modal_analysis(
         params: the tether (its ``damping_time`` sets the Kelvin-Voigt damping).
         equilibrium: from :func:`solve_equilibrium` with the same ``params``.
         n_modes: how many oscillatory modes, 1..50.
-        stability_rtol: ``stable`` means every real part <= this times |Im|.
+        stability_rtol: ``stable`` means every real part <= this times |lambda|.
         dense: use a dense ``scipy.linalg.eig`` of the full Jacobian instead
             of shift-invert Krylov (the reference; small n only).
 
@@ -335,24 +337,43 @@ def modal_analysis(
             f"equilibrium has {n_nodes} nodes but params.n_segments = {params.n_segments} "
             f"needs {params.n_segments + 1}: solve the equilibrium with the same params"
         )
-    system = equilibrium.system(params)
-    jac = jacobian_blocks(system, equilibrium.positions).to_scipy()
+    return analyse_system(
+        equilibrium.system(params), equilibrium.positions, n_modes, stability_rtol=stability_rtol, dense=dense
+    )
+
+
+def analyse_system(
+    system: TetherSystem,
+    positions,
+    n_modes: int = 10,
+    *,
+    stability_rtol: float = 1e-8,
+    dense: bool = False,
+) -> ModalResult:
+    """:func:`modal_analysis` for any rest configuration and system (no equilibrium check).
+
+    ``positions`` must be a rest point of ``system`` for the result to mean
+    anything; :func:`modal_analysis` is the checked entry point.
+    """
+    positions = jnp.asarray(positions)
+    _check_modes(n_modes, positions.shape[0])
+    jac = jacobian_blocks(system, positions).to_scipy()
     if dense:
-        lam, vec = scipy.linalg.eig(jac.toarray())
+        lam_all, vec_all = scipy.linalg.eig(jac.toarray())
     else:
-        lam, vec = _eigs_nearest_zero(jac, min(2 * n_modes + 8, jac.shape[0] - 2))
-    lam, vec = _select_oscillatory(lam, vec, n_modes)
-    if lam.size < n_modes:
-        lam2, vec2 = _eigs_nearest_zero(jac, min(4 * n_modes + 20, jac.shape[0] - 2))
-        lam, vec = _select_oscillatory(lam2, vec2, n_modes)
-    return _result(equilibrium, lam, vec, stability_rtol)
+        lam_all, vec_all = _eigs_nearest_zero(jac, min(2 * n_modes + 8, jac.shape[0] - 2))
+    lam, vec = _select_oscillatory(lam_all, vec_all, n_modes)
+    if lam.size < n_modes and not dense:
+        lam_all, vec_all = _eigs_nearest_zero(jac, min(4 * n_modes + 20, jac.shape[0] - 2))
+        lam, vec = _select_oscillatory(lam_all, vec_all, n_modes)
+    return _result(system, positions, lam, vec, lam_all, stability_rtol)
 
 
-def _result(equilibrium, lam, vec, stability_rtol):
-    n = equilibrium.positions.shape[0]
+def _result(system, positions, lam, vec, lam_all, stability_rtol):
+    n = positions.shape[0]
     disp = vec[: 3 * n].T.reshape(-1, n, 3)
-    tangent, normal = tangents_and_normals(equilibrium.anchor, equilibrium.positions)
-    masses = np.asarray(equilibrium.masses)
+    tangent, normal = tangents_and_normals(system.anchor, positions)
+    masses = np.asarray(system.masses)
     shapes_c = np.empty_like(disp)
     kinds, fracs, crossings = [], [], []
     for m in range(disp.shape[0]):
@@ -366,7 +387,8 @@ def _result(equilibrium, lam, vec, stability_rtol):
         fracs.append(frac)
         crossings.append(cross)
     real = lam.real
-    stable = bool(np.all(real <= stability_rtol * np.abs(lam.imag)))
+    # Every computed eigenvalue counts, the non-oscillatory (divergent) ones too.
+    stable = bool(np.all(lam_all.real <= stability_rtol * np.abs(lam_all)))
     return ModalResult(
         eigenvalues=lam,
         periods_h=2 * np.pi / lam.imag / SECONDS_PER_HOUR,
@@ -377,7 +399,7 @@ def _result(equilibrium, lam, vec, stability_rtol):
         fractions=np.array(fracs).reshape(-1, 3),
         zero_crossings=np.array(crossings, int),
         stable=stable,
-        max_real_part=float(np.max(real)) if real.size else float("nan"),
+        max_real_part=float(np.max(lam_all.real)),
         stability_rtol=stability_rtol,
     )
 
