@@ -124,6 +124,9 @@ def main() -> str:
     def ms(x):
         return "-" if x is None else f"{1e3 * x:.1f}"
 
+    def _e(x):
+        return "-" if x is None else f"{x:.1e}"
+
     def s_(x):
         return "skipped" if x is None else f"{x:.2f}"
 
@@ -144,7 +147,7 @@ def main() -> str:
         lines.append(
             f"| {r['n']} | {6 * (r['n'] + 1)} | {ms(r['jvp'])} | {r['compile']:.2f} | {ms(r['csr'])} | "
             f"{r['eigs']:.3f} | {ms(r.get('jacfwd'))} | {ms(r['np_jac'])} | {s_(r.get('dense_eig'))} | "
-            f"{r['agree_jac']:.1e} | {r.get('agree_eig', float('nan')):.1e} |"
+            f"{r['agree_jac']:.1e} | {_e(r.get('agree_eig'))} |"
         )
     lines += [
         "",

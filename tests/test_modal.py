@@ -386,3 +386,23 @@ def test_cli_modal_bad_input(argv, capsys):
     assert main(argv + ["--segments", "10"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("tether-jax: error:") and err.count("\n") == 1 and "Traceback" not in err
+
+
+# ---------------------------------------------------------------- report
+
+
+def test_observed_order_of_a_second_order_sequence():
+    from tether_jax.modal_report import observed_order
+
+    n = np.array([125, 250, 500, 1000])[:, None]
+    periods = 7.0 + np.array([3.0, -1.0]) / n**2
+    np.testing.assert_allclose(observed_order(periods), 2.0, rtol=1e-9)
+
+
+def test_modal_report_writes_table_and_figures(tmp_path):
+    from tether_jax.modal_report import main as report_main
+
+    assert report_main([str(tmp_path), "--segments", "20"]) == 0
+    table = (tmp_path / "modal_table.md").read_text()
+    assert "| 1 |" in table and "124" in table and "139.5" in table
+    assert sorted(p.name for p in tmp_path.glob("mode_*.png")) == [f"mode_{k}.png" for k in range(1, 8)]

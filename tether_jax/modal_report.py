@@ -2,13 +2,13 @@
 
 Usage::
 
-    python -m tether_jax.modal_report OUTDIR [--segments N] [--convergence] [--sensitivity]
+    python -m tether_jax.modal_report OUTDIR [--segments N] [--convergence] [--sensitivity] [--geometry]
 
 writes ``OUTDIR/modal_table.md`` (periods beside the paper's, kinds, real
 parts, stability; with ``--convergence`` periods against n with the observed
 order; with ``--sensitivity`` the elasticities d ln P / d ln theta from the
 differentiable periods) and ``OUTDIR/mode_<k>.png`` / ``mode_<k>_geometry.png``
-for modes 1-7 at 0, 15 and 30 deg (defaults, undamped).
+(with ``--geometry``) for modes 1-7 at 0, 15 and 30 deg (defaults, undamped).
 """
 
 from __future__ import annotations
@@ -180,6 +180,7 @@ def main(argv=None) -> int:
     ap.add_argument("--segments", type=int, default=1000, help="number of segments n (default 1000)")
     ap.add_argument("--convergence", action="store_true", help="also periods vs n = 125 ... 2000")
     ap.add_argument("--sensitivity", action="store_true", help="also d ln P / d ln theta (n = 250)")
+    ap.add_argument("--geometry", action="store_true", help="also x-z / x-y views of each displaced mode")
     args = ap.parse_args(argv)
 
     from .modal_plots import plot_convergence, plot_mode, plot_mode_geometry
@@ -200,7 +201,8 @@ def main(argv=None) -> int:
     for k in range(1, N_MODES + 1):
         paper = {lat: PAPER_PERIODS[k].get(lat) for lat in LATITUDES}
         print(plot_mode(cases, k, args.outdir / f"mode_{k}.png", paper))
-        print(plot_mode_geometry(cases, k, args.outdir / f"mode_{k}_geometry.png"))
+        if args.geometry:
+            print(plot_mode_geometry(cases, k, args.outdir / f"mode_{k}_geometry.png"))
     if args.convergence:
         study = convergence_study(lambda n: TetherParams(n_segments=n))
         parts += ["", "## Convergence in n", "", convergence_markdown(study)]
