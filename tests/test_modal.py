@@ -325,6 +325,15 @@ def test_period_gradients_match_finite_differences():
     assert jac_fwd[3, 4] > 0 and jac_fwd[3, 0] < 0
 
 
+def test_period_latitude_derivative_vanishes_at_the_equator_and_vmaps():
+    params = TetherParams(n_segments=16)
+    dp = jax.vmap(jax.grad(lambda lat: modal.mode_periods(params, lat, 4)[0]))(jnp.array([0.0, 10.0]))
+    # North-south mirror symmetry: every period is even in the latitude.
+    assert abs(float(dp[0])) < 1e-9 * abs(float(dp[1]))
+    jitted = jax.jit(lambda lat: modal.mode_periods(params, lat, 4))
+    np.testing.assert_allclose(jitted(10.0), modal.mode_periods(params, 10.0, 4), rtol=1e-9)
+
+
 def test_mode_periods_agree_with_modal_analysis(undamped_20):
     params, eq, res = undamped_20
     np.testing.assert_allclose(modal.mode_periods(params, 20.0, 5), res.periods_h[:5], rtol=1e-10)

@@ -430,7 +430,9 @@ def _eigenpairs(blocks: BlockJacobian, n_modes: int):
         blocks.kv_lower,
         blocks.kv_upper,
     )
-    return jax.pure_callback(functools.partial(_eig_callback, n_modes), shapes, *leaves)
+    return jax.pure_callback(
+        functools.partial(_eig_callback, n_modes), shapes, *leaves, vmap_method="sequential"
+    )
 
 
 def _linearisation_point(params: TetherParams, latitude_deg):
