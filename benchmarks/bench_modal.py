@@ -94,7 +94,8 @@ def _bench_one(n: int) -> dict:
     t_compile = time.perf_counter() - t0
     t_jvp, blocks = _best(blocks_fn)
     t_csr, jac = _best(blocks.to_scipy)
-    t_eigs, (lam, _) = _best(lambda: modal._eigs_nearest_zero(jac, 2 * N_MODES + 8), repeats=2)
+    bal = modal.balancing(system.masses, modal.BALANCE_FREQUENCY * float(params.earth.omega))
+    t_eigs, (lam, _) = _best(lambda: modal._eigs_nearest_zero(jac, 2 * N_MODES + 8, bal), repeats=2)
     ours = np.sort(lam[lam.imag > 0].imag)[:N_MODES]
     row = dict(n=n, compile=t_compile, jvp=t_jvp, csr=t_csr, eigs=t_eigs)
     if n <= JACFWD_MAX:

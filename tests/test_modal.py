@@ -327,11 +327,13 @@ def test_period_gradients_match_finite_differences():
 
 def test_period_latitude_derivative_vanishes_at_the_equator_and_vmaps():
     params = TetherParams(n_segments=16)
-    dp = jax.vmap(jax.grad(lambda lat: modal.mode_periods(params, lat, 4)[0]))(jnp.array([0.0, 10.0]))
+    grad = jax.grad(lambda lat: modal.mode_periods(params, lat, 4)[0])
     # North-south mirror symmetry: every period is even in the latitude.
-    assert abs(float(dp[0])) < 1e-9 * abs(float(dp[1]))
-    jitted = jax.jit(lambda lat: modal.mode_periods(params, lat, 4))
-    np.testing.assert_allclose(jitted(10.0), modal.mode_periods(params, 10.0, 4), rtol=1e-9)
+    assert abs(float(grad(0.0))) < 1e-9 * abs(float(grad(10.0)))
+    lats = jnp.array([0.0, 10.0])
+    batched = jax.jit(jax.vmap(lambda lat: modal.mode_periods(params, lat, 4)))(lats)
+    single = np.stack([modal.mode_periods(params, float(lat), 4) for lat in lats])
+    np.testing.assert_allclose(batched, single, rtol=1e-9)
 
 
 def test_mode_periods_agree_with_modal_analysis(undamped_20):

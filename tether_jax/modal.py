@@ -187,21 +187,50 @@ def jacobian_blocks(system: TetherSystem, positions: Float[Array, "N 3"]) -> Blo
 
 
 # ---------------------------------------------------------------- eigen-solution
-def _eigs_nearest_zero(jac: scipy.sparse.csr_matrix, k: int):
-    """The k eigenpairs of ``jac`` nearest zero by ARPACK shift-invert."""
+#: The balancing frequency, in units of the frame's rotation rate (see :func:`balancing`).
+BALANCE_FREQUENCY = 4.0
+
+
+def balancing(masses, frequency) -> np.ndarray:
+    """Diagonal similarity D for the eigen-solve: D J D^-1 has the same eigenvalues.
+
+    In SI units J is badly scaled: K_p ~ 0.1 1/s^2 against eigenvalues
+    ~ 1e-5 1/s, and node masses span three decades (the counterweight). With
+    ``D = diag(frequency sqrt(m), sqrt(m))`` on (positions, velocities) the
+    undamped part becomes ``[[0, W I], [M^-1/2 K M^-1/2 / W, G]]``: symmetric
+    stiffness, skew Coriolis, no mass ratio, so the slow eigenvalues (those
+    near ``frequency``) are well conditioned. Eigenvalues are unchanged.
+    """
+    sm = np.repeat(np.sqrt(np.asarray(masses, float)), 3)
+    return np.concatenate([frequency * sm, sm])
+
+
+def _eigs_nearest_zero(jac: scipy.sparse.csr_matrix, k: int, balance=None):
+    """The k eigenpairs of ``jac`` nearest zero by ARPACK shift-invert.
+
+    With ``balance`` (a vector d), the solve runs on D J D^-1 and the returned
+    right eigenvectors are those of J.
+    """
     n = jac.shape[0]
+    if balance is not None:
+        jac = scipy.sparse.diags(balance) @ jac @ scipy.sparse.diags(1.0 / balance)
     if k >= n - 1:  # ARPACK needs k < n - 1: tiny systems go dense
         lam, vec = scipy.linalg.eig(jac.toarray())
         order = np.argsort(np.abs(lam))[:k]
-        return lam[order], vec[:, order]
-    v0 = np.ones(n) / np.sqrt(n)
-    lam, vec = scipy.sparse.linalg.eigs(jac.tocsc(), k=k, sigma=0.0, which="LM", v0=v0, tol=0.0)
+        lam, vec = lam[order], vec[:, order]
+    else:
+        v0 = np.ones(n) / np.sqrt(n)
+        lam, vec = scipy.sparse.linalg.eigs(jac.tocsc(), k=k, sigma=0.0, which="LM", v0=v0, tol=0.0)
+    if balance is not None:
+        vec = vec / balance[:, None]
     return lam, vec
 
 
-def _left_vectors(jac: scipy.sparse.csr_matrix, lam: np.ndarray) -> np.ndarray:
+def _left_vectors(jac: scipy.sparse.csr_matrix, lam: np.ndarray, balance=None) -> np.ndarray:
     """Left eigenvectors w (J^T w = lambda w) by two steps of inverse iteration."""
     n = jac.shape[0]
+    if balance is not None:
+        jac = scipy.sparse.diags(balance) @ jac @ scipy.sparse.diags(1.0 / balance)
     jt = jac.T.tocsc().astype(complex)
     eye = scipy.sparse.identity(n, dtype=complex, format="csc")
     rng = np.random.default_rng(0)
@@ -215,6 +244,8 @@ def _left_vectors(jac: scipy.sparse.csr_matrix, lam: np.ndarray) -> np.ndarray:
             w = lu.solve(w)
             w /= np.linalg.norm(w)
         out[:, m] = w
+    if balance is not None:
+        out = out * balance[:, None]  # w^T J = lambda w^T for w = D w~
     return out
 
 
@@ -358,13 +389,14 @@ def analyse_system(
     positions = jnp.asarray(positions)
     _check_modes(n_modes, positions.shape[0])
     jac = jacobian_blocks(system, positions).to_scipy()
+    bal = balancing(system.masses, BALANCE_FREQUENCY * float(system.earth.omega))
     if dense:
         lam_all, vec_all = scipy.linalg.eig(jac.toarray())
     else:
-        lam_all, vec_all = _eigs_nearest_zero(jac, min(2 * n_modes + 8, jac.shape[0] - 2))
+        lam_all, vec_all = _eigs_nearest_zero(jac, min(2 * n_modes + 8, jac.shape[0] - 2), bal)
     lam, vec = _select_oscillatory(lam_all, vec_all, n_modes)
     if lam.size < n_modes and not dense:
-        lam_all, vec_all = _eigs_nearest_zero(jac, min(4 * n_modes + 20, jac.shape[0] - 2))
+        lam_all, vec_all = _eigs_nearest_zero(jac, min(4 * n_modes + 20, jac.shape[0] - 2), bal)
         lam, vec = _select_oscillatory(lam_all, vec_all, n_modes)
     return _result(system, positions, lam, vec, lam_all, stability_rtol)
 
@@ -405,17 +437,18 @@ def _result(system, positions, lam, vec, lam_all, stability_rtol):
 
 
 # ---------------------------------------------------------------- differentiable periods
-def _eig_callback(n_modes, kp_d, kp_l, kp_u, kv_d, kv_l, kv_u):
+def _eig_callback(n_modes, masses, omega, kp_d, kp_l, kp_u, kv_d, kv_l, kv_u):
     jac = BlockJacobian(*(np.asarray(a) for a in (kp_d, kp_l, kp_u, kv_d, kv_l, kv_u))).to_scipy()
-    lam, vec = _eigs_nearest_zero(jac, min(2 * n_modes + 8, jac.shape[0] - 2))
+    bal = balancing(masses, BALANCE_FREQUENCY * float(omega))
+    lam, vec = _eigs_nearest_zero(jac, min(2 * n_modes + 8, jac.shape[0] - 2), bal)
     lam, vec = _select_oscillatory(lam, vec, n_modes)
     if lam.size < n_modes:
         raise RuntimeError(f"mode_periods: only {lam.size} oscillatory modes found, asked for {n_modes}")
-    w = _left_vectors(jac, lam)
+    w = _left_vectors(jac, lam, bal)
     return lam, vec.T, w.T
 
 
-def _eigenpairs(blocks: BlockJacobian, n_modes: int):
+def _eigenpairs(blocks: BlockJacobian, system: TetherSystem, n_modes: int):
     n = blocks.n_nodes
     shapes = (
         jax.ShapeDtypeStruct((n_modes,), jnp.complex128),
@@ -423,6 +456,8 @@ def _eigenpairs(blocks: BlockJacobian, n_modes: int):
         jax.ShapeDtypeStruct((n_modes, 6 * n), jnp.complex128),
     )
     leaves = (
+        system.masses,
+        system.earth.omega,
         blocks.kp_diag,
         blocks.kp_lower,
         blocks.kp_upper,
@@ -443,7 +478,7 @@ def _linearisation_point(params: TetherParams, latitude_deg):
 @functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
 def _eigenvalues(params: TetherParams, latitude_deg, n_modes: int):
     system, positions = _linearisation_point(params, latitude_deg)
-    lam, _, _ = _eigenpairs(jacobian_blocks(system, positions), n_modes)
+    lam, _, _ = _eigenpairs(jacobian_blocks(system, positions), system, n_modes)
     return lam
 
 
@@ -451,7 +486,7 @@ def _eigenvalues(params: TetherParams, latitude_deg, n_modes: int):
 def _eigenvalues_jvp(n_modes, primals, tangents):
     params, latitude_deg = primals
     system, positions = _linearisation_point(params, latitude_deg)
-    lam, v, w = _eigenpairs(jacobian_blocks(system, positions), n_modes)
+    lam, v, w = _eigenpairs(jacobian_blocks(system, positions), system, n_modes)
     v = jax.lax.stop_gradient(v)
     w = jax.lax.stop_gradient(w)
 
