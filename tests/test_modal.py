@@ -294,6 +294,13 @@ def test_inextensible_limit_matches_continuum_string():
         ours = res.periods_h[[k.startswith(plane) for k in res.kinds]]
         ref = _string_periods(params, len(ours), family, w_lo, w_hi)
         np.testing.assert_allclose(ours, ref, rtol=0.01)
+    # At the equator the z motion never couples to stretching, so the string
+    # limit holds for z at the default modulus too (the y family does not:
+    # Coriolis drives the east-west motion along the tether).
+    params = TetherParams(n_segments=120)
+    res = modal.modal_analysis(params, solve_equilibrium(params, 0.0), 6)
+    ours = res.periods_h[[k.startswith("in-plane") for k in res.kinds]]
+    np.testing.assert_allclose(ours, _string_periods(params, len(ours), "z", w_lo, w_hi), rtol=1e-3)
 
 
 # ---------------------------------------------------------------- differentiable periods
