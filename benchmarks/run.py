@@ -47,7 +47,10 @@ def main(names: list[str]) -> None:
         print(f"=== {name}", flush=True)
         section = mod.main()
         (HERE / "results" / f"{name}.md").write_text(f"{section.rstrip()}\n\nMachine: {machine()}\n")
-    parts = ["# Benchmark results\n", "Written by `python benchmarks/run.py`; each section names its machine.\n"]
+    parts = [
+        "# Benchmark results\n",
+        "Written by `python benchmarks/run.py`; each section names its machine.\n",
+    ]
     for p in sorted((HERE / "results").glob("*.md")):
         parts.append(p.read_text())
     (HERE / "RESULTS.md").write_text("\n".join(parts))

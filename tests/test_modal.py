@@ -143,6 +143,7 @@ def test_shift_invert_matches_dense_eig():
     order = np.argsort(lam[osc].imag)[:8]
     ref, ref_vec = lam[osc][order], vec[:, osc][:, order]
     np.testing.assert_allclose(fast.eigenvalues, ref, rtol=1e-9)
+    np.testing.assert_allclose(modal.modal_analysis(params, eq, 8, dense=True).eigenvalues, ref, rtol=1e-10)
     n = eq.positions.shape[0]
     for k in range(8):
         a = fast.shapes_complex[k].ravel()
@@ -218,7 +219,7 @@ def test_equator_decouples_in_plane_and_out_of_plane():
         assert (kind.startswith("in-plane")) == (zshare > 0.5)
     # The paper's order at the equator (Figs. 8-14): y pendular, z pendular,
     # y bending, z bending, longitudinal, y bending, z bending.
-    assert res.kinds[:7] == [
+    assert list(res.kinds[:7]) == [
         "out-of-plane pendular",
         "in-plane pendular",
         "out-of-plane bending",

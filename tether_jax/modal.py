@@ -284,7 +284,7 @@ class ModalResult(eqx.Module):
     real_parts: np.ndarray
     shapes: np.ndarray
     shapes_complex: np.ndarray
-    kinds: list = eqx.field(static=True)
+    kinds: tuple = eqx.field(static=True)
     fractions: np.ndarray
     zero_crossings: np.ndarray
     stable: bool = eqx.field(static=True)
@@ -427,7 +427,7 @@ def _result(system, positions, lam, vec, lam_all, stability_rtol):
         real_parts=real,
         shapes=shapes_c.real.copy(),
         shapes_complex=shapes_c,
-        kinds=kinds,
+        kinds=tuple(kinds),
         fractions=np.array(fracs).reshape(-1, 3),
         zero_crossings=np.array(crossings, int),
         stable=stable,
