@@ -425,3 +425,4 @@ def test_modal_report_writes_table_and_figures(tmp_path):
     table = (tmp_path / "modal_table.md").read_text()
     assert "| 1 |" in table and "124" in table and "139.5" in table
     assert sorted(p.name for p in tmp_path.glob("mode_*.png")) == [f"mode_{k}.png" for k in range(1, 8)]
+    assert (tmp_path / "periods_vs_paper.png").stat().st_size > 0

@@ -7,7 +7,14 @@ import numpy as np
 from .modal import tangents_and_normals
 from .plots import OURS_COLOR, PAPER_COLOR, new_figure, save
 
-__all__ = ["arc_length_km", "mode_components", "plot_mode", "plot_mode_geometry", "plot_convergence"]
+__all__ = [
+    "arc_length_km",
+    "mode_components",
+    "plot_mode",
+    "plot_mode_geometry",
+    "plot_convergence",
+    "plot_periods_vs_paper",
+]
 
 
 def arc_length_km(equilibrium) -> np.ndarray:
@@ -110,4 +117,28 @@ def plot_convergence(segments, periods, path) -> str:
     )
     ax.set(xlabel="segments n", ylabel="relative period change vs finest n", title="Convergence of periods")
     ax.legend(ncol=2)
+    return save(fig, path)
+
+
+def plot_periods_vs_paper(cases, paper_periods: dict, path) -> str:
+    """Our periods of modes 1-7 against latitude, with the paper's printed values.
+
+    Args:
+        cases: list of (latitude_deg, equilibrium, ModalResult).
+        paper_periods: {mode: {latitude_deg: period_h or None}}.
+    """
+    fig, axes = new_figure(1, 2, figsize=(9.0, 3.6))
+    lats = np.array([c[0] for c in cases])
+    for ax, modes in zip(axes, ((1, 2), (3, 4, 5, 6, 7)), strict=True):
+        for k in modes:
+            ours = np.array([c[2].periods_h[k - 1] for c in cases])
+            (line,) = ax.plot(lats, ours, "o-", label=f"mode {k}")
+            pts = [(lat, p) for lat, p in paper_periods[k].items() if p is not None]
+            if pts:
+                px, py = zip(*pts, strict=True)
+                ax.plot(px, py, "x", ms=8, color=line.get_color())
+        ax.set(xlabel="anchor latitude (deg)", ylabel="period (h)")
+        ax.legend(ncol=2)
+    axes[0].set_title("pendular modes: ours (o) and the paper (x)")
+    axes[1].set_title("bending and longitudinal modes: ours (o), paper (x)")
     return save(fig, path)

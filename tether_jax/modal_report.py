@@ -4,7 +4,7 @@ Usage::
 
     python -m tether_jax.modal_report OUTDIR [--segments N] [--convergence] [--sensitivity] [--geometry]
 
-writes ``OUTDIR/modal_table.md`` (periods beside the paper's, kinds, real
+writes ``OUTDIR/modal_table.md``, ``periods_vs_paper.png`` (periods beside the paper's, kinds, real
 parts, stability; with ``--convergence`` periods against n with the observed
 order; with ``--sensitivity`` the elasticities d ln P / d ln theta from the
 differentiable periods) and ``OUTDIR/mode_<k>.png`` / ``mode_<k>_geometry.png``
@@ -183,7 +183,7 @@ def main(argv=None) -> int:
     ap.add_argument("--geometry", action="store_true", help="also x-z / x-y views of each displaced mode")
     args = ap.parse_args(argv)
 
-    from .modal_plots import plot_convergence, plot_mode, plot_mode_geometry
+    from .modal_plots import plot_convergence, plot_mode, plot_mode_geometry, plot_periods_vs_paper
     from .params import TetherParams
 
     args.outdir.mkdir(parents=True, exist_ok=True)
@@ -198,6 +198,7 @@ def main(argv=None) -> int:
         "",
         f"Three equilibria and modal analyses took {elapsed:.1f} s (compilation included).",
     ]
+    print(plot_periods_vs_paper(cases, PAPER_PERIODS, args.outdir / "periods_vs_paper.png"))
     for k in range(1, N_MODES + 1):
         paper = {lat: PAPER_PERIODS[k].get(lat) for lat in LATITUDES}
         print(plot_mode(cases, k, args.outdir / f"mode_{k}.png", paper))
