@@ -33,7 +33,9 @@ SCRIPT = textwrap.dedent(
 def test_sharded_sweep_matches_loop(tmp_path):
     out = tmp_path / "mc.npy"
     env = {**os.environ, "OUT": str(out)}
-    proc = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=300
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     sharded = np.load(out)
     p = tj.TetherParams(n_segments=30)
