@@ -306,28 +306,33 @@ def solve_equilibrium(
     if not throw:
         return eq
     if is_concrete(eq.droop_angle_deg):
-        ok = np.asarray(eq.result == optx.RESULTS.successful)
-        if not np.all(ok):
-            raise EquilibriumError(
-                f"equilibrium root find did not converge at latitude_deg="
-                f"{_first(lat, ~ok)} after {int(np.max(eq.iterations))} Newton steps "
-                f"(closure residual {float(np.max(np.abs(eq.closure_residual))):.3g} rad)"
-            )
         feasible = np.asarray(eq.feasible)
-        if not np.all(feasible):
-            bad = _first(lat, ~feasible)
-            limit = float(max_latitude(params))
+        if np.all(feasible):
+            return eq
+        # Unreachable latitudes first: there the root find may also fail, and
+        # the useful message is the maximum, not the solver's complaint.
+        limit = float(max_latitude(params))
+        beyond = ~feasible & (np.abs(np.asarray(lat)) >= limit - 1e-9)
+        if np.any(beyond):
             raise LatitudeError(
-                f"latitude_deg = {bad} is beyond the maximum reachable latitude "
+                f"latitude_deg = {_first(lat, beyond)} is beyond the maximum reachable latitude "
                 f"{limit:.4f} deg for these parameters (design_stress = "
                 f"{float(params.design_stress):.6g} Pa): valid range is "
                 f"[-{limit:.4f}, {limit:.4f}] deg"
             )
-        return eq
+        bad = ~feasible
+        raise EquilibriumError(
+            f"equilibrium root find did not converge at latitude_deg="
+            f"{_first(lat, bad)} after {int(np.max(eq.iterations))} Newton steps "
+            f"(closure residual {float(np.max(np.abs(eq.closure_residual))):.3g} rad, "
+            f"maximum latitude {limit:.4f} deg)"
+        )
     # Traced: attach the checks to every output leaf, so that whichever one the
     # caller uses carries them (an unused error_if would be removed).
     failed = eq.result != optx.RESULTS.successful
-    eq = eqx.error_if(eq, failed, "equilibrium root find did not converge")
+    eq = eqx.error_if(
+        eq, failed, "equilibrium root find did not converge (is the latitude beyond max_latitude(params)?)"
+    )
     return eqx.error_if(
         eq,
         ~failed & ~eq.feasible,
