@@ -146,7 +146,10 @@ def run_size(n: int) -> dict:
         y0[3 * n + 1] = OFFSET  # counterweight, +y
         rhs = numpy_rhs(system, reference)
         t0 = time.perf_counter()
-        sol = solve_ivp(rhs, (0.0, SPAN), y0, method=scipy_method, rtol=RTOL, atol=ATOL, t_eval=ts)
+        # The same per-component tolerances as ours: atol (m) on displacements,
+        # atol * omega_E (m/s) on velocities (simulate's default velocity_atol).
+        atol_vec = np.r_[np.full(3 * (n + 1), ATOL), np.full(3 * (n + 1), ATOL * float(p.earth.omega))]
+        sol = solve_ivp(rhs, (0.0, SPAN), y0, method=scipy_method, rtol=RTOL, atol=atol_vec, t_eval=ts)
         scipy_s = time.perf_counter() - t0
         assert sol.success, sol.message
         scipy_disp = sol.y[: 3 * (n + 1)].T.reshape(len(ts), n + 1, 3)
@@ -188,8 +191,8 @@ def main() -> str:
         "",
         f"Free tether at {LATITUDE:g} deg, perturbed by a {OFFSET / 1e3:g} km eastward counterweight "
         f"displacement; state = displacement from equilibrium and velocity; rtol = {RTOL:g}, "
-        f"atol = {ATOL:g} (m, m/s); wall-clock times on a shared 2-core machine (other jobs were "
-        "running, so times carry tens of per cent of noise; the ratios were measured back to back).",
+        f"atol = {ATOL:g} m on displacements and atol * omega_E on velocities (m/s), for both codes; wall-clock times on the 2-core machine named below "
+        "(the ratios were measured back to back in one process).",
         "",
         "### One simulated day (tether_jax, Tsit5 + PID, 24 one-hour chunks)",
         "",

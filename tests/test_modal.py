@@ -208,7 +208,11 @@ def test_equator_decouples_in_plane_and_out_of_plane():
     jac = np.asarray(modal.jacobian_dense(eq.system(params), eq.positions))
     z = np.zeros(jac.shape[0], bool)
     z[2::3] = True  # z components of positions and velocities
-    assert np.all(jac[np.ix_(z, ~z)] == 0) and np.all(jac[np.ix_(~z, z)] == 0)
+    # The equatorial equilibrium is planar to round-off (z ~ 1e-21 m), so the
+    # coupling blocks vanish to round-off relative to the Jacobian's scale.
+    scale = np.max(np.abs(jac[3 * (jac.shape[0] // 6) :]))
+    assert np.max(np.abs(jac[np.ix_(z, ~z)])) < 1e-13 * scale
+    assert np.max(np.abs(jac[np.ix_(~z, z)])) < 1e-13 * scale
     res = modal.modal_analysis(params, eq, 10)
     for shape, kind in zip(res.shapes_complex, res.kinds, strict=True):
         total = np.sum(np.abs(shape) ** 2)

@@ -428,68 +428,24 @@ def test_cli_simulate_bad_input_exits_2(argv, capsys, tmp_path):
     assert err.startswith("tether-jax: error:") and err.count("\n") == 1
 
 
-def test_cli_perturb_mode_without_modal_module_is_a_clear_error(monkeypatch, capsys, tmp_path):
-    import sys
-
+def test_cli_perturb_mode_uses_the_modal_shape(capsys, tmp_path):
     from tether_jax.cli import main
+    from tether_jax.modal import modal_analysis
 
-    monkeypatch.setitem(sys.modules, "tether_jax.modal", None)  # import fails
-    rc = main(
-        [
-            "simulate",
-            "--latitude",
-            "10",
-            "--hours",
-            "0.1",
-            "--perturb-mode",
-            "2",
-            "--segments",
-            "10",
-            "--out",
-            str(tmp_path / "x"),
-        ]
-    )
-    err = capsys.readouterr().err
-    assert rc == 2 and "tether_jax.modal" in err and "--counterweight-offset" in err
-
-
-def test_cli_perturb_mode_uses_the_modal_shape(monkeypatch, capsys, tmp_path):
-    import sys
-    import types
-
-    from tether_jax.cli import main
-
-    shape = np.zeros((11, 3))
-    shape[:, 1] = np.linspace(0.0, 1.0, 11) ** 2  # any shape: the CLI scales it to the amplitude
-    fake = types.ModuleType("tether_jax.modal")
-    fake.modal_analysis = lambda params, eq, n_modes: types.SimpleNamespace(
-        shapes=np.stack([shape * (k + 1) for k in range(n_modes)]), periods_h=np.arange(n_modes, 0, -1.0)
-    )
-    monkeypatch.setitem(sys.modules, "tether_jax.modal", fake)
     out = tmp_path / "m"
-    rc = main(
-        [
-            "simulate",
-            "--latitude",
-            "10",
-            "--hours",
-            "0.1",
-            "--perturb-mode",
-            "2",
-            "--amplitude",
-            "50",
-            "--segments",
-            "10",
-            "--out",
-            str(out),
-            "--json",
-        ]
-    )
+    argv = ["simulate", "--latitude", "10", "--hours", "0.1", "--perturb-mode", "2", "--amplitude", "50"]
+    rc = main([*argv, "--segments", "10", "--out", str(out), "--json"])
     assert rc == 0
     record = json.loads(capsys.readouterr().out)
-    assert record["mode_period_h"] == 1.0
+    p = tj.TetherParams(n_segments=10)
+    analysis = modal_analysis(p, tj.solve_equilibrium(p, 10.0), 2)
+    assert record["mode_period_h"] == pytest.approx(float(analysis.periods_h[1]), rel=1e-9)
+    shape = np.real(np.asarray(analysis.shapes[1]))
+    expected = 50.0 * shape / np.max(np.linalg.norm(shape, axis=-1))
     with np.load(out / "simulation.npz") as z:
-        np.testing.assert_allclose(z["displacements_m"][0], 50.0 * shape, atol=1e-12)
+        start = z["displacements_m"][0]
+        assert np.max(np.linalg.norm(start, axis=-1)) == pytest.approx(50.0, rel=1e-12)
+        np.testing.assert_allclose(start, expected, atol=1e-9)
 
 
 def test_killed_process_resumes_to_the_same_result(tether10, tmp_path):
@@ -530,3 +486,20 @@ simulate(p, eq, 7200.0, counterweight_offset=300.0, chunk_duration=900.0, saves_
     whole = simulate(p, eq, 7200.0, **kw)
     np.testing.assert_array_equal(np.asarray(resumed.displacements), np.asarray(whole.displacements))
     np.testing.assert_array_equal(np.asarray(resumed.energy), np.asarray(whole.energy))
+
+
+def test_slow_mode_energy_needs_the_velocity_tolerance():
+    """A 100 m pendular swing holds ~30 J; equal m and m/s tolerances let it drift far more."""
+    from tether_jax.modal import modal_analysis
+
+    p = tj.TetherParams(n_segments=20)
+    eq = tj.solve_equilibrium(p, 30.0)
+    shape = np.real(np.asarray(modal_analysis(p, eq, 2).shapes[1]))
+    disp = 100.0 * shape / np.max(np.linalg.norm(shape, axis=-1))
+    day = 24 * 3600.0
+    scaled = simulate(p, eq, day, displacement=disp, chunk_duration=day, saves_per_chunk=48)
+    equal = simulate(
+        p, eq, day, displacement=disp, chunk_duration=day, saves_per_chunk=48, velocity_atol=1e-6
+    )
+    assert scaled.jacobi_drift < 1e-6
+    assert equal.jacobi_drift > 10 * scaled.jacobi_drift

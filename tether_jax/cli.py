@@ -113,13 +113,8 @@ SIMULATION_FILES = """Output of `tether-jax simulate` (in --out DIR):
 
 
 def _perturbation_mode(params, eq, mode: int, amplitude: float):
-    try:
-        from . import modal
-    except ImportError as exc:
-        raise ValueError(
-            f"--perturb-mode needs the modal analysis (tether_jax.modal), which this installation lacks "
-            f"({exc}); use --counterweight-offset instead"
-        ) from None
+    from . import modal
+
     analysis = modal.modal_analysis(params, eq, mode)
     shape = np.real(np.asarray(analysis.shapes[mode - 1]))
     peak = float(np.max(np.linalg.norm(shape, axis=-1)))

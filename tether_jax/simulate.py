@@ -308,6 +308,7 @@ def simulate(
     solver: str = "tsit5",
     rtol: float = 1e-8,
     atol: float = 1e-6,
+    velocity_atol: float | None = None,
     dt0: float | None = None,
     fixed_dt: float = 0.05,
     chunk_duration: float = 3600.0,
@@ -331,7 +332,15 @@ def simulate(
         solver: "tsit5", "dopri5", "dopri8" (adaptive, PID step control) or
             "rk4_fixed" (classical RK4 at the constant step ``fixed_dt``, the paper's scheme).
         rtol, atol: error tolerances of the adaptive solvers; the error norm is
-            the RMS over all displacement (m) and velocity (m/s) components.
+            the RMS over all displacement (m) and velocity (m/s) components,
+            each scaled by its own ``atol_i + rtol |y_i|``. ``atol`` is the
+            displacement's (m).
+        velocity_atol: the velocities' absolute tolerance (m/s); None uses
+            ``atol * omega_E``. A mode of angular frequency w carries as much
+            energy in a velocity error dv as in a displacement error w dv; the
+            slow pendular and bending modes that matter here have w of order
+            omega_E (periods of 4-150 h), so an equal m/s tolerance would let
+            their kinetic energy drift 1e4 times more than their potential.
         dt0: first step (s); None lets diffrax choose.
         fixed_dt: the constant step of "rk4_fixed" (s); the paper's is 0.05 s.
         chunk_duration: the span is split into ceil(t1 / chunk_duration) equal
@@ -365,6 +374,9 @@ def simulate(
     if adaptive:
         rtol = _check_pos("rtol", rtol, "")
         atol = _check_pos("atol", atol, "")
+        if velocity_atol is None:
+            velocity_atol = atol * float(params.earth.omega)
+        velocity_atol = _check_pos("velocity_atol", velocity_atol, "m/s")
         if rtol >= 1:
             raise ValueError(f"rtol = {rtol} is invalid: valid range is (0, 1)")
     fixed_dt = _check_pos("fixed_dt", fixed_dt, "s")
@@ -410,7 +422,13 @@ def simulate(
     node_idx = jnp.asarray(node_indices)
     if adaptive:
         solver_obj = SOLVERS[solver]()
-        controller = diffrax.PIDController(rtol=rtol, atol=atol)
+        # One tolerance per state component (diffrax broadcasts an array atol).
+        atol_tree = SimState(
+            TetherDeviation(
+                jnp.full((n_nodes, 3), atol, jnp.float64), jnp.full((n_nodes, 3), velocity_atol, jnp.float64)
+            )
+        )
+        controller = diffrax.PIDController(rtol=rtol, atol=ravel_pytree(atol_tree)[0])
         dt0_arr = None if dt0 is None else jnp.asarray(dt0)
     else:
         solver_obj = RK4()
@@ -425,6 +443,7 @@ def simulate(
         solver,
         rtol,
         atol,
+        velocity_atol,
         dt0,
         fixed_dt,
         n_chunks,
