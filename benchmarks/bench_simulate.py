@@ -194,7 +194,7 @@ def main() -> str:
         f"atol = {ATOL:g} m on displacements and atol * omega_E on velocities (m/s), for both codes; wall-clock times on the 2-core machine named below "
         "(the ratios were measured back to back in one process).",
         "",
-        "### One simulated day (tether_jax, Tsit5 + PID, 24 one-hour chunks)",
+        "### One simulated day (tether_jax, Dopri8 (the default) + PID, 24 one-hour chunks)",
         "",
         "| n | steps (rejected) | RHS evals | RHS evals / s | solve time (s) | compile (s) "
         "| jacobi drift / perturbation energy | perturbation energy (J) |",

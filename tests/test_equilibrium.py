@@ -253,3 +253,10 @@ def test_feasible_flag_matches_max_latitude_everywhere(params):
     eqs = jax.vmap(lambda lat: tj.solve_equilibrium(params, lat, throw=False))(lats)
     expected = np.abs(np.asarray(lats)) < lim
     np.testing.assert_array_equal(np.asarray(eqs.feasible), expected)
+
+
+def test_max_latitude_without_a_root_says_so():
+    coarse = tj.TetherParams(n_segments=40, design_stress=10e9)
+    with pytest.raises(tj.EquilibriumError, match="no root"):
+        tj.max_latitude(coarse)
+    assert np.isnan(float(tj.max_latitude(coarse, throw=False)))

@@ -350,7 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--counterweight-offset", type=float, default=None, help="displace the counterweight east (m)"
     )
-    p.add_argument("--solver", choices=("tsit5", "dopri5", "dopri8", "rk4_fixed"), default="tsit5")
+    p.add_argument("--solver", choices=("tsit5", "dopri5", "dopri8", "rk4_fixed"), default="dopri8")
     p.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance, default 1e-8")
     p.add_argument("--atol", type=float, default=1e-6, help="absolute tolerance (m, m/s), default 1e-6")
     p.add_argument(

@@ -353,16 +353,23 @@ def _max_latitude(params: TetherParams, rtol, atol, max_steps):
         return _closure(p, lat, -(0.5 * jnp.pi - lat))
 
     lo, hi = math.radians(0.01), math.radians(89.99)
+    # The tangency mismatch is negative near the equator and positive near the
+    # pole when a maximum latitude exists; without that sign change (a very
+    # coarse tether at a very low stress) there is no root to report.
+    f_lo = fn(jnp.asarray(lo), jax.lax.stop_gradient(params))
+    f_hi = fn(jnp.asarray(hi), jax.lax.stop_gradient(params))
+    bracketed = (f_lo < 0) & (f_hi > 0)
     sol = optx.root_find(
         fn,
-        optx.Bisection(rtol=rtol, atol=atol),
+        optx.Bisection(rtol=rtol, atol=atol, flip=False),
         jnp.asarray(0.5 * (lo + hi)),
         params,
         options=dict(lower=lo, upper=hi),
         max_steps=max_steps,
         throw=False,
     )
-    return jnp.rad2deg(sol.value), sol.result
+    ok = bracketed & (sol.result == optx.RESULTS.successful)
+    return jnp.rad2deg(sol.value), ok
 
 
 def max_latitude(
@@ -373,16 +380,17 @@ def max_latitude(
     The root in latitude of the tangency condition alpha_1 = 90 deg - theta0
     (bisection on [0.01, 89.99] deg, then implicit differentiation), so it is
     differentiable with respect to every parameter. The southern limit is its
-    negative.
+    negative. With ``throw=False`` a failure returns NaN.
     """
-    value, result = _max_latitude(params, rtol, atol, max_steps)
-    if throw:
-        if is_concrete(value):
-            if result != optx.RESULTS.successful:
-                raise EquilibriumError(
-                    "max_latitude: no tangency root in [0.01, 89.99] deg "
-                    f"(design_stress = {float(params.design_stress):.6g} Pa)"
-                )
-        else:
-            value = eqx.error_if(value, result != optx.RESULTS.successful, "max_latitude failed")
-    return value
+    value, ok = _max_latitude(params, rtol, atol, max_steps)
+    if not throw:
+        return jnp.where(ok, value, jnp.nan)
+    if is_concrete(value):
+        if not np.all(np.asarray(ok)):
+            raise EquilibriumError(
+                "max_latitude: the tangency condition has no root in [0.01, 89.99] deg "
+                f"(design_stress = {float(params.design_stress):.6g} Pa, n_segments = "
+                f"{params.n_segments}): the stress is too low for this discretisation"
+            )
+        return value
+    return eqx.error_if(value, ~ok, "max_latitude: no tangency root in [0.01, 89.99] deg")

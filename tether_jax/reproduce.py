@@ -33,7 +33,7 @@ def max_latitude_curve(base: TetherParams, stresses) -> np.ndarray:
     out = []
     for s in stresses:
         p = TetherParams(**{**_fields(base), "design_stress": float(s)})
-        out.append(float(max_latitude(p)))
+        out.append(float(max_latitude(p, throw=False)))  # NaN where no maximum exists
     return np.array(out)
 
 
@@ -42,7 +42,9 @@ def droop_curves(base: TetherParams, stresses, n_lat: int = 40):
     curves = []
     for s in stresses:
         p = TetherParams(**{**_fields(base), "design_stress": float(s)})
-        lim = float(max_latitude(p))
+        lim = float(max_latitude(p, throw=False))
+        if not np.isfinite(lim):
+            continue
         lats = jnp.linspace(0.0, lim - 0.1, n_lat)
         eqs = jax.vmap(lambda lat, p=p: solve_equilibrium(p, lat, throw=False))(lats)
         curves.append((float(s), np.asarray(lats), np.asarray(eqs.droop_angle_deg), lim))
@@ -138,7 +140,91 @@ def _fields(p: TetherParams) -> dict:
     }
 
 
-PARTS = {"equilibrium": equilibrium_part}
+def modal_part(out: pathlib.Path, base: TetherParams) -> list[str]:
+    """Modes 1-7 at 0, 15, 30 deg beside the paper's periods (Figs. 8-14)."""
+    from . import modal_report
+    from .modal_plots import plot_mode, plot_periods_vs_paper
+
+    t0 = time.perf_counter()
+    cases = modal_report.compute_cases(base)
+    plot_periods_vs_paper(cases, modal_report.PAPER_PERIODS, out / "fig08-14_periods_vs_paper.png")
+    for k in range(1, modal_report.N_MODES + 1):
+        paper = {lat: modal_report.PAPER_PERIODS[k].get(lat) for lat in modal_report.LATITUDES}
+        plot_mode(cases, k, out / f"fig{7 + k:02d}_mode_{k}.png", paper)
+    return [
+        "## Modes (Figs. 8-14)",
+        "",
+        modal_report.comparison_markdown(cases, base.n_segments),
+        "",
+        "Why they differ: mode 2 agrees to 0.1 %, the order and kinds of all seven modes and the "
+        "latitude trends agree; modes 3-7 are 6-13 % shorter and mode 1 9 % longer. Our periods "
+        "converge at second order in n, the Jacobian matches the paper's hand linearisation "
+        "(23)-(34) to round-off, and the north-south modes match an independent continuum "
+        "string solve to 1e-5, so with the parameters the paper prints these are the periods; "
+        "its runs must have used inputs it does not print. Nothing was tuned. Details: "
+        "`docs/modal.md`.",
+        "",
+        "![periods](fig08-14_periods_vs_paper.png)",
+        *[f"![mode {k}](fig{7 + k:02d}_mode_{k}.png)" for k in range(1, modal_report.N_MODES + 1)],
+        "",
+        f"(modal part: {time.perf_counter() - t0:.1f} s)",
+        "",
+    ]
+
+
+def simulation_part(out: pathlib.Path, base: TetherParams, hours: float = 48.0) -> list[str]:
+    """Nonlinear check of the linear modes: start along mode 2 at 30 deg and watch it swing."""
+    from .modal import modal_analysis
+    from .simulate import simulate
+
+    t0 = time.perf_counter()
+    lat, k, amplitude = 30.0, 2, 100.0
+    eq = solve_equilibrium(base, lat)
+    modes = modal_analysis(base, eq, k)
+    shape = np.real(np.asarray(modes.shapes[k - 1]))
+    disp = amplitude * shape / np.max(np.linalg.norm(shape, axis=-1))
+    sim = simulate(base, eq, hours * 3600.0, displacement=disp)
+    ts = np.asarray(sim.ts)
+    saved = np.asarray(sim.displacements).reshape(len(ts), -1)
+    proj = saved @ disp[np.asarray(sim.node_indices)].ravel()
+    cross = np.where(np.diff(np.sign(proj)) != 0)[0]
+    tz = ts[cross] - proj[cross] * (ts[cross + 1] - ts[cross]) / (proj[cross + 1] - proj[cross])
+    period_sim = 2 * np.mean(np.diff(tz)) / 3600.0
+    period_lin = float(modes.periods_h[k - 1])
+
+    cw = np.asarray(sim.counterweight_displacement)
+    fig, ax = plots.new_figure(figsize=(8, 3.5))
+    for i, name in enumerate("xyz"):
+        ax.plot(ts / 3600, cw[:, i], label=f"counterweight d{name}")
+    ax.set(
+        xlabel="time (h)", ylabel="displacement (m)", title=f"Mode {k} at {lat:g} deg, nonlinear simulation"
+    )
+    ax.legend()
+    plots.save(fig, out / "sim_mode2_counterweight.png")
+    st = sim.stats
+    return [
+        "## Nonlinear simulation against the linear modes",
+        "",
+        f"Start along mode {k} ({modes.kinds[k - 1]}) at {lat:g} deg, {amplitude:g} m largest node "
+        f"displacement, n = {base.n_segments}, {hours:g} h, Dopri8 + PID (rtol 1e-8, atol 1e-6 m, velocities 1e-6 omega_E m/s).",
+        "",
+        "| quantity | value |",
+        "|---|---|",
+        f"| period from the simulation (zero crossings of the projection on the mode) | {period_sim:.4f} h |",
+        f"| period from the modal analysis | {period_lin:.4f} h |",
+        f"| difference | {100 * (period_sim / period_lin - 1):+.3f} % |",
+        f"| Jacobi drift / perturbation energy | {sim.jacobi_drift:.1e} |",
+        f"| steps, RHS evaluations | {st['steps']}, {st['rhs_evaluations']} |",
+        f"| solve time (compile) | {st['solve_time_s']:.1f} s ({st['compile_time_s']:.1f} s) |",
+        "",
+        "![counterweight](sim_mode2_counterweight.png)",
+        "",
+        f"(simulation part: {time.perf_counter() - t0:.1f} s)",
+        "",
+    ]
+
+
+PARTS = {"equilibrium": equilibrium_part, "modal": modal_part, "simulation": simulation_part}
 
 
 def reproduce(out_dir, params: TetherParams | None = None, parts=None, log=print) -> pathlib.Path:

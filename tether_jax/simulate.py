@@ -305,7 +305,7 @@ def simulate(
     displacement=None,
     velocity=None,
     counterweight_offset=None,
-    solver: str = "tsit5",
+    solver: str = "dopri8",
     rtol: float = 1e-8,
     atol: float = 1e-6,
     velocity_atol: float | None = None,
@@ -329,8 +329,10 @@ def simulate(
         y0: a full initial :class:`SimState`; otherwise built by
             :func:`initial_state` from ``displacement``, ``velocity`` and
             ``counterweight_offset`` (all optional; none = at rest at equilibrium).
-        solver: "tsit5", "dopri5", "dopri8" (adaptive, PID step control) or
+        solver: "dopri8" (default), "tsit5", "dopri5" (adaptive, PID step control) or
             "rk4_fixed" (classical RK4 at the constant step ``fixed_dt``, the paper's scheme).
+            Dopri8 is the default because at these tolerances it took 2.6 times less
+            time than Tsit5 at n = 1000 (benchmarks/RESULTS.md).
         rtol, atol: error tolerances of the adaptive solvers; the error norm is
             the RMS over all displacement (m) and velocity (m/s) components,
             each scaled by its own ``atol_i + rtol |y_i|``. ``atol`` is the

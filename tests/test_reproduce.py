@@ -1,0 +1,31 @@
+"""The reproduction command runs end to end at small n and writes what it promises."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from tether_jax.cli import main
+
+
+def test_reproduce_small(tmp_path, capsys):
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--out", str(out), "--segments", "40"]) == 0
+    report = (out / "report.md").read_text()
+    for heading in ("## Equilibrium", "## Modes", "## Nonlinear simulation"):
+        assert heading in report
+    # every figure the report shows exists
+    for name in re.findall(r"\]\(([^)]+\.png)\)", report):
+        assert (out / name).stat().st_size > 10_000, name
+    # the nonlinear swing keeps the linear period (n = 40, so a loose bound)
+    diff = float(re.search(r"\| difference \| ([-+0-9.]+) % \|", report).group(1))
+    assert abs(diff) < 0.5
+    # the equilibrium table carries the paper's numbers beside ours
+    assert "21.5" in report and "51.8" in report and "0.742" in report
+    assert np.isfinite(diff)
+
+
+def test_reproduce_rejects_unknown_part(tmp_path, capsys):
+    assert main(["reproduce", "--out", str(tmp_path), "--parts", "nope"]) == 2
+    assert "--parts" in capsys.readouterr().err
