@@ -3,7 +3,7 @@
 For n = 250, 500, 1000 segments at 20 deg latitude, perturbed by a 1 km
 eastward displacement of the counterweight:
 
-* tether_jax (Tsit5, PID step control) over one simulated day: steps,
+* tether_jax (Dopri8, the default, PID step control) over one simulated day: steps,
   vector-field evaluations per second, wall time, compile time, Jacobi drift;
 * accuracy and speed over a shorter span against a tight-tolerance reference
   (tether_jax Dopri8, rtol 1e-12): tether_jax Tsit5 / Dopri8 and the SciPy
@@ -229,25 +229,26 @@ def main() -> str:
             )
     lines += [
         "",
-        "### Where the time goes (per right-hand side evaluation and per Tsit5 step)",
+        "### Where the time goes (per right-hand side evaluation and per step of the day run)",
         "",
-        "| n | RHS tether_jax (us) | RHS NumPy (us) | RHS ratio | Tsit5 step, day run (us) "
-        "| of which outside the 6 RHS evaluations (us) |",
-        "|---|---|---|---|---|---|",
+        "| n | RHS tether_jax (us) | RHS NumPy (us) | RHS ratio | Dopri8 step, day run (us) "
+        "| RHS evaluations per step | of which outside the RHS evaluations (us) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in results:
         d = r["day"]
         step_us = d["solve_s"] / d["steps"] * 1e6
+        per_step = d["rhs"] / d["steps"]
         ratio = r["rhs_numpy_us"] / r["rhs_jax_us"]
         lines.append(
             f"| {r['n']} | {r['rhs_jax_us']:.1f} | {r['rhs_numpy_us']:.1f} "
-            f"| {ratio:.1f}x | {step_us:.0f} | {step_us - 6 * r['rhs_jax_us']:.0f} |"
+            f"| {ratio:.1f}x | {step_us:.0f} | {per_step:.1f} | {step_us - per_step * r['rhs_jax_us']:.0f} |"
         )
     lines += [
         "",
         f"### The paper's fixed step (RK4, 0.05 s), timed over {RK4_SPAN:g} s and extrapolated to a day",
         "",
-        "| n | steps in span | error in span | time in span (s) | day estimate (s) | adaptive Tsit5 day (s) "
+        "| n | steps in span | error in span | time in span (s) | day estimate (s) | adaptive Dopri8 day (s) "
         "| ratio |",
         "|---|---|---|---|---|---|---|",
     ]
