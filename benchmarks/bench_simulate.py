@@ -227,6 +227,16 @@ def main() -> str:
                 f"| {c['scipy_s']:.2f} | **{c['scipy_s'] / c['jax_s']:.1f}x** "
                 f"| {c['scipy_s'] * DAY / SPAN:.0f} |"
             )
+    lines += ["", "Summary at each n (same measured accuracy, within a factor 2.2):", ""]
+    for r in results:
+        c = {row["solver"]: row for row in r["cmp"]}
+        best_ours = min(c["tsit5"]["jax_s"], c["dopri8"]["jax_s"])
+        best_scipy = min(c["tsit5"]["scipy_s"], c["dopri8"]["scipy_s"])
+        lines.append(
+            f"- n = {r['n']}: our default (Dopri8) against `solve_ivp`'s default (RK45): "
+            f"**{c['tsit5']['scipy_s'] / c['dopri8']['jax_s']:.1f}x**; our best against SciPy's best: "
+            f"**{best_scipy / best_ours:.1f}x**."
+        )
     lines += [
         "",
         "### Where the time goes (per right-hand side evaluation and per step of the day run)",
