@@ -30,7 +30,11 @@ from .equilibrium import (  # noqa: E402
 )
 from .modal import ModalResult, modal_analysis, modal_table, mode_periods  # noqa: E402
 from .params import TetherParams  # noqa: E402
-from .simulate import simulate  # noqa: E402
+
+# The simulator stays in its submodule (``from tether_jax.simulate import
+# simulate``): exporting the function here would shadow the module
+# ``tether_jax.simulate`` itself (``import tether_jax.simulate as m`` would
+# then give the function).
 
 __version__ = "0.1.0"
 
@@ -51,7 +55,6 @@ __all__ = [
     "mode_periods",
     "ModalResult",
     "potential_energy",
-    "simulate",
     "solve_equilibrium",
     "static_residual",
     "tether_forces",
