@@ -43,27 +43,44 @@ class TetherSystem(eqx.Module):
         return self.masses.shape[0]
 
 
+def _forces_from(system: TetherSystem, r, d, d_dot) -> Float[Array, "N 3"]:
+    """Spring, damping and gravity forces (eq. 5) from positions and spring vectors."""
+    f_spring = forces.spring_forces(d, d_dot, system.stiffness, system.rest_lengths, system.damping)
+    f_grav = system.masses[:, None] * forces.gravity(r, system.earth)
+    return forces.net_spring_force(f_spring) + f_grav
+
+
+def _accelerations_from(system: TetherSystem, r, d, velocities) -> Float[Array, "N 3"]:
+    """r'' in the rotating frame: F/m - 2 omega x r' - omega x (omega x r) (eq. 4, 5).
+
+    The one place where the forces and frame terms are combined; the spring
+    vectors ``d`` may come from positions or from a reference plus displacements.
+    """
+    # The anchor is fixed in the rotating frame: its velocity is zero.
+    d_dot = forces.chain_differences(jnp.zeros(3, velocities.dtype), velocities)
+    f = _forces_from(system, r, d, d_dot)
+    return (
+        f / system.masses[:, None]
+        + forces.coriolis(velocities, system.earth)
+        + forces.centrifugal(r, system.earth)
+    )
+
+
 def tether_forces(
     system: TetherSystem, positions: Float[Array, "N 3"], velocities: Float[Array, "N 3"]
 ) -> Float[Array, "N 3"]:
     """Spring, damping and gravity forces on every node (N), no frame terms (eq. 5)."""
     d = forces.chain_differences(system.anchor, positions)
-    # The anchor is fixed in the rotating frame: its velocity is zero.
     d_dot = forces.chain_differences(jnp.zeros(3, positions.dtype), velocities)
-    f_spring = forces.spring_forces(d, d_dot, system.stiffness, system.rest_lengths, system.damping)
-    f_grav = system.masses[:, None] * forces.gravity(positions, system.earth)
-    return forces.net_spring_force(f_spring) + f_grav
+    return _forces_from(system, positions, d, d_dot)
 
 
 def accelerations(
     system: TetherSystem, positions: Float[Array, "N 3"], velocities: Float[Array, "N 3"]
 ) -> Float[Array, "N 3"]:
     """r'' in the rotating frame: F/m - 2 omega x r' - omega x (omega x r) (eq. 4, 5)."""
-    f = tether_forces(system, positions, velocities)
-    return (
-        f / system.masses[:, None]
-        + forces.coriolis(velocities, system.earth)
-        + forces.centrifugal(positions, system.earth)
+    return _accelerations_from(
+        system, positions, forces.chain_differences(system.anchor, positions), velocities
     )
 
 
@@ -138,15 +155,7 @@ def displacement_accelerations(
     """
     zero = jnp.zeros(3, displacements.dtype)
     d = reference.differences + forces.chain_differences(zero, displacements)
-    d_dot = forces.chain_differences(zero, velocities)
-    r = reference.positions + displacements
-    f_spring = forces.spring_forces(d, d_dot, system.stiffness, system.rest_lengths, system.damping)
-    f = forces.net_spring_force(f_spring) + system.masses[:, None] * forces.gravity(r, system.earth)
-    return (
-        f / system.masses[:, None]
-        + forces.coriolis(velocities, system.earth)
-        + forces.centrifugal(r, system.earth)
-    )
+    return _accelerations_from(system, reference.positions + displacements, d, velocities)
 
 
 def _norm_increment(a, b):
