@@ -10,11 +10,13 @@ from __future__ import annotations
 import pathlib
 import time
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import plots
+from ._validate import check_positive
 from .equilibrium import max_latitude, solve_equilibrium
 from .params import TetherParams
 
@@ -32,7 +34,7 @@ def max_latitude_curve(base: TetherParams, stresses) -> np.ndarray:
     """Maximum latitude (deg) for each design stress (Pa); one compilation."""
     out = []
     for s in stresses:
-        p = TetherParams(**{**_fields(base), "design_stress": float(s)})
+        p = _with_stress(base, s)
         out.append(float(max_latitude(p, throw=False)))  # NaN where no maximum exists
     return np.array(out)
 
@@ -41,7 +43,7 @@ def droop_curves(base: TetherParams, stresses, n_lat: int = 40):
     """alpha_1 vs latitude for each stress, up to 0.1 deg below its maximum."""
     curves = []
     for s in stresses:
-        p = TetherParams(**{**_fields(base), "design_stress": float(s)})
+        p = _with_stress(base, s)
         lim = float(max_latitude(p, throw=False))
         if not np.isfinite(lim):
             continue
@@ -76,7 +78,7 @@ def equilibrium_part(out: pathlib.Path, base: TetherParams) -> list[str]:
     ax2.legend()
     plots.save(fig, out / "fig06_droop_and_max_latitude.png")
 
-    p60 = TetherParams(**{**_fields(base), "design_stress": 60e9})
+    p60 = _with_stress(base, 60e9)
     eqs = [solve_equilibrium(p60, lat) for lat in FIG7_LATITUDES]
     fig, ax = plots.new_figure(figsize=(8, 4))
     for lat, eq in zip(FIG7_LATITUDES, eqs, strict=True):
@@ -127,17 +129,10 @@ def equilibrium_part(out: pathlib.Path, base: TetherParams) -> list[str]:
     return lines
 
 
-def _fields(p: TetherParams) -> dict:
-    return {
-        "design_stress": float(p.design_stress),
-        "youngs_modulus": float(p.youngs_modulus),
-        "density": float(p.density),
-        "anchor_area": float(p.anchor_area),
-        "length": float(p.length),
-        "n_segments": p.n_segments,
-        "damping_time": float(p.damping_time),
-        "earth": p.earth,
-    }
+def _with_stress(p: TetherParams, stress) -> TetherParams:
+    """The same tether at another design stress (Pa)."""
+    check_positive("design_stress", stress, "Pa")
+    return eqx.tree_at(lambda q: q.design_stress, p, jnp.asarray(float(stress)))
 
 
 def modal_part(out: pathlib.Path, base: TetherParams) -> list[str]:
