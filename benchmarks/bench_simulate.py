@@ -71,25 +71,27 @@ def rhs_costs(system, reference, n: int, repeats: int = 1000) -> tuple[float, fl
     import jax
     import jax.numpy as jnp
 
-    from tether_jax.simulate import SimState, TetherDeviation, state_field
+    from tether_jax import simulate as sim
 
+    # The vector field exactly as the solver sees it: the flat component-major vector.
     big = n + 1
+    zeros = jnp.zeros((big, 3))
+    state = sim.SimState(sim.TetherDeviation(zeros.at[n, 1].set(OFFSET), zeros))
+    y0, unpack = sim._pack(state)
+    field = sim._flat_field(unpack)
+    args = (system, reference, reference.component_major())
 
-    def flat(y):
-        s = SimState(TetherDeviation(y[: 3 * big].reshape(big, 3), y[3 * big :].reshape(big, 3)))
-        out = state_field(0.0, s, (system, reference)).tether
-        return jnp.concatenate([out.displacements.ravel(), out.velocities.ravel()])
-
-    loop = jax.jit(lambda y: jax.lax.fori_loop(0, repeats, lambda i, y: y + 1e-9 * flat(y), y))
-    y0 = jnp.zeros(6 * big).at[3 * n + 1].set(OFFSET)
-    jax.block_until_ready(loop(y0))
+    # The arrays are arguments, as in the solve (not constants folded into the loop).
+    loop = jax.jit(lambda y, a: jax.lax.fori_loop(0, repeats, lambda i, y: y + 1e-9 * field(0.0, y, a), y))
+    jax.block_until_ready(loop(y0, args))
     best = np.inf
     for _ in range(3):
         t0 = time.perf_counter()
-        jax.block_until_ready(loop(y0))
+        jax.block_until_ready(loop(y0, args))
         best = min(best, time.perf_counter() - t0)
     rhs = numpy_rhs(system, reference)
-    y = np.asarray(y0)
+    y = np.zeros(6 * big)
+    y[3 * n + 1] = OFFSET
     best_np = np.inf
     for _ in range(3):
         t0 = time.perf_counter()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
+from jax import lax
 from jaxtyping import Array, Float
 
 from . import forces
@@ -43,27 +44,37 @@ class TetherSystem(eqx.Module):
         return self.masses.shape[0]
 
 
-def _forces_from(system: TetherSystem, r, d, d_dot) -> Float[Array, "N 3"]:
+def _per_node(x, axis: int):
+    """A per-node scalar broadcast against vectors whose components are along ``axis``."""
+    return jnp.expand_dims(x, axis)
+
+
+def _forces_from(system: TetherSystem, r, d, d_dot, axis: int = -1) -> Float[Array, "N 3"]:
     """Spring, damping and gravity forces (eq. 5) from positions and spring vectors."""
-    f_spring = forces.spring_forces(d, d_dot, system.stiffness, system.rest_lengths, system.damping)
-    f_grav = system.masses[:, None] * forces.gravity(r, system.earth)
-    return forces.net_spring_force(f_spring) + f_grav
+    f_spring = forces.spring_forces(d, d_dot, system.stiffness, system.rest_lengths, system.damping, axis)
+    f_grav = _per_node(system.masses, axis) * forces.gravity(r, system.earth, axis)
+    return forces.net_spring_force(f_spring, axis) + f_grav
 
 
-def _accelerations_from(system: TetherSystem, r, d, velocities) -> Float[Array, "N 3"]:
+def _accelerations_from(system: TetherSystem, r, d, velocities, axis: int = -1) -> Float[Array, "N 3"]:
     """r'' in the rotating frame: F/m - 2 omega x r' - omega x (omega x r) (eq. 4, 5).
 
     The one place where the forces and frame terms are combined; the spring
     vectors ``d`` may come from positions or from a reference plus displacements.
+    ``axis`` is the component axis of every vector array (-1: (N, 3), 0: (3, N)).
     """
     # The anchor is fixed in the rotating frame: its velocity is zero.
-    d_dot = forces.chain_differences(jnp.zeros(3, velocities.dtype), velocities)
-    f = _forces_from(system, r, d, d_dot)
-    return (
-        f / system.masses[:, None]
-        + forces.coriolis(velocities, system.earth)
-        + forces.centrifugal(r, system.earth)
-    )
+    d_dot = forces.chain_differences(jnp.zeros(3, velocities.dtype), velocities, axis)
+    f = _forces_from(system, r, d, d_dot, axis)
+    frame = forces.frame_acceleration(r, velocities, system.earth, axis)
+    # Assembled component by component: XLA then fuses each row into the output
+    # instead of materialising a (3, N) intermediate (measured, docs/simulation.md).
+    rows = [
+        lax.index_in_dim(f, i, axis, keepdims=False) / system.masses
+        + lax.index_in_dim(frame, i, axis, keepdims=False)
+        for i in range(3)
+    ]
+    return jnp.stack(rows, axis=axis)
 
 
 def tether_forces(
@@ -136,6 +147,10 @@ class Reference(eqx.Module):
     positions: Float[Array, "N 3"]
     differences: Float[Array, "N 3"]
 
+    def component_major(self) -> Reference:
+        """The same reference with (3, N) arrays, for ``axis=0`` evaluations."""
+        return Reference(self.positions.T, self.differences.T)
+
 
 def make_reference(system: TetherSystem, positions: Float[Array, "N 3"]) -> Reference:
     """The reference configuration of ``positions`` (for example the equilibrium)."""
@@ -147,15 +162,18 @@ def displacement_accelerations(
     reference: Reference,
     displacements: Float[Array, "N 3"],
     velocities: Float[Array, "N 3"],
+    axis: int = -1,
 ) -> Float[Array, "N 3"]:
     """r'' at r = r_ref + dx, with spring vectors d_ref + (dx_j - dx_{j-1}) (eq. 4-10).
 
     The same forces as :func:`accelerations`, evaluated without forming the
-    difference of two 1e8 m positions.
+    difference of two 1e8 m positions. ``axis`` is the component axis of all
+    vector arrays, the reference's included: -1 for (N, 3), 0 for (3, N)
+    (see :meth:`Reference.component_major`).
     """
     zero = jnp.zeros(3, displacements.dtype)
-    d = reference.differences + forces.chain_differences(zero, displacements)
-    return _accelerations_from(system, reference.positions + displacements, d, velocities)
+    d = reference.differences + forces.chain_differences(zero, displacements, axis)
+    return _accelerations_from(system, reference.positions + displacements, d, velocities, axis)
 
 
 def _norm_increment(a, b):

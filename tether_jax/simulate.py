@@ -35,6 +35,7 @@ from jaxtyping import Array, Float, Int
 from .dynamics import displacement_accelerations, make_reference, perturbation_energy
 from .equilibrium import Equilibrium
 from .params import TetherParams
+from .solvers import UnrolledDopri5, UnrolledDopri8, UnrolledTsit5, unrolled
 
 __all__ = [
     "RK4",
@@ -123,7 +124,14 @@ class RK4(diffrax.AbstractERK):
         return 4
 
 
-SOLVERS = {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "rk4_fixed": RK4}
+# Each solver's stages are unrolled (tether_jax.solvers): the same tableaus and
+# interpolations as diffrax's classes, at a fraction of the per-step overhead.
+SOLVERS = {
+    "tsit5": UnrolledTsit5,
+    "dopri5": UnrolledDopri5,
+    "dopri8": UnrolledDopri8,
+    "rk4_fixed": unrolled(RK4, "UnrolledRK4"),
+}
 
 
 def rhs_evaluations(solver: str, steps: int, *, automatic_dt0: bool) -> int:
@@ -236,21 +244,62 @@ class Simulation(eqx.Module):
 
 
 # ---------------------------------------------------------------- compiled chunk
-def _flat_field(unravel):
-    # The solver sees one flat vector (diffrax's per-stage tree_maps cost a
-    # kernel per leaf, and the state will gain the elevator's leaves); the
-    # physics sees the state pytree.
+# The solver sees one flat vector (diffrax's per-stage tree_maps cost a kernel
+# per leaf, and the state will gain the elevator's leaves) in component-major
+# order: every (N, 3) leaf is stored transposed, as (3, N), so that the vector
+# field's loops run over contiguous rows (1.6x faster per step at n = 1000 than
+# the node-major order; docs/simulation.md). The physics is the same
+# forces/dynamics code, called with ``axis=0``.
+
+
+def _component_major(tree):
+    return jax.tree_util.tree_map(lambda x: x.T if jnp.ndim(x) == 2 else x, tree)
+
+
+def _pack(state: SimState):
+    """(flat vector, unpack) for ``state``; unpack returns the component-major pytree."""
+    return ravel_pytree(_component_major(state))
+
+
+def component_major_field(t, y: SimState, args) -> SimState:
+    """:func:`state_field` for a state whose (N, 3) leaves are stored as (3, N).
+
+    ``args = (system, reference)`` with a component-major reference
+    (``Reference.component_major()``, transposed once outside the solve rather
+    than at every evaluation).
+    """
+    del t
+    system, reference = args
+    dev = y.tether
+    acc = displacement_accelerations(system, reference, dev.displacements, dev.velocities, axis=0)
+    return SimState(TetherDeviation(dev.velocities, acc))
+
+
+def _flat_rows(tree):
+    """The flat vector of ``_pack``'s layout, built from the rows of each (3, N) leaf.
+
+    Same values and order as ``ravel_pytree``; concatenating 1-D rows keeps XLA
+    from re-laying-out the (3, N) arrays (1.5x per step at n = 1000).
+    """
+    rows = []
+    for leaf in jax.tree_util.tree_leaves(tree):
+        rows.extend(list(leaf) if jnp.ndim(leaf) == 2 else [jnp.ravel(leaf)])
+    return jnp.concatenate(rows)
+
+
+def _flat_field(unpack):
     def field(t, y_flat, args):
-        return ravel_pytree(state_field(t, unravel(y_flat), args))[0]
+        system, _, reference_cm = args  # (system, reference, component-major reference)
+        return _flat_rows(component_major_field(t, unpack(y_flat), (system, reference_cm)))
 
     return field
 
 
-def _save_fn(unravel, node_indices):
+def _save_fn(unpack, node_indices):
     def fn(t, y_flat, args):
         del t
-        system, reference = args
-        dev = unravel(y_flat).tether
+        system, reference = args[0], args[1]
+        dev = _component_major(unpack(y_flat)).tether
         return (
             dev.displacements[node_indices],
             dev.velocities[node_indices],
@@ -262,23 +311,25 @@ def _save_fn(unravel, node_indices):
 
 def _nonfinite(t, y_flat, args, **kwargs):
     del t, args, kwargs
-    return jnp.logical_not(jnp.all(jnp.isfinite(y_flat)))
+    # 0 * y is 0 where y is finite and NaN where it is not; a dot product is
+    # far cheaper per step here than jnp.all(jnp.isfinite(y)) (measured).
+    return jnp.logical_not(jnp.isfinite(jnp.dot(y_flat, jnp.zeros_like(y_flat))))
 
 
 @eqx.filter_jit
 def _solve_chunk(y0, t0, t1, ts, dt0, system, reference, node_indices, solver, controller, max_steps):
-    y0_flat, unravel = ravel_pytree(y0)
+    y0_flat, unpack = _pack(y0)
     saveat = diffrax.SaveAt(
-        subs=[diffrax.SubSaveAt(ts=ts, fn=_save_fn(unravel, node_indices)), diffrax.SubSaveAt(t1=True)]
+        subs=[diffrax.SubSaveAt(ts=ts, fn=_save_fn(unpack, node_indices)), diffrax.SubSaveAt(t1=True)]
     )
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(_flat_field(unravel)),
+        diffrax.ODETerm(_flat_field(unpack)),
         solver,
         t0,
         t1,
         dt0,
         y0_flat,
-        args=(system, reference),
+        args=(system, reference, reference.component_major()),
         saveat=saveat,
         stepsize_controller=controller,
         max_steps=max_steps,
@@ -292,7 +343,7 @@ def _solve_chunk(y0, t0, t1, ts, dt0, system, reference, node_indices, solver, c
     stats = {k: sol.stats[k] for k in ("num_steps", "num_accepted_steps", "num_rejected_steps")}
     ok = sol.result == diffrax.RESULTS.successful
     hit_max = sol.result == diffrax.RESULTS.max_steps_reached
-    return saved, sol.ts[1][0], unravel(last[0]), ok, hit_max, stats
+    return saved, sol.ts[1][0], _component_major(unpack(last[0])), ok, hit_max, stats
 
 
 # ---------------------------------------------------------------- simulate
@@ -430,10 +481,10 @@ def simulate(
                 jnp.full((n_nodes, 3), atol, jnp.float64), jnp.full((n_nodes, 3), velocity_atol, jnp.float64)
             )
         )
-        controller = diffrax.PIDController(rtol=rtol, atol=ravel_pytree(atol_tree)[0])
+        controller = diffrax.PIDController(rtol=rtol, atol=_pack(atol_tree)[0])
         dt0_arr = None if dt0 is None else jnp.asarray(dt0)
     else:
-        solver_obj = RK4()
+        solver_obj = SOLVERS["rk4_fixed"]()
         controller = diffrax.ConstantStepSize()
         dt0_arr = jnp.asarray(fixed_dt)
 
