@@ -29,6 +29,7 @@ SIZES = tuple(int(s) for s in os.environ.get("BENCH_SIM_SIZES", "250,500,1000").
 SPAN = float(os.environ.get("BENCH_SIM_SPAN", "3600"))  # s, accuracy / SciPy span
 RK4_SPAN = float(os.environ.get("BENCH_SIM_RK4_SPAN", "600"))  # s
 SAVES = 12
+REPEATS = int(os.environ.get("BENCH_SIM_REPEATS", "3"))
 
 
 def numpy_rhs(system, reference):
@@ -141,25 +142,30 @@ def run_size(n: int) -> dict:
     ref_disp = np.asarray(ref.displacements)
     rows = []
     for solver, scipy_method in (("tsit5", "RK45"), ("dopri8", "DOP853")):
-        sim = simulate(p, eq, SPAN, solver=solver, rtol=RTOL, atol=ATOL, **cmp)
-        # A second call is the warm timing (the first includes compilation).
-        sim = simulate(p, eq, SPAN, solver=solver, rtol=RTOL, atol=ATOL, **cmp)
+        simulate(p, eq, SPAN, solver=solver, rtol=RTOL, atol=ATOL, **cmp)  # compiles
         y0 = np.concatenate([np.zeros(3 * (n + 1)), np.zeros(3 * (n + 1))])
         y0[3 * n + 1] = OFFSET  # counterweight, +y
         rhs = numpy_rhs(system, reference)
-        t0 = time.perf_counter()
         # The same per-component tolerances as ours: atol (m) on displacements,
         # atol * omega_E (m/s) on velocities (simulate's default velocity_atol).
         atol_vec = np.r_[np.full(3 * (n + 1), ATOL), np.full(3 * (n + 1), ATOL * float(p.earth.omega))]
-        sol = solve_ivp(rhs, (0.0, SPAN), y0, method=scipy_method, rtol=RTOL, atol=atol_vec, t_eval=ts)
-        scipy_s = time.perf_counter() - t0
-        assert sol.success, sol.message
+        # Best of REPEATS, the two codes alternating: this shared machine's speed
+        # drifts by tens of percent over minutes, so single timings are unreliable.
+        jax_times, scipy_times = [], []
+        for _ in range(REPEATS):
+            sim = simulate(p, eq, SPAN, solver=solver, rtol=RTOL, atol=ATOL, **cmp)
+            jax_times.append(sim.stats["solve_time_s"])
+            t0 = time.perf_counter()
+            sol = solve_ivp(rhs, (0.0, SPAN), y0, method=scipy_method, rtol=RTOL, atol=atol_vec, t_eval=ts)
+            scipy_times.append(time.perf_counter() - t0)
+            assert sol.success, sol.message
+        scipy_s = min(scipy_times)
         scipy_disp = sol.y[: 3 * (n + 1)].T.reshape(len(ts), n + 1, 3)
         rows.append(
             dict(
                 solver=solver,
                 scipy=scipy_method,
-                jax_s=sim.stats["solve_time_s"],
+                jax_s=min(jax_times),
                 jax_steps=sim.stats["steps"],
                 jax_rhs=sim.stats["rhs_evaluations"],
                 jax_err=_err(sim.displacements, ref_disp),
@@ -210,7 +216,7 @@ def main() -> str:
         )
     lines += [
         "",
-        f"### Against the SciPy baseline at the same tolerance ({SPAN:g} s span, both measured)",
+        f"### Against the SciPy baseline at the same tolerance ({SPAN:g} s span, best of {REPEATS} each, alternating)",
         "",
         "Error: max over nodes and 12 save times of |dx - dx_ref| / max |dx_ref|, against tether_jax "
         "Dopri8 at rtol 1e-12, atol 1e-10. SciPy: `solve_ivp` with a vectorised NumPy right-hand side "
