@@ -25,7 +25,6 @@ from typing import ClassVar
 import diffrax
 import jax
 import jax.numpy as jnp
-from diffrax._local_interpolation import AbstractLocalInterpolation
 
 __all__ = ["UnrolledDopri5", "UnrolledDopri8", "UnrolledTsit5", "unrolled"]
 
@@ -54,7 +53,9 @@ def _combination(coefficients, ks):
     return out
 
 
-def _tuple_interpolation(base: type[AbstractLocalInterpolation]) -> type[AbstractLocalInterpolation]:
+def _tuple_interpolation(
+    base: type[diffrax.AbstractLocalInterpolation],
+) -> type[diffrax.AbstractLocalInterpolation]:
     """``base``'s dense output, fed the stages as a tuple instead of a stacked array.
 
     A stacked (stages, state) array would be built every step (XLA hoists it out
@@ -63,7 +64,7 @@ def _tuple_interpolation(base: type[AbstractLocalInterpolation]) -> type[Abstrac
     (s + 2)-wide evaluation, and the output is one fused combination of the stages.
     """
 
-    class _Interpolation(AbstractLocalInterpolation):
+    class _Interpolation(diffrax.AbstractLocalInterpolation):
         t0: object
         t1: object
         y0: object
@@ -129,7 +130,7 @@ def unrolled(solver_cls: type[diffrax.AbstractERK], name: str | None = None) -> 
 
     class _Solver(_UnrolledERK):
         tableau: ClassVar[diffrax.ButcherTableau] = solver_cls.tableau
-        interpolation_cls: ClassVar[Callable[..., AbstractLocalInterpolation]] = interp
+        interpolation_cls: ClassVar[Callable[..., diffrax.AbstractLocalInterpolation]] = interp
 
         def order(self, terms):
             del terms
