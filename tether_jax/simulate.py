@@ -5,8 +5,10 @@ moving node (:class:`TetherDeviation`), wrapped in :class:`SimState` so the
 elevator's fields can join it later. The vector field is the one of
 :mod:`tether_jax.dynamics` (its displacement form, which forms spring vectors
 as d_eq + (dx_j - dx_{j-1}) so the round-off of 1e8 m coordinates never enters
-the 1 m motions). Solves are jit-compiled :func:`diffrax.diffeqsolve` calls,
-one per chunk of the time span; each chunk's reduced output and final state
+the 1 m motions). Solves are jit-compiled :func:`diffrax.diffeqsolve` calls
+with the unrolled RK solvers of :mod:`tether_jax.solvers`, one per chunk of the
+time span, on a flat component-major copy of the state (every (N, 3) leaf
+stored as (3, N); see ``_pack``); each chunk's reduced output and final state
 can be written to a checkpoint directory, and the same call resumes there.
 
 Units: SI (s, m, m/s, J).
