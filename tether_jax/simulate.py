@@ -255,6 +255,9 @@ class Simulation(eqx.Module):
 
 
 def _component_major(tree):
+    """Every 2-D leaf transposed (its own inverse). State leaves must therefore be
+    scalars, 1-D, or (N, 3) node-by-component arrays; a future leaf of another
+    2-D shape would need its own rule here."""
     return jax.tree_util.tree_map(lambda x: x.T if jnp.ndim(x) == 2 else x, tree)
 
 
