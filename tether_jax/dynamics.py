@@ -44,15 +44,10 @@ class TetherSystem(eqx.Module):
         return self.masses.shape[0]
 
 
-def _per_node(x, axis: int):
-    """A per-node scalar broadcast against vectors whose components are along ``axis``."""
-    return jnp.expand_dims(x, axis)
-
-
 def _forces_from(system: TetherSystem, r, d, d_dot, axis: int = -1) -> Float[Array, "N 3"]:
     """Spring, damping and gravity forces (eq. 5) from positions and spring vectors."""
     f_spring = forces.spring_forces(d, d_dot, system.stiffness, system.rest_lengths, system.damping, axis)
-    f_grav = _per_node(system.masses, axis) * forces.gravity(r, system.earth, axis)
+    f_grav = jnp.expand_dims(system.masses, axis) * forces.gravity(r, system.earth, axis)
     return forces.net_spring_force(f_spring, axis) + f_grav
 
 

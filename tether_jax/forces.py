@@ -114,9 +114,9 @@ def chain_differences(
     anchor: Float[Array, "3"], x: Float[Array, "N 3"], axis: int = -1
 ) -> Float[Array, "N 3"]:
     """d_j = x_j - x_{j-1} with x_0 the anchor (spring j joins nodes j-1, j)."""
-    if _node_axis(axis) == 0:
-        return x - jnp.concatenate([anchor[None, :], x[:-1]], axis=0)
-    return x - jnp.concatenate([anchor[:, None], x[:, :-1]], axis=1)
+    node = _node_axis(axis)
+    below = lax.slice_in_dim(x, 0, x.shape[node] - 1, axis=node)
+    return x - jnp.concatenate([jnp.expand_dims(anchor, node), below], axis=node)
 
 
 def net_spring_force(f_spring: Float[Array, "N 3"], axis: int = -1) -> Float[Array, "N 3"]:
@@ -124,8 +124,7 @@ def net_spring_force(f_spring: Float[Array, "N 3"], axis: int = -1) -> Float[Arr
 
     There is no spring above the counterweight (the last node).
     """
-    if _node_axis(axis) == 0:
-        above = jnp.concatenate([f_spring[1:], jnp.zeros_like(f_spring[:1])], axis=0)
-    else:
-        above = jnp.concatenate([f_spring[:, 1:], jnp.zeros_like(f_spring[:, :1])], axis=1)
-    return above - f_spring
+    node = _node_axis(axis)
+    above = lax.slice_in_dim(f_spring, 1, None, axis=node)
+    zero = jnp.zeros_like(lax.slice_in_dim(f_spring, 0, 1, axis=node))
+    return jnp.concatenate([above, zero], axis=node) - f_spring
