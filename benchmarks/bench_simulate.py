@@ -67,6 +67,19 @@ def numpy_rhs(system, reference):
     return rhs
 
 
+def scipy_problem(system, reference, n: int):
+    """The SciPy baseline's (rhs, y0, atol) for the benchmark's start: counterweight OFFSET m east.
+
+    The same per-component tolerances as ours: ATOL (m) on displacements,
+    ATOL * omega_E (m/s) on velocities (simulate's default velocity_atol).
+    """
+    big = n + 1
+    y0 = np.zeros(6 * big)
+    y0[3 * n + 1] = OFFSET  # counterweight, +y
+    atol = np.r_[np.full(3 * big, ATOL), np.full(3 * big, ATOL * float(system.earth.omega))]
+    return numpy_rhs(system, reference), y0, atol
+
+
 def rhs_costs(system, reference, n: int, repeats: int = 1000) -> tuple[float, float]:
     """Cost of one right-hand side evaluation (us): tether_jax compiled (in a loop), NumPy."""
     import jax
@@ -90,9 +103,7 @@ def rhs_costs(system, reference, n: int, repeats: int = 1000) -> tuple[float, fl
         t0 = time.perf_counter()
         jax.block_until_ready(loop(y0, args))
         best = min(best, time.perf_counter() - t0)
-    rhs = numpy_rhs(system, reference)
-    y = np.zeros(6 * big)
-    y[3 * n + 1] = OFFSET
+    rhs, y, _ = scipy_problem(system, reference, n)
     best_np = np.inf
     for _ in range(3):
         t0 = time.perf_counter()
@@ -140,15 +151,10 @@ def run_size(n: int) -> dict:
     ref = simulate(p, eq, SPAN, solver="dopri8", rtol=1e-12, atol=1e-10, **cmp)
     ts = np.asarray(ref.ts)
     ref_disp = np.asarray(ref.displacements)
+    rhs, y0, atol_vec = scipy_problem(system, reference, n)
     rows = []
     for solver, scipy_method in (("tsit5", "RK45"), ("dopri8", "DOP853")):
         simulate(p, eq, SPAN, solver=solver, rtol=RTOL, atol=ATOL, **cmp)  # compiles
-        y0 = np.concatenate([np.zeros(3 * (n + 1)), np.zeros(3 * (n + 1))])
-        y0[3 * n + 1] = OFFSET  # counterweight, +y
-        rhs = numpy_rhs(system, reference)
-        # The same per-component tolerances as ours: atol (m) on displacements,
-        # atol * omega_E (m/s) on velocities (simulate's default velocity_atol).
-        atol_vec = np.r_[np.full(3 * (n + 1), ATOL), np.full(3 * (n + 1), ATOL * float(p.earth.omega))]
         # Best of REPEATS, the two codes alternating: this shared machine's speed
         # drifts by tens of percent over minutes, so single timings are unreliable.
         jax_times, scipy_times = [], []

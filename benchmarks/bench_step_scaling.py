@@ -28,12 +28,12 @@ SPAN = float(os.environ.get("BENCH_SCALING_SPAN", "300"))
 REPEATS = 3
 
 
-def _numpy_rhs():
+def _bench_simulate():
     path = pathlib.Path(__file__).with_name("bench_simulate.py")
     spec = importlib.util.spec_from_file_location("bench_simulate_for_scaling", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return mod.numpy_rhs, mod.OFFSET, mod.RTOL, mod.ATOL, mod.LATITUDE
+    return mod.scipy_problem, mod.OFFSET, mod.RTOL, mod.ATOL, mod.LATITUDE
 
 
 def run_size(n: int) -> dict:
@@ -44,7 +44,7 @@ def run_size(n: int) -> dict:
     from tether_jax import simulate as sim
     from tether_jax.dynamics import make_reference
 
-    numpy_rhs, offset, rtol, atol, latitude = _numpy_rhs()
+    scipy_problem, offset, rtol, atol, latitude = _bench_simulate()
     p = tj.TetherParams(n_segments=n)
     eq = tj.solve_equilibrium(p, latitude)
     kw = dict(
@@ -73,11 +73,7 @@ def run_size(n: int) -> dict:
     looped = per_step(diffrax.Dopri8)
 
     system = eq.system(p)
-    rhs = numpy_rhs(system, make_reference(system, eq.positions))
-    big = n + 1
-    y0 = np.zeros(6 * big)
-    y0[3 * n + 1] = offset
-    atol_vec = np.r_[np.full(3 * big, atol), np.full(3 * big, atol * float(p.earth.omega))]
+    rhs, y0, atol_vec = scipy_problem(system, make_reference(system, eq.positions), n)
     best = np.inf
     for _ in range(REPEATS):
         t0 = time.perf_counter()
