@@ -137,6 +137,7 @@ def run_size(n: int) -> dict:
     day = simulate(p, eq, DAY, counterweight_offset=OFFSET, rtol=RTOL, atol=ATOL)
     st = day.stats
     out["day"] = dict(
+        native=st["native"],
         steps=st["steps"],
         rejected=st["rejected_steps"],
         rhs=st["rhs_evaluations"],
@@ -167,20 +168,38 @@ def run_size(n: int) -> dict:
             assert sol.success, sol.message
         scipy_s = min(scipy_times)
         scipy_disp = sol.y[: 3 * (n + 1)].T.reshape(len(ts), n + 1, 3)
-        rows.append(
-            dict(
-                solver=solver,
-                scipy=scipy_method,
-                jax_s=min(jax_times),
-                jax_steps=sim.stats["steps"],
-                jax_rhs=sim.stats["rhs_evaluations"],
-                jax_err=_err(sim.displacements, ref_disp),
-                scipy_s=scipy_s,
-                scipy_rhs=int(sol.nfev),
-                scipy_err=_err(scipy_disp, ref_disp),
-            )
+        row = dict(
+            solver=solver,
+            native=sim.stats["native"],
+            scipy=scipy_method,
+            jax_s=min(jax_times),
+            jax_steps=sim.stats["steps"],
+            jax_rhs=sim.stats["rhs_evaluations"],
+            jax_err=_err(sim.displacements, ref_disp),
+            scipy_s=scipy_s,
+            scipy_rhs=int(sol.nfev),
+            scipy_err=_err(scipy_disp, ref_disp),
         )
+        rows.append(row)
         print(f"n={n} span {SPAN} s: {rows[-1]}", flush=True)
+        if solver == "dopri8" and row["native"]:
+            # The pure-JAX solver too, against the same SciPy timing.
+            simulate(p, eq, SPAN, solver=solver, rtol=RTOL, atol=ATOL, native=False, **cmp)
+            pure = [
+                simulate(p, eq, SPAN, solver=solver, rtol=RTOL, atol=ATOL, native=False, **cmp)
+                for _ in range(REPEATS)
+            ]
+            rows.append(
+                dict(
+                    row,
+                    native=False,
+                    jax_s=min(r.stats["solve_time_s"] for r in pure),
+                    jax_steps=pure[-1].stats["steps"],
+                    jax_rhs=pure[-1].stats["rhs_evaluations"],
+                    jax_err=_err(pure[-1].displacements, ref_disp),
+                )
+            )
+            print(f"n={n} span {SPAN} s (pure JAX): {rows[-1]}", flush=True)
     out["cmp"] = rows
 
     # The paper's scheme: RK4 at 0.05 s, over a short span.
@@ -208,7 +227,8 @@ def main() -> str:
         f"atol = {ATOL:g} m on displacements and atol * omega_E on velocities (m/s), for both codes; wall-clock times on the 2-core machine named below "
         "(the ratios were measured back to back in one process).",
         "",
-        "### One simulated day (tether_jax, Dopri8 (the default) + PID, 24 one-hour chunks)",
+        "### One simulated day (tether_jax, Dopri8 (the default) + PID, 24 one-hour chunks; "
+        f"{'native kernel' if results[0]['day']['native'] else 'pure JAX'})",
         "",
         "| n | steps (rejected) | RHS evals | RHS evals / s | solve time (s) | compile (s) "
         "| jacobi drift / perturbation energy | perturbation energy (J) |",
@@ -235,15 +255,16 @@ def main() -> str:
     ]
     for r in results:
         for c in r["cmp"]:
+            kind = "native kernel" if c["native"] else "pure JAX"
             lines.append(
-                f"| {r['n']} | {c['solver']} | {c['jax_steps']} / {c['jax_rhs']} | {c['jax_err']:.2g} "
+                f"| {r['n']} | {c['solver']} ({kind}) | {c['jax_steps']} / {c['jax_rhs']} | {c['jax_err']:.2g} "
                 f"| {c['jax_s']:.3f} | {c['scipy']} | {c['scipy_rhs']} | {c['scipy_err']:.2g} "
                 f"| {c['scipy_s']:.2f} | **{c['scipy_s'] / c['jax_s']:.1f}x** "
                 f"| {c['scipy_s'] * DAY / SPAN:.0f} |"
             )
     lines += ["", "Summary at each n (same measured accuracy, within a factor 2.2):", ""]
     for r in results:
-        c = {row["solver"]: row for row in r["cmp"]}
+        c = {row["solver"]: row for row in r["cmp"] if row["native"] == r["cmp"][0]["native"]}
         best_ours = min(c["tsit5"]["jax_s"], c["dopri8"]["jax_s"])
         best_scipy = min(c["tsit5"]["scipy_s"], c["dopri8"]["scipy_s"])
         lines.append(
@@ -253,11 +274,15 @@ def main() -> str:
         )
     lines += [
         "",
-        "### Where the time goes (per right-hand side evaluation and per step of the day run)",
+        "### Where the time goes (per right-hand side evaluation, and per step of the day run)",
+        "",
+        "RHS: the pure-JAX vector field (compiled, in a loop) and the NumPy one. The day run's step is "
+        "the default solver's (the native kernel where it built: its vector field is the C++ one, "
+        "so the RHS column does not add up to it).",
         "",
         "| n | RHS tether_jax (us) | RHS NumPy (us) | RHS ratio | Dopri8 step, day run (us) "
-        "| RHS evaluations per step | of which outside the RHS evaluations (us) |",
-        "|---|---|---|---|---|---|---|",
+        "| RHS evaluations per step |",
+        "|---|---|---|---|---|---|",
     ]
     for r in results:
         d = r["day"]
@@ -266,7 +291,7 @@ def main() -> str:
         ratio = r["rhs_numpy_us"] / r["rhs_jax_us"]
         lines.append(
             f"| {r['n']} | {r['rhs_jax_us']:.1f} | {r['rhs_numpy_us']:.1f} "
-            f"| {ratio:.1f}x | {step_us:.0f} | {per_step:.1f} | {step_us - per_step * r['rhs_jax_us']:.0f} |"
+            f"| {ratio:.1f}x | {step_us:.0f} | {per_step:.1f} |"
         )
     lines += [
         "",

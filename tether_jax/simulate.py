@@ -34,6 +34,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float, Int
 
+from . import native as _native
 from .dynamics import displacement_accelerations, make_reference, perturbation_energy
 from .equilibrium import Equilibrium
 from .params import TetherParams
@@ -133,6 +134,15 @@ SOLVERS = {
     "dopri5": UnrolledDopri5,
     "dopri8": UnrolledDopri8,
     "rk4_fixed": unrolled(RK4, "UnrolledRK4"),
+}
+
+# The same tableaus and interpolations, each step computed by the native kernel
+# of tether_jax.native (used when it builds; see simulate's ``native``).
+NATIVE_SOLVERS = {
+    "tsit5": _native.native_solver(diffrax.Tsit5, "NativeTsit5"),
+    "dopri5": _native.native_solver(diffrax.Dopri5, "NativeDopri5"),
+    "dopri8": _native.native_solver(diffrax.Dopri8, "NativeDopri8"),
+    "rk4_fixed": _native.native_solver(RK4, "NativeRK4"),
 }
 
 
@@ -314,13 +324,6 @@ def _save_fn(unpack, node_indices):
     return fn
 
 
-def _nonfinite(t, y_flat, args, **kwargs):
-    del t, args, kwargs
-    # 0 * y is 0 where y is finite and NaN where it is not; a dot product is
-    # far cheaper per step here than jnp.all(jnp.isfinite(y)) (measured).
-    return jnp.logical_not(jnp.isfinite(jnp.dot(y_flat, jnp.zeros_like(y_flat))))
-
-
 @eqx.filter_jit
 def _solve_chunk(y0, t0, t1, ts, dt0, system, reference, node_indices, solver, controller, max_steps):
     y0_flat, unpack = _pack(y0)
@@ -338,9 +341,9 @@ def _solve_chunk(y0, t0, t1, ts, dt0, system, reference, node_indices, solver, c
         saveat=saveat,
         stepsize_controller=controller,
         max_steps=max_steps,
-        # Stop at the first non-finite accepted state (constant-step solvers
-        # accept every step, so this is where a NaN is caught there).
-        event=diffrax.Event(_nonfinite),
+        # The solvers end the solve at the first non-finite accepted state
+        # (solvers.finite_result; constant-step solvers accept every step, so
+        # this is where a NaN is caught there).
         adjoint=diffrax.ForwardMode(),
         throw=False,
     )
@@ -375,6 +378,7 @@ def simulate(
     progress: bool | None = None,
     on_chunk: Callable[[int, dict], None] | None = None,
     throw: bool = True,
+    native: bool | None = None,
 ) -> Simulation:
     """Integrate the free tether from its equilibrium (plus a perturbation) over [0, t1] s.
 
@@ -415,6 +419,12 @@ def simulate(
             finished (and written); for logging, or to interrupt a run.
         throw: raise :class:`SimulationError` on failure; else return what was
             finished with ``result`` giving the message (never labelled successful).
+        native: step with the native CPU kernel of :mod:`tether_jax.native` (the
+            same tableau and vector field in C++; 2-3x faster per step at
+            n = 1000). None: when it is available (it needs a C++ compiler and
+            the CPU backend); True: require it (error if unavailable); False:
+            the pure-JAX solvers. Results agree to round-off either way;
+            ``stats["native"]`` says which ran.
 
     Returns:
         A :class:`Simulation`.
@@ -438,6 +448,15 @@ def simulate(
         if rtol >= 1:
             raise ValueError(f"rtol = {rtol} is invalid: valid range is (0, 1)")
     fixed_dt = _check_pos("fixed_dt", fixed_dt, "s")
+    if native not in (None, True, False):
+        raise ValueError(f"native = {native!r} is invalid: valid values are None, True, False")
+    if native is None:
+        native = _native.available()
+    elif native and not _native.available():
+        raise ValueError(
+            f"native = True, but the native kernel is unavailable: {_native.unavailable_reason()}"
+        )
+    solvers = NATIVE_SOLVERS if native else SOLVERS
     if dt0 is not None:
         dt0 = _check_pos("dt0", dt0, "s")
     chunk_duration = _check_pos("chunk_duration", chunk_duration, "s")
@@ -479,7 +498,7 @@ def simulate(
     reference = make_reference(system, equilibrium.positions)
     node_idx = jnp.asarray(node_indices)
     if adaptive:
-        solver_obj = SOLVERS[solver]()
+        solver_obj = solvers[solver]()
         # One tolerance per state component (diffrax broadcasts an array atol).
         atol_tree = SimState(
             TetherDeviation(
@@ -489,7 +508,7 @@ def simulate(
         controller = diffrax.PIDController(rtol=rtol, atol=_pack(atol_tree)[0])
         dt0_arr = None if dt0 is None else jnp.asarray(dt0)
     else:
-        solver_obj = SOLVERS["rk4_fixed"]()
+        solver_obj = solvers["rk4_fixed"]()
         controller = diffrax.ConstantStepSize()
         dt0_arr = jnp.asarray(fixed_dt)
 
@@ -608,6 +627,7 @@ def simulate(
         wall_total,
         compile_time,
         "successful" if failure is None else str(failure),
+        native,
     )
 
 
@@ -685,7 +705,7 @@ def _diagnose(record, hit_max, system, reference, solver, max_steps, t_goal, fix
     n_nodes = record["final_displacements"].shape[0]
     final_bad = np.union1d(_bad_nodes(record["final_displacements"]), _bad_nodes(record["final_velocities"]))
     if final_bad.size:
-        # Constant step: the event stopped at the first non-finite state. Re-run
+        # Constant step: the solve stopped at the first non-finite state. Re-run
         # to the step before and replay that step stage by stage to find where
         # it began (a NaN spreads one node per stage).
         t_prev = t_stop - fixed_dt if solver == "rk4_fixed" else None
@@ -742,6 +762,7 @@ def _assemble(
     wall,
     compile_time,
     result,
+    native,
 ):
     dev0 = y0.tether
     d0 = np.asarray(dev0.displacements)[node_indices][None]
@@ -770,6 +791,7 @@ def _assemble(
         "wall_time_s": wall,
         "compile_time_s": compile_time,
         "solve_time_s": sum(r["wall_time_s"] for r in records),
+        "native": bool(native),
     }
     return Simulation(
         ts=jnp.asarray(ts),

@@ -1,0 +1,216 @@
+"""The native (C++, XLA FFI) RK step against the pure-JAX solvers and an independent NumPy field.
+
+The kernel is a second implementation of the same step: on the same state it
+must give the pure-JAX stages to round-off (slack springs and damping
+included), take the same adaptive steps in a solve, stop on a non-finite
+state, and carry the pure-JAX derivatives (forward and reverse) and vmap.
+"""
+
+from __future__ import annotations
+
+import shutil
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import tether_jax as tj
+from tether_jax import native
+from tether_jax import simulate as sim
+from tether_jax.dynamics import make_reference
+
+HAVE_COMPILER = native._compiler() is not None
+needs_native = pytest.mark.skipif(
+    not native.available(), reason=f"native kernel: {native.unavailable_reason()}"
+)
+
+
+def test_kernel_builds_where_a_compiler_exists():
+    """CI has g++: a build failure must fail a test, not silently fall back."""
+    if not HAVE_COMPILER or native.unavailable_reason() == "RuntimeError: switched off by TETHER_JAX_NATIVE":
+        pytest.skip("no C++ compiler, or switched off")
+    assert native.available(), native.unavailable_reason()
+    assert shutil.which("c++") or shutil.which("g++") or shutil.which("clang++") or HAVE_COMPILER
+
+
+def _problem(n=12, damping_time=0.0, slack=True, seed=0):
+    p = tj.TetherParams(n_segments=n, damping_time=damping_time)
+    eq = tj.solve_equilibrium(p, 25.0)
+    system = eq.system(p)
+    reference = make_reference(system, eq.positions)
+    rng = np.random.default_rng(seed)
+    dx = rng.normal(scale=300.0, size=(n + 1, 3))
+    v = rng.normal(scale=0.5, size=(n + 1, 3))
+    if slack:
+        # Springs 4 and 5 shortened below their rest length (slack: no force).
+        d = np.asarray(reference.differences)
+        dx[4] = dx[3] - 0.7 * d[4]
+    state = sim.SimState(sim.TetherDeviation(jnp.asarray(dx), jnp.asarray(v)))
+    y, unpack = sim._pack(state)
+    args = (system, reference, reference.component_major())
+    return p, eq, system, reference, state, y, unpack, args
+
+
+def _numpy_field(system, reference, dx, v):
+    """The displacement-form equations written out in NumPy (independent of both codes)."""
+    d = np.asarray(reference.differences) + np.diff(np.vstack([np.zeros(3), dx]), axis=0)
+    dv = np.diff(np.vstack([np.zeros(3), v]), axis=0)
+    length = np.linalg.norm(d, axis=1)
+    rest, k, c = (np.asarray(a) for a in (system.rest_lengths, system.stiffness, system.damping))
+    mag = np.where(length >= rest, k * (length - rest) + c * np.sum(dv * d, axis=1) / length, 0.0)
+    f = mag[:, None] * d / length[:, None]
+    net = np.vstack([f[1:], np.zeros(3)]) - f
+    r = np.asarray(reference.positions) + dx
+    m = np.asarray(system.masses)[:, None]
+    mu, w = float(system.earth.mu), float(system.earth.omega)
+    acc = net / m - mu * r / np.linalg.norm(r, axis=1)[:, None] ** 3
+    acc[:, 0] += w * w * r[:, 0] + 2 * w * v[:, 1]
+    acc[:, 1] += w * w * r[:, 1] - 2 * w * v[:, 0]
+    return acc
+
+
+@needs_native
+@pytest.mark.parametrize("damping_time", [0.0, 3.0])
+def test_kernel_field_matches_numpy(damping_time):
+    """RK4's first stage from y0 (have_f0 = 0) is h f(y0): the field itself."""
+    *_, system, reference, state, y, _, args = _problem(damping_time=damping_time)
+    h = 0.25
+    _, _, ks, _, finite = native._stages_native(sim.RK4.tableau, y, jnp.zeros_like(y), h, False, args)
+    f = np.asarray(ks[0]) / h
+    n = system.masses.shape[0]
+    acc = f[3 * n :].reshape(3, n).T
+    expected = _numpy_field(
+        system, reference, np.asarray(state.tether.displacements), np.asarray(state.tether.velocities)
+    )
+    np.testing.assert_allclose(acc, expected, rtol=1e-11, atol=1e-12 * np.max(np.abs(expected)))
+    np.testing.assert_array_equal(f[: 3 * n].reshape(3, n).T, np.asarray(state.tether.velocities))
+    assert float(finite) == 1.0
+
+
+@needs_native
+@pytest.mark.parametrize("name", ["dopri8", "tsit5", "dopri5", "rk4_fixed"])
+@pytest.mark.parametrize("damping_time", [0.0, 3.0])
+def test_kernel_step_matches_pure_jax(name, damping_time):
+    """y1, the error estimate, every stage and the FSAL derivative: the pure-JAX step's, to round-off."""
+    *_, y, unpack, args = _problem(damping_time=damping_time)
+    tab = sim.SOLVERS[name].tableau
+    vf = sim._flat_field(unpack)
+    f0 = vf(0.0, y, args)
+    h = 0.7
+    for have in (True, False):
+        got = native._stages_native(tab, y, f0, h, have, args)
+        want = jax.jit(lambda y, f0, a, have=have: native._stages_jax(tab, vf, 0.0, y, f0, h, have, a))(
+            y, f0, args
+        )
+        k_scale = float(np.max(np.abs(np.asarray(want[2]))))
+        for g, w, what in zip(got, want, ("y1", "y_err", "ks", "f_last", "finite"), strict=True):
+            g, w = np.asarray(g), np.asarray(w)
+            # y_err is a cancelling combination of the stages: round-off is relative to theirs.
+            scale = k_scale if what == "y_err" else (np.max(np.abs(w)) if w.size > 1 else 1.0)
+            np.testing.assert_allclose(g, w, rtol=0, atol=1e-13 * max(scale, 1e-300), err_msg=what)
+
+
+@needs_native
+def test_kernel_flags_a_non_finite_state():
+    *_, system, reference, state, y, unpack, args = _problem(slack=False)
+    n = system.masses.shape[0]
+    bad = y.at[5].set(jnp.inf)
+    *_, finite = native._stages_native(sim.RK4.tableau, bad, jnp.zeros_like(y), 0.1, False, args)
+    assert float(finite) == 0.0
+    assert n > 5
+
+
+@needs_native
+@pytest.mark.parametrize("solver", ["dopri8", "tsit5", "rk4_fixed"])
+def test_native_simulation_matches_pure_jax(solver):
+    """The whole solve: the same steps (within one), saves equal well inside the tolerance."""
+    p = tj.TetherParams(n_segments=20)
+    eq = tj.solve_equilibrium(p, 20.0)
+    kw = dict(
+        counterweight_offset=500.0, chunk_duration=900.0, saves_per_chunk=5, solver=solver, fixed_dt=2.0
+    )
+    a = sim.simulate(p, eq, 1800.0, native=True, **kw)
+    b = sim.simulate(p, eq, 1800.0, native=False, **kw)
+    assert a.stats["native"] and not b.stats["native"]
+    # Round-off can tip one borderline accept/reject decision (seen: 39 against 38 steps).
+    assert abs(a.stats["steps"] - b.stats["steps"]) <= 1 + b.stats["steps"] // 50
+    scale = float(np.max(np.abs(np.asarray(b.displacements))))
+    np.testing.assert_allclose(np.asarray(a.displacements), np.asarray(b.displacements), atol=1e-9 * scale)
+    np.testing.assert_allclose(np.asarray(a.energy), np.asarray(b.energy), rtol=1e-7)
+
+
+def _solve(solver, y, unpack, args, controller, dt0=None):
+    return diffrax.diffeqsolve(
+        diffrax.ODETerm(sim._flat_field(unpack)),
+        solver,
+        0.0,
+        120.0,
+        dt0,
+        y,
+        args=args,
+        saveat=diffrax.SaveAt(t1=True),
+        stepsize_controller=controller,
+        max_steps=10_000,
+        adjoint=diffrax.ForwardMode()
+        if isinstance(controller, diffrax.PIDController)
+        else diffrax.RecursiveCheckpointAdjoint(),
+    ).ys[0]
+
+
+@needs_native
+def test_native_derivatives_are_the_pure_jax_ones():
+    """Forward mode through an adaptive solve and reverse mode through a fixed-step one,
+    against the pure-JAX solvers and a central finite difference."""
+    *_, y, unpack, args = _problem(n=8, slack=False, damping_time=1.0)
+    direction = jnp.zeros_like(y).at[8].set(1.0)  # the counterweight's x displacement
+    pid = diffrax.PIDController(rtol=1e-10, atol=1e-8)
+
+    def run(solver_cls, controller, dt0=None):
+        return lambda y: _solve(solver_cls(), y, unpack, args, controller, dt0)
+
+    nat, pure = run(sim.NATIVE_SOLVERS["dopri8"], pid), run(sim.SOLVERS["dopri8"], pid)
+    _, t_nat = jax.jvp(nat, (y,), (direction,))
+    _, t_pure = jax.jvp(pure, (y,), (direction,))
+    eps = 1e-2
+    fd = (nat(y + eps * direction) - nat(y - eps * direction)) / (2 * eps)
+    scale = float(jnp.max(jnp.abs(t_pure)))
+    np.testing.assert_allclose(np.asarray(t_nat), np.asarray(t_pure), atol=1e-9 * scale)
+    np.testing.assert_allclose(np.asarray(t_nat), np.asarray(fd), atol=1e-5 * scale)
+
+    const = diffrax.ConstantStepSize()
+    w = jnp.linspace(-1.0, 1.0, y.shape[0])
+    loss = lambda cls: lambda y: jnp.dot(w, run(cls, const, 2.0)(y))
+    g_nat = jax.grad(loss(sim.NATIVE_SOLVERS["rk4_fixed"]))(y)
+    g_pure = jax.grad(loss(sim.SOLVERS["rk4_fixed"]))(y)
+    np.testing.assert_allclose(
+        np.asarray(g_nat), np.asarray(g_pure), atol=1e-10 * float(jnp.max(jnp.abs(g_pure)))
+    )
+
+
+@needs_native
+def test_native_step_under_vmap():
+    *_, y, unpack, args = _problem(slack=False)
+    tab = sim.SOLVERS["dopri8"].tableau
+    ys = jnp.stack([y, 1.5 * y])
+    f0 = jnp.zeros_like(ys)
+    out = jax.vmap(lambda y, f: native._stages_native(tab, y, f, 0.5, False, args))(ys, f0)
+    for i in range(2):
+        one = native._stages_native(tab, ys[i], f0[i], 0.5, False, args)
+        np.testing.assert_array_equal(np.asarray(out[0][i]), np.asarray(one[0]))
+
+
+def test_native_option_is_validated(monkeypatch):
+    p = tj.TetherParams(n_segments=4)
+    eq = tj.solve_equilibrium(p, 0.0)
+    with pytest.raises(ValueError, match="native = 'yes' is invalid"):
+        sim.simulate(p, eq, 10.0, native="yes")
+    monkeypatch.setitem(native._state, "checked", True)
+    monkeypatch.setitem(native._state, "ok", False)
+    monkeypatch.setitem(native._state, "reason", "RuntimeError: no C++ compiler found")
+    with pytest.raises(ValueError, match="native kernel is unavailable: RuntimeError: no C"):
+        sim.simulate(p, eq, 10.0, native=True)
+    # None falls back to the pure-JAX solvers.
+    out = sim.simulate(p, eq, 10.0, chunk_duration=10.0, saves_per_chunk=1)
+    assert out.stats["native"] is False and out.result == "successful"

@@ -1,0 +1,235 @@
+// One explicit Runge-Kutta step of the tether's displacement-form vector field,
+// as an XLA FFI handler (tether_jax.native builds and registers it).
+//
+// The arithmetic is that of tether_jax.dynamics.displacement_accelerations on
+// the simulator's flat component-major state
+//     y = [dx_x, dx_y, dx_z, v_x, v_y, v_z]   (each a row of N nodes),
+// and that of tether_jax.solvers._UnrolledERK.step for the stages: every
+// stage state is y0 + sum_l a_il k_l with k_l = h f(stage l). Written by hand
+// because XLA's CPU backend splits this step into about 190 kernels (docs/simulation.md).
+//
+// Inputs (float64): y0 (6N), f0 (6N, f(y0) when `have_f0` is 1), h (), have_f0 (),
+//   rref (3N), dref (3N) (reference positions and spring vectors, component-major),
+//   stiffness, rest, damping, inv_masses (N each; 1 / node mass), mu (), omega (),
+//   a (s x s, row i = stage i's coefficients), b_sol (s), b_err (s).
+// Attribute: ssal (int64; 1 = y1 is the last stage's state).
+// Outputs: y1 (6N), y_err (6N), ks (s x 6N; ks[i] = h f(stage i)), f_last (6N, f of the last
+//   stage), finite (() 1.0 if every entry of y1 is finite, else 0.0).
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <vector>
+
+
+#include "xla/ffi/api/ffi.h"
+
+namespace ffi = xla::ffi;
+
+namespace {
+
+struct Tether {
+  std::size_t n;
+  const double *rref, *dref, *k, *rest, *c, *inv_m;
+  double mu, w;
+};
+
+// Spring forces fs (3N) of the springs j in [j0, j1) at state y.
+void springs(const Tether& p, const double* __restrict y, double* __restrict fs, std::size_t j0,
+             std::size_t j1) {
+  const std::size_t n = p.n;
+  const double *dx = y, *dy = y + n, *dz = y + 2 * n;
+  const double *vx = y + 3 * n, *vy = y + 4 * n, *vz = y + 5 * n;
+  const double *dref = p.dref, *k = p.k, *rest = p.rest, *c = p.c;
+  double *fx = fs, *fy = fs + n, *fz = fs + 2 * n;
+  // Spring j joins node j-1 and j (node -1: the anchor, at rest, zero displacement).
+  auto spring = [&](std::size_t j, double px, double py, double pz, double qx, double qy, double qz) {
+    const double ax = dref[j] + (dx[j] - px), ay = dref[n + j] + (dy[j] - py),
+                 az = dref[2 * n + j] + (dz[j] - pz);
+    const double bx = vx[j] - qx, by = vy[j] - qy, bz = vz[j] - qz;
+    const double sq = ax * ax + ay * ay + az * az;
+    const double len = sq > 0 ? std::sqrt(sq > 0 ? sq : 1.0) : 0.0;
+    const double inv = 1.0 / (len > 0 ? len : 1.0);
+    const double stretch = len - rest[j];
+    const double tension = k[j] * (stretch > 0 ? stretch : 0.0);
+    const double rate = (bx * ax + by * ay + bz * az) * inv;
+    const double mag = len >= rest[j] ? tension + c[j] * rate : 0.0;  // tension only
+    const double s = mag * inv;
+    fx[j] = s * ax;
+    fy[j] = s * ay;
+    fz[j] = s * az;
+  };
+  if (j0 == 0 && j1 > 0) {
+    spring(0, 0, 0, 0, 0, 0, 0);
+    j0 = 1;
+  }
+#pragma GCC ivdep
+  for (std::size_t j = j0; j < j1; ++j) spring(j, dx[j - 1], dy[j - 1], dz[j - 1], vx[j - 1], vy[j - 1], vz[j - 1]);
+}
+
+// out = scale * f(y) at the nodes i in [i0, i1), from the spring forces fs.
+void nodes(const Tether& p, const double* __restrict y, const double* __restrict fs, double scale,
+           double* __restrict out, std::size_t i0, std::size_t i1) {
+  const std::size_t n = p.n;
+  const double *dx = y, *dy = y + n, *dz = y + 2 * n;
+  const double *vx = y + 3 * n, *vy = y + 4 * n, *vz = y + 5 * n;
+  const double *rref = p.rref, *inv_m = p.inv_m;
+  const double *fx = fs, *fy = fs + n, *fz = fs + 2 * n;
+  double *ox = out, *oy = out + n, *oz = out + 2 * n;
+  double *gx_ = out + 3 * n, *gy_ = out + 4 * n, *gz_ = out + 5 * n;
+  const double mu = p.mu, w = p.w;
+  // Node i: springs i and i+1 (none above the counterweight), gravity, frame terms.
+  auto node = [&](std::size_t i, double ux, double uy, double uz) {
+    const double nx = ux - fx[i], ny = uy - fy[i], nz = uz - fz[i];
+    const double rx = rref[i] + dx[i], ry = rref[n + i] + dy[i], rz = rref[2 * n + i] + dz[i];
+    const double sq = rx * rx + ry * ry + rz * rz;
+    const double rn = sq > 0 ? std::sqrt(sq > 0 ? sq : 1.0) : 0.0;
+    const double g = -mu / (rn * rn * rn);
+    // F / m = net / m + gravity, with 1/m given (multiplications, not three divides).
+    const double im = inv_m[i];
+    ox[i] = scale * vx[i];
+    oy[i] = scale * vy[i];
+    oz[i] = scale * vz[i];
+    gx_[i] = scale * ((nx * im + g * rx) + (w * w * rx + 2 * w * vy[i]));
+    gy_[i] = scale * ((ny * im + g * ry) + (w * w * ry - 2 * w * vx[i]));
+    gz_[i] = scale * (nz * im + g * rz);
+  };
+  const std::size_t last = i1 == n ? n - 1 : i1;
+#pragma GCC ivdep
+  for (std::size_t i = i0; i < last; ++i) node(i, fx[i + 1], fy[i + 1], fz[i + 1]);
+  if (i1 == n && i0 < n) node(n - 1, 0, 0, 0);
+}
+
+// out = base + sum_l co[l] ks[l] over the nonzero co (base may be null: 0), four terms per pass,
+// on the entries [q0, q1).
+void combination_range(std::size_t len, const double* base, const double* ks, const double* co, int count,
+                       double* out, std::size_t q0, std::size_t q1) {
+  const double* kp[64];
+  double cf[64];
+  int nnz = 0;
+  for (int l = 0; l < count && nnz < 64; ++l)
+    if (co[l] != 0.0) {
+      kp[nnz] = ks + static_cast<std::size_t>(l) * len;
+      cf[nnz] = co[l];
+      ++nnz;
+    }
+  if (nnz == 0) {
+    for (std::size_t q = q0; q < q1; ++q) out[q] = base ? base[q] : 0.0;
+    return;
+  }
+  bool first = true;
+  for (int j = 0; j < nnz; j += 4) {
+    const int r = nnz - j < 4 ? nnz - j : 4;
+    const double a0 = cf[j], a1 = r > 1 ? cf[j + 1] : 0.0, a2 = r > 2 ? cf[j + 2] : 0.0,
+                 a3 = r > 3 ? cf[j + 3] : 0.0;
+    const double* __restrict k0 = kp[j];
+    const double* __restrict k1 = r > 1 ? kp[j + 1] : k0;
+    const double* __restrict k2 = r > 2 ? kp[j + 2] : k0;
+    const double* __restrict k3 = r > 3 ? kp[j + 3] : k0;
+    const double* b = first ? base : out;
+    if (b == nullptr) {
+      for (std::size_t q = q0; q < q1; ++q) out[q] = a0 * k0[q] + a1 * k1[q] + a2 * k2[q] + a3 * k3[q];
+    } else {
+      for (std::size_t q = q0; q < q1; ++q) out[q] = b[q] + (a0 * k0[q] + a1 * k1[q] + a2 * k2[q] + a3 * k3[q]);
+    }
+    first = false;
+  }
+}
+
+// out = base + sum_l co[l] ks[l] on all len entries.
+void combination(std::size_t len, const double* base, const double* ks, const double* co, int count,
+                 double* out) {
+  combination_range(len, base, ks, co, count, out, 0, len);
+}
+
+// out = scale * f(y); fs is 3N scratch.
+void field(const Tether& p, const double* __restrict y, double scale, double* __restrict out,
+           double* __restrict fs) {
+  springs(p, y, fs, 0, p.n);
+  nodes(p, y, fs, scale, out, 0, p.n);
+}
+
+ffi::Error RkStepImpl(ffi::Buffer<ffi::F64> y0, ffi::Buffer<ffi::F64> f0, ffi::Buffer<ffi::F64> h_buf,
+                      ffi::Buffer<ffi::F64> have_f0, ffi::Buffer<ffi::F64> rref, ffi::Buffer<ffi::F64> dref,
+                      ffi::Buffer<ffi::F64> stiffness, ffi::Buffer<ffi::F64> rest, ffi::Buffer<ffi::F64> damping,
+                      ffi::Buffer<ffi::F64> inv_masses, ffi::Buffer<ffi::F64> mu, ffi::Buffer<ffi::F64> omega,
+                      ffi::Buffer<ffi::F64> a, ffi::Buffer<ffi::F64> b_sol, ffi::Buffer<ffi::F64> b_err,
+                      int64_t ssal, ffi::ResultBuffer<ffi::F64> y1,
+                      ffi::ResultBuffer<ffi::F64> y_err, ffi::ResultBuffer<ffi::F64> ks,
+                      ffi::ResultBuffer<ffi::F64> f_last, ffi::ResultBuffer<ffi::F64> finite) {
+  const std::size_t n = inv_masses.element_count();
+  const std::size_t len = y0.element_count();
+  const std::size_t s = b_sol.element_count();
+  if (len != 6 * n || f0.element_count() != len || rref.element_count() != 3 * n ||
+      dref.element_count() != 3 * n || stiffness.element_count() != n || rest.element_count() != n ||
+      damping.element_count() != n || a.element_count() != s * s || b_err.element_count() != s ||
+      ks->element_count() != s * len || s < 1 || n < 1)
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "tether_rk_step: inconsistent buffer sizes");
+  const Tether p{n, rref.typed_data(), dref.typed_data(), stiffness.typed_data(), rest.typed_data(),
+                 damping.typed_data(), inv_masses.typed_data(), mu.typed_data()[0], omega.typed_data()[0]};
+  const double h = h_buf.typed_data()[0];
+  const double* A = a.typed_data();
+  const double* Y0 = y0.typed_data();
+  double* K = ks->typed_data();
+  double* Y1 = y1->typed_data();
+  const bool have = have_f0.typed_data()[0] != 0.0;
+  thread_local std::vector<double> stage, fs;
+  stage.resize(len);
+  fs.resize(3 * n);
+  double* ST = stage.data();
+  double* FS = fs.data();
+  if (have) {
+    const double* f = f0.typed_data();
+    for (std::size_t q = 0; q < len; ++q) K[q] = h * f[q];
+  } else {
+    field(p, Y0, h, K, FS);
+  }
+  for (std::size_t i = 1; i < s; ++i) {
+    double* yi = (ssal && i + 1 == s) ? Y1 : ST;
+    combination(len, Y0, K, A + i * s, static_cast<int>(i), yi);
+    field(p, yi, h, K + i * len, FS);
+  }
+  if (!ssal) combination(len, Y0, K, b_sol.typed_data(), static_cast<int>(s), Y1);
+  if (s == 1 && ssal)
+    for (std::size_t q = 0; q < len; ++q) Y1[q] = Y0[q];
+  combination(len, nullptr, K, b_err.typed_data(), static_cast<int>(s), y_err->typed_data());
+  // f of the last stage (the next step's first, FSAL): ks[s-1] / h; and whether y1 is finite
+  // (an integer OR, which vectorises; a floating-point sum would not, under IEEE rules).
+  const double inv_h = 1.0 / h;
+  const double* klast = K + (s - 1) * len;
+  double* fl = f_last->typed_data();
+  int bad = 0;
+  for (std::size_t q = 0; q < len; ++q) {
+    fl[q] = klast[q] * inv_h;
+    bad |= !(std::fabs(Y1[q]) <= std::numeric_limits<double>::max());
+  }
+  finite->typed_data()[0] = bad ? 0.0 : 1.0;
+  return ffi::Error::Success();
+}
+
+}  // namespace
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(TetherRkStep, RkStepImpl,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // y0
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // f0
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // h
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // have_f0
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // rref
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // dref
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // stiffness
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // rest
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // damping
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // inv_masses
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // mu
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // omega
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // a
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // b_sol
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // b_err
+                                  .Attr<int64_t>("ssal")
+                                  .Ret<ffi::Buffer<ffi::F64>>()  // y1
+                                  .Ret<ffi::Buffer<ffi::F64>>()  // y_err
+                                  .Ret<ffi::Buffer<ffi::F64>>()  // ks
+                                  .Ret<ffi::Buffer<ffi::F64>>()  // f_last
+                                  .Ret<ffi::Buffer<ffi::F64>>()  // finite
+);

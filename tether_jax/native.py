@@ -1,0 +1,279 @@
+"""A native CPU kernel for the simulator's explicit Runge-Kutta step (XLA FFI).
+
+On this project's 2-core CPU, XLA splits one Dopri8 step of the tether into
+about 190 small kernels: 310 us per step at n = 1000, of which the 13
+vector-field evaluations take 185 us and the stage sums most of the rest
+(docs/simulation.md). ``_native/rk_step.cc`` writes the same step by hand in
+C++: the stage combinations of the tableau and the displacement-form vector
+field of :func:`tether_jax.dynamics.displacement_accelerations`, on the
+simulator's flat component-major state. It is an XLA FFI handler, so it runs
+inside the jit-compiled :func:`diffrax.diffeqsolve` loop, and diffrax keeps
+the step control, saving, events and the interpolation.
+
+Build: the first use compiles the source with the system C++ compiler
+(``$CXX``, else ``c++``/``g++``) into a cache directory (``$TETHER_JAX_CACHE``,
+else ``~/.cache/tether_jax``), keyed by the source, the flags, jaxlib's FFI
+headers and this CPU; later processes load it. No compiler, or a failed
+build: :func:`available` is False, :func:`unavailable_reason` says why, and the
+simulator uses the pure-JAX solvers (same results to round-off). Set
+``TETHER_JAX_NATIVE=0`` to switch the kernel off.
+
+Differentiation: the kernel has a custom JVP whose tangent is the pure-JAX
+step's (so forward and reverse mode see exactly the pure-JAX derivative);
+``vmap`` runs the kernel once per batch element.
+
+Flags: ``-O3 -march=native -fno-math-errno``: IEEE arithmetic (no fast-math);
+``-fno-math-errno`` only stops ``sqrt`` from setting ``errno``, which lets it
+vectorise. The sums may be taken in another order than XLA's, so results
+agree with the pure-JAX solvers to round-off, not bit for bit (tested).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import ClassVar
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .solvers import _UnrolledERK
+
+__all__ = ["available", "native_solver", "unavailable_reason"]
+
+SOURCE = Path(__file__).with_name("_native") / "rk_step.cc"
+TARGET = "tether_jax_rk_step"
+FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-std=c++17", "-shared", "-fPIC")
+
+_lock = threading.Lock()
+_state: dict = {"checked": False, "ok": False, "reason": None, "lib": None, "path": None}
+
+
+def _cache_dir() -> Path:
+    if os.environ.get("TETHER_JAX_CACHE"):
+        return Path(os.environ["TETHER_JAX_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "tether_jax"
+
+
+def _cpu_signature() -> str:
+    """This CPU's model and feature flags (``-march=native`` code is only valid on them)."""
+    text = platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(("model name", "flags", "Features")):
+                    text += line
+                if line.strip() == "":
+                    break
+    except OSError:
+        text += platform.processor()
+    return text
+
+
+def _compiler() -> str | None:
+    for name in (os.environ.get("CXX"), "c++", "g++", "clang++"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def _build() -> Path:
+    """Compile the kernel (once per source, flags, headers and CPU) and return the library's path."""
+    cxx = _compiler()
+    if cxx is None:
+        raise RuntimeError("no C++ compiler found ($CXX, c++, g++, clang++)")
+    include = jax.ffi.include_dir()
+    key = hashlib.sha256()
+    key.update(SOURCE.read_bytes())
+    key.update(" ".join(FLAGS).encode())
+    key.update(cxx.encode())
+    key.update((Path(include) / "xla" / "ffi" / "api" / "ffi.h").read_bytes())
+    key.update(_cpu_signature().encode())
+    cache = _cache_dir()
+    path = cache / f"tether_rk_step-{key.hexdigest()[:16]}.so"
+    if path.exists():
+        return path
+    cache.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=cache, suffix=".so.tmp")
+    os.close(fd)
+    try:
+        cmd = [cxx, *FLAGS, "-isystem", include, str(SOURCE), "-o", tmp]
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        if done.returncode != 0:
+            raise RuntimeError(f"compiling {SOURCE.name} failed ({' '.join(cmd)}):\n{done.stderr[-2000:]}")
+        os.replace(tmp, path)  # atomic: a concurrent process sees the whole library or none
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+
+def _load() -> None:
+    if os.environ.get("TETHER_JAX_NATIVE", "1").lower() in ("0", "false", "off", "no"):
+        raise RuntimeError("switched off by TETHER_JAX_NATIVE")
+    if jax.default_backend() != "cpu":
+        raise RuntimeError(f"the kernel is for the CPU backend, not {jax.default_backend()!r}")
+    path = _build()
+    lib = ctypes.cdll.LoadLibrary(str(path))
+    jax.ffi.register_ffi_target(TARGET, jax.ffi.pycapsule(lib.TetherRkStep), platform="cpu")
+    _state.update(lib=lib, path=path)
+
+
+def available() -> bool:
+    """Whether the native step can be used (builds and registers it on the first call)."""
+    with _lock:
+        if not _state["checked"]:
+            try:
+                _load()
+                _state["ok"] = True
+            except Exception as err:  # noqa: BLE001 - any failure means: use the pure-JAX path
+                _state["ok"], _state["reason"] = False, f"{type(err).__name__}: {err}"
+            _state["checked"] = True
+    return _state["ok"]
+
+
+def unavailable_reason() -> str | None:
+    """Why :func:`available` is False (None when it is True or was not asked yet)."""
+    return _state["reason"]
+
+
+# ---------------------------------------------------------------- the step
+def _tableau_arrays(tab: diffrax.ButcherTableau):
+    s = len(tab.c) + 1
+    a = np.zeros((s, s))
+    for i, row in enumerate(tab.a_lower):
+        a[i + 1, : len(row)] = row
+    return a, np.asarray(tab.b_sol, np.float64), np.asarray(tab.b_error, np.float64)
+
+
+def _kernel_inputs(args):
+    system, _, reference_cm = args
+    return (
+        jnp.ravel(reference_cm.positions),
+        jnp.ravel(reference_cm.differences),
+        system.stiffness,
+        system.rest_lengths,
+        system.damping,
+        1.0 / system.masses,
+        jnp.asarray(system.earth.mu, jnp.float64),
+        jnp.asarray(system.earth.omega, jnp.float64),
+    )
+
+
+def _stages_native(tab, y0, f0, h, have_f0, args):
+    a, b_sol, b_err = _tableau_arrays(tab)
+    s = a.shape[0]
+    f64 = jnp.float64
+    out = (
+        jax.ShapeDtypeStruct(y0.shape, f64),
+        jax.ShapeDtypeStruct(y0.shape, f64),
+        jax.ShapeDtypeStruct((s, y0.shape[0]), f64),
+        jax.ShapeDtypeStruct(y0.shape, f64),
+        jax.ShapeDtypeStruct((), f64),
+    )
+    call = jax.ffi.ffi_call(TARGET, out, vmap_method="sequential")
+    return call(
+        y0,
+        f0,
+        jnp.asarray(h, f64),
+        jnp.asarray(have_f0, f64),
+        *_kernel_inputs(args),
+        jnp.asarray(a),
+        jnp.asarray(b_sol),
+        jnp.asarray(b_err),
+        ssal=np.int64(1 if tab.ssal else 0),
+    )
+
+
+def _stages_jax(tab, vf, t0, y0, f0, h, have_f0, args):
+    """The same outputs as the kernel, from the pure-JAX vector field (its derivative path)."""
+    first = jax.lax.cond(have_f0 != 0, lambda: f0, lambda: vf(t0, y0, args))
+    ks = [first * h]
+    yi = fi = first
+    for ci, ai in zip(tab.c, tab.a_lower, strict=True):
+        yi = y0 + sum(float(aj) * k for aj, k in zip(ai, ks, strict=True) if float(aj) != 0.0)
+        fi = vf(t0 + float(ci) * h, yi, args)
+        ks.append(fi * h)
+    y1 = yi if tab.ssal else y0 + sum(float(bj) * k for bj, k in zip(tab.b_sol, ks, strict=True) if bj != 0)
+    terms = [float(ej) * k for ej, k in zip(tab.b_error, ks, strict=True) if float(ej) != 0.0]
+    y_err = sum(terms) if terms else jnp.zeros_like(y0)
+    finite = jnp.isfinite(jnp.dot(y1, jnp.zeros_like(y1))).astype(y1.dtype)
+    return y1, y_err, jnp.stack(ks), fi, finite
+
+
+def _stages(tab, terms, t0, y0, f0, h, have_f0, args):
+    """The kernel's step, with the pure-JAX step's derivative (a custom JVP).
+
+    Every traced value is an argument (a custom JVP may not close over tracers):
+    the arrays of ``terms`` too, which diffrax may wrap around traced values.
+    """
+    dynamic, static = eqx.partition((terms, args), eqx.is_array)
+
+    @jax.custom_jvp
+    def stages(t0, y0, f0, h, have_f0, dynamic):
+        _, args = eqx.combine(dynamic, static)
+        return _stages_native(tab, y0, f0, h, have_f0, args)
+
+    @stages.defjvp
+    def stages_jvp(primals, tangents):
+        def pure(t0, y0, f0, h, have_f0, dynamic):
+            terms, args = eqx.combine(dynamic, static)
+            return _stages_jax(tab, terms.vf, t0, y0, f0, h, have_f0, args)
+
+        return jax.jvp(pure, primals, tangents)
+
+    return stages(t0, y0, f0, h, have_f0, dynamic)
+
+
+class _NativeERK(_UnrolledERK):
+    """An explicit RK solver whose step is the native kernel (simulator's tether state only)."""
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        tab = self.tableau
+        h = t1 - t0
+        if tab.fsal:
+            first_step, f0 = solver_state
+            have_f0 = jnp.logical_not(first_step | made_jump)
+        else:
+            f0, have_f0 = jnp.zeros_like(y0), jnp.array(False)
+        y1, y_err, ks, f_last, finite = _stages(tab, terms, t0, y0, f0, h, have_f0, args)
+        # The kernel returns the stages stacked, as diffrax's own interpolations
+        # take them (slicing them into a tuple would copy every stage, every step).
+        dense_info = dict(y0=y0, y1=y1, k=ks)
+        new_state = (jnp.array(False), f_last) if tab.fsal else None
+        # As solvers.finite_result: an accepted non-finite state ends the solve.
+        result = diffrax.RESULTS.where(finite > 0, diffrax.RESULTS.successful, diffrax.RESULTS.nonfinite)
+        return y1, y_err, dense_info, new_state, result
+
+
+def native_solver(
+    solver_cls: type[diffrax.AbstractERK], name: str | None = None
+) -> type[diffrax.AbstractERK]:
+    """The native-kernel version of an explicit diffrax RK class (same tableau, order, interpolation)."""
+    order = solver_cls().order(None)
+    interp = solver_cls.interpolation_cls
+
+    class _Solver(_NativeERK):
+        tableau: ClassVar[diffrax.ButcherTableau] = solver_cls.tableau
+        interpolation_cls: ClassVar[Callable[..., diffrax.AbstractLocalInterpolation]] = interp
+
+        def order(self, terms):
+            del terms
+            return order
+
+    _Solver.__name__ = name or f"Native{solver_cls.__name__}"
+    _Solver.__qualname__ = _Solver.__name__
+    _Solver.__doc__ = f"{solver_cls.__name__} stepped by the native kernel (see :mod:`tether_jax.native`)."
+    return _Solver
