@@ -1,10 +1,12 @@
-"""The forces of MODEL.md section 3 as pure functions: the one source of truth.
+"""The forces of MODEL.md section 3 as pure functions: the reference implementation.
 
 Arrays of vectors hold their three Cartesian components along ``axis``: the
 last axis by default (``(..., 3)``, node-major), or the first (``(3, N)``,
 component-major). The simulator uses the component-major layout because XLA
 vectorises its loops over contiguous rows (measured in docs/simulation.md);
 the formulas are the same functions either way. Nothing here knows about solvers.
+The simulator's native kernel (``_native/rk_step.cc``) repeats the free
+tether's forces in C++; tests/test_native.py holds the two equal.
 """
 
 from __future__ import annotations
