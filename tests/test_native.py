@@ -8,8 +8,6 @@ state, and carry the pure-JAX derivatives (forward and reverse) and vmap.
 
 from __future__ import annotations
 
-import shutil
-
 import diffrax
 import jax
 import jax.numpy as jnp
@@ -32,7 +30,6 @@ def test_kernel_builds_where_a_compiler_exists():
     if not HAVE_COMPILER or native.unavailable_reason() == "RuntimeError: switched off by TETHER_JAX_NATIVE":
         pytest.skip("no C++ compiler, or switched off")
     assert native.available(), native.unavailable_reason()
-    assert shutil.which("c++") or shutil.which("g++") or shutil.which("clang++") or HAVE_COMPILER
 
 
 def _problem(n=12, damping_time=0.0, slack=True, seed=0):

@@ -38,9 +38,7 @@ import shutil
 import subprocess
 import tempfile
 import threading
-from collections.abc import Callable
 from pathlib import Path
-from typing import ClassVar
 
 import diffrax
 import equinox as eqx
@@ -48,7 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .solvers import _UnrolledERK
+from .solvers import _UnrolledERK, result_if_finite, rk_stages, solver_class
 
 __all__ = ["available", "native_solver", "unavailable_reason"]
 
@@ -57,7 +55,7 @@ TARGET = "tether_jax_rk_step"
 FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-std=c++17", "-shared", "-fPIC")
 
 _lock = threading.Lock()
-_state: dict = {"checked": False, "ok": False, "reason": None, "lib": None, "path": None}
+_state: dict = {"checked": False, "ok": False, "reason": None, "lib": None}
 
 
 def _cache_dir() -> Path:
@@ -128,7 +126,7 @@ def _load() -> None:
     path = _build()
     lib = ctypes.cdll.LoadLibrary(str(path))
     jax.ffi.register_ffi_target(TARGET, jax.ffi.pycapsule(lib.TetherRkStep), platform="cpu")
-    _state.update(lib=lib, path=path)
+    _state["lib"] = lib  # kept alive: the registered handler points into it
 
 
 def available() -> bool:
@@ -198,19 +196,11 @@ def _stages_native(tab, y0, f0, h, have_f0, args):
 
 
 def _stages_jax(tab, vf, t0, y0, f0, h, have_f0, args):
-    """The same outputs as the kernel, from the pure-JAX vector field (its derivative path)."""
+    """The same outputs as the kernel, from the pure-JAX step (its derivative path)."""
     first = jax.lax.cond(have_f0 != 0, lambda: f0, lambda: vf(t0, y0, args))
-    ks = [first * h]
-    yi = fi = first
-    for ci, ai in zip(tab.c, tab.a_lower, strict=True):
-        yi = y0 + sum(float(aj) * k for aj, k in zip(ai, ks, strict=True) if float(aj) != 0.0)
-        fi = vf(t0 + float(ci) * h, yi, args)
-        ks.append(fi * h)
-    y1 = yi if tab.ssal else y0 + sum(float(bj) * k for bj, k in zip(tab.b_sol, ks, strict=True) if bj != 0)
-    terms = [float(ej) * k for ej, k in zip(tab.b_error, ks, strict=True) if float(ej) != 0.0]
-    y_err = sum(terms) if terms else jnp.zeros_like(y0)
+    y1, y_err, ks, f_last = rk_stages(tab, vf, t0, y0, first, h, args)
     finite = jnp.isfinite(jnp.dot(y1, jnp.zeros_like(y1))).astype(y1.dtype)
-    return y1, y_err, jnp.stack(ks), fi, finite
+    return y1, y_err, jnp.stack(ks), f_last, finite
 
 
 def _stages(tab, terms, t0, y0, f0, h, have_f0, args):
@@ -254,26 +244,21 @@ class _NativeERK(_UnrolledERK):
         dense_info = dict(y0=y0, y1=y1, k=ks)
         new_state = (jnp.array(False), f_last) if tab.fsal else None
         # As solvers.finite_result: an accepted non-finite state ends the solve.
-        result = diffrax.RESULTS.where(finite > 0, diffrax.RESULTS.successful, diffrax.RESULTS.nonfinite)
-        return y1, y_err, dense_info, new_state, result
+        return y1, y_err, dense_info, new_state, result_if_finite(finite > 0)
 
 
 def native_solver(
     solver_cls: type[diffrax.AbstractERK], name: str | None = None
 ) -> type[diffrax.AbstractERK]:
-    """The native-kernel version of an explicit diffrax RK class (same tableau, order, interpolation)."""
-    order = solver_cls().order(None)
-    interp = solver_cls.interpolation_cls
+    """The native-kernel version of an explicit diffrax RK class (same tableau, order, interpolation).
 
-    class _Solver(_NativeERK):
-        tableau: ClassVar[diffrax.ButcherTableau] = solver_cls.tableau
-        interpolation_cls: ClassVar[Callable[..., diffrax.AbstractLocalInterpolation]] = interp
-
-        def order(self, terms):
-            del terms
-            return order
-
-    _Solver.__name__ = name or f"Native{solver_cls.__name__}"
-    _Solver.__qualname__ = _Solver.__name__
-    _Solver.__doc__ = f"{solver_cls.__name__} stepped by the native kernel (see :mod:`tether_jax.native`)."
-    return _Solver
+    The kernel returns the stages stacked, which is how diffrax's own
+    interpolations take them, so ``solver_cls``'s interpolation is used as is.
+    """
+    return solver_class(
+        _NativeERK,
+        solver_cls,
+        solver_cls.interpolation_cls,
+        name or f"Native{solver_cls.__name__}",
+        f"{solver_cls.__name__} stepped by the native kernel (see :mod:`tether_jax.native`).",
+    )

@@ -127,6 +127,9 @@ class RK4(diffrax.AbstractERK):
         return 4
 
 
+# The methods, by name: diffrax's tableaus and interpolations (RK4: the class above).
+_METHODS = {"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "rk4_fixed": RK4}
+
 # Each solver's stages are unrolled (tether_jax.solvers): the same tableaus and
 # interpolations as diffrax's classes, at a fraction of the per-step overhead.
 SOLVERS = {
@@ -136,14 +139,9 @@ SOLVERS = {
     "rk4_fixed": unrolled(RK4, "UnrolledRK4"),
 }
 
-# The same tableaus and interpolations, each step computed by the native kernel
-# of tether_jax.native (used when it builds; see simulate's ``native``).
-NATIVE_SOLVERS = {
-    "tsit5": _native.native_solver(diffrax.Tsit5, "NativeTsit5"),
-    "dopri5": _native.native_solver(diffrax.Dopri5, "NativeDopri5"),
-    "dopri8": _native.native_solver(diffrax.Dopri8, "NativeDopri8"),
-    "rk4_fixed": _native.native_solver(RK4, "NativeRK4"),
-}
+# The same methods, each step computed by the native kernel of tether_jax.native
+# (used when it builds; see simulate's ``native``).
+NATIVE_SOLVERS = {name: _native.native_solver(method) for name, method in _METHODS.items()}
 
 
 def rhs_evaluations(solver: str, steps: int, *, automatic_dt0: bool) -> int:

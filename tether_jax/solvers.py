@@ -26,7 +26,16 @@ import diffrax
 import jax
 import jax.numpy as jnp
 
-__all__ = ["UnrolledDopri5", "UnrolledDopri8", "UnrolledTsit5", "finite_result", "unrolled"]
+__all__ = [
+    "UnrolledDopri5",
+    "UnrolledDopri8",
+    "UnrolledTsit5",
+    "finite_result",
+    "result_if_finite",
+    "rk_stages",
+    "solver_class",
+    "unrolled",
+]
 
 
 def _fusion_barrier(x, h):
@@ -53,7 +62,11 @@ def finite_result(y) -> diffrax.RESULTS:
     n = 1000, measured). ``0 * y`` summed is 0 when y is finite and NaN when it
     is not; a dot product is far cheaper here than ``jnp.all(jnp.isfinite(y))``.
     """
-    finite = jnp.isfinite(jnp.dot(y, jnp.zeros_like(y)))
+    return result_if_finite(jnp.isfinite(jnp.dot(y, jnp.zeros_like(y))))
+
+
+def result_if_finite(finite) -> diffrax.RESULTS:
+    """successful where ``finite`` (a boolean scalar), else ``RESULTS.nonfinite``."""
     return diffrax.RESULTS.where(finite, diffrax.RESULTS.successful, diffrax.RESULTS.nonfinite)
 
 
@@ -107,6 +120,26 @@ def _tuple_interpolation(
     return _Interpolation
 
 
+def rk_stages(tab: diffrax.ButcherTableau, vf, t0, y0, f0, h, args):
+    """One explicit RK step of ``tab`` from ``y0`` with ``f0 = vf(t0, y0, args)`` given.
+
+    Returns ``(y1, y_error, ks, f_last)`` with ``ks[i] = h f(stage i)`` (a list) and
+    ``f_last`` the last stage's derivative (the next step's first under FSAL).
+    """
+    ks = [f0 * h]
+    yi, fi = y0, f0
+    for ci, ai in zip(tab.c, tab.a_lower, strict=True):
+        increment = _combination(ai, ks)
+        yi = y0 if increment is None else _fusion_barrier(y0 + increment, h)
+        fi = vf(t0 + float(ci) * h, yi, args)
+        ks.append(fi * h)
+    y1 = yi if tab.ssal else y0 + _combination(tab.b_sol, ks)
+    y_error = _combination(tab.b_error, ks)
+    if y_error is None:  # a tableau without an embedded method (constant steps only)
+        y_error = jnp.zeros_like(y0)
+    return y1, y_error, ks, fi
+
+
 class _UnrolledERK(diffrax.AbstractERK):
     """An explicit RK step written stage by stage (ODE term, array state)."""
 
@@ -118,43 +151,45 @@ class _UnrolledERK(diffrax.AbstractERK):
             f0 = jax.lax.cond(first_step | made_jump, lambda: terms.vf(t0, y0, args), lambda: f0)
         else:
             f0 = terms.vf(t0, y0, args)
-        ks = [f0 * h]
-        yi = fi = None
-        for ci, ai in zip(tab.c, tab.a_lower, strict=True):
-            increment = _combination(ai, ks)
-            yi = y0 if increment is None else _fusion_barrier(y0 + increment, h)
-            fi = terms.vf(t0 + float(ci) * h, yi, args)
-            ks.append(fi * h)
-        if tab.ssal:
-            y1 = yi
-        else:
-            y1 = y0 + _combination(tab.b_sol, ks)
-        y_error = _combination(tab.b_error, ks)
-        if y_error is None:  # a tableau without an embedded method (constant steps only)
-            y_error = jnp.zeros_like(y0)
+        y1, y_error, ks, f_last = rk_stages(tab, terms.vf, t0, y0, f0, h, args)
         dense_info = dict(y0=y0, y1=y1, k=tuple(ks))
         # FSAL: the last stage is f(t1, y1), the next step's first.
-        new_state = (jnp.array(False), fi) if tab.fsal else None
+        new_state = (jnp.array(False), f_last) if tab.fsal else None
         return y1, y_error, dense_info, new_state, finite_result(y1)
 
 
-def unrolled(solver_cls: type[diffrax.AbstractERK], name: str | None = None) -> type[diffrax.AbstractERK]:
-    """The unrolled version of an explicit diffrax RK solver class (same tableau, order, interpolation)."""
+def solver_class(
+    step_base: type[diffrax.AbstractERK],
+    solver_cls: type[diffrax.AbstractERK],
+    interpolation,
+    name: str,
+    doc: str,
+) -> type[diffrax.AbstractERK]:
+    """A ``step_base`` subclass with ``solver_cls``'s tableau and order and the given interpolation."""
     order = solver_cls().order(None)
-    interp = _tuple_interpolation(solver_cls.interpolation_cls)
 
-    class _Solver(_UnrolledERK):
+    class _Solver(step_base):
         tableau: ClassVar[diffrax.ButcherTableau] = solver_cls.tableau
-        interpolation_cls: ClassVar[Callable[..., diffrax.AbstractLocalInterpolation]] = interp
+        interpolation_cls: ClassVar[Callable[..., diffrax.AbstractLocalInterpolation]] = interpolation
 
         def order(self, terms):
             del terms
             return order
 
-    _Solver.__name__ = name or f"Unrolled{solver_cls.__name__}"
-    _Solver.__qualname__ = _Solver.__name__
-    _Solver.__doc__ = f"{solver_cls.__name__} with its stages unrolled (see :mod:`tether_jax.solvers`)."
+    _Solver.__name__ = _Solver.__qualname__ = name
+    _Solver.__doc__ = doc
     return _Solver
+
+
+def unrolled(solver_cls: type[diffrax.AbstractERK], name: str | None = None) -> type[diffrax.AbstractERK]:
+    """The unrolled version of an explicit diffrax RK solver class (same tableau, order, interpolation)."""
+    return solver_class(
+        _UnrolledERK,
+        solver_cls,
+        _tuple_interpolation(solver_cls.interpolation_cls),
+        name or f"Unrolled{solver_cls.__name__}",
+        f"{solver_cls.__name__} with its stages unrolled (see :mod:`tether_jax.solvers`).",
+    )
 
 
 UnrolledDopri8 = unrolled(diffrax.Dopri8, "UnrolledDopri8")
