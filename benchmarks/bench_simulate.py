@@ -85,14 +85,14 @@ def rhs_costs(system, reference, n: int, repeats: int = 1000) -> tuple[float, fl
     import jax
     import jax.numpy as jnp
 
-    from tether_jax import simulate as sim
+    from tether_jax import state as sim
 
     # The vector field exactly as the solver sees it: the flat component-major vector.
     big = n + 1
     zeros = jnp.zeros((big, 3))
     state = sim.SimState(sim.TetherDeviation(zeros.at[n, 1].set(OFFSET), zeros))
-    y0, unpack = sim._pack(state)
-    field = sim._flat_field(unpack)
+    y0, unpack = sim.pack(state)
+    field = sim.flat_field(unpack)
     args = (system, reference, reference.component_major())
 
     # The arrays are arguments, as in the solve (not constants folded into the loop).
@@ -121,8 +121,8 @@ def run_size(n: int) -> dict:
     from scipy.integrate import solve_ivp
 
     import tether_jax as tj
+    from tether_jax import simulate
     from tether_jax.dynamics import make_reference
-    from tether_jax.simulate import simulate
 
     p = tj.TetherParams(n_segments=n)
     eq = tj.solve_equilibrium(p, LATITUDE)

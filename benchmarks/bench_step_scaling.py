@@ -41,7 +41,8 @@ def run_size(n: int) -> dict:
     from scipy.integrate import solve_ivp
 
     import tether_jax as tj
-    from tether_jax import simulate as sim
+    from tether_jax import integrate as sim
+    from tether_jax import simulate
     from tether_jax.dynamics import make_reference
 
     scipy_problem, offset, rtol, atol, latitude = _bench_simulate()
@@ -54,16 +55,17 @@ def run_size(n: int) -> dict:
         rtol=rtol,
         atol=atol,
         progress=False,
+        native=False,  # this benchmark times the pure-JAX step
     )
 
     def per_step(solver_cls) -> float:
         original = sim.SOLVERS["dopri8"]
         sim.SOLVERS["dopri8"] = solver_cls
         try:
-            sim.simulate(p, eq, SPAN, **kw)  # compile
+            simulate(p, eq, SPAN, **kw)  # compile
             best = np.inf
             for _ in range(REPEATS):
-                out = sim.simulate(p, eq, SPAN, **kw)
+                out = simulate(p, eq, SPAN, **kw)
                 best = min(best, out.stats["solve_time_s"] / out.stats["steps"])
             return best
         finally:

@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 import tether_jax as tj
-from tether_jax import native
-from tether_jax import simulate as sim
+from tether_jax import integrate, native
+from tether_jax import simulation as sim
+from tether_jax import state as st
 from tether_jax.dynamics import make_reference
 
 HAVE_COMPILER = native._compiler() is not None
@@ -44,8 +45,8 @@ def _problem(n=12, damping_time=0.0, slack=True, seed=0):
         # Springs 4 and 5 shortened below their rest length (slack: no force).
         d = np.asarray(reference.differences)
         dx[4] = dx[3] - 0.7 * d[4]
-    state = sim.SimState(sim.TetherDeviation(jnp.asarray(dx), jnp.asarray(v)))
-    y, unpack = sim._pack(state)
+    state = st.SimState(st.TetherDeviation(jnp.asarray(dx), jnp.asarray(v)))
+    y, unpack = st.pack(state)
     args = (system, reference, reference.component_major())
     return p, eq, system, reference, state, y, unpack, args
 
@@ -74,7 +75,7 @@ def test_kernel_field_matches_numpy(damping_time):
     """RK4's first stage from y0 (have_f0 = 0) is h f(y0): the field itself."""
     *_, system, reference, state, y, _, args = _problem(damping_time=damping_time)
     h = 0.25
-    _, _, ks, _, finite = native._stages_native(sim.RK4.tableau, y, jnp.zeros_like(y), h, False, args)
+    _, _, ks, _, finite = native._stages_native(integrate.RK4.tableau, y, jnp.zeros_like(y), h, False, args)
     f = np.asarray(ks[0]) / h
     n = system.masses.shape[0]
     acc = f[3 * n :].reshape(3, n).T
@@ -92,8 +93,8 @@ def test_kernel_field_matches_numpy(damping_time):
 def test_kernel_step_matches_pure_jax(name, damping_time):
     """y1, the error estimate, every stage and the FSAL derivative: the pure-JAX step's, to round-off."""
     *_, y, unpack, args = _problem(damping_time=damping_time)
-    tab = sim.SOLVERS[name].tableau
-    vf = sim._flat_field(unpack)
+    tab = integrate.SOLVERS[name].tableau
+    vf = st.flat_field(unpack)
     f0 = vf(0.0, y, args)
     h = 0.7
     for have in (True, False):
@@ -114,7 +115,7 @@ def test_kernel_flags_a_non_finite_state():
     *_, system, reference, state, y, unpack, args = _problem(slack=False)
     n = system.masses.shape[0]
     bad = y.at[5].set(jnp.inf)
-    *_, finite = native._stages_native(sim.RK4.tableau, bad, jnp.zeros_like(y), 0.1, False, args)
+    *_, finite = native._stages_native(integrate.RK4.tableau, bad, jnp.zeros_like(y), 0.1, False, args)
     assert float(finite) == 0.0
     assert n > 5
 
@@ -140,7 +141,7 @@ def test_native_simulation_matches_pure_jax(solver):
 
 def _solve(solver, y, unpack, args, controller, dt0=None):
     return diffrax.diffeqsolve(
-        diffrax.ODETerm(sim._flat_field(unpack)),
+        diffrax.ODETerm(st.flat_field(unpack)),
         solver,
         0.0,
         120.0,
@@ -167,7 +168,7 @@ def test_native_derivatives_are_the_pure_jax_ones():
     def run(solver_cls, controller, dt0=None):
         return lambda y: _solve(solver_cls(), y, unpack, args, controller, dt0)
 
-    nat, pure = run(sim.NATIVE_SOLVERS["dopri8"], pid), run(sim.SOLVERS["dopri8"], pid)
+    nat, pure = run(integrate.NATIVE_SOLVERS["dopri8"], pid), run(integrate.SOLVERS["dopri8"], pid)
     _, t_nat = jax.jvp(nat, (y,), (direction,))
     _, t_pure = jax.jvp(pure, (y,), (direction,))
     eps = 1e-2
@@ -179,8 +180,8 @@ def test_native_derivatives_are_the_pure_jax_ones():
     const = diffrax.ConstantStepSize()
     w = jnp.linspace(-1.0, 1.0, y.shape[0])
     loss = lambda cls: lambda y: jnp.dot(w, run(cls, const, 2.0)(y))
-    g_nat = jax.grad(loss(sim.NATIVE_SOLVERS["rk4_fixed"]))(y)
-    g_pure = jax.grad(loss(sim.SOLVERS["rk4_fixed"]))(y)
+    g_nat = jax.grad(loss(integrate.NATIVE_SOLVERS["rk4_fixed"]))(y)
+    g_pure = jax.grad(loss(integrate.SOLVERS["rk4_fixed"]))(y)
     np.testing.assert_allclose(
         np.asarray(g_nat), np.asarray(g_pure), atol=1e-10 * float(jnp.max(jnp.abs(g_pure)))
     )
@@ -189,7 +190,7 @@ def test_native_derivatives_are_the_pure_jax_ones():
 @needs_native
 def test_native_step_under_vmap():
     *_, y, unpack, args = _problem(slack=False)
-    tab = sim.SOLVERS["dopri8"].tableau
+    tab = integrate.SOLVERS["dopri8"].tableau
     ys = jnp.stack([y, 1.5 * y])
     f0 = jnp.zeros_like(ys)
     out = jax.vmap(lambda y, f: native._stages_native(tab, y, f, 0.5, False, args))(ys, f0)

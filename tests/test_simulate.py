@@ -13,17 +13,10 @@ import pytest
 import scipy.linalg
 
 import tether_jax as tj
+from tether_jax import CheckpointError, MaxStepsError, NonFiniteError, SimState, TetherDeviation, simulate
 from tether_jax import dynamics as dy
-from tether_jax.simulate import (
-    CheckpointError,
-    MaxStepsError,
-    NonFiniteError,
-    SimState,
-    TetherDeviation,
-    rhs_evaluations,
-    simulate,
-    state_field,
-)
+from tether_jax.integrate import rhs_evaluations
+from tether_jax.state import state_field
 
 LAT = 20.0
 HOUR = 3600.0
@@ -459,7 +452,7 @@ def test_killed_process_resumes_to_the_same_result(tether10, tmp_path):
     ckpt = tmp_path / "killed"
     script = f"""
 import time, tether_jax as tj
-from tether_jax.simulate import simulate
+from tether_jax import simulate
 p = tj.TetherParams(n_segments=10)
 eq = tj.solve_equilibrium(p, {LAT})
 simulate(p, eq, 7200.0, counterweight_offset=300.0, chunk_duration=900.0, saves_per_chunk=3,

@@ -16,8 +16,8 @@ import pytest
 
 import tether_jax as tj
 from tether_jax import dynamics as dy
-from tether_jax import forces
-from tether_jax import simulate as sim
+from tether_jax import forces, integrate
+from tether_jax import state as sim
 from tether_jax.solvers import UnrolledDopri5, UnrolledDopri8, UnrolledTsit5
 
 
@@ -81,7 +81,7 @@ def test_unrolled_dense_output_between_steps():
 
 def test_unrolled_rk4_constant_step_is_classical_rk4():
     """The unrolled paper's scheme equals a hand-written classical RK4 step by step."""
-    rk4 = sim.SOLVERS["rk4_fixed"]()
+    rk4 = integrate.SOLVERS["rk4_fixed"]()
     h = 0.05
     n_steps = 40
     ys, steps, _ = _solve(
@@ -149,7 +149,7 @@ def test_component_major_field_equals_node_major(tether12):
     assert length < float(system.rest_lengths[5])  # slack, really
 
     aos = sim.state_field(0.0, state, (system, ref)).tether
-    cm = sim.component_major_field(0.0, sim._component_major(state), (system, ref.component_major())).tether
+    cm = sim.component_major_field(0.0, sim.component_major(state), (system, ref.component_major())).tether
     # (The field's output holds d/dt of the state: velocities, then accelerations.)
     np.testing.assert_array_equal(np.asarray(cm.displacements).T, v)
     scale = np.max(np.abs(np.asarray(aos.velocities)))
@@ -158,9 +158,9 @@ def test_component_major_field_equals_node_major(tether12):
     )
 
     # The flat vector the solver sees: the packed layout, built row by row.
-    flat, unpack = sim._pack(state)
-    out = sim._flat_field(unpack)(0.0, flat, (system, ref, ref.component_major()))
-    expect = sim._pack(sim.state_field(0.0, state, (system, ref)))[0]
+    flat, unpack = sim.pack(state)
+    out = sim.flat_field(unpack)(0.0, flat, (system, ref, ref.component_major()))
+    expect = sim.pack(sim.state_field(0.0, state, (system, ref)))[0]
     np.testing.assert_allclose(np.asarray(out), np.asarray(expect), rtol=0, atol=1e-12 * scale)
 
 

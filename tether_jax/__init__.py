@@ -9,7 +9,9 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+from .checkpoints import CheckpointError  # noqa: E402
 from .constants import Earth  # noqa: E402
+from .diagnosis import MaxStepsError, NonFiniteError, SimulationError  # noqa: E402
 from .dynamics import (  # noqa: E402
     TetherState,
     TetherSystem,
@@ -30,15 +32,13 @@ from .equilibrium import (  # noqa: E402
 )
 from .modal import ModalResult, modal_analysis, modal_table, mode_periods  # noqa: E402
 from .params import TetherParams  # noqa: E402
-
-# The simulator stays in its submodule (``from tether_jax.simulate import
-# simulate``): exporting the function here would shadow the module
-# ``tether_jax.simulate`` itself (``import tether_jax.simulate as m`` would
-# then give the function).
+from .simulation import Simulation, simulate  # noqa: E402
+from .state import SimState, TetherDeviation, initial_state  # noqa: E402
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "CheckpointError",
     "Earth",
     "TetherParams",
     "TetherState",
@@ -46,8 +46,15 @@ __all__ = [
     "Equilibrium",
     "EquilibriumError",
     "LatitudeError",
+    "MaxStepsError",
+    "NonFiniteError",
+    "SimState",
+    "Simulation",
+    "SimulationError",
+    "TetherDeviation",
     "accelerations",
     "closure_residual",
+    "initial_state",
     "jacobi_integral",
     "max_latitude",
     "modal_analysis",
@@ -55,6 +62,7 @@ __all__ = [
     "mode_periods",
     "ModalResult",
     "potential_energy",
+    "simulate",
     "solve_equilibrium",
     "static_residual",
     "tether_forces",

@@ -68,3 +68,21 @@ def check_int(name: str, value, lo: int, hi: int) -> None:
 
 def _u(unit: str) -> str:
     return f" ({unit})" if unit else ""
+
+
+def positive_float(name: str, value, unit: str = "") -> float:
+    """``value`` as a finite float > 0, or a ValueError naming ``name`` and the range."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{name} = {v} is invalid: valid range is (0, inf){_u(unit)}")
+    return v
+
+
+def count(name: str, value, lo: int, hi: int) -> int:
+    """``value`` as an int in [lo, hi], or a ValueError naming ``name`` and the range."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
+        raise ValueError(f"{name} = {value!r} is invalid: it must be an integer in [{lo}, {hi}]")
+    return int(value)

@@ -126,8 +126,9 @@ def _perturbation_mode(params, eq, mode: int, amplitude: float):
 def cmd_simulate(args) -> int:
     import os
 
+    from .diagnosis import SimulationError
     from .equilibrium import solve_equilibrium
-    from .simulate import SimulationError, simulate
+    from .simulation import simulate
 
     for name, value in (
         ("--hours", args.hours),
@@ -201,7 +202,7 @@ def _write_simulation(args, params, sim, record) -> None:
     import os
 
     from . import plots
-    from .simulate import _atomic_write
+    from .checkpoints import atomic_write
 
     out = args.out
     arrays = {
@@ -217,7 +218,7 @@ def _write_simulation(args, params, sim, record) -> None:
         with open(tmp, "wb") as f:
             np.savez_compressed(f, **arrays)
 
-    _atomic_write(os.path.join(out, "simulation.npz"), write_npz)
+    atomic_write(os.path.join(out, "simulation.npz"), write_npz)
     inputs = {
         "params": {
             f: (getattr(params, f) if f == "n_segments" else float(getattr(params, f)))
@@ -246,7 +247,7 @@ def _write_simulation(args, params, sim, record) -> None:
         with open(tmp, "w") as f:
             json.dump(sidecar, f, indent=1)
 
-    _atomic_write(os.path.join(out, "simulation.json"), write_json)
+    atomic_write(os.path.join(out, "simulation.json"), write_json)
     fig, ax = plots.new_figure(figsize=(6.4, 3.6))
     t_h = np.asarray(sim.ts) / 3600.0
     cw = np.asarray(sim.counterweight_displacement) / 1e3

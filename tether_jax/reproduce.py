@@ -170,7 +170,7 @@ def modal_part(out: pathlib.Path, base: TetherParams) -> list[str]:
 def simulation_part(out: pathlib.Path, base: TetherParams, hours: float = 48.0) -> list[str]:
     """Nonlinear check of the linear modes: start along mode 2 at 30 deg and watch it swing."""
     from .modal import modal_analysis
-    from .simulate import simulate
+    from .simulation import simulate
 
     t0 = time.perf_counter()
     lat, k, amplitude = 30.0, 2, 100.0

@@ -1,0 +1,471 @@
+"""Nonlinear time simulation of the free tether: :func:`simulate` (MODEL.md sections 1-3).
+
+The state (:mod:`tether_jax.state`) is the displacement from the equilibrium
+and the velocity of every moving node. Solves are jit-compiled
+:func:`diffrax.diffeqsolve` calls with the solvers of
+:mod:`tether_jax.integrate`, one per chunk of the time span
+(:mod:`tether_jax.chunks`), on a flat component-major copy of the state; each
+chunk's reduced output and final state can be written to a checkpoint
+directory (:mod:`tether_jax.checkpoints`), and the same call resumes there. A
+failed chunk is explained by :mod:`tether_jax.diagnosis`.
+
+Units: SI (s, m, m/s, J).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+from ._validate import count, positive_float
+from .checkpoints import Checkpoints, fingerprint
+from .diagnosis import _state_from_record, diagnose
+from .dynamics import make_reference, perturbation_energy
+from .equilibrium import Equilibrium
+from .integrate import SOLVERS, choose_solvers, rhs_evaluations
+from .params import TetherParams
+from .state import SimState, TetherDeviation, check_field, component_major, flat_field, initial_state, pack
+
+__all__ = ["CHECKPOINT_FORMAT", "Simulation", "simulate"]
+
+CHECKPOINT_FORMAT = "tether_jax.simulate/1"
+_ARRAY_KEYS = ("ts", "displacements", "velocities", "energy", "final_displacements", "final_velocities")
+_SCALAR_KEYS = ("index", "t_start", "t_end", "steps", "accepted_steps", "rejected_steps", "wall_time_s")
+_UNITS = {"ts": "s", "displacements": "m", "velocities": "m/s", "energy": "J"}
+
+
+# ---------------------------------------------------------------- result
+class Simulation(eqx.Module):
+    """The result of :func:`simulate` (SI units).
+
+    Attributes:
+        ts: (T,) save times, t = 0 first (s).
+        node_indices: (K,) indices of the saved nodes (the counterweight, N - 1, is last).
+        reference_positions: (K, 3) equilibrium positions of the saved nodes (m).
+        displacements: (T, K, 3) saved displacements from equilibrium (m).
+        velocities: (T, K, 3) saved velocities (m/s).
+        energy: (T,) perturbation Jacobi integral H(t) - H(equilibrium) (J).
+        final_state: the full state at t1.
+        stats: steps, accepted_steps, rejected_steps, rhs_evaluations, chunks,
+            chunks_resumed (int); wall_time_s, compile_time_s (float, this call).
+        result: "successful" (failures raise; with throw=False a message).
+    """
+
+    ts: Float[Array, " T"]
+    node_indices: Int[Array, " K"]
+    reference_positions: Float[Array, "K 3"]
+    displacements: Float[Array, "T K 3"]
+    velocities: Float[Array, "T K 3"]
+    energy: Float[Array, " T"]
+    final_state: SimState
+    stats: dict = eqx.field(static=True)
+    result: str = eqx.field(static=True)
+
+    @property
+    def positions(self) -> Float[Array, "T K 3"]:
+        """Absolute positions of the saved nodes (m), formed only for output."""
+        return self.reference_positions[None] + self.displacements
+
+    @property
+    def counterweight_displacement(self) -> Float[Array, "T 3"]:
+        return self.displacements[:, -1, :]
+
+    @property
+    def jacobi_drift(self) -> float:
+        """max |H(t) - H(0)| / |H(0) - H(eq)|: the drift relative to the perturbation's energy."""
+        e = np.asarray(self.energy)
+        scale = abs(e[0])
+        return float(np.max(np.abs(e - e[0])) / scale) if scale > 0 else float(np.max(np.abs(e - e[0])))
+
+
+# ---------------------------------------------------------------- compiled chunk
+def _save_fn(unpack, node_indices):
+    def fn(t, y_flat, args):
+        del t
+        system, reference = args[0], args[1]
+        dev = component_major(unpack(y_flat)).tether
+        return (
+            dev.displacements[node_indices],
+            dev.velocities[node_indices],
+            perturbation_energy(system, reference, dev.displacements, dev.velocities),
+        )
+
+    return fn
+
+
+@eqx.filter_jit
+def _solve_chunk(y0, t0, t1, ts, dt0, system, reference, node_indices, solver, controller, max_steps):
+    y0_flat, unpack = pack(y0)
+    saveat = diffrax.SaveAt(
+        subs=[diffrax.SubSaveAt(ts=ts, fn=_save_fn(unpack, node_indices)), diffrax.SubSaveAt(t1=True)]
+    )
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(flat_field(unpack)),
+        solver,
+        t0,
+        t1,
+        dt0,
+        y0_flat,
+        args=(system, reference, reference.component_major()),
+        saveat=saveat,
+        stepsize_controller=controller,
+        max_steps=max_steps,
+        # The solvers end the solve at the first non-finite accepted state
+        # (solvers.finite_result; constant-step solvers accept every step, so
+        # this is where a NaN is caught there).
+        adjoint=diffrax.ForwardMode(),
+        throw=False,
+    )
+    saved, last = sol.ys
+    stats = {k: sol.stats[k] for k in ("num_steps", "num_accepted_steps", "num_rejected_steps")}
+    ok = sol.result == diffrax.RESULTS.successful
+    hit_max = sol.result == diffrax.RESULTS.max_steps_reached
+    return saved, sol.ts[1][0], component_major(unpack(last[0])), ok, hit_max, stats
+
+
+def chunk_times(k: int, n_chunks: int, chunk_len: float, t1: float, saves_per_chunk: int):
+    """(start, end, save times) of chunk k of ``n_chunks`` equal chunks of [0, t1] (s)."""
+    ta, tb = k * chunk_len, (k + 1) * chunk_len if k + 1 < n_chunks else t1
+    ts = ta + (tb - ta) * np.arange(1, saves_per_chunk + 1) / saves_per_chunk
+    ts[-1] = tb
+    return ta, tb, ts
+
+
+def _all_finite(record):
+    return all(
+        np.all(np.isfinite(record[k]))
+        for k in ("displacements", "velocities", "energy", "final_displacements", "final_velocities")
+    )
+
+
+# ---------------------------------------------------------------- simulate
+def simulate(
+    params: TetherParams,
+    equilibrium: Equilibrium,
+    t1: float,
+    *,
+    y0: SimState | None = None,
+    displacement=None,
+    velocity=None,
+    counterweight_offset=None,
+    solver: str = "dopri8",
+    rtol: float = 1e-8,
+    atol: float = 1e-6,
+    velocity_atol: float | None = None,
+    dt0: float | None = None,
+    fixed_dt: float = 0.05,
+    chunk_duration: float = 3600.0,
+    saves_per_chunk: int = 60,
+    node_stride: int | None = None,
+    max_steps: int | None = None,
+    checkpoint_dir: str | os.PathLike | None = None,
+    progress: bool | None = None,
+    on_chunk: Callable[[int, dict], None] | None = None,
+    throw: bool = True,
+    native: bool | None = None,
+) -> Simulation:
+    """Integrate the free tether from its equilibrium (plus a perturbation) over [0, t1] s.
+
+    Args:
+        params: the tether (its ``damping_time`` sets C_j = eta K_j).
+        equilibrium: ``solve_equilibrium(params, latitude)``: the reference.
+        t1: end time (s).
+        y0: a full initial :class:`SimState`; otherwise built by
+            :func:`initial_state` from ``displacement``, ``velocity`` and
+            ``counterweight_offset`` (all optional; none = at rest at equilibrium).
+        solver: "dopri8" (default), "tsit5", "dopri5" (adaptive, PID step control) or
+            "rk4_fixed" (classical RK4 at the constant step ``fixed_dt``, the paper's scheme).
+            Dopri8 is the default because at these tolerances it took 2.6 times less
+            time than Tsit5 at n = 1000 (benchmarks/RESULTS.md).
+        rtol, atol: error tolerances of the adaptive solvers; the error norm is
+            the RMS over all displacement (m) and velocity (m/s) components,
+            each scaled by its own ``atol_i + rtol |y_i|``. ``atol`` is the
+            displacement's (m).
+        velocity_atol: the velocities' absolute tolerance (m/s); None uses
+            ``atol * omega_E``. A mode of angular frequency w carries as much
+            energy in a velocity error dv as in a displacement error w dv; the
+            slow pendular and bending modes that matter here have w of order
+            omega_E (periods of 4-150 h), so an equal m/s tolerance would let
+            their kinetic energy drift 1e4 times more than their potential.
+        dt0: first step (s); None lets diffrax choose.
+        fixed_dt: the constant step of "rk4_fixed" (s); the paper's is 0.05 s.
+        chunk_duration: the span is split into ceil(t1 / chunk_duration) equal
+            chunks (s); each is one compiled solve, a progress tick and a checkpoint.
+        saves_per_chunk: equally spaced save times per chunk (the chunk's end included).
+        node_stride: save every k-th tether node and the counterweight; None
+            saves all nodes when N <= 101, else about 100 nodes.
+        max_steps: step limit per chunk; None allows a mean step of 1 ms.
+        checkpoint_dir: write each chunk's output there (atomically) and resume
+            from the last finished chunk when called again with the same inputs.
+        progress: a tqdm bar over chunks; None shows it on a terminal when there
+            is more than one chunk.
+        on_chunk: called as ``on_chunk(index, record)`` after each chunk is
+            finished (and written); for logging, or to interrupt a run.
+        throw: raise :class:`SimulationError` on failure; else return what was
+            finished with ``result`` giving the message (never labelled successful).
+        native: step with the native CPU kernel of :mod:`tether_jax.native` (the
+            same tableau and vector field in C++; 2-3x faster per step at
+            n = 1000). None: when it is available (it needs a C++ compiler and
+            the CPU backend); True: require it (error if unavailable); False:
+            the pure-JAX solvers. Results agree to round-off either way;
+            ``stats["native"]`` says which ran.
+
+    Returns:
+        A :class:`Simulation`.
+
+    Raises:
+        ValueError: invalid input (before anything is compiled).
+        CheckpointError: ``checkpoint_dir`` holds a run with other inputs.
+        MaxStepsError, NonFiniteError: the solve failed; the message says at
+            which time, where and why.
+    """
+    t1 = positive_float("t1", t1, "s")
+    if solver not in SOLVERS:
+        raise ValueError(f"solver = {solver!r} is invalid: valid choices are {', '.join(SOLVERS)}")
+    adaptive = solver != "rk4_fixed"
+    if adaptive:
+        rtol = positive_float("rtol", rtol, "")
+        atol = positive_float("atol", atol, "")
+        if velocity_atol is None:
+            velocity_atol = atol * float(params.earth.omega)
+        velocity_atol = positive_float("velocity_atol", velocity_atol, "m/s")
+        if rtol >= 1:
+            raise ValueError(f"rtol = {rtol} is invalid: valid range is (0, 1)")
+    fixed_dt = positive_float("fixed_dt", fixed_dt, "s")
+    solvers, native = choose_solvers(native)
+    if dt0 is not None:
+        dt0 = positive_float("dt0", dt0, "s")
+    chunk_duration = positive_float("chunk_duration", chunk_duration, "s")
+    saves_per_chunk = count("saves_per_chunk", saves_per_chunk, 1, 10_000_000)
+    n_nodes = equilibrium.positions.shape[0]
+    if equilibrium.positions.shape != (params.n_segments + 1, 3):
+        raise ValueError(
+            f"equilibrium has {n_nodes} nodes but params.n_segments = {params.n_segments} needs "
+            f"{params.n_segments + 1}: solve the equilibrium with these params"
+        )
+    node_indices = saved_nodes(n_nodes, node_stride)
+
+    n_chunks = max(1, math.ceil(t1 / chunk_duration - 1e-9))
+    chunk_len = t1 / n_chunks
+    if not adaptive and fixed_dt > chunk_len:
+        raise ValueError(f"fixed_dt = {fixed_dt} s is invalid: it exceeds the chunk length {chunk_len} s")
+    steps_per_chunk = math.ceil(chunk_len / fixed_dt - 1e-9) if not adaptive else None
+    if max_steps is None:
+        max_steps = steps_per_chunk + 16 if not adaptive else max(16_384, math.ceil(chunk_len / 1e-3))
+    max_steps = count("max_steps", max_steps, 1, 2**31 - 1)
+
+    if y0 is None:
+        y0 = initial_state(
+            equilibrium,
+            displacement=displacement,
+            velocity=velocity,
+            counterweight_offset=counterweight_offset,
+        )
+    elif any(x is not None for x in (displacement, velocity, counterweight_offset)):
+        raise ValueError("give either y0 or displacement/velocity/counterweight_offset, not both")
+    else:
+        check_field("y0.tether.displacements", y0.tether.displacements, n_nodes, "m")
+        check_field("y0.tether.velocities", y0.tether.velocities, n_nodes, "m/s")
+
+    system = equilibrium.system(params)
+    reference = make_reference(system, equilibrium.positions)
+    if adaptive:
+        solver_obj = solvers[solver]()
+        # One tolerance per state component (diffrax broadcasts an array atol).
+        atol_tree = SimState(
+            TetherDeviation(
+                jnp.full((n_nodes, 3), atol, jnp.float64), jnp.full((n_nodes, 3), velocity_atol, jnp.float64)
+            )
+        )
+        controller = diffrax.PIDController(rtol=rtol, atol=pack(atol_tree)[0])
+        dt0_arr = None if dt0 is None else jnp.asarray(dt0)
+    else:
+        solver_obj = solvers["rk4_fixed"]()
+        controller = diffrax.ConstantStepSize()
+        dt0_arr = jnp.asarray(fixed_dt)
+
+    fp = fingerprint(
+        CHECKPOINT_FORMAT,
+        [params.n_segments],
+        (params, equilibrium.positions, equilibrium.masses, y0),
+        t1,
+        solver,
+        rtol,
+        atol,
+        velocity_atol,
+        dt0,
+        fixed_dt,
+        n_chunks,
+        saves_per_chunk,
+        node_indices,
+    )  # not max_steps: raising it to resume after a MaxStepsError changes no finished chunk
+    store = None
+    if checkpoint_dir is not None:
+        store = Checkpoints(
+            checkpoint_dir,
+            fp,
+            n_chunks,
+            fmt=CHECKPOINT_FORMAT,
+            array_keys=_ARRAY_KEYS,
+            scalar_keys=_SCALAR_KEYS,
+            units=_UNITS,
+        )
+    records = store.load() if store is not None else []
+
+    timing = {"compile": 0.0}
+    first = len(records)
+    node_idx = jnp.asarray(node_indices)
+
+    def solve_chunk(k, y):
+        ta, tb, ts = chunk_times(k, n_chunks, chunk_len, t1, saves_per_chunk)
+        args = (y, jnp.asarray(ta), jnp.asarray(tb), jnp.asarray(ts), dt0_arr, system, reference, node_idx)
+        args = (*args, solver_obj, controller, max_steps)
+        if k == first:
+            c0 = time.perf_counter()
+            _solve_chunk.lower(*args).compile()
+            timing["compile"] = time.perf_counter() - c0
+        c0 = time.perf_counter()
+        saved, t_end, y_end, ok, hit_max, stats = _solve_chunk(*args)
+        saved = jax.block_until_ready(saved)
+        record = {
+            "index": k,
+            "t_start": ta,
+            "t_end": float(t_end),
+            "ts": ts,
+            "displacements": np.asarray(saved[0]),
+            "velocities": np.asarray(saved[1]),
+            "energy": np.asarray(saved[2]),
+            "final_displacements": np.asarray(y_end.tether.displacements),
+            "final_velocities": np.asarray(y_end.tether.velocities),
+            "steps": int(stats["num_steps"]),
+            "accepted_steps": int(stats["num_accepted_steps"]),
+            "rejected_steps": int(stats["num_rejected_steps"]),
+            "wall_time_s": time.perf_counter() - c0,
+        }
+        if bool(ok) and _all_finite(record):
+            return record, y_end, None
+
+        def rerun(t_end, args=args):
+            return _solve_chunk(*args[:2], jnp.asarray(t_end), jnp.full_like(args[3], t_end), *args[4:])[2]
+
+        record["initial_state"] = y
+        failure = diagnose(record, bool(hit_max), system, reference, solver, max_steps, tb, fixed_dt, rerun)
+        return record, y_end, failure
+
+    from .chunks import run_chunks
+
+    y_start = y0 if not records else _state_from_record(records[-1])
+    start = time.perf_counter()
+    records, failure = run_chunks(
+        solve_chunk,
+        y_start,
+        records,
+        n_chunks,
+        store=store,
+        progress=progress,
+        desc=f"simulate {t1 / 3600:.3g} h",
+        on_chunk=on_chunk,
+    )
+    wall_total = time.perf_counter() - start
+    if failure is not None and throw:
+        raise failure
+    return _assemble(
+        records,
+        y0,
+        equilibrium,
+        system,
+        reference,
+        node_indices,
+        solver,
+        dt0 is None and adaptive,
+        n_chunks,
+        wall_total,
+        timing["compile"],
+        "successful" if failure is None else str(failure),
+        native,
+    )
+
+
+def saved_nodes(n_nodes: int, node_stride: int | None) -> np.ndarray:
+    """Indices of the saved nodes: every ``node_stride``-th tether node and the counterweight.
+
+    None saves all nodes when N <= 101, else about 100 nodes.
+    """
+    if node_stride is None:
+        node_stride = 1 if n_nodes <= 101 else math.ceil((n_nodes - 1) / 100)
+    node_stride = count("node_stride", node_stride, 1, n_nodes)
+    return np.unique(np.concatenate([np.arange(0, n_nodes - 1, node_stride), [n_nodes - 1]]))
+
+
+# ---------------------------------------------------------------- result assembly
+def _assemble(
+    records,
+    y0,
+    equilibrium,
+    system,
+    reference,
+    node_indices,
+    solver,
+    automatic_dt0,
+    n_chunks,
+    wall,
+    compile_time,
+    result,
+    native,
+):
+    dev0 = y0.tether
+    d0 = np.asarray(dev0.displacements)[node_indices][None]
+    v0 = np.asarray(dev0.velocities)[node_indices][None]
+    system_energy = None
+    if records:
+        ts = np.concatenate([[0.0]] + [r["ts"] for r in records])
+        disp = np.concatenate([d0] + [r["displacements"] for r in records])
+        vel = np.concatenate([v0] + [r["velocities"] for r in records])
+        system_energy = [r["energy"] for r in records]
+        final = _state_from_record(records[-1])
+    else:
+        ts, disp, vel, final = np.zeros(1), d0, v0, y0
+    e0 = np.asarray(_energy_jit(system, reference, y0))
+    energy = np.concatenate([[e0]] + (system_energy or []))
+    steps = sum(r["steps"] for r in records)
+    stats = {
+        "steps": steps,
+        "accepted_steps": sum(r["accepted_steps"] for r in records),
+        "rejected_steps": sum(r["rejected_steps"] for r in records),
+        "rhs_evaluations": sum(
+            rhs_evaluations(solver, r["steps"], automatic_dt0=automatic_dt0) for r in records
+        ),
+        "chunks": n_chunks,
+        "chunks_done": len(records),
+        "wall_time_s": wall,
+        "compile_time_s": compile_time,
+        "solve_time_s": sum(r["wall_time_s"] for r in records),
+        "native": bool(native),
+    }
+    return Simulation(
+        ts=jnp.asarray(ts),
+        node_indices=jnp.asarray(node_indices),
+        reference_positions=jnp.asarray(np.asarray(equilibrium.positions)[node_indices]),
+        displacements=jnp.asarray(disp),
+        velocities=jnp.asarray(vel),
+        energy=jnp.asarray(energy),
+        final_state=final,
+        stats=stats,
+        result=result,
+    )
+
+
+_energy_jit = eqx.filter_jit(
+    lambda system, reference, y: perturbation_energy(
+        system, reference, y.tether.displacements, y.tether.velocities
+    )
+)
