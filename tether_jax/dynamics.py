@@ -44,23 +44,33 @@ class TetherSystem(eqx.Module):
         return self.masses.shape[0]
 
 
-def _forces_from(system: TetherSystem, r, d, d_dot, axis: int = -1) -> Float[Array, "N 3"]:
-    """Spring, damping and gravity forces (eq. 5) from positions and spring vectors."""
+def _forces_from(system: TetherSystem, r, d, d_dot, axis: int = -1):
+    """(spring forces, node forces): each spring's force on its lower node, and the
+    spring, damping and gravity forces on every node (eq. 5)."""
     f_spring = forces.spring_forces(d, d_dot, system.stiffness, system.rest_lengths, system.damping, axis)
     f_grav = jnp.expand_dims(system.masses, axis) * forces.gravity(r, system.earth, axis)
-    return forces.net_spring_force(f_spring, axis) + f_grav
+    return f_spring, forces.net_spring_force(f_spring, axis) + f_grav
 
 
-def _accelerations_from(system: TetherSystem, r, d, velocities, axis: int = -1) -> Float[Array, "N 3"]:
+def _accelerations_from(system: TetherSystem, r, d, velocities, axis: int = -1, load=None):
     """r'' in the rotating frame: F/m - 2 omega x r' - omega x (omega x r) (eq. 4, 5).
 
     The one place where the forces and frame terms are combined; the spring
     vectors ``d`` may come from positions or from a reference plus displacements.
     ``axis`` is the component axis of every vector array (-1: (N, 3), 0: (3, N)).
+
+    ``load``, if given, adds external node forces (the climbing elevator's
+    coupling, :mod:`tether_jax.climb_dynamics`): it is called as
+    ``load(r, velocities, d, d_dot, f_spring, f) -> (extra, aux)`` with the spring
+    vectors and rates, the spring forces and the node forces above, and the result is ``(accelerations, aux)``.
     """
     # The anchor is fixed in the rotating frame: its velocity is zero.
     d_dot = forces.chain_differences(jnp.zeros(3, velocities.dtype), velocities, axis)
-    f = _forces_from(system, r, d, d_dot, axis)
+    f_spring, f = _forces_from(system, r, d, d_dot, axis)
+    aux = None
+    if load is not None:
+        extra, aux = load(r, velocities, d, d_dot, f_spring, f)
+        f = f + extra
     frame = forces.frame_acceleration(r, velocities, system.earth, axis)
     # Assembled component by component: XLA then fuses each row into the output
     # instead of materialising a (3, N) intermediate (measured, docs/simulation.md).
@@ -69,7 +79,8 @@ def _accelerations_from(system: TetherSystem, r, d, velocities, axis: int = -1) 
         + lax.index_in_dim(frame, i, axis, keepdims=False)
         for i in range(3)
     ]
-    return jnp.stack(rows, axis=axis)
+    acc = jnp.stack(rows, axis=axis)
+    return acc if load is None else (acc, aux)
 
 
 def tether_forces(
@@ -78,7 +89,7 @@ def tether_forces(
     """Spring, damping and gravity forces on every node (N), no frame terms (eq. 5)."""
     d = forces.chain_differences(system.anchor, positions)
     d_dot = forces.chain_differences(jnp.zeros(3, positions.dtype), velocities)
-    return _forces_from(system, positions, d, d_dot)
+    return _forces_from(system, positions, d, d_dot)[1]
 
 
 def accelerations(
@@ -158,17 +169,19 @@ def displacement_accelerations(
     displacements: Float[Array, "N 3"],
     velocities: Float[Array, "N 3"],
     axis: int = -1,
+    load=None,
 ) -> Float[Array, "N 3"]:
     """r'' at r = r_ref + dx, with spring vectors d_ref + (dx_j - dx_{j-1}) (eq. 4-10).
 
     The same forces as :func:`accelerations`, evaluated without forming the
     difference of two 1e8 m positions. ``axis`` is the component axis of all
     vector arrays, the reference's included: -1 for (N, 3), 0 for (3, N)
-    (see :meth:`Reference.component_major`).
+    (see :meth:`Reference.component_major`). ``load``: external node forces,
+    as in :func:`_accelerations_from` (the result is then ``(accelerations, aux)``).
     """
     zero = jnp.zeros(3, displacements.dtype)
     d = reference.differences + forces.chain_differences(zero, displacements, axis)
-    return _accelerations_from(system, reference.positions + displacements, d, velocities, axis)
+    return _accelerations_from(system, reference.positions + displacements, d, velocities, axis, load)
 
 
 def _norm_increment(a, b):

@@ -1,0 +1,627 @@
+"""A climbing elevator on the tether: :func:`climb` (MODEL.md sections 6-8, paper IV).
+
+The state (:mod:`tether_jax.climb_dynamics`) is the tether's displacement from
+its equilibrium and velocity, the elevators' positions, velocities, PI
+integrals and drive work, and the damping's work. It is advanced by the same
+jit-compiled diffrax solvers as the free tether (:mod:`tether_jax.integrate`),
+chunk by chunk (:mod:`tether_jax.chunks`), each chunk checkpointed
+(:mod:`tether_jax.checkpoints`) so an interrupted climb resumes where it
+stopped. Every ``save_interval`` the elevators' track, the counterweight, the
+largest lateral and vertical node deflections and the energy are saved; every
+``snapshot_interval`` the shape of the tether (every k-th node).
+
+Units: SI (s, m, m/s, N, J).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._validate import count, positive_float
+from .checkpoints import Checkpoints, fingerprint
+from .chunks import run_chunks
+from .climb_dynamics import (
+    Climber,
+    ClimbState,
+    ElevatorState,
+    climb_energy,
+    climb_field,
+    climb_geometry,
+    distance_to_radius,
+    point_at_distance,
+    stack_climbers,
+)
+from .climb_result import Climb
+from .control import SpeedProfile
+from .diagnosis import MaxStepsError, NonFiniteError, SimulationError
+from .dynamics import make_reference
+from .elevator import Coupling, coupling_forces, static_offset
+from .equilibrium import Equilibrium
+from .integrate import SOLVERS
+from .params import TetherParams
+from .simulation import chunk_times, saved_nodes
+from .state import TetherDeviation, component_major, flat_rows, pack
+
+__all__ = ["CLIMB_FORMAT", "climb", "initial_climb_state", "paper_climber"]
+
+CLIMB_FORMAT = "tether_jax.climb/1"
+PAPER_START = 100.0  # m along the tether: the paper's 0.1 km
+PAPER_RESIDUAL_TIME = 140 * 3600.0  # s parked after arrival
+
+_TRACK = (
+    "positions",
+    "velocities",
+    "integral",
+    "drive_work",
+    "contact",
+    "xi",
+    "distance",
+    "relative_speed",
+    "target_speed",
+    "drive",
+    "tension",
+    "counterweight_displacement",
+    "counterweight_velocity",
+    "max_lateral",
+    "max_lateral_node",
+    "max_vertical",
+    "max_vertical_node",
+    "energy",
+    "damping_work",
+)
+_FINAL = (
+    "final_displacements",
+    "final_velocities",
+    "final_positions",
+    "final_elevator_velocities",
+    "final_integral",
+    "final_drive_work",
+    "final_damping_work",
+)
+_SCALARS = ("index", "t_start", "t_end", "steps", "accepted_steps", "rejected_steps", "wall_time_s")
+
+
+def paper_climber(
+    equilibrium: Equilibrium,
+    params: TetherParams,
+    *,
+    speed: float = 50.0,
+    mass: float = 1000.0,
+    start_distance: float = PAPER_START,
+    accel_distance: float = 25e3,
+    decel_time: float = 1000.0,
+    start_time: float = 0.0,
+) -> Climber:
+    """The paper's climber: from 0.1 km up the tether to where it reaches the GEO radius (MODEL.md 8).
+
+    H_f is the distance along the equilibrium tether from the start to the
+    point at the GEO radius r_GEO = (mu / omega^2)^(1/3).
+    """
+    to_geo = distance_to_radius(equilibrium, float(params.earth.geo_radius))
+    profile = SpeedProfile(
+        distance=to_geo - start_distance,
+        cruise_speed=speed,
+        accel_distance=accel_distance,
+        decel_time=decel_time,
+        start_time=start_time,
+    )
+    return Climber(profile=profile, mass=mass, start_distance=start_distance)
+
+
+def initial_climb_state(
+    params: TetherParams,
+    equilibrium: Equilibrium,
+    climbers: Climber,
+    coupling: Coupling,
+    *,
+    settle: bool = True,
+) -> ClimbState:
+    """The tether at equilibrium and the climbers at rest at their start points.
+
+    ``settle``: place each climber at the transverse offset from its chord where
+    the normal force balances its static load across the tether (its weight and
+    the centrifugal force), so it starts at rest in its local equilibrium;
+    False starts it on the straight tether (the paper's "begins from rest"),
+    which sets off a transverse bead oscillation of metres.
+    """
+    system = equilibrium.system(params)
+    pos, k_list = [], []
+    for s0, m in zip(np.atleast_1d(climbers.start_distance), np.atleast_1d(climbers.mass), strict=True):
+        k, r0 = point_at_distance(equilibrium, float(s0))
+        pts = np.vstack([np.asarray(equilibrium.anchor)[None], np.asarray(equilibrium.positions)])
+        if settle:
+            ra, rb = pts[k], pts[k + 1]
+            cf = coupling_forces(
+                jnp.asarray(r0),
+                jnp.asarray(ra),
+                jnp.asarray(rb),
+                system.stiffness[k],
+                system.rest_lengths[k],
+                coupling.r_min,
+                0.0,
+            )
+            from . import forces
+
+            load = float(m) * forces.specific_force(jnp.asarray(r0), system.earth)
+            r0 = r0 + np.asarray(
+                static_offset(
+                    jnp.asarray(r0), jnp.asarray(ra), jnp.asarray(rb), cf["tension"], coupling.r_min, load
+                )
+            )
+        pos.append(r0)
+        k_list.append(k)
+    n_nodes, n_cl = equilibrium.positions.shape[0], len(pos)
+    zeros = jnp.zeros((n_nodes, 3))
+    elevator = ElevatorState(
+        jnp.asarray(np.array(pos)), jnp.zeros((n_cl, 3)), jnp.zeros(n_cl), jnp.zeros(n_cl)
+    )
+    return ClimbState(TetherDeviation(zeros, zeros), elevator, jnp.zeros(()))
+
+
+# ---------------------------------------------------------------- compiled chunk
+def _track_fn(unpack, args):
+    def fn(t, y_flat, _):
+        y = component_major(unpack(y_flat))
+        _, terms = climb_field(t, y, args, axis=-1)
+        dx, v = y.tether.displacements, y.tether.velocities
+        system, reference, geometry, climbers, coupling = args
+        lateral = jnp.abs(dx[:, 1])
+        vertical = jnp.abs(dx @ geometry.vertical)
+        return {
+            "positions": y.elevator.positions,
+            "velocities": y.elevator.velocities,
+            "integral": y.elevator.integral,
+            "drive_work": y.elevator.drive_work,
+            "contact": terms["contact"].astype(jnp.float64),
+            "xi": terms["xi"],
+            "distance": terms["distance"],
+            "relative_speed": terms["relative_speed"],
+            "target_speed": terms["target_speed"],
+            "drive": terms["drive"],
+            "tension": terms["tension"],
+            "counterweight_displacement": dx[-1],
+            "counterweight_velocity": v[-1],
+            "max_lateral": jnp.max(lateral),
+            "max_lateral_node": jnp.argmax(lateral).astype(jnp.float64),
+            "max_vertical": jnp.max(vertical),
+            "max_vertical_node": jnp.argmax(vertical).astype(jnp.float64),
+            "energy": climb_energy(system, reference, geometry, climbers, coupling, y),
+            "damping_work": y.damping_work,
+        }
+
+    return fn
+
+
+@eqx.filter_jit
+def _first_track(y0, args):
+    """The track quantities of the initial state (the first row of a Climb's track)."""
+    flat, unpack = pack(y0)
+    return _track_fn(unpack, args)(0.0, flat, None)
+
+
+def _snapshot_fn(unpack, nodes):
+    def fn(t, y_flat, _):
+        del t
+        return component_major(unpack(y_flat)).tether.displacements[nodes]
+
+    return fn
+
+
+@eqx.filter_jit
+def _solve_chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, max_steps):
+    y0_flat, unpack = pack(y0)
+    system, reference, geometry, climbers, coupling = args
+    args_cm = (system, reference.component_major(), geometry.component_major(), climbers, coupling)
+
+    def field(t, y_flat, a):
+        return flat_rows(climb_field(t, unpack(y_flat), a, axis=0)[0])
+
+    saveat = diffrax.SaveAt(
+        subs=[
+            diffrax.SubSaveAt(ts=ts, fn=_track_fn(unpack, args)),
+            diffrax.SubSaveAt(ts=snap_ts, fn=_snapshot_fn(unpack, snap_nodes)),
+            diffrax.SubSaveAt(t1=True),
+        ]
+    )
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(field),
+        solver,
+        t0,
+        t1,
+        dt0,
+        y0_flat,
+        args=args_cm,
+        saveat=saveat,
+        stepsize_controller=controller,
+        max_steps=max_steps,
+        adjoint=diffrax.ForwardMode(),
+        throw=False,
+    )
+    track, snaps, last = sol.ys
+    stats = {k: sol.stats[k] for k in ("num_steps", "num_accepted_steps", "num_rejected_steps")}
+    ok = sol.result == diffrax.RESULTS.successful
+    hit_max = sol.result == diffrax.RESULTS.max_steps_reached
+    return track, snaps, sol.ts[2][0], component_major(unpack(last[0])), ok, hit_max, stats
+
+
+class _SplitNorm(eqx.Module):
+    """max(RMS of the first ``n_tether`` entries, max |x| of the rest): the climb's error norm.
+
+    A module (hashable, equal for equal sizes) so that equal configurations
+    share one compilation.
+    """
+
+    n_tether: int = eqx.field(static=True)
+
+    def __call__(self, x):
+        tether = jnp.sqrt(jnp.mean(x[: self.n_tether] ** 2))
+        return jnp.maximum(tether, jnp.max(jnp.abs(x[self.n_tether :])))
+
+
+def _controller(y0, n_nodes, rtol, atol, velocity_atol, work_atol, jump_ts):
+    """PID control with one tolerance per state component and a norm that weighs the elevators.
+
+    The error norm is max(RMS over the tether's 6N components, max over the
+    elevators' and the works' components): with an RMS over everything, a
+    climber's few components would count 1/(6N) each and go unchecked at n = 1000.
+    The elevators' absolute positions (1e7 m) get no relative tolerance.
+    """
+    k = y0.elevator.integral.shape[0]
+    full = lambda v, shape: jnp.full(shape, v, jnp.float64)  # noqa: E731
+    atol_tree = ClimbState(
+        TetherDeviation(full(atol, (n_nodes, 3)), full(velocity_atol, (n_nodes, 3))),
+        ElevatorState(
+            full(atol, (k, 3)), full(velocity_atol, (k, 3)), full(atol, (k,)), full(work_atol, (k,))
+        ),
+        jnp.asarray(work_atol),
+    )
+    rtol_tree = ClimbState(
+        TetherDeviation(full(rtol, (n_nodes, 3)), full(rtol, (n_nodes, 3))),
+        ElevatorState(full(0.0, (k, 3)), full(rtol, (k, 3)), full(rtol, (k,)), full(rtol, (k,))),
+        jnp.asarray(rtol),
+    )
+    pid = diffrax.PIDController(
+        rtol=pack(rtol_tree)[0], atol=pack(atol_tree)[0], norm=_SplitNorm(6 * n_nodes)
+    )
+    if jump_ts:
+        return diffrax.ClipStepSizeController(pid, jump_ts=jnp.asarray(sorted(jump_ts)))
+    return pid
+
+
+# ---------------------------------------------------------------- climb
+def climb(
+    params: TetherParams,
+    equilibrium: Equilibrium,
+    climbers: Climber | Sequence[Climber] | None = None,
+    *,
+    speed: float = 50.0,
+    mass: float = 1000.0,
+    coupling: Coupling | None = None,
+    settle: bool = True,
+    residual_time: float = PAPER_RESIDUAL_TIME,
+    t1: float | None = None,
+    solver: str = "dopri8",
+    rtol: float = 1e-8,
+    atol: float = 1e-3,
+    velocity_atol: float | None = None,
+    dt0: float | None = None,
+    fixed_dt: float = 0.05,
+    chunk_duration: float = 4 * 3600.0,
+    save_interval: float = 120.0,
+    snapshot_interval: float = 3600.0,
+    node_stride: int | None = None,
+    max_steps: int | None = None,
+    checkpoint_dir: str | os.PathLike | None = None,
+    progress: bool | None = None,
+    on_chunk: Callable[[int, dict], None] | None = None,
+    throw: bool = True,
+    native: bool | None = False,
+) -> Climb:
+    """Simulate elevators climbing (or descending) the tether from its equilibrium (MODEL.md 6-8).
+
+    Args:
+        params: the tether.
+        equilibrium: ``solve_equilibrium(params, latitude)``.
+        climbers: one :class:`Climber`, a list (K climbers), or None for the
+            paper's climber (:func:`paper_climber`: ``speed`` m/s, ``mass`` kg,
+            from 0.1 km to the GEO radius).
+        coupling: the contact model (:class:`tether_jax.elevator.Coupling`):
+            R_min, the drive's reaction on the tether, parking.
+        settle: start each climber at rest in its local static equilibrium
+            (see :func:`initial_climb_state`).
+        residual_time: time simulated after the last arrival (s); the paper's 140 h.
+        t1: end time (s); default: the last arrival plus ``residual_time``.
+        solver, rtol, atol, velocity_atol, dt0, fixed_dt: as :func:`tether_jax.simulate`;
+            ``atol`` (m) also bounds the elevators' positions and the PI
+            integral, ``velocity_atol`` (default ``atol * omega_E``) all
+            velocities. The default atol of 1e-3 m is the loosest at which the
+            answers stay converged to 1 % (docs/climb.md).
+        chunk_duration: one compiled solve, progress tick and checkpoint per chunk (s).
+        save_interval: spacing of the track saves (s).
+        snapshot_interval: spacing of the tether-shape snapshots (s).
+        node_stride: snapshot every k-th node (and the counterweight); None: about 200 nodes.
+        max_steps: step limit per chunk; None allows a mean step of 1 ms.
+        checkpoint_dir: write each chunk there and resume from it.
+        progress, on_chunk, throw: as :func:`tether_jax.simulate`.
+        native: the native kernel does not know the elevator; only False (the
+            pure-JAX solvers) or None (the same) are accepted.
+
+    Returns:
+        A :class:`tether_jax.climb_result.Climb`.
+    """
+    coupling = Coupling() if coupling is None else coupling
+    if not isinstance(coupling, Coupling):
+        raise ValueError(f"coupling must be a tether_jax.elevator.Coupling, got {type(coupling).__name__}")
+    if native:
+        raise ValueError(
+            "native = True is invalid for climb: the native kernel has no elevator; use native=False"
+        )
+    if climbers is None:
+        climbers = paper_climber(equilibrium, params, speed=speed, mass=mass)
+    climbers = stack_climbers(climbers)
+    _check_climbers(params, equilibrium, climbers)
+    residual_time = float(residual_time)
+    if not (math.isfinite(residual_time) and residual_time >= 0):
+        raise ValueError(f"residual_time = {residual_time} is invalid: valid range is [0, inf) s")
+    arrival = float(np.max(np.asarray(climbers.profile.end_time)))
+    t1 = positive_float("t1", arrival + residual_time if t1 is None else t1, "s")
+    if solver not in SOLVERS:
+        raise ValueError(f"solver = {solver!r} is invalid: valid choices are {', '.join(SOLVERS)}")
+    adaptive = solver != "rk4_fixed"
+    rtol = positive_float("rtol", rtol, "")
+    atol = positive_float("atol", atol, "m")
+    velocity_atol = positive_float(
+        "velocity_atol", atol * float(params.earth.omega) if velocity_atol is None else velocity_atol, "m/s"
+    )
+    chunk_duration = positive_float("chunk_duration", chunk_duration, "s")
+    save_interval = positive_float("save_interval", save_interval, "s")
+    snapshot_interval = positive_float("snapshot_interval", snapshot_interval, "s")
+    n_chunks = max(1, math.ceil(t1 / chunk_duration - 1e-9))
+    chunk_len = t1 / n_chunks
+    # Counts follow chunk_duration (not t1), so climbs with equal options share
+    # one compilation (the arrays' shapes are static).
+    saves = max(1, math.ceil(chunk_duration / save_interval - 1e-9))
+    snaps = max(1, math.ceil(chunk_duration / snapshot_interval - 1e-9))
+    n_nodes = equilibrium.positions.shape[0]
+    if node_stride is None:
+        node_stride = max(1, math.ceil((n_nodes - 1) / 200))
+    snap_nodes = saved_nodes(n_nodes, node_stride)
+    if max_steps is None:
+        max_steps = max(16_384, math.ceil(chunk_duration / 1e-3))
+    max_steps = count("max_steps", max_steps, 1, 2**31 - 1)
+
+    y0 = initial_climb_state(params, equilibrium, climbers, coupling, settle=settle)
+    system = equilibrium.system(params)
+    args = (
+        system,
+        make_reference(system, equilibrium.positions),
+        climb_geometry(equilibrium),
+        climbers,
+        coupling,
+    )
+    jumps = []
+    if coupling.parking == "friction":
+        # The force law changes (drive <-> friction) at every start and arrival.
+        ends = np.atleast_1d(np.asarray(climbers.profile.end_time))
+        starts = np.atleast_1d(np.asarray(climbers.profile.start_time))
+        jumps = [float(x) for x in np.concatenate([starts, ends])]
+    if adaptive:
+        work_atol = 1.0  # J
+        controller = _controller(y0, n_nodes, rtol, atol, velocity_atol, work_atol, jumps)
+        solver_obj, dt0_arr = (
+            SOLVERS[solver](),
+            None if dt0 is None else jnp.asarray(positive_float("dt0", dt0, "s")),
+        )
+    else:
+        controller, solver_obj = diffrax.ConstantStepSize(), SOLVERS["rk4_fixed"]()
+        dt0_arr = jnp.asarray(positive_float("fixed_dt", fixed_dt, "s"))
+
+    fp = fingerprint(
+        CLIMB_FORMAT,
+        [params.n_segments, coupling.parking, settle],
+        (params, equilibrium.positions, equilibrium.masses, climbers, coupling, y0),
+        t1,
+        solver,
+        rtol,
+        atol,
+        velocity_atol,
+        dt0,
+        fixed_dt,
+        n_chunks,
+        saves,
+        snaps,
+        snap_nodes,
+    )
+    store = None
+    if checkpoint_dir is not None:
+        store = Checkpoints(
+            checkpoint_dir,
+            fp,
+            n_chunks,
+            fmt=CLIMB_FORMAT,
+            array_keys=("ts", "snapshot_ts", "snapshots") + _TRACK + _FINAL,
+            scalar_keys=_SCALARS,
+            units=_UNITS,
+        )
+    records = store.load() if store is not None else []
+    timing = {"compile": 0.0}
+    first = len(records)
+    nodes_j = jnp.asarray(snap_nodes)
+
+    def solve_chunk(k, y):
+        ta, tb, ts = chunk_times(k, n_chunks, chunk_len, t1, saves)
+        _, _, snap_ts = chunk_times(k, n_chunks, chunk_len, t1, snaps)
+        call = (
+            y,
+            jnp.asarray(ta),
+            jnp.asarray(tb),
+            jnp.asarray(ts),
+            jnp.asarray(snap_ts),
+            dt0_arr,
+            args,
+            nodes_j,
+            solver_obj,
+            controller,
+            max_steps,
+        )
+        if k == first:
+            c0 = time.perf_counter()
+            _solve_chunk.lower(*call).compile()
+            timing["compile"] = time.perf_counter() - c0
+        c0 = time.perf_counter()
+        track, snap, t_end, y_end, ok, hit_max, stats = jax.block_until_ready(_solve_chunk(*call))
+        record = {
+            "index": k,
+            "t_start": ta,
+            "t_end": float(t_end),
+            "ts": ts,
+            "snapshot_ts": snap_ts,
+            "snapshots": np.asarray(snap),
+        }
+        record.update({key: np.asarray(track[key]) for key in _TRACK})
+        record.update(_final_arrays(y_end))
+        record.update(
+            steps=int(stats["num_steps"]),
+            accepted_steps=int(stats["num_accepted_steps"]),
+            rejected_steps=int(stats["num_rejected_steps"]),
+            wall_time_s=time.perf_counter() - c0,
+        )
+        if bool(ok) and all(np.all(np.isfinite(record[key])) for key in _TRACK + _FINAL):
+            return record, y_end, None
+        return record, y_end, _failure(record, bool(hit_max), max_steps, solver, tb)
+
+    y_start = y0 if not records else _state_from_record(records[-1])
+    start = time.perf_counter()
+    records, failure = run_chunks(
+        solve_chunk,
+        y_start,
+        records,
+        n_chunks,
+        store=store,
+        progress=progress,
+        desc=f"climb {t1 / 3600:.4g} h",
+        on_chunk=on_chunk,
+    )
+    if failure is not None and throw:
+        raise failure
+    stats = {
+        "steps": sum(r["steps"] for r in records),
+        "accepted_steps": sum(r["accepted_steps"] for r in records),
+        "rejected_steps": sum(r["rejected_steps"] for r in records),
+        "chunks": n_chunks,
+        "chunks_done": len(records),
+        "wall_time_s": time.perf_counter() - start,
+        "compile_time_s": timing["compile"],
+        "solve_time_s": sum(r["wall_time_s"] for r in records),
+        "solver": solver,
+        "rtol": rtol,
+        "atol": atol,
+    }
+    return Climb.from_records(
+        records,
+        y0,
+        args,
+        snap_nodes,
+        equilibrium,
+        climbers,
+        coupling,
+        stats,
+        "successful" if failure is None else str(failure),
+    )
+
+
+_UNITS = {
+    "ts": "s",
+    "positions": "m",
+    "velocities": "m/s",
+    "integral": "m",
+    "drive_work": "J",
+    "distance": "m",
+    "relative_speed": "m/s",
+    "target_speed": "m/s",
+    "drive": "N",
+    "tension": "N",
+    "energy": "J",
+    "max_lateral": "m",
+    "max_vertical": "m",
+    "snapshots": "m",
+}
+
+
+def _final_arrays(y: ClimbState) -> dict:
+    return {
+        "final_displacements": np.asarray(y.tether.displacements),
+        "final_velocities": np.asarray(y.tether.velocities),
+        "final_positions": np.asarray(y.elevator.positions),
+        "final_elevator_velocities": np.asarray(y.elevator.velocities),
+        "final_integral": np.asarray(y.elevator.integral),
+        "final_drive_work": np.asarray(y.elevator.drive_work),
+        "final_damping_work": np.asarray(y.damping_work),
+    }
+
+
+def _state_from_record(r: dict) -> ClimbState:
+    j = jnp.asarray
+    return ClimbState(
+        TetherDeviation(j(r["final_displacements"]), j(r["final_velocities"])),
+        ElevatorState(
+            j(r["final_positions"]),
+            j(r["final_elevator_velocities"]),
+            j(r["final_integral"]),
+            j(r["final_drive_work"]),
+        ),
+        j(r["final_damping_work"]),
+    )
+
+
+def _failure(record, hit_max, max_steps, solver, t_goal) -> SimulationError:
+    k, ta, t_stop = record["index"], record["t_start"], record["t_end"]
+    where = f"in chunk {k} ([{ta:.6g}, {t_goal:.6g}] s)"
+    if hit_max:
+        from .diagnosis import max_steps_error
+
+        return max_steps_error(record, max_steps, solver, where, t_goal)
+    bad = [key for key in _TRACK + _FINAL if not np.all(np.isfinite(record[key]))]
+    if bad:
+        return NonFiniteError(
+            f"the climb's state became non-finite (NaN/inf) by t = {t_stop:.6g} s {where} ({', '.join(bad[:4])}); "
+            f"the solve stopped there; no result for t > {t_stop:.6g} s exists"
+        )
+    return MaxStepsError(
+        f"the climb's solve failed at t = {t_stop:.6g} s {where} (diffrax result not successful)"
+    )
+
+
+def _check_climbers(params: TetherParams, equilibrium: Equilibrium, climbers: Climber) -> None:
+    """Refuse climbers that would leave the tether (before anything is compiled)."""
+    if equilibrium.positions.shape != (params.n_segments + 1, 3):
+        raise ValueError(
+            f"equilibrium has {equilibrium.positions.shape[0]} nodes but params.n_segments = {params.n_segments} "
+            f"needs {params.n_segments + 1}: solve the equilibrium with these params"
+        )
+    from .climb_dynamics import arc_positions
+
+    top = float(arc_positions(equilibrium)[-1])
+    starts = np.atleast_1d(np.asarray(climbers.start_distance, dtype=float))
+    ends = np.atleast_1d(np.asarray(climbers.end_distance, dtype=float))
+    for i, (s, e) in enumerate(zip(starts, ends, strict=True)):
+        label = f"climber {i}" if starts.size > 1 else "the climber"
+        if not 0 < s < top:
+            raise ValueError(
+                f"Climber.start_distance = {s} m is invalid for {label}: valid range is (0, {top:.6g}) m along the "
+                "tether (the anchor to the counterweight)"
+            )
+        if not 0 < e < top:
+            raise ValueError(
+                f"the profile of {label} ends at {e:.6g} m along the tether, off the tether: its start "
+                f"({s:.6g} m) plus direction x distance must lie in (0, {top:.6g}) m (the anchor to the counterweight)"
+            )
