@@ -219,7 +219,19 @@ def simulation_part(out: pathlib.Path, base: TetherParams, hours: float = 48.0) 
     ]
 
 
-PARTS = {"equilibrium": equilibrium_part, "modal": modal_part, "simulation": simulation_part}
+def climb_part(out: pathlib.Path, base: TetherParams, log=print) -> list[str]:
+    """Fig. 15, the latitude study (Table 1, Figs. 16-22) and the speed study (Table 2, Figs. 23-26)."""
+    from . import climb_report
+
+    return climb_report.climb_report(out, base, log=log)
+
+
+PARTS = {
+    "equilibrium": equilibrium_part,
+    "modal": modal_part,
+    "simulation": simulation_part,
+    "climb": climb_part,
+}
 
 
 def reproduce(out_dir, params: TetherParams | None = None, parts=None, log=print) -> pathlib.Path:
@@ -230,7 +242,8 @@ def reproduce(out_dir, params: TetherParams | None = None, parts=None, log=print
     lines = ["# tether_jax: reproduction of Wang et al. (2018)", ""]
     for name in parts or PARTS:
         log(f"[reproduce] {name} ...")
-        lines += PARTS[name](out, params)
+        part = PARTS[name]
+        lines += part(out, params, log=log) if name == "climb" else part(out, params)
     report = out / "report.md"
     report.write_text("\n".join(lines))
     log(f"[reproduce] wrote {report}")
