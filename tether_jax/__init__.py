@@ -10,7 +10,11 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 from .checkpoints import CheckpointError  # noqa: E402
+from .climb import climb, paper_climber  # noqa: E402
+from .climb_dynamics import Climber  # noqa: E402
+from .climb_result import Climb  # noqa: E402
 from .constants import Earth  # noqa: E402
+from .control import PIGains, SpeedProfile  # noqa: E402
 from .diagnosis import MaxStepsError, NonFiniteError, SimulationError  # noqa: E402
 from .dynamics import (  # noqa: E402
     TetherState,
@@ -22,6 +26,7 @@ from .dynamics import (  # noqa: E402
     tether_forces,
     vector_field,
 )
+from .elevator import Coupling  # noqa: E402
 from .equilibrium import (  # noqa: E402
     Equilibrium,
     EquilibriumError,
@@ -39,6 +44,13 @@ __version__ = "0.1.0"
 
 __all__ = [
     "CheckpointError",
+    "Climb",
+    "Climber",
+    "Coupling",
+    "PIGains",
+    "SpeedProfile",
+    "climb",
+    "paper_climber",
     "Earth",
     "TetherParams",
     "TetherState",

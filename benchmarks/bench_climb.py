@@ -1,0 +1,138 @@
+"""Benchmark of the climbing elevator (issue 10): speed, accuracy, and the tolerance study.
+
+* The first 2 simulated hours of the paper's longest case (30 deg, 50 m/s,
+  n = 1000) in one run: our default (Dopri8 with PID control, rtol 1e-8,
+  atol 1 m), the same with the pure-JAX solvers, and the paper's fixed 0.05 s
+  RK4 step, each against a tight reference (Dopri8, rtol 1e-11, atol 1e-4 m):
+  wall time and error of the counterweight's and the climber's positions.
+* The whole longest case (204 h of climb + 140 h parked) with our default.
+* The tolerance study: the same whole case at atol 10, 1 and 0.1 m (the
+  velocities' tolerance follows as atol x omega_E): the studies' answers (max
+  lateral deflection, residual amplitudes and periods) and their change
+  against the tightest.
+
+Environment: BENCH_CLIMB_N (default 1000), BENCH_CLIMB_FULL=0 skips the whole
+runs, BENCH_CLIMB_ATOLS (default "10,1,0.1").
+Run: ``PYTHONPATH=$PWD python3 benchmarks/run.py climb``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+N = int(os.environ.get("BENCH_CLIMB_N", "1000"))
+FULL = os.environ.get("BENCH_CLIMB_FULL", "1") != "0"
+ATOLS = tuple(float(a) for a in os.environ.get("BENCH_CLIMB_ATOLS", "10,1,0.1").split(","))
+LATITUDE, SPEED, SPAN = 30.0, 50.0, 2 * 3600.0
+
+
+def _errors(c, ref):
+    """Largest error of the counterweight's and the climber's positions over the track (m)."""
+    cw = np.max(np.abs(c.track["counterweight_displacement"] - ref.track["counterweight_displacement"]))
+    el = np.max(np.abs(c.track["positions"] - ref.track["positions"]))
+    return cw, el
+
+
+def short_span(p, eq) -> list[str]:
+    import tether_jax as tj
+
+    kw = dict(t1=SPAN, chunk_duration=SPAN, save_interval=60.0, progress=False, speed=SPEED)
+    ref = tj.climb(p, eq, rtol=1e-11, atol=1e-4, **kw)
+    rows = []
+    runs = [
+        ("ours: Dopri8, rtol 1e-8, atol 1 m", dict(native=None)),
+        ("ours, pure JAX", dict(native=False)),
+        ("paper: RK4, fixed 0.05 s", dict(solver="rk4_fixed", fixed_dt=0.05, native=None)),
+    ]
+    walls = {}
+    for label, opts in runs:
+        tj.climb(p, eq, **{**kw, "t1": 600.0, "chunk_duration": SPAN}, **opts)  # compile
+        t0 = time.perf_counter()
+        c = tj.climb(p, eq, **kw, **opts)
+        wall = time.perf_counter() - t0
+        walls[label] = wall
+        cw, el = _errors(c, ref)
+        rows.append(
+            f"| {label} | {c.stats['steps']} | {wall:.2f} | {1e6 * c.stats['solve_time_s'] / c.stats['steps']:.0f} "
+            f"| {cw:.3g} | {el:.3g} | {'native' if c.stats.get('native') else 'JAX'} |"
+        )
+        print(rows[-1], flush=True)
+    ours, paper = walls[runs[0][0]], walls[runs[2][0]]
+    cw_ref = np.max(np.abs(ref.track["counterweight_displacement"]))
+    return [
+        f"### The first {SPAN / 3600:g} simulated hours at n = {p.n_segments} ({LATITUDE:g} deg, {SPEED:g} m/s)",
+        "",
+        f"Reference: Dopri8 at rtol 1e-11, atol 1e-4 m ({ref.stats['steps']} steps); the counterweight moves "
+        f"{cw_ref:.4g} m in that time. Errors are the largest over the 60 s track saves.",
+        "",
+        "| run | steps | wall (s) | us/step | counterweight error (m) | climber error (m) | step kernel |",
+        "|---|---|---|---|---|---|---|",
+        *rows,
+        "",
+        f"Ours against the paper's fixed step, same run: {paper / ours:.1f}x faster.",
+        "",
+    ]
+
+
+def whole_case(p, eq, atol, native=None):
+    import tether_jax as tj
+
+    t0 = time.perf_counter()
+    c = tj.climb(p, eq, speed=SPEED, atol=atol, progress=False, native=native)
+    return c, time.perf_counter() - t0
+
+
+def full_runs(p, eq) -> list[str]:
+    keys = (
+        "max_lateral_deflection_km",
+        "max_vertical_deflection_km",
+        "residual_lateral_amplitude_km",
+        "residual_vertical_amplitude_km",
+        "residual_lateral_period_h",
+        "residual_vertical_period_h",
+    )
+    results = {}
+    for atol in ATOLS:
+        c, wall = whole_case(p, eq, atol)
+        results[atol] = (c.summary(), wall, c.stats)
+        print(f"atol {atol}: {wall:.0f} s, {c.stats['steps']} steps", flush=True)
+    tight = results[min(ATOLS)][0]
+    rows = []
+    for atol in ATOLS:
+        s, wall, st = results[atol]
+        change = max(abs(s[k] - tight[k]) / abs(tight[k]) for k in keys if tight[k])
+        rows.append(
+            f"| {atol:g} | {st['steps']} | {wall:.0f} | {st['compile_time_s']:.0f} | "
+            + " | ".join(f"{s[k]:.3f}" for k in keys)
+            + f" | {100 * change:.2f} % |"
+        )
+    default = results[1.0] if 1.0 in results else results[ATOLS[0]]
+    return [
+        f"### The longest case whole: {LATITUDE:g} deg, {SPEED:g} m/s, n = {p.n_segments}, climb + 140 h",
+        "",
+        f"Default tolerances (atol 1 m): {default[1]:.0f} s wall in all ({default[2]['steps']} steps, compile "
+        f"{default[2]['compile_time_s']:.0f} s). Issue 10 asks for under 5 minutes, goal under 2.",
+        "",
+        "### Tolerance study (rtol 1e-8; velocities atol x omega_E)",
+        "",
+        "| atol (m) | steps | wall (s) | compile (s) | max lateral (km) | max vertical (km) | residual lateral (km) "
+        "| residual vertical (km) | lateral period (h) | vertical period (h) | largest change vs tightest |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+        *rows,
+        "",
+    ]
+
+
+def main() -> str:
+    import tether_jax as tj
+
+    p = tj.TetherParams(n_segments=N)
+    eq = tj.solve_equilibrium(p, LATITUDE)
+    lines = ["## Climbing elevator (`benchmarks/bench_climb.py`)", ""]
+    lines += short_span(p, eq)
+    if FULL:
+        lines += full_runs(p, eq)
+    return "\n".join(lines)
