@@ -255,8 +255,9 @@ def test_feasible_flag_matches_max_latitude_everywhere(params):
     np.testing.assert_array_equal(np.asarray(eqs.feasible), expected)
 
 
-def test_max_latitude_without_a_root_says_so():
+def test_max_latitude_of_a_too_coarse_tether_says_why():
+    # 0.5 rho (L/n) |g(R_E)| = 13.4 GPa > 10 GPa: node 1 has no positive area for n < 54.
     coarse = tj.TetherParams(n_segments=40, design_stress=10e9)
-    with pytest.raises(tj.EquilibriumError, match="no root"):
+    with pytest.raises(tj.NoEquilibriumError, match="n = 40 segments.*at least 54"):
         tj.max_latitude(coarse)
     assert np.isnan(float(tj.max_latitude(coarse, throw=False)))
