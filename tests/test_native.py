@@ -212,3 +212,26 @@ def test_native_option_is_validated(monkeypatch):
     # None falls back to the pure-JAX solvers.
     out = sim.simulate(p, eq, 10.0, chunk_duration=10.0, saves_per_chunk=1)
     assert out.stats["native"] is False and out.result == "successful"
+
+
+@pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler")
+def test_corrupt_cached_library_is_rebuilt_not_loaded(tmp_path, monkeypatch):
+    """A truncated, emptied or garbled cached .so fails its SHA-256 and is rebuilt (it used to SIGBUS)."""
+    import subprocess
+    import sys
+
+    monkeypatch.setenv("TETHER_JAX_CACHE", str(tmp_path))  # never the shared cache
+    path = native._build()
+    good = path.read_bytes()
+    assert native.verified(path)
+    assert native._build() == path and path.read_bytes() == good  # cached: not rebuilt
+    for bad in (b"", b"\x7fELF garbage" * 10, good[:1000]):
+        path.write_bytes(bad)
+        assert not native.verified(path)
+    # Truncated to 1000 bytes: a fresh process rebuilds it and loads the kernel.
+    code = "import tether_jax.native as n; print(n.available(), n.unavailable_reason())"
+    env = {**__import__("os").environ, "TETHER_JAX_CACHE": str(tmp_path)}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("True"), proc.stdout + proc.stderr
+    assert native.verified(path) and len(path.read_bytes()) > 1000

@@ -13,7 +13,10 @@ the step control, saving, events and the interpolation.
 Build: the first use compiles the source with the system C++ compiler
 (``$CXX``, else ``c++``/``g++``) into a cache directory (``$TETHER_JAX_CACHE``,
 else ``~/.cache/tether_jax``), keyed by the source, the flags, jaxlib's FFI
-headers and this CPU; later processes load it. No compiler, or a failed
+headers and this CPU; later processes load it. The SHA-256 of the built
+library is stored beside it (``.so.sha256``) and checked before every load: a
+truncated, emptied or altered library (which ``ctypes`` would map and crash on,
+SIGBUS) is rebuilt instead of loaded. No compiler, or a failed
 build: :func:`available` is False, :func:`unavailable_reason` says why, and the
 simulator uses the pure-JAX solvers (same results to round-off). Set
 ``TETHER_JAX_NATIVE=0`` to switch the kernel off.
@@ -87,8 +90,44 @@ def _compiler() -> str | None:
     return None
 
 
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _digest_path(path: Path) -> Path:
+    return path.with_name(path.name + ".sha256")
+
+
+def verified(path: Path) -> bool:
+    """Whether the cached library at ``path`` matches the SHA-256 recorded when it was built."""
+    try:
+        expected = _digest_path(path).read_text().strip()
+        return len(expected) == 64 and _sha256(path) == expected
+    except OSError:
+        return False
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
 def _build() -> Path:
-    """Compile the kernel (once per source, flags, headers and CPU) and return the library's path."""
+    """Compile the kernel (once per source, flags, headers and CPU) and return the library's path.
+
+    A cached library is used only if its SHA-256 matches the one written when
+    it was built; otherwise (truncated, garbage, missing digest) it is rebuilt.
+    """
     cxx = _compiler()
     if cxx is None:
         raise RuntimeError("no C++ compiler found ($CXX, c++, g++, clang++)")
@@ -101,7 +140,7 @@ def _build() -> Path:
     key.update(_cpu_signature().encode())
     cache = _cache_dir()
     path = cache / f"tether_rk_step-{key.hexdigest()[:16]}.so"
-    if path.exists():
+    if path.exists() and verified(path):
         return path
     cache.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=cache, suffix=".so.tmp")
@@ -111,10 +150,16 @@ def _build() -> Path:
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
         if done.returncode != 0:
             raise RuntimeError(f"compiling {SOURCE.name} failed ({' '.join(cmd)}):\n{done.stderr[-2000:]}")
-        os.replace(tmp, path)  # atomic: a concurrent process sees the whole library or none
+        digest = _sha256(Path(tmp))
+        # The digest first, then the library, each atomically: a concurrent
+        # process sees a library whose digest matches, or rebuilds.
+        _write_atomic(_digest_path(path), digest.encode())
+        os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
+    if not verified(path):
+        raise RuntimeError(f"the built library {path} does not match its SHA-256 (changed while building?)")
     return path
 
 
