@@ -298,10 +298,13 @@ def test_nonfinite_error_names_time_and_node(tether10, solver):
     p, eq = tether10
     dx = np.zeros(eq.positions.shape)
     dx[3] = -np.asarray(eq.positions[3])  # node 3 at the Earth's centre: gravity is 0/0
+    kw = dict(displacement=dx, solver=solver, fixed_dt=10.0, max_steps=200, chunk_duration=600.0)
+    # The physical bounds refuse such a start up front ...
+    with pytest.raises(ValueError, match="initial displacement of node 3 is 4.3[0-9]e\\+07 m"):
+        simulate(p, eq, 600.0, **kw)
+    # ... and without them the non-finite state is still caught and explained.
     with pytest.raises(NonFiniteError, match=r"non-finite .*t = 0 s.* at node 3 of 11"):
-        simulate(
-            p, eq, 600.0, displacement=dx, solver=solver, fixed_dt=10.0, max_steps=200, chunk_duration=600.0
-        )
+        simulate(p, eq, 600.0, physics_checks=False, **kw)
 
 
 def test_bad_input_is_refused_before_compiling(tether10):

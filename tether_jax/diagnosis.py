@@ -3,9 +3,20 @@
 A failed chunk becomes one :class:`SimulationError` whose message names the
 time, the chunk and the nodes involved; the simulators raise it (or return it
 as their ``result`` with ``throw=False``).
+
+Every solved chunk is also checked against physics (:class:`PhysicsBounds`):
+the Jacobi integral must stay conserved (undamped, undriven) or must not rise
+(damped), and every node must stay within a stated distance of its
+equilibrium and outside the Earth. A chunk that breaks one is a
+:class:`PhysicsError`: not an answer, however finite. The checks are plain
+functions of arrays (:func:`energy_failure`, :func:`state_failure`), so every
+simulator can call them on its own records; an energy check is chosen per
+caller ("conserved", "dissipative", or None with a drive).
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import jax.numpy as jnp
 import numpy as np
@@ -13,7 +24,19 @@ import numpy as np
 from .integrate import SOLVERS
 from .state import SimState, TetherDeviation, state_field
 
-__all__ = ["MaxStepsError", "NonFiniteError", "SimulationError", "diagnose"]
+__all__ = [
+    "ENERGY_CHECKS",
+    "EnergyDriftError",
+    "MaxStepsError",
+    "NonFiniteError",
+    "PhysicsBounds",
+    "PhysicsError",
+    "SimulationError",
+    "StateBoundError",
+    "diagnose",
+    "energy_failure",
+    "state_failure",
+]
 
 
 class SimulationError(RuntimeError):
@@ -26,6 +49,182 @@ class MaxStepsError(SimulationError):
 
 class NonFiniteError(SimulationError):
     """The state or its derivative became NaN or inf."""
+
+
+class PhysicsError(SimulationError):
+    """The solution broke a physical bound; finite or not, it is not an answer.
+
+    Attributes:
+        time: the first time (s) at which the bound was found broken.
+    """
+
+    def __init__(self, message: str, time: float = float("nan")):
+        super().__init__(message)
+        self.time = time
+
+
+class EnergyDriftError(PhysicsError):
+    """The Jacobi integral drifted (undamped) or rose (damped) beyond the stated bound."""
+
+
+class StateBoundError(PhysicsError):
+    """A node ran away from its equilibrium beyond the stated bound, or went inside the Earth."""
+
+
+#: The energy checks a caller may choose (None: no energy check, e.g. with a drive).
+ENERGY_CHECKS = ("conserved", "dissipative")
+
+
+def _where(record) -> str:
+    return f"in chunk {record['index']} ([{record['t_start']:.6g}, {record['t_end']:.6g}] s)"
+
+
+def energy_failure(ts, energy, e0, check, tolerance, floor, where="") -> EnergyDriftError | None:
+    """The error for the first save time whose energy breaks the bound, or None.
+
+    Args:
+        ts: (T,) save times (s); energy: (T,) H(t) - H_eq there (J); e0: H(0) - H_eq (J).
+        check: "conserved" bounds |H - H(0)|; "dissipative" bounds H - H(0) (a
+            damped system only loses energy); None checks nothing.
+        tolerance: the bound as a fraction of |e0|, the perturbation energy.
+        floor: added to the bound (J): a start at rest has e0 = 0.
+    """
+    if check is None:
+        return None
+    energy = np.asarray(energy, float)
+    change = energy - e0
+    excess = np.abs(change) if check == "conserved" else change
+    bound = tolerance * abs(e0) + floor
+    bad = ~(excess <= bound)  # NaN counts as bad
+    if not np.any(bad):
+        return None
+    i = int(np.argmax(bad))
+    verb = "drifted by" if check == "conserved" else "rose by"
+    why = "undamped, it must be conserved" if check == "conserved" else "damping can only remove energy"
+    return EnergyDriftError(
+        f"the Jacobi integral {verb} {change[i]:.3g} J by t = {float(ts[i]):.6g} s {where} ({why}): beyond "
+        f"energy_tolerance = {tolerance:.3g} of the perturbation energy {abs(e0):.3g} J plus {floor:.3g} J; "
+        "the solution is not an answer: the step is unstable or inaccurate (lower fixed_dt, or rtol and "
+        "atol), or change energy_tolerance",
+        float(ts[i]),
+    )
+
+
+def state_failure(ts, displacements, reference, max_displacement, min_radius, where="", nodes=None):
+    """The error for the first save time at which a node breaks the state bounds, or None.
+
+    Args:
+        ts: (T,) times (s); displacements: (T, K, 3) displacements of K nodes (m);
+        reference: (K, 3) their equilibrium positions (m).
+        max_displacement: the largest allowed |displacement| (m).
+        min_radius: a node closer to the Earth's centre is inside the Earth (m).
+        nodes: (K,) the nodes' indices, for the message (default 0..K-1).
+    """
+    dx = np.asarray(displacements, float)
+    ref = np.asarray(reference, float)
+    dist = np.linalg.norm(dx, axis=-1)
+    radius = np.linalg.norm(ref[None] + dx, axis=-1)
+    away = ~(dist <= max_displacement)
+    inside = radius < min_radius
+    bad = away | inside
+    if not np.any(bad):
+        return None
+    i, j = (int(a[0]) for a in np.nonzero(bad))
+    node = int(nodes[j]) if nodes is not None else j
+    t = float(np.asarray(ts)[i])
+    if away[i, j]:
+        return StateBoundError(
+            f"node {node} moved {dist[i, j]:.3g} m from its equilibrium by t = {t:.6g} s {where}, beyond "
+            f"max_displacement = {max_displacement:.3g} m: the solution ran away (an unstable step, or a "
+            "perturbation beyond the model); raise max_displacement only if that motion is meant",
+            t,
+        )
+    return StateBoundError(
+        f"node {node} is inside the Earth at t = {t:.6g} s {where} (|r| = {radius[i, j] / 1e3:.6g} km < "
+        f"{min_radius / 1e3:.6g} km): the tether hit the ground, which the model does not describe",
+        t,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class PhysicsBounds:
+    """The physical bounds every chunk of a free-tether run must keep.
+
+    Attributes:
+        e0: H(0) - H_eq, the perturbation energy at the start (J).
+        energy_check: "conserved", "dissipative" or None (see :func:`energy_failure`).
+        energy_tolerance: allowed energy change, as a fraction of |e0|.
+        energy_floor: added to the energy bound (J).
+        max_displacement: largest |displacement| of any node from its equilibrium (m).
+        min_radius: the Earth's radius (m): no node may be closer to its centre.
+        saved_reference: (K, 3) equilibrium positions of the saved nodes (m).
+        saved_nodes: (K,) their indices.
+        reference: (N, 3) equilibrium positions of all nodes (m).
+    """
+
+    e0: float
+    energy_check: str | None
+    energy_tolerance: float
+    energy_floor: float
+    max_displacement: float
+    min_radius: float
+    saved_reference: np.ndarray
+    saved_nodes: np.ndarray
+    reference: np.ndarray
+
+    def check_initial(self, displacements) -> None:
+        """Raise ValueError when the initial state already breaks the state bounds."""
+        dx = np.asarray(displacements, float)
+        dist = np.linalg.norm(dx, axis=-1)
+        radius = np.linalg.norm(self.reference + dx, axis=-1)
+        if not np.all(dist <= self.max_displacement):
+            j = int(np.argmax(~(dist <= self.max_displacement)))
+            raise ValueError(
+                f"the initial displacement of node {j} is {dist[j]:.3g} m, beyond max_displacement = "
+                f"{self.max_displacement:.3g} m: start closer to the equilibrium, or raise max_displacement "
+                "if that motion is meant"
+            )
+        if np.any(radius < self.min_radius):
+            j = int(np.argmax(radius < self.min_radius))
+            raise ValueError(
+                f"the initial state puts node {j} inside the Earth (|r| = {radius[j] / 1e3:.6g} km < "
+                f"{self.min_radius / 1e3:.6g} km)"
+            )
+
+    def __call__(self, record) -> PhysicsError | None:
+        """The chunk's physics check (for :func:`tether_jax.chunks.run_chunks`)."""
+        where = _where(record)
+        failure = energy_failure(
+            record["ts"],
+            record["energy"],
+            self.e0,
+            self.energy_check,
+            self.energy_tolerance,
+            self.energy_floor,
+            where,
+        )
+        state = state_failure(
+            record["ts"],
+            record["displacements"],
+            self.saved_reference,
+            self.max_displacement,
+            self.min_radius,
+            where,
+            self.saved_nodes,
+        )
+        if state is None:
+            state = state_failure(
+                [record["t_end"]],
+                np.asarray(record["final_displacements"])[None],
+                self.reference,
+                self.max_displacement,
+                self.min_radius,
+                where,
+            )
+        # Both broken: the earlier one is the cause.
+        if failure is None or (state is not None and state.time < failure.time):
+            failure = state
+        return failure
 
 
 def bad_nodes(arr):

@@ -7,7 +7,12 @@ and the velocity of every moving node. Solves are jit-compiled
 (:mod:`tether_jax.chunks`), on a flat component-major copy of the state; each
 chunk's reduced output and final state can be written to a checkpoint
 directory (:mod:`tether_jax.checkpoints`), and the same call resumes there. A
-failed chunk is explained by :mod:`tether_jax.diagnosis`.
+failed chunk is explained by :mod:`tether_jax.diagnosis`, and every solved
+chunk is checked against physics there too (:class:`~tether_jax.diagnosis.PhysicsBounds`:
+energy drift, runaway nodes, nodes inside the Earth) before it is kept.
+The start is checked as well: the equilibrium must be feasible, the initial
+state inside the bounds, and the run's chunks, steps and memory within the
+stated limits, all before anything is compiled.
 
 Units: SI (s, m, m/s, J).
 """
@@ -28,16 +33,19 @@ from jaxtyping import Array, Float, Int
 
 from ._validate import count, positive_float
 from .checkpoints import Checkpoints, fingerprint
-from .diagnosis import _state_from_record, diagnose
+from .diagnosis import ENERGY_CHECKS, PhysicsBounds, _state_from_record, diagnose
 from .dynamics import make_reference, perturbation_energy
-from .equilibrium import Equilibrium
+from .equilibrium import Equilibrium, ensure_feasible
 from .integrate import SOLVERS, choose_solvers, rhs_evaluations
 from .params import TetherParams
 from .state import SimState, TetherDeviation, check_field, component_major, flat_field, initial_state, pack
 
-__all__ = ["CHECKPOINT_FORMAT", "Simulation", "simulate"]
+__all__ = ["CHECKPOINT_FORMAT", "MAX_STEPS_LIMIT", "Simulation", "estimate_memory", "simulate"]
 
-CHECKPOINT_FORMAT = "tether_jax.simulate/1"
+# /2: the manifest holds each chunk's SHA-256; the fingerprint includes the native/pure-JAX choice.
+CHECKPOINT_FORMAT = "tether_jax.simulate/2"
+#: The most steps one compiled chunk can count (diffrax's int32 step counter).
+MAX_STEPS_LIMIT = 2**31 - 1
 _ARRAY_KEYS = ("ts", "displacements", "velocities", "energy", "final_displacements", "final_velocities")
 _SCALAR_KEYS = ("index", "t_start", "t_end", "steps", "accepted_steps", "rejected_steps", "wall_time_s")
 _UNITS = {"ts": "s", "displacements": "m", "velocities": "m/s", "energy": "J"}
@@ -172,6 +180,13 @@ def simulate(
     on_chunk: Callable[[int, dict], None] | None = None,
     throw: bool = True,
     native: bool | None = None,
+    physics_checks: bool = True,
+    energy_check: str | None = "auto",
+    energy_tolerance: float = 1e-3,
+    energy_floor: float = 1.0,
+    max_displacement: float | None = None,
+    max_chunks: int = 10_000,
+    max_memory_bytes: float = 2 * 2**30,
 ) -> Simulation:
     """Integrate the free tether from its equilibrium (plus a perturbation) over [0, t1] s.
 
@@ -203,7 +218,8 @@ def simulate(
         saves_per_chunk: equally spaced save times per chunk (the chunk's end included).
         node_stride: save every k-th tether node and the counterweight; None
             saves all nodes when N <= 101, else about 100 nodes.
-        max_steps: step limit per chunk; None allows a mean step of 1 ms.
+        max_steps: step limit per chunk; None allows a mean step of 1 ms (the
+            constant steps plus 16 for "rk4_fixed"), at most ``MAX_STEPS_LIMIT``.
         checkpoint_dir: write each chunk's output there (atomically) and resume
             from the last finished chunk when called again with the same inputs.
         progress: a tqdm bar over chunks; None shows it on a terminal when there
@@ -217,16 +233,37 @@ def simulate(
             n = 1000). None: when it is available (it needs a C++ compiler and
             the CPU backend); True: require it (error if unavailable); False:
             the pure-JAX solvers. Results agree to round-off either way;
-            ``stats["native"]`` says which ran.
+            ``stats["native"]`` says which ran (and is part of the checkpoint
+            fingerprint).
+        physics_checks: check every chunk against physics (below) and the
+            initial state against the state bounds. False only to study a failure.
+        energy_check: "conserved" (|H(t) - H(0)| bounded), "dissipative"
+            (H(t) - H(0) bounded above), None (no energy check), or "auto":
+            conserved when ``params.damping_time`` is 0, else dissipative.
+        energy_tolerance: the energy bound, as a fraction of the perturbation
+            energy |H(0) - H_eq| (default 1e-3) ...
+        energy_floor: ... plus this many joules (default 1 J; a start at rest has none).
+        max_displacement: no node may move farther than this from its
+            equilibrium (m); None: 0.1 L (10,000 km for the paper's tether).
+            No node may go inside the Earth either.
+        max_chunks: the most chunks a run may have (t1 / chunk_duration).
+        max_memory_bytes: the most memory the saved output may take (estimated
+            up front by :func:`estimate_memory`; default 2 GiB).
 
     Returns:
         A :class:`Simulation`.
 
     Raises:
-        ValueError: invalid input (before anything is compiled).
-        CheckpointError: ``checkpoint_dir`` holds a run with other inputs.
+        ValueError: invalid input, a limit exceeded, an initial state beyond
+            the bounds (before anything is compiled).
+        NoEquilibriumError: ``equilibrium`` is not feasible (the reason given).
+        CheckpointError: ``checkpoint_dir`` holds a run with other inputs, or an
+            unreadable manifest (a bad chunk file is dropped with a warning).
         MaxStepsError, NonFiniteError: the solve failed; the message says at
             which time, where and why.
+        EnergyDriftError, StateBoundError: a chunk broke a physical bound; the
+            message says when, in which chunk, and the cause.
+        tether_jax.chunks.Interrupted: a KeyboardInterrupt, naming the chunk.
     """
     t1 = positive_float("t1", t1, "s")
     if solver not in SOLVERS:
@@ -252,16 +289,48 @@ def simulate(
             f"equilibrium has {n_nodes} nodes but params.n_segments = {params.n_segments} needs "
             f"{params.n_segments + 1}: solve the equilibrium with these params"
         )
+    ensure_feasible(params, equilibrium, "simulate")
     node_indices = saved_nodes(n_nodes, node_stride)
 
-    n_chunks = max(1, math.ceil(t1 / chunk_duration - 1e-9))
+    max_chunks = count("max_chunks", max_chunks, 1, 10**9)
+    n_chunks_exact = t1 / chunk_duration
+    if n_chunks_exact > max_chunks + 1e-9:
+        raise ValueError(
+            f"chunk_duration = {chunk_duration:.6g} s splits t1 = {t1:.6g} s into {math.ceil(n_chunks_exact):.6g} "
+            f"chunks, more than max_chunks = {max_chunks}: lengthen chunk_duration or raise max_chunks"
+        )
+    n_chunks = max(1, math.ceil(n_chunks_exact - 1e-9))
     chunk_len = t1 / n_chunks
     if not adaptive and fixed_dt > chunk_len:
         raise ValueError(f"fixed_dt = {fixed_dt} s is invalid: it exceeds the chunk length {chunk_len} s")
     steps_per_chunk = math.ceil(chunk_len / fixed_dt - 1e-9) if not adaptive else None
+    if not adaptive and steps_per_chunk + 16 > MAX_STEPS_LIMIT:
+        raise ValueError(
+            f"rk4_fixed at fixed_dt = {fixed_dt:.6g} s needs {steps_per_chunk:.3g} steps in each chunk of "
+            f"{chunk_len:.6g} s, beyond the {MAX_STEPS_LIMIT} steps one compiled solve can count: raise "
+            "fixed_dt or shorten chunk_duration"
+        )
     if max_steps is None:
-        max_steps = steps_per_chunk + 16 if not adaptive else max(16_384, math.ceil(chunk_len / 1e-3))
-    max_steps = count("max_steps", max_steps, 1, 2**31 - 1)
+        if adaptive:
+            max_steps = min(max(16_384, math.ceil(chunk_len / 1e-3)), MAX_STEPS_LIMIT)
+        else:
+            max_steps = steps_per_chunk + 16
+    max_steps = count("max_steps", max_steps, 1, MAX_STEPS_LIMIT)
+    if not adaptive and max_steps < steps_per_chunk:
+        raise ValueError(
+            f"max_steps = {max_steps} is below the {steps_per_chunk} steps of fixed_dt = {fixed_dt:.6g} s in "
+            f"each chunk of {chunk_len:.6g} s: raise max_steps or fixed_dt"
+        )
+    need = estimate_memory(n_chunks, saves_per_chunk, len(node_indices), n_nodes)
+    if not (isinstance(max_memory_bytes, (int, float)) and max_memory_bytes > 0):
+        raise ValueError(f"max_memory_bytes = {max_memory_bytes!r} is invalid: valid range is (0, inf)")
+    if need > max_memory_bytes:
+        raise ValueError(
+            f"the output would take about {need / 1e9:.3g} GB ({n_chunks} chunks x {saves_per_chunk} saves x "
+            f"{len(node_indices)} saved nodes, and each chunk's final state): more than max_memory_bytes = "
+            f"{max_memory_bytes / 1e9:.3g} GB; save fewer nodes (node_stride) or times (saves_per_chunk), or "
+            "raise max_memory_bytes"
+        )
 
     if y0 is None:
         y0 = initial_state(
@@ -278,6 +347,12 @@ def simulate(
 
     system = equilibrium.system(params)
     reference = make_reference(system, equilibrium.positions)
+    e0 = float(_energy_jit(system, reference, y0))
+    bounds = _physics_bounds(
+        params, equilibrium, node_indices, e0, energy_check, energy_tolerance, energy_floor, max_displacement
+    )
+    if physics_checks:
+        bounds.check_initial(y0.tether.displacements)
     if adaptive:
         solver_obj = solvers[solver]()
         # One tolerance per state component (diffrax broadcasts an array atol).
@@ -307,7 +382,8 @@ def simulate(
         n_chunks,
         saves_per_chunk,
         node_indices,
-    )  # not max_steps: raising it to resume after a MaxStepsError changes no finished chunk
+        bool(native),
+    )  # not max_steps or the physics bounds: changing them to resume changes no finished chunk
     store = None
     if checkpoint_dir is not None:
         store = Checkpoints(
@@ -371,6 +447,7 @@ def simulate(
         records,
         n_chunks,
         store=store,
+        check=bounds if physics_checks else None,
         progress=progress,
         desc=f"simulate {t1 / 3600:.3g} h",
         on_chunk=on_chunk,
@@ -381,9 +458,8 @@ def simulate(
     return _assemble(
         records,
         y0,
+        e0,
         equilibrium,
-        system,
-        reference,
         node_indices,
         solver,
         dt0 is None and adaptive,
@@ -392,6 +468,43 @@ def simulate(
         timing["compile"],
         "successful" if failure is None else str(failure),
         native,
+    )
+
+
+def estimate_memory(n_chunks: int, saves_per_chunk: int, saved_nodes: int, n_nodes: int) -> float:
+    """Bytes the saved output of a run takes (float64): every chunk's saves and final state, then
+    the assembled arrays (a second copy of the saves)."""
+    per_save = 8 * (6 * saved_nodes + 2)  # displacements, velocities, energy, time
+    saves = n_chunks * saves_per_chunk + 1
+    return float(2 * saves * per_save + n_chunks * 8 * 6 * n_nodes)
+
+
+def _physics_bounds(params, eq, node_indices, e0, energy_check, tolerance, floor, max_displacement):
+    if energy_check == "auto":
+        energy_check = "conserved" if float(params.damping_time) == 0 else "dissipative"
+    if energy_check is not None and energy_check not in ENERGY_CHECKS:
+        raise ValueError(
+            f"energy_check = {energy_check!r} is invalid: valid values are 'auto', "
+            f"{', '.join(repr(c) for c in ENERGY_CHECKS)}, None"
+        )
+    tolerance = positive_float("energy_tolerance", tolerance, "")
+    if not (isinstance(floor, (int, float)) and math.isfinite(floor) and floor >= 0):
+        raise ValueError(f"energy_floor = {floor!r} is invalid: valid range is [0, inf) (J)")
+    if max_displacement is None:
+        max_displacement = 0.1 * float(params.length)
+    if not (isinstance(max_displacement, (int, float)) and max_displacement > 0):
+        raise ValueError(f"max_displacement = {max_displacement!r} is invalid: valid range is (0, inf] (m)")
+    positions = np.asarray(eq.positions)
+    return PhysicsBounds(
+        e0=e0,
+        energy_check=energy_check,
+        energy_tolerance=tolerance,
+        energy_floor=float(floor),
+        max_displacement=float(max_displacement),
+        min_radius=float(params.earth.radius),
+        saved_reference=positions[node_indices],
+        saved_nodes=np.asarray(node_indices),
+        reference=positions,
     )
 
 
@@ -410,9 +523,8 @@ def saved_nodes(n_nodes: int, node_stride: int | None) -> np.ndarray:
 def _assemble(
     records,
     y0,
+    e0,
     equilibrium,
-    system,
-    reference,
     node_indices,
     solver,
     automatic_dt0,
@@ -434,7 +546,6 @@ def _assemble(
         final = _state_from_record(records[-1])
     else:
         ts, disp, vel, final = np.zeros(1), d0, v0, y0
-    e0 = np.asarray(_energy_jit(system, reference, y0))
     energy = np.concatenate([[e0]] + (system_energy or []))
     steps = sum(r["steps"] for r in records)
     stats = {
