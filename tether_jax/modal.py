@@ -25,11 +25,18 @@ Jacobian. :func:`mode_periods` makes the periods differentiable through the
 equilibrium by first-order eigenvalue perturbation,
 ``d lambda = w^T (dJ) v / (w^T v)`` with the left eigenvector ``w``, where
 ``(dJ) v`` is a JVP of the Jacobian-vector product, so no dense ``dJ`` exists.
+
+Checks: the equilibrium must be feasible (:func:`tether_jax.equilibrium.ensure_feasible`),
+the Jacobian finite, and a failed factorisation or ARPACK run is a
+:class:`ModalError` with the reason. Fewer oscillatory modes than asked (strong
+damping makes the others real, overdamped) is never silent: a
+:class:`ModalWarning` says so and ``ModalResult.n_requested`` keeps the request.
 """
 
 from __future__ import annotations
 
 import functools
+import warnings
 
 import equinox as eqx
 import jax
@@ -42,12 +49,14 @@ from jaxtyping import Array, Float
 
 from ._validate import check_int, check_range
 from .dynamics import TetherState, TetherSystem, vector_field
-from .equilibrium import Equilibrium, solve_equilibrium
+from .equilibrium import Equilibrium, ensure_feasible, solve_equilibrium
 from .params import TetherParams
 
 __all__ = [
     "BlockJacobian",
+    "ModalError",
     "ModalResult",
+    "ModalWarning",
     "MODE_KINDS",
     "flat_vector_field",
     "jacobian_dense",
@@ -68,6 +77,14 @@ MODE_KINDS = (
     "longitudinal",
 )
 SECONDS_PER_HOUR = 3600.0
+
+
+class ModalError(RuntimeError):
+    """The eigen-solve of the linearised tether failed; the message says why."""
+
+
+class ModalWarning(UserWarning):
+    """Fewer oscillatory modes were found than were asked for."""
 
 
 # ---------------------------------------------------------------- Jacobian
@@ -214,13 +231,21 @@ def _eigs_nearest_zero(jac: scipy.sparse.csr_matrix, k: int, balance=None):
     n = jac.shape[0]
     if balance is not None:
         jac = scipy.sparse.diags(balance) @ jac @ scipy.sparse.diags(1.0 / balance)
-    if k >= n - 1:  # ARPACK needs k < n - 1: tiny systems go dense
-        lam, vec = scipy.linalg.eig(jac.toarray())
-        order = np.argsort(np.abs(lam))[:k]
-        lam, vec = lam[order], vec[:, order]
-    else:
-        v0 = np.ones(n) / np.sqrt(n)
-        lam, vec = scipy.sparse.linalg.eigs(jac.tocsc(), k=k, sigma=0.0, which="LM", v0=v0, tol=0.0)
+    try:
+        if k >= n - 1:  # ARPACK needs k < n - 1: tiny systems go dense
+            lam, vec = scipy.linalg.eig(jac.toarray())
+            order = np.argsort(np.abs(lam))[:k]
+            lam, vec = lam[order], vec[:, order]
+        else:
+            v0 = np.ones(n) / np.sqrt(n)
+            lam, vec = scipy.sparse.linalg.eigs(jac.tocsc(), k=k, sigma=0.0, which="LM", v0=v0, tol=0.0)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError, scipy.sparse.linalg.ArpackError) as err:
+        # ArpackNoConvergence is an ArpackError; a singular J fails splu ("failed to factorize").
+        raise ModalError(
+            f"the eigen-solve for the {k} eigenvalues nearest zero failed ({type(err).__name__}: "
+            f"{' '.join(str(err).split())[:200]}): the linearisation is singular or too badly scaled "
+            "(a zero-stiffness spring, or damping far beyond the modal time scales)"
+        ) from None
     if balance is not None:
         vec = vec / balance[:, None]
     return lam, vec
@@ -290,6 +315,12 @@ class ModalResult(eqx.Module):
     stable: bool = eqx.field(static=True)
     max_real_part: float = eqx.field(static=True)
     stability_rtol: float = eqx.field(static=True)
+    n_requested: int = eqx.field(static=True, default=0)
+
+    @property
+    def n_found(self) -> int:
+        """Oscillatory modes found (fewer than ``n_requested`` only with a :class:`ModalWarning`)."""
+        return len(self.kinds)
 
 
 def tangents_and_normals(anchor, positions):
@@ -359,7 +390,12 @@ def modal_analysis(
 
     Returns:
         A :class:`ModalResult` (NumPy arrays; not traceable: use
-        :func:`mode_periods` for gradients).
+        :func:`mode_periods` for gradients). Fewer than ``n_modes`` modes
+        (strong damping) come with a :class:`ModalWarning`.
+
+    Raises:
+        NoEquilibriumError: the equilibrium is not feasible (the reason given).
+        ModalError: the Jacobian is not finite, or the eigen-solve failed.
     """
     n_nodes = equilibrium.positions.shape[0]
     _check_modes(n_modes, n_nodes)
@@ -368,6 +404,7 @@ def modal_analysis(
             f"equilibrium has {n_nodes} nodes but params.n_segments = {params.n_segments} "
             f"needs {params.n_segments + 1}: solve the equilibrium with the same params"
         )
+    ensure_feasible(params, equilibrium, "modal_analysis")
     return analyse_system(
         equilibrium.system(params), equilibrium.positions, n_modes, stability_rtol=stability_rtol, dense=dense
     )
@@ -389,6 +426,11 @@ def analyse_system(
     positions = jnp.asarray(positions)
     _check_modes(n_modes, positions.shape[0])
     jac = jacobian_blocks(system, positions).to_scipy()
+    if not np.all(np.isfinite(jac.data)):
+        raise ModalError(
+            "the Jacobian of the vector field at this configuration is not finite (an overflowing "
+            "stiffness, damping or mass): no modes can be computed"
+        )
     bal = balancing(system.masses, BALANCE_FREQUENCY * float(system.earth.omega))
     if dense:
         lam_all, vec_all = scipy.linalg.eig(jac.toarray())
@@ -398,10 +440,21 @@ def analyse_system(
     if lam.size < n_modes and not dense:
         lam_all, vec_all = _eigs_nearest_zero(jac, min(4 * n_modes + 20, jac.shape[0] - 2), bal)
         lam, vec = _select_oscillatory(lam_all, vec_all, n_modes)
-    return _result(system, positions, lam, vec, lam_all, stability_rtol)
+    if lam.size < n_modes:
+        damped = bool(np.any(np.asarray(system.damping) > 0))
+        why = (
+            "the other eigenvalues nearest zero are real: with this damping those modes are overdamped"
+            if damped
+            else "the other eigenvalues nearest zero are real"
+        )
+        warnings.warn(
+            ModalWarning(f"only {lam.size} of the {n_modes} requested modes are oscillatory: {why}"),
+            stacklevel=2,
+        )
+    return _result(system, positions, lam, vec, lam_all, stability_rtol, n_modes)
 
 
-def _result(system, positions, lam, vec, lam_all, stability_rtol):
+def _result(system, positions, lam, vec, lam_all, stability_rtol, n_requested):
     n = positions.shape[0]
     disp = vec[: 3 * n].T.reshape(-1, n, 3)
     tangent, normal = tangents_and_normals(system.anchor, positions)
@@ -433,6 +486,7 @@ def _result(system, positions, lam, vec, lam_all, stability_rtol):
         stable=stable,
         max_real_part=float(np.max(lam_all.real)),
         stability_rtol=stability_rtol,
+        n_requested=n_requested,
     )
 
 
@@ -512,12 +566,17 @@ def mode_periods(params: TetherParams, latitude_deg, n_modes: int = 7) -> Float[
     Differentiable (forward and reverse mode) with respect to every float leaf
     of ``params`` and ``latitude_deg``, through the equilibrium, by
     first-order eigenvalue perturbation (simple eigenvalues assumed).
-    Jit-able: the eigen-solve is a host callback.
+    Jit-able: the eigen-solve is a host callback. An infeasible equilibrium
+    raises (its physical reason for concrete inputs, an ``eqx.error_if`` under ``jit``).
     """
     check_int("n_modes", n_modes, 1, min(MAX_MODES, 3 * (params.n_segments + 1) - 1))
     check_range("latitude_deg", latitude_deg, -90.0, 90.0, "deg")
-    lam = _eigenvalues(params, jnp.asarray(latitude_deg, jnp.float64), n_modes)
-    return 2 * jnp.pi / jnp.imag(lam) / SECONDS_PER_HOUR
+    lat = jnp.asarray(latitude_deg, jnp.float64)
+    # The linearisation point must be a feasible equilibrium (checked without a gradient).
+    eq = solve_equilibrium(jax.lax.stop_gradient(params), jax.lax.stop_gradient(lat), throw=False)
+    ensure_feasible(params, eq, "mode_periods")
+    lam = _eigenvalues(params, lat, n_modes)
+    return eq.status.error_if(2 * jnp.pi / jnp.imag(lam) / SECONDS_PER_HOUR, ~eq.feasible)
 
 
 # ---------------------------------------------------------------- tables
