@@ -119,6 +119,11 @@ class Checkpoints:
         return os.path.join(self.dir, f"chunk_{k:05d}.npz")
 
     @property
+    def completed(self) -> int:
+        """Chunks written (and in the manifest) so far."""
+        return len(self._digests)
+
+    @property
     def clear_command(self) -> str:
         """The shell command that deletes this checkpoint directory (to start over)."""
         return f"rm -r {shlex.quote(self.dir)}"

@@ -101,7 +101,9 @@ def run_chunks(
     except KeyboardInterrupt as err:
         if isinstance(err, Interrupted):
             raise
-        raise Interrupted(k, n_chunks, len(records), None if store is None else store.dir) from err
+        # The store's count: a chunk may be written but not yet appended when the signal lands.
+        finished = len(records) if store is None else store.completed
+        raise Interrupted(k, n_chunks, finished, None if store is None else store.dir) from err
     finally:
         bar.close()
     return records, failure

@@ -1,15 +1,25 @@
 """The ``tether-jax`` command line. No physics here: it only calls the library.
 
-Exit codes: 0 success, 2 bad input (one line on stderr), 1 solver failure.
+Exit codes: 0 success; 2 bad input (including inputs for which no equilibrium
+exists, and unwritable outputs); 1 a solve that failed, or an interrupt. Every
+failure ends with one line on stderr (``--debug`` shows the traceback), and
+``--json`` output is strict JSON. Output folders (``--out``) are written
+atomically (:mod:`tether_jax._outputs`); subcommands registered later get the
+same handling from :func:`main`.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import math
+import os
+import re
 import sys
 
 import numpy as np
+
+from ._outputs import OutputDir, exit_status, one_line_warnings, signals_as_interrupts, strict_json
+from .diagnosis import SimulationError
 
 PARAM_OPTIONS = (
     # flag, TetherParams field, type, help
@@ -43,9 +53,28 @@ def _params(args):
 
 def _emit(args, record: dict, lines: list[str]) -> None:
     if args.json:
-        print(json.dumps(record))
+        print(strict_json(record))
     else:
         print("\n".join(lines))
+
+
+def add_output_options(p: argparse.ArgumentParser, default: str, what: str) -> None:
+    """``--out`` (written atomically) and ``--overwrite``, for every subcommand that writes a folder."""
+    p.add_argument("--out", default=default, help=f"output folder for {what}, default ./{default}")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace --out if it exists and is not empty (else refused)"
+    )
+
+
+def _positive(name: str, value, integer: bool = False):
+    if value is None:
+        return None
+    ok = math.isfinite(value) and value > 0 if not integer else value >= 1
+    if not ok:
+        raise ValueError(
+            f"{name} = {value} is invalid: valid range is {'[1, inf)' if integer else '(0, inf)'}"
+        )
+    return value
 
 
 def _fmt_table(record: dict) -> list[str]:
@@ -97,7 +126,8 @@ def cmd_reproduce(args) -> int:
         if name not in PARTS:
             raise ValueError(f"--parts: unknown part {name!r}; valid parts are {', '.join(PARTS)}")
     params = TetherParams() if args.segments is None else TetherParams(n_segments=args.segments)
-    reproduce(args.out, params, parts, log=lambda m: print(m, file=sys.stderr, flush=True))
+    with OutputDir(args.out, overwrite=args.overwrite) as out:
+        reproduce(out.tmp, params, parts, log=lambda m: print(m, file=sys.stderr, flush=True))
     print(f"{args.out}/report.md")
     return 0
 
@@ -113,9 +143,23 @@ SIMULATION_FILES = """Output of `tether-jax simulate` (in --out DIR):
 
 
 def _perturbation_mode(params, eq, mode: int, amplitude: float):
+    import warnings
+
     from . import modal
 
-    analysis = modal.modal_analysis(params, eq, mode)
+    if mode > modal.MAX_MODES:
+        raise ValueError(f"--perturb-mode = {mode} is invalid: valid range is [1, {modal.MAX_MODES}]")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", modal.ModalWarning)  # said below, as the error
+        analysis = modal.modal_analysis(params, eq, mode)
+    if analysis.n_found < mode:
+        why = f" (with --damping-time {float(params.damping_time):g} s the others are overdamped)"
+        raise ValueError(
+            f"--perturb-mode {mode}: only {analysis.n_found} oscillatory modes exist for these parameters"
+            f"{why if float(params.damping_time) > 0 else ''}: choose a mode in 1..{analysis.n_found}"
+            if analysis.n_found
+            else f"--perturb-mode {mode}: no oscillatory mode exists for these parameters{why}"
+        )
     shape = np.real(np.asarray(analysis.shapes[mode - 1]))
     peak = float(np.max(np.linalg.norm(shape, axis=-1)))
     if not peak > 0:
@@ -124,9 +168,6 @@ def _perturbation_mode(params, eq, mode: int, amplitude: float):
 
 
 def cmd_simulate(args) -> int:
-    import os
-
-    from .diagnosis import SimulationError
     from .equilibrium import solve_equilibrium
     from .simulation import simulate
 
@@ -136,9 +177,17 @@ def cmd_simulate(args) -> int:
         ("--atol", args.atol),
         ("--fixed-dt", args.fixed_dt),
         ("--chunk-hours", args.chunk_hours),
+        ("--energy-tolerance", args.energy_tolerance),
+        ("--max-displacement", args.max_displacement),
+        ("--max-memory-gb", args.max_memory_gb),
     ):
-        if not (np.isfinite(value) and value > 0):
-            raise ValueError(f"{name} = {value} is invalid: valid range is (0, inf)")
+        _positive(name, value)
+    for name, value in (
+        ("--max-steps", args.max_steps),
+        ("--max-chunks", args.max_chunks),
+        ("--saves-per-chunk", args.saves_per_chunk),
+    ):
+        _positive(name, value, integer=True)
     if args.perturb_mode is not None and args.perturb_mode < 1:
         raise ValueError(f"--perturb-mode = {args.perturb_mode} is invalid: modes are numbered from 1")
     if args.amplitude is not None and args.perturb_mode is None:
@@ -148,14 +197,23 @@ def cmd_simulate(args) -> int:
             f"--counterweight-offset = {args.counterweight_offset} is invalid: it must be finite"
         )
     params = _params(args)
-    eq = solve_equilibrium(params, args.latitude)
-    displacement, mode_period_h = None, None
+    max_disp = args.max_displacement if args.max_displacement is not None else 0.1 * float(params.length)
     amplitude = 100.0 if args.amplitude is None else args.amplitude
-    if args.perturb_mode is not None:
-        displacement, mode_period_h = _perturbation_mode(params, eq, args.perturb_mode, amplitude)
-    os.makedirs(args.out, exist_ok=True)
-    try:
-        sim = simulate(
+    for name, value in (
+        ("--amplitude", args.amplitude),
+        ("--counterweight-offset", args.counterweight_offset),
+    ):
+        if value is not None and not abs(value) <= max_disp:
+            raise ValueError(
+                f"{name} = {value:g} m is invalid: beyond --max-displacement = {max_disp:.3g} m (default "
+                "0.1 L), the largest motion the run accepts; raise --max-displacement if that is meant"
+            )
+    with OutputDir(args.out, overwrite=args.overwrite, apart={"--checkpoint": args.checkpoint}) as out:
+        eq = solve_equilibrium(params, args.latitude)
+        displacement, mode_period_h = None, None
+        if args.perturb_mode is not None:
+            displacement, mode_period_h = _perturbation_mode(params, eq, args.perturb_mode, amplitude)
+        sim = _with_flags(simulate)(
             params,
             eq,
             args.hours * 3600.0,
@@ -166,45 +224,79 @@ def cmd_simulate(args) -> int:
             atol=args.atol,
             fixed_dt=args.fixed_dt,
             chunk_duration=args.chunk_hours * 3600.0,
+            saves_per_chunk=args.saves_per_chunk,
             node_stride=args.node_stride,
+            max_steps=args.max_steps,
             checkpoint_dir=args.checkpoint,
             progress=None if not args.json else False,
+            energy_check=None if args.no_energy_check else "auto",
+            energy_tolerance=args.energy_tolerance,
+            max_displacement=max_disp,
+            max_chunks=args.max_chunks,
+            max_memory_bytes=args.max_memory_gb * 1e9,
         )
-    except SimulationError as exc:
-        print(f"tether-jax: simulation failed: {_one_line(exc)}", file=sys.stderr)
-        return 1
-    energy = np.asarray(sim.energy)
-    drift_j = float(np.max(np.abs(energy - energy[0])))
-    cw = np.asarray(sim.counterweight_displacement)
-    record = {
-        "latitude_deg": float(args.latitude),
-        "hours": float(args.hours),
-        "solver": args.solver,
-        "steps": int(sim.stats["steps"]),
-        "rejected_steps": int(sim.stats["rejected_steps"]),
-        "rhs_evaluations": int(sim.stats["rhs_evaluations"]),
-        "wall_time_s": float(sim.stats["wall_time_s"]),
-        "compile_time_s": float(sim.stats["compile_time_s"]),
-        "perturbation_energy_J": float(energy[0]),
-        "jacobi_drift": (drift_j / abs(float(energy[0]))) if energy[0] != 0 else None,
-        "jacobi_drift_J": drift_j,
-        "max_counterweight_displacement_m": float(np.max(np.linalg.norm(cw, axis=-1))),
-        "out": os.path.abspath(args.out),
-    }
-    if mode_period_h is not None:
-        record["mode_period_h"] = mode_period_h
-    _write_simulation(args, params, sim, record)
+        energy = np.asarray(sim.energy)
+        drift_j = float(np.max(np.abs(energy - energy[0])))
+        cw = np.asarray(sim.counterweight_displacement)
+        record = {
+            "latitude_deg": float(args.latitude),
+            "hours": float(args.hours),
+            "solver": args.solver,
+            "steps": int(sim.stats["steps"]),
+            "rejected_steps": int(sim.stats["rejected_steps"]),
+            "rhs_evaluations": int(sim.stats["rhs_evaluations"]),
+            "wall_time_s": float(sim.stats["wall_time_s"]),
+            "compile_time_s": float(sim.stats["compile_time_s"]),
+            "native": bool(sim.stats["native"]),
+            "perturbation_energy_J": float(energy[0]),
+            "jacobi_drift": (drift_j / abs(float(energy[0]))) if energy[0] != 0 else None,
+            "jacobi_drift_J": drift_j,
+            "max_counterweight_displacement_m": float(np.max(np.linalg.norm(cw, axis=-1))),
+            "out": os.path.abspath(args.out),
+        }
+        if mode_period_h is not None:
+            record["mode_period_h"] = mode_period_h
+        _write_simulation(out, args, params, sim, record, max_disp)
     _emit(args, record, _fmt_table(record))
     return 0
 
 
-def _write_simulation(args, params, sim, record) -> None:
-    import os
+#: simulate()'s argument names and the options that set them, for error messages.
+SIMULATE_FLAGS = {
+    "chunk_duration": "--chunk-hours",
+    "max_chunks": "--max-chunks",
+    "fixed_dt": "--fixed-dt",
+    "max_steps": "--max-steps",
+    "max_memory_bytes": "--max-memory-gb",
+    "saves_per_chunk": "--saves-per-chunk",
+    "node_stride": "--node-stride",
+    "max_displacement": "--max-displacement",
+    "energy_tolerance": "--energy-tolerance (or --no-energy-check)",
+    "rtol": "--rtol",
+    "atol": "--atol",
+}
 
+
+def _with_flags(fn):
+    """``fn`` whose errors also name the command-line options of the arguments they mention."""
+
+    def call(*a, **kw):
+        try:
+            return fn(*a, **kw)
+        except Exception as exc:
+            text = str(exc)
+            flags = [flag for name, flag in SIMULATE_FLAGS.items() if re.search(rf"\b{name}\b", text)]
+            if flags and isinstance(exc, ValueError | SimulationError):
+                exc.args = (f"{text} (options: {', '.join(flags)})", *exc.args[1:])
+            raise
+
+    return call
+
+
+def _write_simulation(out: OutputDir, args, params, sim, record, max_disp) -> None:
+    """The files of SIMULATION_FILES, into the (temporary, atomic) output folder."""
     from . import plots
-    from .checkpoints import atomic_write
 
-    out = args.out
     arrays = {
         "ts_s": np.asarray(sim.ts),
         "node_indices": np.asarray(sim.node_indices),
@@ -213,12 +305,8 @@ def _write_simulation(args, params, sim, record) -> None:
         "velocities_m_s": np.asarray(sim.velocities),
         "energy_J": np.asarray(sim.energy),
     }
-
-    def write_npz(tmp):
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, **arrays)
-
-    atomic_write(os.path.join(out, "simulation.npz"), write_npz)
+    with open(out.file("simulation.npz"), "wb") as f:
+        np.savez_compressed(f, **arrays)
     inputs = {
         "params": {
             f: (getattr(params, f) if f == "n_segments" else float(getattr(params, f)))
@@ -234,7 +322,11 @@ def _write_simulation(args, params, sim, record) -> None:
         "atol": args.atol,
         "fixed_dt_s": args.fixed_dt,
         "chunk_hours": args.chunk_hours,
+        "saves_per_chunk": args.saves_per_chunk,
         "node_stride": args.node_stride,
+        "energy_check": None if args.no_energy_check else "auto",
+        "energy_tolerance": args.energy_tolerance,
+        "max_displacement_m": max_disp,
     }
     sidecar = {
         "format": "tether_jax simulation/1",
@@ -242,12 +334,8 @@ def _write_simulation(args, params, sim, record) -> None:
         "inputs": inputs,
         "stats": record,
     }
-
-    def write_json(tmp):
-        with open(tmp, "w") as f:
-            json.dump(sidecar, f, indent=1)
-
-    atomic_write(os.path.join(out, "simulation.json"), write_json)
+    with open(out.file("simulation.json"), "w") as f:
+        f.write(strict_json(sidecar, indent=1))
     fig, ax = plots.new_figure(figsize=(6.4, 3.6))
     t_h = np.asarray(sim.ts) / 3600.0
     cw = np.asarray(sim.counterweight_displacement) / 1e3
@@ -257,7 +345,7 @@ def _write_simulation(args, params, sim, record) -> None:
     ax.set_ylabel("counterweight displacement (km)")
     ax.set_title(f"Counterweight motion, latitude {args.latitude:g} deg")
     ax.legend()
-    plots.save(fig, os.path.join(out, "counterweight.png"))
+    plots.save(fig, out.file("counterweight.png"))
 
 
 # ---------------------------------------------------------------- modal
@@ -303,9 +391,13 @@ def cmd_modal(args) -> int:
         "n_segments": params.n_segments,
         "stable": res.stable,
         "max_real_part": res.max_real_part,
+        "modes_requested": n_modes,
+        "modes_found": res.n_found,
         "modes": modes,
     }
     lines = [f"latitude {record['latitude_deg']:g} deg, n = {params.n_segments}, stable: {res.stable}"]
+    if res.n_found < n_modes:
+        lines.append(f"only {res.n_found} of the {n_modes} requested modes are oscillatory")
     lines.append(f"{'mode':>4}  {'period_h':>12}  {'real_part_1/s':>14}  kind")
     for m in modes:
         lines.append(f"{m['mode']:>4}  {m['period_h']:>12.6f}  {m['real_part']:>14.3e}  {m['kind']}")
@@ -328,7 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_max_latitude)
 
     p = sub.add_parser("reproduce", help="write the paper's figures and tables with ours beside them")
-    p.add_argument("--out", default="reproduce_out", help="output folder (default: reproduce_out)")
+    add_output_options(p, "reproduce_out", "the figures and report.md")
     p.add_argument("--segments", type=int, default=None, help="number of segments n, default 1000")
     p.add_argument(
         "--parts",
@@ -358,11 +450,39 @@ def build_parser() -> argparse.ArgumentParser:
         "--fixed-dt", type=float, default=0.05, help="step of rk4_fixed (s), default 0.05 (the paper's)"
     )
     p.add_argument("--chunk-hours", type=float, default=1.0, help="checkpoint/progress chunk (h), default 1")
+    p.add_argument("--saves-per-chunk", type=int, default=60, help="save times per chunk, default 60")
     p.add_argument(
         "--node-stride", type=int, default=None, help="save every k-th node (and the counterweight)"
     )
-    p.add_argument("--checkpoint", default=None, help="checkpoint directory: resume there if interrupted")
-    p.add_argument("--out", default="tether-sim", help="output directory, default ./tether-sim")
+    p.add_argument(
+        "--checkpoint", default=None, help="checkpoint folder (beside --out): resume there if interrupted"
+    )
+    add_output_options(p, "tether-sim", "the simulation")
+    g = p.add_argument_group("checks and limits (every limit the run can hit)")
+    g.add_argument(
+        "--energy-tolerance",
+        type=float,
+        default=1e-3,
+        help="stop when the Jacobi integral drifts (undamped) or rises (damped) by more than this fraction "
+        "of the perturbation energy (+1 J), default 1e-3",
+    )
+    g.add_argument("--no-energy-check", action="store_true", help="do not check the Jacobi integral")
+    g.add_argument(
+        "--max-displacement",
+        type=float,
+        default=None,
+        help="stop when any node moves farther than this from its equilibrium (m), default 0.1 L",
+    )
+    g.add_argument(
+        "--max-steps", type=int, default=None, help="step limit per chunk (default: from the chunk)"
+    )
+    g.add_argument("--max-chunks", type=int, default=10_000, help="most chunks a run may have, default 10000")
+    g.add_argument(
+        "--max-memory-gb",
+        type=float,
+        default=2 * 2**30 / 1e9,
+        help="most memory the saved output may take, default 2.1",
+    )
     _add_params(p)
     p.set_defaults(func=cmd_simulate)
     p = sub.add_parser("modal", help="modal analysis at the equilibrium (periods, kinds, stability)")
@@ -374,6 +494,8 @@ def build_parser() -> argparse.ArgumentParser:
     # Further subcommands register here (modal, simulate, reproduce).
     for register in _EXTRA_COMMANDS:
         register(sub)
+    for command in sub.choices.values():  # every subcommand, registered ones included
+        command.add_argument("--debug", action="store_true", help="show the traceback of a failure")
     return parser
 
 
@@ -381,21 +503,31 @@ _EXTRA_COMMANDS: list = []
 
 
 def main(argv=None) -> int:
+    """Run one command; every failure is one line on stderr and exit code 2 (bad input) or 1."""
     args = build_parser().parse_args(argv)
-    from .equilibrium import EquilibriumError
-
-    try:
-        return args.func(args)
-    except ValueError as exc:  # bad input (LatitudeError included)
-        print(f"tether-jax: error: {_one_line(exc)}", file=sys.stderr)
-        return 2
-    except EquilibriumError as exc:
-        print(f"tether-jax: solver failed: {_one_line(exc)}", file=sys.stderr)
-        return 1
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split())
+    debug = getattr(args, "debug", False)
+    with one_line_warnings(), signals_as_interrupts():
+        try:
+            code = args.func(args)
+            sys.stdout.flush()  # a closed pipe shows here, inside the handler
+            return code
+        except BrokenPipeError:
+            # The reader went away (| head): stop writing, say so once, no traceback.
+            try:
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, sys.stdout.fileno())
+            except (OSError, ValueError, AttributeError):
+                pass
+            print(
+                "tether-jax: error: the output pipe was closed before all output was written", file=sys.stderr
+            )
+            return 1
+        except (Exception, KeyboardInterrupt) as exc:
+            if debug:
+                raise
+            code, message = exit_status(exc)
+            print(message, file=sys.stderr)
+            return code
 
 
 if __name__ == "__main__":
