@@ -10,8 +10,16 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 from .checkpoints import CheckpointError  # noqa: E402
+from .chunks import Interrupted  # noqa: E402
 from .constants import Earth  # noqa: E402
-from .diagnosis import MaxStepsError, NonFiniteError, SimulationError  # noqa: E402
+from .diagnosis import (  # noqa: E402
+    EnergyDriftError,
+    MaxStepsError,
+    NonFiniteError,
+    PhysicsError,
+    SimulationError,
+    StateBoundError,
+)
 from .dynamics import (  # noqa: E402
     TetherState,
     TetherSystem,
@@ -32,7 +40,7 @@ from .equilibrium import (  # noqa: E402
     max_latitude,
     solve_equilibrium,
 )
-from .modal import ModalResult, modal_analysis, modal_table, mode_periods  # noqa: E402
+from .modal import ModalError, ModalResult, ModalWarning, modal_analysis, modal_table, mode_periods  # noqa: E402
 from .params import TetherParams  # noqa: E402
 from .simulation import Simulation, simulate  # noqa: E402
 from .state import SimState, TetherDeviation, initial_state  # noqa: E402
@@ -41,6 +49,12 @@ __version__ = "0.1.0"
 
 __all__ = [
     "CheckpointError",
+    "EnergyDriftError",
+    "Interrupted",
+    "ModalError",
+    "ModalWarning",
+    "PhysicsError",
+    "StateBoundError",
     "Earth",
     "TetherParams",
     "TetherState",
