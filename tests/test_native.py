@@ -161,8 +161,9 @@ def _solve(solver, y, unpack, args, controller, dt0=None):
 def test_native_derivatives_are_the_pure_jax_ones():
     """Forward mode through an adaptive solve and reverse mode through a fixed-step one,
     against the pure-JAX solvers and a central finite difference."""
-    *_, y, unpack, args = _problem(n=8, slack=False, damping_time=1.0)
-    direction = jnp.zeros_like(y).at[8].set(1.0)  # the counterweight's x displacement
+    # n = 10: fewer segments cannot carry the paper's taper (no physical equilibrium for n < 9).
+    *_, y, unpack, args = _problem(n=10, slack=False, damping_time=1.0)
+    direction = jnp.zeros_like(y).at[10].set(1.0)  # the counterweight's x displacement
     pid = diffrax.PIDController(rtol=1e-10, atol=1e-8)
 
     def run(solver_cls, controller, dt0=None):
@@ -200,7 +201,7 @@ def test_native_step_under_vmap():
 
 
 def test_native_option_is_validated(monkeypatch):
-    p = tj.TetherParams(n_segments=4)
+    p = tj.TetherParams(n_segments=10)
     eq = tj.solve_equilibrium(p, 0.0)
     with pytest.raises(ValueError, match="native = 'yes' is invalid"):
         sim.simulate(p, eq, 10.0, native="yes")
