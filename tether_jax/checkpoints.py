@@ -120,8 +120,12 @@ class Checkpoints:
 
     @property
     def completed(self) -> int:
-        """Chunks written (and in the manifest) so far."""
-        return len(self._digests)
+        """Chunks the manifest on disk counts as finished (what a resume will find)."""
+        try:
+            with open(self.manifest) as f:
+                return int(json.load(f)["completed"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return 0
 
     @property
     def clear_command(self) -> str:
