@@ -19,7 +19,6 @@ import sys
 import numpy as np
 
 from ._outputs import OutputDir, exit_status, one_line_warnings, signals_as_interrupts, strict_json
-from .diagnosis import SimulationError
 
 PARAM_OPTIONS = (
     # flag, TetherParams field, type, help
@@ -41,7 +40,19 @@ class _Parser(argparse.ArgumentParser):
 def _add_params(p: argparse.ArgumentParser) -> None:
     for flag, field, typ, help_ in PARAM_OPTIONS:
         p.add_argument(flag, dest=field, type=typ, default=None, help=help_)
+    p.add_argument(
+        "--residual-tol",
+        type=float,
+        default=None,
+        help="largest nodal force residual of a feasible equilibrium, as a fraction of the anchor "
+        "tension, default 1e-6",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def _tolerance(args) -> dict:
+    """The equilibrium's residual_tol from --residual-tol (validated by the library)."""
+    return {} if args.residual_tol is None else {"residual_tol": args.residual_tol}
 
 
 def _params(args):
@@ -90,7 +101,7 @@ def cmd_equilibrium(args) -> int:
     from .equilibrium import solve_equilibrium
 
     params = _params(args)
-    eq = solve_equilibrium(params, args.latitude)
+    eq = solve_equilibrium(params, args.latitude, **_tolerance(args))
     top = np.asarray(eq.positions[-1])
     record = {
         "latitude_deg": float(eq.latitude_deg),
@@ -112,7 +123,7 @@ def cmd_max_latitude(args) -> int:
     from .equilibrium import max_latitude
 
     params = _params(args)
-    record = {"max_latitude_deg": float(max_latitude(params))}
+    record = {"max_latitude_deg": float(max_latitude(params, **_tolerance(args)))}
     _emit(args, record, _fmt_table(record))
     return 0
 
@@ -209,11 +220,11 @@ def cmd_simulate(args) -> int:
                 "0.1 L), the largest motion the run accepts; raise --max-displacement if that is meant"
             )
     with OutputDir(args.out, overwrite=args.overwrite, apart={"--checkpoint": args.checkpoint}) as out:
-        eq = solve_equilibrium(params, args.latitude)
+        eq = solve_equilibrium(params, args.latitude, **_tolerance(args))
         displacement, mode_period_h = None, None
         if args.perturb_mode is not None:
             displacement, mode_period_h = _perturbation_mode(params, eq, args.perturb_mode, amplitude)
-        sim = _with_flags(simulate)(
+        sim = simulate(
             params,
             eq,
             args.hours * 3600.0,
@@ -259,38 +270,6 @@ def cmd_simulate(args) -> int:
         _write_simulation(out, args, params, sim, record, max_disp)
     _emit(args, record, _fmt_table(record))
     return 0
-
-
-#: simulate()'s argument names and the options that set them, for error messages.
-SIMULATE_FLAGS = {
-    "chunk_duration": "--chunk-hours",
-    "max_chunks": "--max-chunks",
-    "fixed_dt": "--fixed-dt",
-    "max_steps": "--max-steps",
-    "max_memory_bytes": "--max-memory-gb",
-    "saves_per_chunk": "--saves-per-chunk",
-    "node_stride": "--node-stride",
-    "max_displacement": "--max-displacement",
-    "energy_tolerance": "--energy-tolerance (or --no-energy-check)",
-    "rtol": "--rtol",
-    "atol": "--atol",
-}
-
-
-def _with_flags(fn):
-    """``fn`` whose errors also name the command-line options of the arguments they mention."""
-
-    def call(*a, **kw):
-        try:
-            return fn(*a, **kw)
-        except Exception as exc:
-            text = str(exc)
-            flags = [flag for name, flag in SIMULATE_FLAGS.items() if re.search(rf"\b{name}\b", text)]
-            if flags and isinstance(exc, ValueError | SimulationError):
-                exc.args = (f"{text} (options: {', '.join(flags)})", *exc.args[1:])
-            raise
-
-    return call
 
 
 def _write_simulation(out: OutputDir, args, params, sim, record, max_disp) -> None:
@@ -374,7 +353,7 @@ def cmd_modal(args) -> int:
             f"--modes = {n_modes} is invalid: at most {3 * (params.n_segments + 1) - 1} modes "
             f"exist for --segments {params.n_segments}"
         )
-    eq = solve_equilibrium(params, args.latitude)
+    eq = solve_equilibrium(params, args.latitude, **_tolerance(args))
     res = modal_analysis(params, eq, n_modes)
     modes = [
         {
@@ -502,6 +481,29 @@ def build_parser() -> argparse.ArgumentParser:
 _EXTRA_COMMANDS: list = []
 
 
+#: Library argument names that messages mention, and the options that set them.
+LIBRARY_FLAGS = {
+    "chunk_duration": "--chunk-hours",
+    "max_chunks": "--max-chunks",
+    "fixed_dt": "--fixed-dt",
+    "max_steps": "--max-steps",
+    "max_memory_bytes": "--max-memory-gb",
+    "saves_per_chunk": "--saves-per-chunk",
+    "node_stride": "--node-stride",
+    "max_displacement": "--max-displacement",
+    "energy_tolerance": "--energy-tolerance (or --no-energy-check)",
+    "residual_tol": "--residual-tol",
+    "rtol": "--rtol",
+    "atol": "--atol",
+}
+
+
+def _with_options(message: str) -> str:
+    """``message`` plus the command-line options of the library arguments it names."""
+    flags = [flag for name, flag in LIBRARY_FLAGS.items() if re.search(rf"\b{name}\b", message)]
+    return f"{message} (options: {', '.join(flags)})" if flags else message
+
+
 def main(argv=None) -> int:
     """Run one command; every failure is one line on stderr and exit code 2 (bad input) or 1."""
     args = build_parser().parse_args(argv)
@@ -526,7 +528,9 @@ def main(argv=None) -> int:
             if debug:
                 raise
             code, message = exit_status(exc)
-            print(message, file=sys.stderr)
+            print(
+                _with_options(message) if not isinstance(exc, KeyboardInterrupt) else message, file=sys.stderr
+            )
             return code
 
 

@@ -597,14 +597,15 @@ def infeasibility_error(
                 f"at {_fmt_stress(sigma)} (density {float(params.density):.4g} kg/m^3) the uniform-stress "
                 f"taper needs an area ratio of {_ratio_text(log_ratio)} between the anchor and GEO: too "
                 f"large for float64 to resolve its force balance (nodal residual {max_resid:.3g} of the "
-                f"anchor tension, tolerance {residual_tol:.3g}) {where}; raise the stress or lower the density"
+                f"anchor tension, tolerance residual_tol = {residual_tol:.3g}) {where}; raise the stress or lower the "
+                "density"
             )
         if strain_resid > 0.1 * residual_tol:
             return NoEquilibriumError(
                 f"the design strain sigma0/E = {strain:.3g} is too small for float64 to resolve the "
                 f"springs' stretch at positions of {_fmt_km(reach)} (nodal residual {max_resid:.3g} of the "
-                f"anchor tension, tolerance {residual_tol:.3g}) {where}; lower E (E = {modulus:.3g} Pa) "
-                "or raise the stress"
+                f"anchor tension, tolerance residual_tol = {residual_tol:.3g}) {where}; lower E (E = "
+                f"{modulus:.3g} Pa), raise the stress, or raise residual_tol to accept it"
             )
     if is_(st.not_physical):
         areas = np.asarray(eq.areas)
@@ -629,7 +630,7 @@ def infeasibility_error(
     if is_(st.force_residual):
         return NoEquilibriumError(
             f"no equilibrium {where} to within residual_tol: the nodal force residual is {max_resid:.3g} "
-            f"of the anchor tension, above the tolerance {residual_tol:.3g}"
+            f"of the anchor tension, above residual_tol = {residual_tol:.3g}"
         )
     if is_(st.no_tangency):
         return EquilibriumError(

@@ -55,7 +55,7 @@ def sweep(fn, cases, *, devices=None):
 
 
 def equilibrium_sweep(params: TetherParams, latitudes_deg, *, devices=None):
-    """Equilibria at many latitudes (deg); read ``feasible`` and ``result`` per case."""
+    """Equilibria at many latitudes (deg); read ``feasible`` and ``status`` per case."""
     lats = jnp.asarray(latitudes_deg, dtype=jnp.float64)
     if lats.ndim != 1:
         raise ValueError(f"latitudes_deg must be one-dimensional, got shape {lats.shape}")
