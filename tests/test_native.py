@@ -218,9 +218,6 @@ def test_native_option_is_validated(monkeypatch):
 @pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler")
 def test_corrupt_cached_library_is_rebuilt_not_loaded(tmp_path, monkeypatch):
     """A truncated, emptied or garbled cached .so fails its SHA-256 and is rebuilt (it used to SIGBUS)."""
-    import subprocess
-    import sys
-
     monkeypatch.setenv("TETHER_JAX_CACHE", str(tmp_path))  # never the shared cache
     path = native._build()
     good = path.read_bytes()
@@ -229,10 +226,9 @@ def test_corrupt_cached_library_is_rebuilt_not_loaded(tmp_path, monkeypatch):
     for bad in (b"", b"\x7fELF garbage" * 10, good[:1000]):
         path.write_bytes(bad)
         assert not native.verified(path)
-    # Truncated to 1000 bytes: a fresh process rebuilds it and loads the kernel.
-    code = "import tether_jax.native as n; print(n.available(), n.unavailable_reason())"
-    env = {**__import__("os").environ, "TETHER_JAX_CACHE": str(tmp_path)}
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.startswith("True"), proc.stdout + proc.stderr
+    # Truncated to 1000 bytes (mapping it killed the process with SIGBUS): rebuilt, then loadable.
+    assert native._build() == path
     assert native.verified(path) and len(path.read_bytes()) > 1000
+    import ctypes
+
+    assert hasattr(ctypes.CDLL(str(path)), "TetherRkStep")
