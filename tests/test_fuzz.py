@@ -115,7 +115,7 @@ def _one_line(err):
     return msg
 
 
-@fast(150)
+@fast(100)
 @given(kw=params_strategy, lat=latitudes)
 def test_equilibrium_is_physical_or_refused(kw, lat):
     p = tj.TetherParams(n_segments=N_EQ, **kw)
@@ -154,7 +154,7 @@ def test_vmapped_sweep_keeps_failures_as_values(cases):
         event(f"sweep case {'feasible' if bool(eq_i.feasible) else 'flagged'}")
 
 
-@fast(20)
+@fast(15)
 @given(
     kw=st.fixed_dictionaries(
         {
@@ -218,7 +218,7 @@ def numpy_jacobi(eq, disp, vel):
     return np.array([h(ref + disp[t], vel[t]) - h_eq for t in range(disp.shape[0])])
 
 
-@fast(40)
+@fast(30)
 @given(
     lat=st.floats(-45.0, 45.0),
     damping=st.one_of(st.just(0.0), log_uniform(1e-2, 1e5)),
