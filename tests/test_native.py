@@ -161,8 +161,9 @@ def _solve(solver, y, unpack, args, controller, dt0=None):
 def test_native_derivatives_are_the_pure_jax_ones():
     """Forward mode through an adaptive solve and reverse mode through a fixed-step one,
     against the pure-JAX solvers and a central finite difference."""
-    *_, y, unpack, args = _problem(n=8, slack=False, damping_time=1.0)
-    direction = jnp.zeros_like(y).at[8].set(1.0)  # the counterweight's x displacement
+    # n = 10: fewer segments cannot carry the paper's taper (no physical equilibrium for n < 9).
+    *_, y, unpack, args = _problem(n=10, slack=False, damping_time=1.0)
+    direction = jnp.zeros_like(y).at[10].set(1.0)  # the counterweight's x displacement
     pid = diffrax.PIDController(rtol=1e-10, atol=1e-8)
 
     def run(solver_cls, controller, dt0=None):
@@ -200,7 +201,7 @@ def test_native_step_under_vmap():
 
 
 def test_native_option_is_validated(monkeypatch):
-    p = tj.TetherParams(n_segments=4)
+    p = tj.TetherParams(n_segments=10)
     eq = tj.solve_equilibrium(p, 0.0)
     with pytest.raises(ValueError, match="native = 'yes' is invalid"):
         sim.simulate(p, eq, 10.0, native="yes")
@@ -212,3 +213,22 @@ def test_native_option_is_validated(monkeypatch):
     # None falls back to the pure-JAX solvers.
     out = sim.simulate(p, eq, 10.0, chunk_duration=10.0, saves_per_chunk=1)
     assert out.stats["native"] is False and out.result == "successful"
+
+
+@pytest.mark.skipif(not HAVE_COMPILER, reason="no C++ compiler")
+def test_corrupt_cached_library_is_rebuilt_not_loaded(tmp_path, monkeypatch):
+    """A truncated, emptied or garbled cached .so fails its SHA-256 and is rebuilt (it used to SIGBUS)."""
+    monkeypatch.setenv("TETHER_JAX_CACHE", str(tmp_path))  # never the shared cache
+    path = native._build()
+    good = path.read_bytes()
+    assert native.verified(path)
+    assert native._build() == path and path.read_bytes() == good  # cached: not rebuilt
+    for bad in (b"", b"\x7fELF garbage" * 10, good[:1000]):
+        path.write_bytes(bad)
+        assert not native.verified(path)
+    # Truncated to 1000 bytes (mapping it killed the process with SIGBUS): rebuilt, then loadable.
+    assert native._build() == path
+    assert native.verified(path) and len(path.read_bytes()) > 1000
+    import ctypes
+
+    assert hasattr(ctypes.CDLL(str(path)), "TetherRkStep")

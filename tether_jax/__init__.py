@@ -10,12 +10,20 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 from .checkpoints import CheckpointError  # noqa: E402
+from .chunks import Interrupted  # noqa: E402
 from .climb import climb, paper_climber  # noqa: E402
 from .climb_dynamics import Climber  # noqa: E402
 from .climb_result import Climb  # noqa: E402
 from .constants import Earth  # noqa: E402
 from .control import PIGains, SpeedProfile  # noqa: E402
-from .diagnosis import MaxStepsError, NonFiniteError, SimulationError  # noqa: E402
+from .diagnosis import (  # noqa: E402
+    EnergyDriftError,
+    MaxStepsError,
+    NonFiniteError,
+    PhysicsError,
+    SimulationError,
+    StateBoundError,
+)
 from .dynamics import (  # noqa: E402
     TetherState,
     TetherSystem,
@@ -30,12 +38,14 @@ from .elevator import Coupling  # noqa: E402
 from .equilibrium import (  # noqa: E402
     Equilibrium,
     EquilibriumError,
+    EquilibriumStatus,
     LatitudeError,
+    NoEquilibriumError,
     closure_residual,
     max_latitude,
     solve_equilibrium,
 )
-from .modal import ModalResult, modal_analysis, modal_table, mode_periods  # noqa: E402
+from .modal import ModalError, ModalResult, ModalWarning, modal_analysis, modal_table, mode_periods  # noqa: E402
 from .params import TetherParams  # noqa: E402
 from .simulation import Simulation, simulate  # noqa: E402
 from .state import SimState, TetherDeviation, initial_state  # noqa: E402
@@ -51,13 +61,21 @@ __all__ = [
     "SpeedProfile",
     "climb",
     "paper_climber",
+    "EnergyDriftError",
+    "Interrupted",
+    "ModalError",
+    "ModalWarning",
+    "PhysicsError",
+    "StateBoundError",
     "Earth",
     "TetherParams",
     "TetherState",
     "TetherSystem",
     "Equilibrium",
     "EquilibriumError",
+    "EquilibriumStatus",
     "LatitudeError",
+    "NoEquilibriumError",
     "MaxStepsError",
     "NonFiniteError",
     "SimState",
