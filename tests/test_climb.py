@@ -11,7 +11,7 @@ import pytest
 
 import tether_jax as tj
 from tether_jax.climb import climb, paper_climber
-from tether_jax.climb_dynamics import Climber
+from tether_jax.climb_dynamics import Climber, kink_energy
 from tether_jax.control import SpeedProfile
 from tether_jax.elevator import Coupling
 
@@ -93,24 +93,8 @@ def test_two_climbers_share_the_tether(tether20):
     assert np.max(np.abs(c.energy_balance)) < 1e-3 * abs(work)
 
 
-def _kink_energy(p, eq, climber_mass=1000.0, speed=1000.0):
-    """F^2 l / (8 T): the elastic energy of the climber's kink at mid-segment near the anchor.
-
-    F is the climber's load across the tether there (its weight's transverse
-    part plus the Coriolis force 2 omega v m), l the segment length and T the
-    tension. The coupling law of MODEL.md 6 keeps the forces to first order in
-    the kink angle F / T; the work it drops is of the order of this energy
-    (bounded, it does not accumulate), so the energy balance closes to it, not
-    to round-off.
-    """
-    from tether_jax import forces
-
-    d1 = np.asarray(eq.positions)[0] - np.asarray(eq.anchor)
-    g = np.asarray(forces.specific_force(eq.anchor, p.earth))
-    t = d1 / np.linalg.norm(d1)
-    load = climber_mass * (np.linalg.norm(g - (g @ t) * t) + 2 * float(p.earth.omega) * speed)
-    tension = float(p.design_stress * p.anchor_area)
-    return load**2 * float(p.length / p.n_segments) / (8 * tension)
+def _kink_energy(p, eq):
+    return kink_energy(p, eq, _fast(eq, p))
 
 
 def test_energy_bookkeeping_at_the_equator(tether0):

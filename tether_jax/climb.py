@@ -37,15 +37,16 @@ from .climb_dynamics import (
     climb_field,
     climb_geometry,
     distance_to_radius,
+    kink_energy,
     point_at_distance,
     stack_climbers,
 )
 from .climb_result import Climb
 from .control import SpeedProfile
-from .diagnosis import MaxStepsError, NonFiniteError, SimulationError
+from .diagnosis import EnergyDriftError, MaxStepsError, NonFiniteError, SimulationError, StateBoundError
 from .dynamics import make_reference
 from .elevator import Coupling, coupling_forces, static_offset
-from .equilibrium import Equilibrium
+from .equilibrium import Equilibrium, ensure_feasible
 from .integrate import SOLVERS
 from .params import TetherParams
 from .simulation import chunk_times, saved_nodes
@@ -69,6 +70,7 @@ _TRACK = (
     "target_speed",
     "drive",
     "tension",
+    "offset",
     "counterweight_displacement",
     "counterweight_velocity",
     "max_lateral",
@@ -188,6 +190,7 @@ def _track_fn(unpack, args):
             "target_speed": terms["target_speed"],
             "drive": terms["drive"],
             "tension": terms["tension"],
+            "offset": terms["offset"],
             "counterweight_displacement": dx[-1],
             "counterweight_velocity": v[-1],
             "max_lateral": jnp.max(lateral),
@@ -325,6 +328,8 @@ def climb(
     on_chunk: Callable[[int, dict], None] | None = None,
     throw: bool = True,
     native: bool | None = False,
+    energy_tolerance: float | None = 1e-3,
+    max_displacement: float | None = None,
 ) -> Climb:
     """Simulate elevators climbing (or descending) the tether from its equilibrium (MODEL.md 6-8).
 
@@ -354,6 +359,15 @@ def climb(
         progress, on_chunk, throw: as :func:`tether_jax.simulate`.
         native: the native kernel does not know the elevator; only False (the
             pure-JAX solvers) or None (the same) are accepted.
+        energy_tolerance: stop when the energy balance (the Jacobi integral's
+            change less the work of the drives and the damping) exceeds this
+            fraction of the drives' work plus ten times the climbers' kink
+            energy (:func:`tether_jax.climb_dynamics.kink_energy`, at least 1e6
+            J); None: no check. The coupling law leaves a balance of the
+            order of the kink energy (docs/climb.md).
+        max_displacement: stop when a node moves farther than this from its
+            equilibrium (m); default 0.1 L. A climber farther from its chord
+            than a segment's length stops the run too.
 
     Returns:
         A :class:`tether_jax.climb_result.Climb`.
@@ -367,6 +381,7 @@ def climb(
         )
     if climbers is None:
         climbers = paper_climber(equilibrium, params, speed=speed, mass=mass)
+    ensure_feasible(params, equilibrium, "climb")
     climbers = stack_climbers(climbers)
     _check_climbers(params, equilibrium, climbers)
     residual_time = float(residual_time)
@@ -456,6 +471,7 @@ def climb(
     timing = {"compile": 0.0}
     first = len(records)
     nodes_j = jnp.asarray(snap_nodes)
+    energy0 = float(_first_track(y0, args)["energy"])  # the Jacobi integral at t = 0
 
     def solve_chunk(k, y):
         ta, tb, ts = chunk_times(k, n_chunks, chunk_len, t1, saves)
@@ -495,12 +511,26 @@ def climb(
             rejected_steps=int(stats["num_rejected_steps"]),
             wall_time_s=time.perf_counter() - c0,
         )
+        work = np.sum(record["drive_work"], axis=-1) + record["damping_work"]
+        record["energy_balance"] = record["energy"] - energy0 - work
         if bool(ok) and all(np.all(np.isfinite(record[key])) for key in _TRACK + _FINAL):
             return record, y_end, None
         return record, y_end, _failure(record, bool(hit_max), max_steps, solver, tb)
 
     y_start = y0 if not records else _state_from_record(records[-1])
     start = time.perf_counter()
+    bounds = ClimbBounds(
+        energy_tolerance=None
+        if energy_tolerance is None
+        else positive_float("energy_tolerance", energy_tolerance, ""),
+        max_displacement=positive_float(
+            "max_displacement",
+            0.1 * float(params.length) if max_displacement is None else max_displacement,
+            "m",
+        ),
+        max_offset=float(np.max(np.asarray(params.segment_lengths))),
+        energy_floor=max(1e6, 10.0 * kink_energy(params, equilibrium, climbers)),
+    )
     records, failure = run_chunks(
         solve_chunk,
         y_start,
@@ -508,6 +538,7 @@ def climb(
         n_chunks,
         store=store,
         progress=progress,
+        check=bounds.check,
         desc=f"climb {t1 / 3600:.4g} h",
         on_chunk=on_chunk,
     )
@@ -555,6 +586,51 @@ _UNITS = {
     "max_vertical": "m",
     "snapshots": "m",
 }
+
+
+class ClimbBounds(eqx.Module):
+    """The physical bounds every chunk of a climb must keep (checked before it is stored)."""
+
+    energy_tolerance: float | None
+    energy_floor: float
+    max_displacement: float
+    max_offset: float
+
+    def check(self, record) -> Exception | None:
+        where = f"in chunk {record['index']} ([{record['t_start']:.6g}, {record['t_end']:.6g}] s)"
+        ts = record["ts"]
+        if self.energy_tolerance is not None:
+            balance = record["energy_balance"]
+            work = np.abs(record["drive_work"]).sum(axis=-1) + np.abs(record["damping_work"])
+            bound = self.energy_tolerance * work + self.energy_floor
+            bad = ~(np.abs(balance) <= bound)
+            if np.any(bad):
+                i = int(np.argmax(bad))
+                return EnergyDriftError(
+                    f"the climb's energy balance (Jacobi integral change less the drives' and damping's work) "
+                    f"reached {balance[i]:.3g} J by t = {ts[i]:.6g} s {where}: beyond energy_tolerance = "
+                    f"{self.energy_tolerance:.3g} of the work {work[i]:.3g} J plus {self.energy_floor:.3g} J (ten "
+                    "times the climbers' kink energy, at least 1e6 J); the step is unstable or "
+                    "inaccurate (tighten rtol and atol), or change energy_tolerance",
+                    float(ts[i]),
+                )
+        worst = np.maximum(record["max_lateral"], record["max_vertical"])
+        worst = np.maximum(worst, np.linalg.norm(record["counterweight_displacement"], axis=-1))
+        offset = np.max(record["offset"], axis=-1)
+        for values, limit, what in (
+            (worst, self.max_displacement, "a node moved"),
+            (offset, self.max_offset, "a climber moved off its chord by"),
+        ):
+            bad = ~(values <= limit)
+            if np.any(bad):
+                i = int(np.argmax(bad))
+                name = "max_displacement" if limit == self.max_displacement else "the segment length"
+                return StateBoundError(
+                    f"{what} {values[i]:.4g} m by t = {ts[i]:.6g} s {where}, beyond {name} = {limit:.4g} m: the "
+                    "solution is not physical (an unstable step, or a load the tether cannot carry)",
+                    float(ts[i]),
+                )
+        return None
 
 
 def _final_arrays(y: ClimbState) -> dict:

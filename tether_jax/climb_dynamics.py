@@ -54,6 +54,7 @@ __all__ = [
     "climb_geometry",
     "climb_terms",
     "distance_to_radius",
+    "kink_energy",
     "stack_climbers",
 ]
 
@@ -205,6 +206,27 @@ def point_at_distance(equilibrium: Equilibrium, distance: float) -> tuple[int, n
     return j, pts[j] + lam * (pts[j + 1] - pts[j])
 
 
+def kink_energy(params, equilibrium: Equilibrium, climbers: Climber) -> float:
+    """F^2 l / (8 T) summed over the climbers: the elastic energy of their kinks at mid-segment near the anchor (J).
+
+    F is a climber's load across the tether there (the transverse part of its
+    weight plus the Coriolis force at its cruise speed, 2 omega v m), l the
+    longest segment and T the anchor tension. The coupling law of MODEL.md 6
+    keeps forces to first order in the kink angle F / T; the work it drops is
+    of the order of this energy, so the climb's energy balance closes to it.
+    """
+    anchor = np.asarray(equilibrium.anchor)
+    d1 = np.asarray(equilibrium.positions)[0] - anchor
+    t = d1 / np.linalg.norm(d1)
+    g = np.asarray(forces.specific_force(jnp.asarray(anchor), params.earth))
+    across = np.linalg.norm(g - (g @ t) * t)
+    mass = np.atleast_1d(np.asarray(climbers.mass, float))
+    speed = np.atleast_1d(np.asarray(climbers.profile.cruise_speed, float))
+    load = mass * (across + 2.0 * float(params.earth.omega) * speed)
+    tension = float(params.design_stress * params.anchor_area)
+    return float(np.sum(load**2) * float(np.max(np.asarray(params.segment_lengths))) / (8.0 * tension))
+
+
 # ---------------------------------------------------------------- the vector field
 def _vec(x, axis):
     """(K, 3) view of an elevator leaf stored in the ``axis`` layout."""
@@ -291,6 +313,7 @@ def climb_terms(t, system, geometry, climber, coupling, r, vel, f_spring, f, r_e
         "normal": cf["normal"],
         "series_stretch": cf["series_stretch"],
         "chord_stretch": chord - rest,
+        "offset": forces.safe_norm((r_e - r_a) - jnp.dot(r_e - r_a, tan) * tan),
         "stiffness": stiffness,
         "distance": jnp.where(has_a, geometry.arc[ka], 0.0)
         + xi * (geometry.arc[k] - jnp.where(has_a, geometry.arc[ka], 0.0)),
