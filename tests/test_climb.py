@@ -253,3 +253,72 @@ def test_bad_climbs_are_refused_before_compiling(tether20, make, match):
     p, eq = tether20
     with pytest.raises(ValueError, match=match):
         climb(p, eq, make(eq, p), progress=False)
+
+
+CLIMB_KEYS = {
+    "climb_time_h",
+    "max_lateral_deflection_km",
+    "max_vertical_deflection_km",
+    "residual_lateral_amplitude_km",
+    "residual_vertical_amplitude_km",
+    "residual_lateral_period_h",
+    "residual_vertical_period_h",
+    "steps",
+    "wall_s",
+}
+
+
+def test_cli_climb_json_and_files(tmp_path, capsys):
+    """`tether-jax climb --json`: the issue's keys, equal to the library's numbers; the documented files."""
+    import json
+
+    from tether_jax.cli import main
+    from tether_jax.climb_result import Climb
+
+    out = tmp_path / "run"
+    args = [
+        "climb",
+        "--latitude",
+        "20",
+        "--speed",
+        "1000",
+        "--accel-km",
+        "500",
+        "--residual-hours",
+        "10",
+        "--segments",
+        str(N),
+        "--out",
+        str(out),
+        "--json",
+    ]
+    assert main(args) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert CLIMB_KEYS <= set(record)
+    saved = Climb.load(out / "climb.npz")
+    assert record["residual_lateral_amplitude_km"] == pytest.approx(saved.residual_amplitude("lateral") / 1e3)
+    assert {"climb.json", "response.png", "residual.png", "lateral.png", "vertical.png"} <= {
+        p.name for p in out.iterdir()
+    }
+    # The same folder again is refused (exit 2), not overwritten.
+    assert main(args) == 2
+
+
+@pytest.mark.parametrize(
+    "extra, match",
+    [
+        (["--speed", "0"], "--speed"),
+        (["--mass", "-1"], "--mass"),
+        (["--latitude", "70"], "beyond the maximum reachable latitude"),
+        (["--distance-km", "200000"], "off the tether"),
+        (["--accel-km", "30000"], "accel_distance"),
+        (["--decel-s", "1e7"], "cruise time"),
+    ],
+)
+def test_cli_climb_refuses_bad_input_in_one_line(tmp_path, capsys, extra, match):
+    from tether_jax.cli import main
+
+    args = ["climb", "--latitude", "20", "--segments", str(N), "--out", str(tmp_path / "x"), *extra]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert match in err and err.count("\n") == 1

@@ -478,7 +478,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-_EXTRA_COMMANDS: list = []
+def _register_climb(sub) -> None:
+    from .cli_climb import register
+
+    register(sub)
+
+
+_EXTRA_COMMANDS: list = [_register_climb]
 
 
 #: Library argument names that messages mention, and the options that set them.
@@ -495,6 +501,8 @@ LIBRARY_FLAGS = {
     "residual_tol": "--residual-tol",
     "rtol": "--rtol",
     "atol": "--atol",
+    "r_min": "--r-min",
+    "residual_time": "--residual-hours",
 }
 
 
