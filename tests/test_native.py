@@ -18,6 +18,7 @@ import tether_jax as tj
 from tether_jax import integrate, native
 from tether_jax import simulation as sim
 from tether_jax import state as st
+from tether_jax.constants import J2_EARTH
 from tether_jax.dynamics import make_reference
 
 HAVE_COMPILER = native._compiler() is not None
@@ -33,8 +34,8 @@ def test_kernel_builds_where_a_compiler_exists():
     assert native.available(), native.unavailable_reason()
 
 
-def _problem(n=12, damping_time=0.0, slack=True, seed=0):
-    p = tj.TetherParams(n_segments=n, damping_time=damping_time)
+def _problem(n=12, damping_time=0.0, slack=True, seed=0, j2=0.0):
+    p = tj.TetherParams(n_segments=n, damping_time=damping_time, earth=tj.Earth(j2=j2))
     eq = tj.solve_equilibrium(p, 25.0)
     system = eq.system(p)
     reference = make_reference(system, eq.positions)
@@ -63,17 +64,25 @@ def _numpy_field(system, reference, dx, v):
     r = np.asarray(reference.positions) + dx
     m = np.asarray(system.masses)[:, None]
     mu, w = float(system.earth.mu), float(system.earth.omega)
-    acc = net / m - mu * r / np.linalg.norm(r, axis=1)[:, None] ** 3
+    j2, radius = float(system.earth.j2), float(system.earth.radius)
+    rn = np.linalg.norm(r, axis=1)[:, None]
+    k, z2 = 1.5 * j2 * (radius / rn) ** 2, (r[:, 2:3] / rn) ** 2
+    oblate = np.hstack([1 + k * (1 - 5 * z2), 1 + k * (1 - 5 * z2), 1 + k * (3 - 5 * z2)])
+    acc = net / m - mu * r / rn**3 * oblate
     acc[:, 0] += w * w * r[:, 0] + 2 * w * v[:, 1]
     acc[:, 1] += w * w * r[:, 1] - 2 * w * v[:, 0]
     return acc
 
 
+# J2: the kernel's oblateness branch (MODEL.md 9), held to the same standard as the default.
+J2_CASES = [(0.0, 0.0), (3.0, 0.0), (0.0, J2_EARTH), (3.0, J2_EARTH)]
+
+
 @needs_native
-@pytest.mark.parametrize("damping_time", [0.0, 3.0])
-def test_kernel_field_matches_numpy(damping_time):
+@pytest.mark.parametrize(("damping_time", "j2"), J2_CASES)
+def test_kernel_field_matches_numpy(damping_time, j2):
     """RK4's first stage from y0 (have_f0 = 0) is h f(y0): the field itself."""
-    *_, system, reference, state, y, _, args = _problem(damping_time=damping_time)
+    *_, system, reference, state, y, _, args = _problem(damping_time=damping_time, j2=j2)
     h = 0.25
     _, _, ks, _, finite = native._stages_native(integrate.RK4.tableau, y, jnp.zeros_like(y), h, False, args)
     f = np.asarray(ks[0]) / h
@@ -88,11 +97,14 @@ def test_kernel_field_matches_numpy(damping_time):
 
 
 @needs_native
-@pytest.mark.parametrize("name", ["dopri8", "tsit5", "dopri5", "rk4_fixed"])
-@pytest.mark.parametrize("damping_time", [0.0, 3.0])
-def test_kernel_step_matches_pure_jax(name, damping_time):
+@pytest.mark.parametrize(
+    ("name", "damping_time", "j2"),
+    [(name, eta, 0.0) for name in ("dopri8", "tsit5", "dopri5", "rk4_fixed") for eta in (0.0, 3.0)]
+    + [("dopri8", 3.0, J2_EARTH), ("rk4_fixed", 0.0, J2_EARTH)],
+)
+def test_kernel_step_matches_pure_jax(name, damping_time, j2):
     """y1, the error estimate, every stage and the FSAL derivative: the pure-JAX step's, to round-off."""
-    *_, y, unpack, args = _problem(damping_time=damping_time)
+    *_, y, unpack, args = _problem(damping_time=damping_time, j2=j2)
     tab = integrate.SOLVERS[name].tableau
     vf = st.flat_field(unpack)
     f0 = vf(0.0, y, args)
@@ -121,10 +133,12 @@ def test_kernel_flags_a_non_finite_state():
 
 
 @needs_native
-@pytest.mark.parametrize("solver", ["dopri8", "tsit5", "rk4_fixed"])
-def test_native_simulation_matches_pure_jax(solver):
+@pytest.mark.parametrize(
+    ("solver", "j2"), [("dopri8", 0.0), ("tsit5", 0.0), ("rk4_fixed", 0.0), ("dopri8", J2_EARTH)]
+)
+def test_native_simulation_matches_pure_jax(solver, j2):
     """The whole solve: the same steps (within one), saves equal well inside the tolerance."""
-    p = tj.TetherParams(n_segments=20)
+    p = tj.TetherParams(n_segments=20, earth=tj.Earth(j2=j2))
     eq = tj.solve_equilibrium(p, 20.0)
     kw = dict(
         counterweight_offset=500.0, chunk_duration=900.0, saves_per_chunk=5, solver=solver, fixed_dt=2.0

@@ -171,15 +171,6 @@ def displacement_accelerations(
     return _accelerations_from(system, reference.positions + displacements, d, velocities, axis)
 
 
-def _norm_increment(a, b):
-    """|a + b| - |a| without cancellation: (2 a.b + |b|^2) / (|a + b| + |a|)."""
-    na = forces.safe_norm(a)
-    nab = forces.safe_norm(a + b)
-    num = 2.0 * jnp.sum(a * b, axis=-1) + jnp.sum(b * b, axis=-1)
-    den = nab + na
-    return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0), na, nab
-
-
 def perturbation_energy(
     system: TetherSystem,
     reference: Reference,
@@ -195,7 +186,7 @@ def perturbation_energy(
     kinetic = 0.5 * jnp.sum(m * jnp.sum(velocities**2, axis=-1))
     zero = jnp.zeros(3, displacements.dtype)
     delta = forces.chain_differences(zero, displacements)
-    dlen, len_ref, _ = _norm_increment(reference.differences, delta)
+    dlen, len_ref, _ = forces.norm_increment(reference.differences, delta)
     s_ref = len_ref - system.rest_lengths
     s_new = s_ref + dlen
     # (s_new)_+^2 - (s_ref)_+^2, exact when both are taut: dlen (2 s_ref + dlen).
@@ -206,9 +197,8 @@ def perturbation_energy(
         jnp.maximum(s_new, 0.0) ** 2 - jnp.maximum(s_ref, 0.0) ** 2,
     )
     elastic = 0.5 * jnp.sum(system.stiffness * sq_diff)
-    dr, r_ref, r_new = _norm_increment(reference.positions, displacements)
-    # -mu/|r| + mu/|r_ref| = mu (|r| - |r_ref|) / (|r| |r_ref|)
-    gravity = jnp.sum(m * system.earth.mu * dr / (r_new * r_ref))
-    x, dxy = reference.positions[:, :2], displacements[:, :2]
-    centrifugal = -0.5 * system.earth.omega**2 * jnp.sum(m * jnp.sum(dxy * (2.0 * x + dxy), axis=-1))
-    return kinetic + elastic + gravity + centrifugal
+    # Gravity (J2 included) and the centrifugal potential, differenced in closed form.
+    potential = jnp.sum(
+        m * forces.effective_potential_increment(reference.positions, displacements, system.earth)
+    )
+    return kinetic + elastic + potential

@@ -41,9 +41,37 @@ def safe_norm(v: Float[Array, "... 3"], axis: int = -1) -> Float[Array, "..."]:
 
 
 def gravity(r: Float[Array, "... 3"], earth: Earth, axis: int = -1) -> Float[Array, "... 3"]:
-    """Point-mass gravity per unit mass, -mu r / |r|^3 (eq. 6)."""
+    """Gravity per unit mass: point mass (eq. 6) plus the J2 term of MODEL.md 9.
+
+    g = -(mu / r^3) [x f1, y f1, z f3] with k = 1.5 J2 (R / r)^2,
+    f1 = 1 + k (1 - 5 z^2 / r^2), f3 = 1 + k (3 - 5 z^2 / r^2); minus the
+    gradient of the potential in :func:`gravity_potential`. With
+    ``earth.j2 = None`` (the default, the paper's model) only -mu r / |r|^3 is
+    computed; with ``earth.j2 = 0`` k is 0, f1 = f3 = 1 exactly and the result
+    is the same to the last bit.
+    """
     rn = safe_norm(r, axis)
-    return _expand(-earth.mu / (rn * rn * rn), axis) * r
+    scale = -earth.mu / (rn * rn * rn)
+    if earth.j2 is None:
+        return _expand(scale, axis) * r
+    sq = dot(r, r, axis)
+    inv_sq = 1.0 / jnp.where(sq > 0, sq, 1.0)
+    k = 1.5 * earth.j2 * earth.radius**2 * inv_sq
+    z2 = _c(r, 2, axis) ** 2 * inv_sq
+    f1 = scale * (1.0 + k * (1.0 - 5.0 * z2))
+    f3 = scale * (1.0 + k * (3.0 - 5.0 * z2))
+    return jnp.stack([f1 * _c(r, 0, axis), f1 * _c(r, 1, axis), f3 * _c(r, 2, axis)], axis=axis)
+
+
+def gravity_potential(r: Float[Array, "... 3"], earth: Earth, axis: int = -1) -> Float[Array, "..."]:
+    """V(r) = -mu / r + (mu J2 R^2 / (2 r^3)) (3 z^2 / r^2 - 1), with gravity = -grad V (J/kg)."""
+    rn = safe_norm(r, axis)
+    if earth.j2 is None:
+        return -earth.mu / rn
+    sq = dot(r, r, axis)
+    inv_sq = 1.0 / jnp.where(sq > 0, sq, 1.0)
+    j2_term = 0.5 * earth.j2 * earth.radius**2 * inv_sq * (3.0 * _c(r, 2, axis) ** 2 * inv_sq - 1.0)
+    return -earth.mu / rn * (1.0 - j2_term)
 
 
 def _xy_mask(axis: int, ndim: int):
@@ -79,9 +107,46 @@ def specific_force(r: Float[Array, "... 3"], earth: Earth, axis: int = -1) -> Fl
 
 
 def effective_potential(r: Float[Array, "... 3"], earth: Earth, axis: int = -1) -> Float[Array, "..."]:
-    """U(r) = -mu/|r| - omega^2 (x^2 + y^2)/2, with specific_force = -grad U."""
+    """U(r) = V(r) - omega^2 (x^2 + y^2)/2, with specific_force = -grad U (V: :func:`gravity_potential`)."""
     x, y = _c(r, 0, axis), _c(r, 1, axis)
-    return -earth.mu / safe_norm(r, axis) - 0.5 * earth.omega**2 * (x * x + y * y)
+    return gravity_potential(r, earth, axis) - 0.5 * earth.omega**2 * (x * x + y * y)
+
+
+def effective_potential_increment(
+    r_ref: Float[Array, "N 3"], dr: Float[Array, "N 3"], earth: Earth
+) -> Float[Array, " N"]:
+    """U(r_ref + dr) - U(r_ref) without cancellation (J/kg), (N, 3) arrays.
+
+    U is 6e7 J/kg at the anchor and a metre moves it by 10 J/kg, so the
+    difference of two evaluations would lose half the digits. Every term is
+    differenced in closed form instead: with s = 1/|r| and u = z/|r|,
+    V = -mu s + (mu J2 R^2 / 2) s^3 (3 u^2 - 1) and
+    Delta(a b) = Delta(a) b + a_ref Delta(b).
+    """
+    dlen, n_ref, n_new = norm_increment(r_ref, dr)
+    ds = -dlen / (n_new * n_ref)  # 1/|r| - 1/|r_ref|
+    s_ref, s_new = 1.0 / n_ref, 1.0 / n_new
+    point_mass = -earth.mu * ds
+    x, dxy = r_ref[:, :2], dr[:, :2]
+    centrifugal = -0.5 * earth.omega**2 * jnp.sum(dxy * (2.0 * x + dxy), axis=-1)
+    if earth.j2 is None:
+        return point_mass + centrifugal
+    z_ref, dz = r_ref[:, 2], dr[:, 2]
+    u_ref, u_new = z_ref * s_ref, (z_ref + dz) * s_new
+    du = (dz * n_ref - z_ref * dlen) / (n_new * n_ref)  # u - u_ref
+    ds3 = ds * (s_new * s_new + s_new * s_ref + s_ref * s_ref)
+    d_shape = 3.0 * du * (u_new + u_ref)  # Delta(3 u^2 - 1)
+    j2 = 0.5 * earth.mu * earth.j2 * earth.radius**2 * (ds3 * (3.0 * u_new**2 - 1.0) + s_ref**3 * d_shape)
+    return point_mass + j2 + centrifugal
+
+
+def norm_increment(a: Float[Array, "N 3"], b: Float[Array, "N 3"]):
+    """(|a + b| - |a|, |a|, |a + b|), the first without cancellation: (2 a.b + |b|^2) / (|a + b| + |a|)."""
+    na = safe_norm(a)
+    nab = safe_norm(a + b)
+    num = 2.0 * jnp.sum(a * b, axis=-1) + jnp.sum(b * b, axis=-1)
+    den = nab + na
+    return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0), na, nab
 
 
 def spring_forces(

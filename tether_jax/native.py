@@ -167,6 +167,8 @@ def _kernel_inputs(args):
         1.0 / system.masses,
         jnp.asarray(system.earth.mu, jnp.float64),
         jnp.asarray(system.earth.omega, jnp.float64),
+        jnp.asarray(0.0 if system.earth.j2 is None else system.earth.j2, jnp.float64),
+        jnp.asarray(system.earth.radius, jnp.float64),
     )
 
 

@@ -11,7 +11,8 @@
 // Inputs (float64): y0 (6N), f0 (6N, f(y0) when `have_f0` is 1), h (), have_f0 (),
 //   rref (3N), dref (3N) (reference positions and spring vectors, component-major),
 //   stiffness, rest, damping, inv_masses (N each; 1 / node mass), mu (), omega (),
-//   a (s x s, row i = stage i's coefficients), b_sol (s), b_err (s).
+//   j2 (), radius () (the J2 term of tether_jax.forces.gravity; j2 = 0: point mass, and the
+//   J2 arithmetic is skipped), a (s x s, row i = stage i's coefficients), b_sol (s), b_err (s).
 // Attribute: ssal (int64; 1 = y1 is the last stage's state).
 // Outputs: y1 (6N), y_err (6N), ks (s x 6N; ks[i] = h f(stage i)), f_last (6N, f of the last
 //   stage), finite (() 1.0 if every entry of y1 is finite, else 0.0).
@@ -31,7 +32,7 @@ namespace {
 struct Tether {
   std::size_t n;
   const double *rref, *dref, *k, *rest, *c, *inv_m;
-  double mu, w;
+  double mu, w, j2, radius;
 };
 
 // Spring forces fs (3N) of the springs j in [j0, j1) at state y.
@@ -67,8 +68,10 @@ void springs(const Tether& p, const double* __restrict y, double* __restrict fs,
   for (std::size_t j = j0; j < j1; ++j) spring(j, dx[j - 1], dy[j - 1], dz[j - 1], vx[j - 1], vy[j - 1], vz[j - 1]);
 }
 
-// out = scale * f(y) at the nodes i in [i0, i1), from the spring forces fs.
-void nodes(const Tether& p, const double* __restrict y, const double* __restrict fs, double scale,
+// out = scale * f(y) at the nodes i in [i0, i1), from the spring forces fs. J2: with the
+// oblateness term (a template flag, so the point-mass loop carries no extra arithmetic).
+template <bool J2>
+void nodes_impl(const Tether& p, const double* __restrict y, const double* __restrict fs, double scale,
            double* __restrict out, std::size_t i0, std::size_t i1) {
   const std::size_t n = p.n;
   const double *dx = y, *dy = y + n, *dz = y + 2 * n;
@@ -78,13 +81,22 @@ void nodes(const Tether& p, const double* __restrict y, const double* __restrict
   double *ox = out, *oy = out + n, *oz = out + 2 * n;
   double *gx_ = out + 3 * n, *gy_ = out + 4 * n, *gz_ = out + 5 * n;
   const double mu = p.mu, w = p.w;
+  const double c2 = 1.5 * p.j2 * (p.radius * p.radius);
   // Node i: springs i and i+1 (none above the counterweight), gravity, frame terms.
   auto node = [&](std::size_t i, double ux, double uy, double uz) {
     const double nx = ux - fx[i], ny = uy - fy[i], nz = uz - fz[i];
     const double rx = rref[i] + dx[i], ry = rref[n + i] + dy[i], rz = rref[2 * n + i] + dz[i];
     const double sq = rx * rx + ry * ry + rz * rz;
     const double rn = sq > 0 ? std::sqrt(sq > 0 ? sq : 1.0) : 0.0;
-    const double g = -mu / (rn * rn * rn);
+    double g = -mu / (rn * rn * rn), g3 = g;
+    if constexpr (J2) {
+      // g = -(mu / r^3) [x f1, y f1, z f3], k = 1.5 J2 (R / r)^2 (tether_jax.forces.gravity).
+      const double inv_sq = 1.0 / (sq > 0 ? sq : 1.0);
+      const double kk = c2 * inv_sq;
+      const double z2 = rz * rz * inv_sq;
+      g3 = g * (1.0 + kk * (3.0 - 5.0 * z2));
+      g = g * (1.0 + kk * (1.0 - 5.0 * z2));
+    }
     // F / m = net / m + gravity, with 1/m given (multiplications, not three divides).
     const double im = inv_m[i];
     ox[i] = scale * vx[i];
@@ -92,12 +104,20 @@ void nodes(const Tether& p, const double* __restrict y, const double* __restrict
     oz[i] = scale * vz[i];
     gx_[i] = scale * ((nx * im + g * rx) + (w * w * rx + 2 * w * vy[i]));
     gy_[i] = scale * ((ny * im + g * ry) + (w * w * ry - 2 * w * vx[i]));
-    gz_[i] = scale * (nz * im + g * rz);
+    gz_[i] = scale * (nz * im + g3 * rz);
   };
   const std::size_t last = i1 == n ? n - 1 : i1;
 #pragma GCC ivdep
   for (std::size_t i = i0; i < last; ++i) node(i, fx[i + 1], fy[i + 1], fz[i + 1]);
   if (i1 == n && i0 < n) node(n - 1, 0, 0, 0);
+}
+
+void nodes(const Tether& p, const double* __restrict y, const double* __restrict fs, double scale,
+           double* __restrict out, std::size_t i0, std::size_t i1) {
+  if (p.j2 != 0.0)
+    nodes_impl<true>(p, y, fs, scale, out, i0, i1);
+  else
+    nodes_impl<false>(p, y, fs, scale, out, i0, i1);
 }
 
 // out = base + sum_l co[l] ks[l] over the nonzero co (base may be null: 0), four terms per pass,
@@ -153,7 +173,8 @@ ffi::Error RkStepImpl(ffi::Buffer<ffi::F64> y0, ffi::Buffer<ffi::F64> f0, ffi::B
                       ffi::Buffer<ffi::F64> have_f0, ffi::Buffer<ffi::F64> rref, ffi::Buffer<ffi::F64> dref,
                       ffi::Buffer<ffi::F64> stiffness, ffi::Buffer<ffi::F64> rest, ffi::Buffer<ffi::F64> damping,
                       ffi::Buffer<ffi::F64> inv_masses, ffi::Buffer<ffi::F64> mu, ffi::Buffer<ffi::F64> omega,
-                      ffi::Buffer<ffi::F64> a, ffi::Buffer<ffi::F64> b_sol, ffi::Buffer<ffi::F64> b_err,
+                      ffi::Buffer<ffi::F64> j2, ffi::Buffer<ffi::F64> radius, ffi::Buffer<ffi::F64> a,
+                      ffi::Buffer<ffi::F64> b_sol, ffi::Buffer<ffi::F64> b_err,
                       int64_t ssal, ffi::ResultBuffer<ffi::F64> y1,
                       ffi::ResultBuffer<ffi::F64> y_err, ffi::ResultBuffer<ffi::F64> ks,
                       ffi::ResultBuffer<ffi::F64> f_last, ffi::ResultBuffer<ffi::F64> finite) {
@@ -166,7 +187,8 @@ ffi::Error RkStepImpl(ffi::Buffer<ffi::F64> y0, ffi::Buffer<ffi::F64> f0, ffi::B
       ks->element_count() != s * len || s < 1 || n < 1)
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "tether_rk_step: inconsistent buffer sizes");
   const Tether p{n, rref.typed_data(), dref.typed_data(), stiffness.typed_data(), rest.typed_data(),
-                 damping.typed_data(), inv_masses.typed_data(), mu.typed_data()[0], omega.typed_data()[0]};
+                 damping.typed_data(), inv_masses.typed_data(), mu.typed_data()[0], omega.typed_data()[0],
+                 j2.typed_data()[0], radius.typed_data()[0]};
   const double h = h_buf.typed_data()[0];
   const double* A = a.typed_data();
   const double* Y0 = y0.typed_data();
@@ -223,6 +245,8 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(TetherRkStep, RkStepImpl,
                                   .Arg<ffi::Buffer<ffi::F64>>()  // inv_masses
                                   .Arg<ffi::Buffer<ffi::F64>>()  // mu
                                   .Arg<ffi::Buffer<ffi::F64>>()  // omega
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // j2
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // radius
                                   .Arg<ffi::Buffer<ffi::F64>>()  // a
                                   .Arg<ffi::Buffer<ffi::F64>>()  // b_sol
                                   .Arg<ffi::Buffer<ffi::F64>>()  // b_err
