@@ -43,8 +43,10 @@ def _field_np(system, reference, y: SimState):
 
 
 def _state_from_record(record) -> SimState:
+    work = record.get("final_tidal_work")
     return SimState(
-        TetherDeviation(jnp.asarray(record["final_displacements"]), jnp.asarray(record["final_velocities"]))
+        TetherDeviation(jnp.asarray(record["final_displacements"]), jnp.asarray(record["final_velocities"])),
+        None if work is None else jnp.asarray(work),
     )
 
 

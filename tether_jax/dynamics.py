@@ -1,8 +1,16 @@
-"""The vector field of the free tether (MODEL.md section 3).
+"""The vector field of the free tether (MODEL.md sections 3 and 9).
 
 One function, :func:`vector_field`, serves the simulator, the modal analysis
 and the gradients. The elevator (a later extension) adds its forces to
 :func:`tether_forces` without touching this file's equations.
+
+Perturbations: J2 is part of gravity (``system.earth.j2``, in
+:func:`tether_jax.forces.gravity`), so every caller has it. The tides
+(``system.tides``, a :class:`tether_jax.tides.Tides` or None) are a
+time-dependent acceleration per unit mass, :func:`external_acceleration`,
+added where the frame terms are; with ``tides=None`` (the default) the vector
+field does not depend on t and compiles exactly as without the option. Their
+power, :func:`tidal_power`, is what changes the Jacobi integral.
 """
 
 from __future__ import annotations
@@ -14,6 +22,7 @@ from jaxtyping import Array, Float
 
 from . import forces
 from .constants import Earth
+from .tides import Tides
 
 
 class TetherState(eqx.Module):
@@ -30,6 +39,7 @@ class TetherSystem(eqx.Module):
     """Everything the vector field needs: masses, springs, anchor, frame.
 
     Spring j (0-based index j) joins node j-1 to node j; node -1 is the anchor.
+    ``tides``: the lunisolar forcing (None: none, the paper's model).
     """
 
     anchor: Float[Array, "3"]
@@ -38,10 +48,36 @@ class TetherSystem(eqx.Module):
     rest_lengths: Float[Array, " N"]
     damping: Float[Array, " N"]
     earth: Earth
+    tides: Tides | None = None
 
     @property
     def n_nodes(self) -> int:
         return self.masses.shape[0]
+
+    def without_tides(self) -> TetherSystem:
+        """The same system without the tidal forcing (for the static and modal analyses)."""
+        return TetherSystem(
+            self.anchor, self.masses, self.stiffness, self.rest_lengths, self.damping, self.earth
+        )
+
+
+def external_acceleration(system: TetherSystem, r, t, axis: int = -1):
+    """The time-dependent perturbing acceleration per unit mass at positions ``r`` (m/s^2), or None.
+
+    Today the tides (MODEL.md 9); None when ``system.tides`` is None. ``t`` is
+    the time since the tides' epoch (s).
+    """
+    if system.tides is None:
+        return None
+    if t is None:
+        raise ValueError("this system has tides: the vector field needs the time t")
+    return system.tides.acceleration(r, t, system.earth, axis)
+
+
+def tidal_power(system: TetherSystem, r, velocities, t, axis: int = -1) -> Float[Array, ""]:
+    """sum_i m_i a_tide(r_i, t) . v_i (W): the rate of change of the Jacobi integral due to the tides."""
+    a = external_acceleration(system, r, t, axis)
+    return jnp.sum(system.masses * forces.dot(a, velocities, axis))
 
 
 def _forces_from(system: TetherSystem, r, d, d_dot, axis: int = -1) -> Float[Array, "N 3"]:
@@ -51,17 +87,23 @@ def _forces_from(system: TetherSystem, r, d, d_dot, axis: int = -1) -> Float[Arr
     return forces.net_spring_force(f_spring, axis) + f_grav
 
 
-def _accelerations_from(system: TetherSystem, r, d, velocities, axis: int = -1) -> Float[Array, "N 3"]:
-    """r'' in the rotating frame: F/m - 2 omega x r' - omega x (omega x r) (eq. 4, 5).
+def _accelerations_from(
+    system: TetherSystem, r, d, velocities, axis: int = -1, t=None
+) -> Float[Array, "N 3"]:
+    """r'' in the rotating frame: F/m - 2 omega x r' - omega x (omega x r) (eq. 4, 5), plus the tides.
 
     The one place where the forces and frame terms are combined; the spring
     vectors ``d`` may come from positions or from a reference plus displacements.
     ``axis`` is the component axis of every vector array (-1: (N, 3), 0: (3, N)).
+    ``t`` (s) matters only with tides.
     """
     # The anchor is fixed in the rotating frame: its velocity is zero.
     d_dot = forces.chain_differences(jnp.zeros(3, velocities.dtype), velocities, axis)
     f = _forces_from(system, r, d, d_dot, axis)
     frame = forces.frame_acceleration(r, velocities, system.earth, axis)
+    external = external_acceleration(system, r, t, axis)
+    if external is not None:
+        frame = frame + external
     # Assembled component by component: XLA then fuses each row into the output
     # instead of materialising a (3, N) intermediate (measured, docs/simulation.md).
     rows = [
@@ -82,18 +124,17 @@ def tether_forces(
 
 
 def accelerations(
-    system: TetherSystem, positions: Float[Array, "N 3"], velocities: Float[Array, "N 3"]
+    system: TetherSystem, positions: Float[Array, "N 3"], velocities: Float[Array, "N 3"], t=None
 ) -> Float[Array, "N 3"]:
-    """r'' in the rotating frame: F/m - 2 omega x r' - omega x (omega x r) (eq. 4, 5)."""
+    """r'' in the rotating frame: F/m - 2 omega x r' - omega x (omega x r) (eq. 4, 5), plus the tides at t (s)."""
     return _accelerations_from(
-        system, positions, forces.chain_differences(system.anchor, positions), velocities
+        system, positions, forces.chain_differences(system.anchor, positions), velocities, t=t
     )
 
 
 def vector_field(t, state: TetherState, system: TetherSystem) -> TetherState:
-    """First-order vector field x' = f(x) (diffrax signature ``(t, y, args)``)."""
-    del t
-    return TetherState(state.velocities, accelerations(system, state.positions, state.velocities))
+    """First-order vector field x' = f(t, x) (diffrax signature ``(t, y, args)``); t matters with tides only."""
+    return TetherState(state.velocities, accelerations(system, state.positions, state.velocities, t))
 
 
 def static_residual(system: TetherSystem, positions: Float[Array, "N 3"]) -> Float[Array, "N 3"]:
@@ -158,8 +199,9 @@ def displacement_accelerations(
     displacements: Float[Array, "N 3"],
     velocities: Float[Array, "N 3"],
     axis: int = -1,
+    t=None,
 ) -> Float[Array, "N 3"]:
-    """r'' at r = r_ref + dx, with spring vectors d_ref + (dx_j - dx_{j-1}) (eq. 4-10).
+    """r'' at r = r_ref + dx, with spring vectors d_ref + (dx_j - dx_{j-1}) (eq. 4-10), tides at t (s).
 
     The same forces as :func:`accelerations`, evaluated without forming the
     difference of two 1e8 m positions. ``axis`` is the component axis of all
@@ -168,7 +210,7 @@ def displacement_accelerations(
     """
     zero = jnp.zeros(3, displacements.dtype)
     d = reference.differences + forces.chain_differences(zero, displacements, axis)
-    return _accelerations_from(system, reference.positions + displacements, d, velocities, axis)
+    return _accelerations_from(system, reference.positions + displacements, d, velocities, axis, t)
 
 
 def perturbation_energy(

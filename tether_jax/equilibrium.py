@@ -14,6 +14,12 @@ is one scalar root-find (optimistix Newton, implicit adjoint) of a smooth,
 monotone function, instead of a 3(n+1) dense Newton system: the same
 equations, solved exactly, in one ``lax.scan`` per iteration. The full nodal
 force residual is still evaluated from :mod:`tether_jax.forces` and reported.
+
+Perturbations (MODEL.md 9): J2 enters through ``forces.specific_force`` (it is
+axisymmetric and north-south symmetric, so the meridian plane stays a plane
+of symmetry and one angle still closes the chain); tides (``params.tides``)
+are ignored here: they are a time-dependent forcing, not part of the static
+balance.
 """
 
 from __future__ import annotations
@@ -109,7 +115,7 @@ class Equilibrium(eqx.Module):
         return self.node_masses.shape[-1]
 
     def system(self, params: TetherParams) -> TetherSystem:
-        """The vector-field parameters at this equilibrium (damping C_j = eta K_j)."""
+        """The vector-field parameters at this equilibrium (damping C_j = eta K_j; the tides of ``params``)."""
         return TetherSystem(
             anchor=self.anchor,
             masses=self.masses,
@@ -117,6 +123,7 @@ class Equilibrium(eqx.Module):
             rest_lengths=self.rest_lengths,
             damping=params.damping_time * self.stiffness,
             earth=params.earth,
+            tides=params.tides,
         )
 
 

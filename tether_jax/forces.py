@@ -149,6 +149,29 @@ def norm_increment(a: Float[Array, "N 3"], b: Float[Array, "N 3"]):
     return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0), na, nab
 
 
+def third_body_tide(
+    r: Float[Array, "... 3"], r_body: Float[Array, "3"], mu_body, axis: int = -1
+) -> Float[Array, "... 3"]:
+    """Tidal acceleration of a third body at ``r_body`` (MODEL.md 9), per unit mass (m/s^2).
+
+    mu_b ((r_b - r)/|r_b - r|^3 - r_b/|r_b|^3): the body's pull at r less its pull
+    on the Earth's centre (the frame's origin falls toward the body too). The
+    two terms nearly cancel (for the Sun at r = 1e8 m, to 3 digits), so it is
+    evaluated in Battin's form, -(mu_b/|r_b - r|^3) (r + f(q) r_b) with
+    q = r.(r - 2 r_b)/|r_b|^2 and f(q) = (1 + q)^(3/2) - 1 = q (3 + 3q + q^2)/(1 + (1 + q)^(3/2)),
+    which has no cancellation.
+    """
+    shape = [1] * jnp.ndim(r)
+    shape[axis] = 3
+    rb = jnp.reshape(r_body, shape)
+    rb2 = jnp.sum(r_body * r_body)
+    q = dot(r, r - 2.0 * rb, axis) / rb2
+    s = (1.0 + q) * jnp.sqrt(1.0 + q)  # (1 + q)^(3/2); a sqrt vectorises, a pow does not
+    f = q * (3.0 + 3.0 * q + q * q) / (1.0 + s)
+    inv_d3 = 1.0 / (rb2**1.5 * s)  # |r_b - r|^2 = |r_b|^2 (1 + q)
+    return -_expand(mu_body * inv_d3, axis) * (r + _expand(f, axis) * rb)
+
+
 def spring_forces(
     d: Float[Array, "springs 3"],
     d_dot: Float[Array, "springs 3"],

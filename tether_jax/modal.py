@@ -368,8 +368,13 @@ def modal_analysis(
             f"equilibrium has {n_nodes} nodes but params.n_segments = {params.n_segments} "
             f"needs {params.n_segments + 1}: solve the equilibrium with the same params"
         )
+    # Tides are a forcing of the simulation, not part of the linearisation (docs/perturbations.md).
     return analyse_system(
-        equilibrium.system(params), equilibrium.positions, n_modes, stability_rtol=stability_rtol, dense=dense
+        equilibrium.system(params).without_tides(),
+        equilibrium.positions,
+        n_modes,
+        stability_rtol=stability_rtol,
+        dense=dense,
     )
 
 
@@ -472,7 +477,7 @@ def _eigenpairs(blocks: BlockJacobian, system: TetherSystem, n_modes: int):
 
 def _linearisation_point(params: TetherParams, latitude_deg):
     eq = solve_equilibrium(params, latitude_deg, throw=False)
-    return eq.system(params), eq.positions
+    return eq.system(params).without_tides(), eq.positions
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(2,))

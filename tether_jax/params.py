@@ -12,6 +12,7 @@ from jaxtyping import Array, Float
 
 from ._validate import check_int, check_nonnegative, check_positive
 from .constants import Earth
+from .tides import Tides
 
 MAX_SEGMENTS = 1_000_000
 
@@ -30,7 +31,10 @@ class TetherParams(eqx.Module):
         n_segments: n, number of segments (static; state has n + 1 moving nodes).
         damping_time: eta, Kelvin-Voigt retardation time (s): each spring's
             damping coefficient is C_j = eta * K_j. Zero is the undamped case.
-        earth: the central body and rotating frame.
+        earth: the central body and rotating frame (its ``j2`` switches J2 on).
+        tides: the lunisolar forcing of the time simulation (None, the default:
+            none). The equilibrium and the modal analysis ignore it: tides
+            are a forcing, not part of the static balance.
     """
 
     design_stress: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=60e9)
@@ -41,6 +45,7 @@ class TetherParams(eqx.Module):
     n_segments: int = eqx.field(static=True, default=1000)
     damping_time: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.0)
     earth: Earth = Earth()
+    tides: Tides | None = None
 
     def __check_init__(self):
         check_positive("TetherParams.design_stress", self.design_stress, "Pa")
@@ -52,6 +57,8 @@ class TetherParams(eqx.Module):
         check_nonnegative("TetherParams.damping_time", self.damping_time, "s")
         if not isinstance(self.earth, Earth):
             raise ValueError(f"TetherParams.earth must be an Earth, got {type(self.earth).__name__}")
+        if self.tides is not None and not isinstance(self.tides, Tides):
+            raise ValueError(f"TetherParams.tides must be a Tides or None, got {type(self.tides).__name__}")
 
     @classmethod
     def paper(cls, **overrides) -> TetherParams:

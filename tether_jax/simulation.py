@@ -39,8 +39,10 @@ __all__ = ["CHECKPOINT_FORMAT", "Simulation", "simulate"]
 
 CHECKPOINT_FORMAT = "tether_jax.simulate/1"
 _ARRAY_KEYS = ("ts", "displacements", "velocities", "energy", "final_displacements", "final_velocities")
+# With tides: the saved tidal work and its final value (SimState.tidal_work).
+_TIDE_KEYS = ("tidal_work", "final_tidal_work")
 _SCALAR_KEYS = ("index", "t_start", "t_end", "steps", "accepted_steps", "rejected_steps", "wall_time_s")
-_UNITS = {"ts": "s", "displacements": "m", "velocities": "m/s", "energy": "J"}
+_UNITS = {"ts": "s", "displacements": "m", "velocities": "m/s", "energy": "J", "tidal_work": "J"}
 
 
 # ---------------------------------------------------------------- result
@@ -54,6 +56,8 @@ class Simulation(eqx.Module):
         displacements: (T, K, 3) saved displacements from equilibrium (m).
         velocities: (T, K, 3) saved velocities (m/s).
         energy: (T,) perturbation Jacobi integral H(t) - H(equilibrium) (J).
+        tidal_work: (T,) with tides, the work of the tidal forces since t = 0
+            (J): undamped, energy - tidal_work stays at energy[0]; None without tides.
         final_state: the full state at t1.
         stats: steps, accepted_steps, rejected_steps, rhs_evaluations, chunks,
             chunks_resumed (int); wall_time_s, compile_time_s (float, this call).
@@ -69,6 +73,7 @@ class Simulation(eqx.Module):
     final_state: SimState
     stats: dict = eqx.field(static=True)
     result: str = eqx.field(static=True)
+    tidal_work: Float[Array, " T"] | None = None
 
     @property
     def positions(self) -> Float[Array, "T K 3"]:
@@ -80,11 +85,23 @@ class Simulation(eqx.Module):
         return self.displacements[:, -1, :]
 
     @property
-    def jacobi_drift(self) -> float:
-        """max |H(t) - H(0)| / |H(0) - H(eq)|: the drift relative to the perturbation's energy."""
+    def energy_residual(self) -> np.ndarray:
+        """H(t) - H(0) - W_tide(t) (J): zero for an exact undamped solve (W_tide = 0 without tides)."""
         e = np.asarray(self.energy)
-        scale = abs(e[0])
-        return float(np.max(np.abs(e - e[0])) / scale) if scale > 0 else float(np.max(np.abs(e - e[0])))
+        w = np.zeros_like(e) if self.tidal_work is None else np.asarray(self.tidal_work)
+        return e - e[0] - w
+
+    @property
+    def jacobi_drift(self) -> float:
+        """max |H(t) - H(0) - W_tide(t)| / scale: the energy bookkeeping's error (undamped).
+
+        The scale is |H(0) - H(eq)|, the perturbation's energy; with tides it
+        is the largest |H(t) - H(eq)| (a run from rest starts at zero energy).
+        """
+        e = np.asarray(self.energy)
+        scale = abs(e[0]) if self.tidal_work is None else float(np.max(np.abs(e)))
+        drift = float(np.max(np.abs(self.energy_residual)))
+        return drift / scale if scale > 0 else drift
 
 
 # ---------------------------------------------------------------- compiled chunk
@@ -92,12 +109,14 @@ def _save_fn(unpack, node_indices):
     def fn(t, y_flat, args):
         del t
         system, reference = args[0], args[1]
-        dev = component_major(unpack(y_flat)).tether
-        return (
+        y = component_major(unpack(y_flat))
+        dev = y.tether
+        saved = (
             dev.displacements[node_indices],
             dev.velocities[node_indices],
             perturbation_energy(system, reference, dev.displacements, dev.velocities),
         )
+        return saved if y.tidal_work is None else (*saved, y.tidal_work)
 
     return fn
 
@@ -141,10 +160,8 @@ def chunk_times(k: int, n_chunks: int, chunk_len: float, t1: float, saves_per_ch
 
 
 def _all_finite(record):
-    return all(
-        np.all(np.isfinite(record[k]))
-        for k in ("displacements", "velocities", "energy", "final_displacements", "final_velocities")
-    )
+    keys = ("displacements", "velocities", "energy", "final_displacements", "final_velocities")
+    return all(np.all(np.isfinite(record[k])) for k in keys + _TIDE_KEYS if k in record)
 
 
 # ---------------------------------------------------------------- simulate
@@ -189,7 +206,8 @@ def simulate(
         rtol, atol: error tolerances of the adaptive solvers; the error norm is
             the RMS over all displacement (m) and velocity (m/s) components,
             each scaled by its own ``atol_i + rtol |y_i|``. ``atol`` is the
-            displacement's (m).
+            displacement's (m). (With tides the integrated tidal work rides on
+            the steps the tether needs; it is not in the error norm.)
         velocity_atol: the velocities' absolute tolerance (m/s); None uses
             ``atol * omega_E``. A mode of angular frequency w carries as much
             energy in a velocity error dv as in a displacement error w dv; the
@@ -217,7 +235,9 @@ def simulate(
             n = 1000). None: when it is available (it needs a C++ compiler and
             the CPU backend); True: require it (error if unavailable); False:
             the pure-JAX solvers. Results agree to round-off either way;
-            ``stats["native"]`` says which ran.
+            ``stats["native"]`` says which ran. The kernel carries J2 but not
+            the tides (a time-dependent field): with ``params.tides`` None
+            means pure JAX and True is refused.
 
     Returns:
         A :class:`Simulation`.
@@ -241,7 +261,9 @@ def simulate(
         if rtol >= 1:
             raise ValueError(f"rtol = {rtol} is invalid: valid range is (0, 1)")
     fixed_dt = positive_float("fixed_dt", fixed_dt, "s")
-    solvers, native = choose_solvers(native)
+    solvers, native = choose_solvers(
+        native, None if params.tides is None else "the tides make the vector field time dependent"
+    )
     if dt0 is not None:
         dt0 = positive_float("dt0", dt0, "s")
     chunk_duration = positive_float("chunk_duration", chunk_duration, "s")
@@ -275,6 +297,11 @@ def simulate(
     else:
         check_field("y0.tether.displacements", y0.tether.displacements, n_nodes, "m")
         check_field("y0.tether.velocities", y0.tether.velocities, n_nodes, "m/s")
+    tides = params.tides is not None
+    if tides and y0.tidal_work is None:
+        y0 = SimState(y0.tether, jnp.zeros((), jnp.float64))  # the work is counted from t = 0
+    elif not tides and y0.tidal_work is not None:
+        raise ValueError("y0.tidal_work is set but params.tides is None: there is no tidal work to integrate")
 
     system = equilibrium.system(params)
     reference = make_reference(system, equilibrium.positions)
@@ -284,7 +311,9 @@ def simulate(
         atol_tree = SimState(
             TetherDeviation(
                 jnp.full((n_nodes, 3), atol, jnp.float64), jnp.full((n_nodes, 3), velocity_atol, jnp.float64)
-            )
+            ),
+            # The tidal work (J) stays out of the error norm: an atol this large scales it to zero.
+            jnp.asarray(1e300) if tides else None,
         )
         controller = diffrax.PIDController(rtol=rtol, atol=pack(atol_tree)[0])
         dt0_arr = None if dt0 is None else jnp.asarray(dt0)
@@ -295,7 +324,8 @@ def simulate(
 
     fp = fingerprint(
         CHECKPOINT_FORMAT,
-        [params.n_segments],
+        # The tides' static choices (which bodies) are not array leaves: named here.
+        [params.n_segments] + ([("tides", params.tides.moon, params.tides.sun)] if tides else []),
         (params, equilibrium.positions, equilibrium.masses, y0),
         t1,
         solver,
@@ -315,7 +345,7 @@ def simulate(
             fp,
             n_chunks,
             fmt=CHECKPOINT_FORMAT,
-            array_keys=_ARRAY_KEYS,
+            array_keys=_ARRAY_KEYS + (_TIDE_KEYS if tides else ()),
             scalar_keys=_SCALAR_KEYS,
             units=_UNITS,
         )
@@ -346,6 +376,11 @@ def simulate(
             "energy": np.asarray(saved[2]),
             "final_displacements": np.asarray(y_end.tether.displacements),
             "final_velocities": np.asarray(y_end.tether.velocities),
+            **(
+                {"tidal_work": np.asarray(saved[3]), "final_tidal_work": np.asarray(y_end.tidal_work)}
+                if tides
+                else {}
+            ),
             "steps": int(stats["num_steps"]),
             "accepted_steps": int(stats["num_accepted_steps"]),
             "rejected_steps": int(stats["num_rejected_steps"]),
@@ -436,6 +471,9 @@ def _assemble(
         ts, disp, vel, final = np.zeros(1), d0, v0, y0
     e0 = np.asarray(_energy_jit(system, reference, y0))
     energy = np.concatenate([[e0]] + (system_energy or []))
+    tidal_work = None
+    if y0.tidal_work is not None:
+        tidal_work = np.concatenate([[float(y0.tidal_work)]] + [r["tidal_work"] for r in records])
     steps = sum(r["steps"] for r in records)
     stats = {
         "steps": steps,
@@ -459,6 +497,7 @@ def _assemble(
         velocities=jnp.asarray(vel),
         energy=jnp.asarray(energy),
         final_state=final,
+        tidal_work=None if tidal_work is None else jnp.asarray(tidal_work),
         stats=stats,
         result=result,
     )

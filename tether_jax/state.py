@@ -24,7 +24,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float
 
-from .dynamics import displacement_accelerations
+from .dynamics import displacement_accelerations, tidal_power
 from .equilibrium import Equilibrium
 
 __all__ = [
@@ -50,18 +50,33 @@ class TetherDeviation(eqx.Module):
 
 
 class SimState(eqx.Module):
-    """The integrated state pytree of the free tether."""
+    """The integrated state pytree of the free tether.
+
+    Attributes:
+        tether: the displacements and velocities.
+        tidal_work: with tides only (else None): the work the tidal forces have
+            done since t = 0, integrated alongside (J); the Jacobi integral
+            changes by exactly this much (undamped).
+    """
 
     tether: TetherDeviation
+    tidal_work: Float[Array, ""] | None = None
+
+
+def _derivative(t, y: SimState, system, reference, axis) -> SimState:
+    dev = y.tether
+    acc = displacement_accelerations(system, reference, dev.displacements, dev.velocities, axis, t)
+    work = None
+    if y.tidal_work is not None:
+        r = reference.positions + dev.displacements
+        work = tidal_power(system, r, dev.velocities, t, axis)
+    return SimState(TetherDeviation(dev.velocities, acc), work)
 
 
 def state_field(t, y: SimState, args) -> SimState:
     """d/dt of the state (diffrax signature); ``args = (system, reference)``."""
-    del t
     system, reference = args
-    dev = y.tether
-    acc = displacement_accelerations(system, reference, dev.displacements, dev.velocities)
-    return SimState(TetherDeviation(dev.velocities, acc))
+    return _derivative(t, y, system, reference, -1)
 
 
 # ---------------------------------------------------------------- initial conditions
@@ -135,11 +150,8 @@ def component_major_field(t, y: SimState, args) -> SimState:
     (``Reference.component_major()``, transposed once outside the solve rather
     than at every evaluation).
     """
-    del t
     system, reference = args
-    dev = y.tether
-    acc = displacement_accelerations(system, reference, dev.displacements, dev.velocities, axis=0)
-    return SimState(TetherDeviation(dev.velocities, acc))
+    return _derivative(t, y, system, reference, 0)
 
 
 def flat_rows(tree):
