@@ -31,14 +31,65 @@ class _Parser(argparse.ArgumentParser):
 def _add_params(p: argparse.ArgumentParser) -> None:
     for flag, field, typ, help_ in PARAM_OPTIONS:
         p.add_argument(flag, dest=field, type=typ, default=None, help=help_)
+    _add_perturbations(p)
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
+def _add_perturbations(p: argparse.ArgumentParser) -> None:
+    """--j2 and --tides (MODEL.md 9), off by default; recorded in every output."""
+    from .constants import J2_EARTH
+    from .tides import DEFAULT_EPOCH
+
+    p.add_argument(
+        "--j2",
+        type=float,
+        nargs="?",
+        const=J2_EARTH,
+        default=None,
+        help=f"Earth's oblateness: J2 = VALUE, or {J2_EARTH} without one (default: off, point mass)",
+    )
+    p.add_argument(
+        "--tides",
+        nargs="?",
+        const="moon+sun",
+        choices=("moon+sun", "moon", "sun"),
+        default=None,
+        help="lunisolar tides in the time simulation (default: off); the equilibrium and modes are tide-free",
+    )
+    p.add_argument("--epoch", default=DEFAULT_EPOCH, help=f"UTC epoch of t = 0 for --tides, default {DEFAULT_EPOCH}")
+    p.add_argument(
+        "--anchor-longitude",
+        type=float,
+        default=0.0,
+        help="east longitude of the anchor meridian for --tides (deg), default 0",
+    )
+
+
 def _params(args):
+    from .constants import Earth
     from .params import TetherParams
+    from .tides import Tides
 
     kwargs = {f: getattr(args, f) for _, f, _, _ in PARAM_OPTIONS if getattr(args, f) is not None}
+    if getattr(args, "j2", None) is not None:
+        kwargs["earth"] = Earth(j2=args.j2)
+    if getattr(args, "tides", None) is not None:
+        kwargs["tides"] = Tides.at(
+            args.epoch, moon="moon" in args.tides, sun="sun" in args.tides, longitude_deg=args.anchor_longitude
+        )
     return TetherParams(**kwargs)
+
+
+def _perturbations(params, static: bool = True) -> dict:
+    """The perturbations of ``params`` for output metadata (MODEL.md 9); ``static``: a tide-free result."""
+    j2 = params.earth.j2
+    out = {
+        "j2": None if j2 is None else float(j2),
+        "tides": None if params.tides is None else params.tides.metadata(),
+    }
+    if static and params.tides is not None:
+        out["tides"]["note"] = "tides are a forcing of the simulation: this static or modal result is tide-free"
+    return out
 
 
 def _emit(args, record: dict, lines: list[str]) -> None:
@@ -52,6 +103,8 @@ def _fmt_table(record: dict) -> list[str]:
     width = max(len(k) for k in record)
     out = []
     for k, v in record.items():
+        if isinstance(v, dict):
+            v = json.dumps(v)
         out.append(f"{k:<{width}}  {v:.10g}" if isinstance(v, float) else f"{k:<{width}}  {v}")
     return out
 
@@ -74,6 +127,7 @@ def cmd_equilibrium(args) -> int:
         "max_area_ratio": float(np.max(eq.areas) / eq.areas[0]),
         "max_force_residual_N": float(eq.max_force_residual * params.design_stress * params.anchor_area),
         "newton_steps": int(eq.iterations),
+        "perturbations": _perturbations(params),
     }
     _emit(args, record, _fmt_table(record))
     return 0
@@ -83,7 +137,7 @@ def cmd_max_latitude(args) -> int:
     from .equilibrium import max_latitude
 
     params = _params(args)
-    record = {"max_latitude_deg": float(max_latitude(params))}
+    record = {"max_latitude_deg": float(max_latitude(params)), "perturbations": _perturbations(params)}
     _emit(args, record, _fmt_table(record))
     return 0
 
@@ -107,7 +161,8 @@ SIMULATION_FILES = """Output of `tether-jax simulate` (in --out DIR):
   simulation.npz   arrays (SI units; T save times, K saved nodes, counterweight last):
                    ts_s (T,), node_indices (K,), reference_positions_m (K, 3) equilibrium positions,
                    displacements_m (T, K, 3) r - r_eq, velocities_m_s (T, K, 3),
-                   energy_J (T,) Jacobi integral minus its equilibrium value
+                   energy_J (T,) Jacobi integral minus its equilibrium value,
+                   tidal_work_J (T,) with --tides: the tides' work since t = 0 (energy_J - energy_J[0] equals it)
   simulation.json  inputs (parameters, latitude, perturbation, solver, tolerances) and stats
   counterweight.png  the counterweight's displacement from equilibrium against time"""
 
@@ -174,7 +229,8 @@ def cmd_simulate(args) -> int:
         print(f"tether-jax: simulation failed: {_one_line(exc)}", file=sys.stderr)
         return 1
     energy = np.asarray(sim.energy)
-    drift_j = float(np.max(np.abs(energy - energy[0])))
+    # H(t) - H(0) - (tidal work): zero for an exact undamped solve, with or without tides.
+    drift_j = float(np.max(np.abs(sim.energy_residual)))
     cw = np.asarray(sim.counterweight_displacement)
     record = {
         "latitude_deg": float(args.latitude),
@@ -186,11 +242,15 @@ def cmd_simulate(args) -> int:
         "wall_time_s": float(sim.stats["wall_time_s"]),
         "compile_time_s": float(sim.stats["compile_time_s"]),
         "perturbation_energy_J": float(energy[0]),
-        "jacobi_drift": (drift_j / abs(float(energy[0]))) if energy[0] != 0 else None,
+        "jacobi_drift": sim.jacobi_drift if (energy[0] != 0 or sim.tidal_work is not None) else None,
         "jacobi_drift_J": drift_j,
         "max_counterweight_displacement_m": float(np.max(np.linalg.norm(cw, axis=-1))),
+        "native": bool(sim.stats["native"]),
+        "perturbations": _perturbations(params, static=False),
         "out": os.path.abspath(args.out),
     }
+    if sim.tidal_work is not None:
+        record["tidal_work_J"] = float(np.asarray(sim.tidal_work)[-1])
     if mode_period_h is not None:
         record["mode_period_h"] = mode_period_h
     _write_simulation(args, params, sim, record)
@@ -213,6 +273,8 @@ def _write_simulation(args, params, sim, record) -> None:
         "velocities_m_s": np.asarray(sim.velocities),
         "energy_J": np.asarray(sim.energy),
     }
+    if sim.tidal_work is not None:
+        arrays["tidal_work_J"] = np.asarray(sim.tidal_work)
 
     def write_npz(tmp):
         with open(tmp, "wb") as f:
@@ -235,6 +297,7 @@ def _write_simulation(args, params, sim, record) -> None:
         "fixed_dt_s": args.fixed_dt,
         "chunk_hours": args.chunk_hours,
         "node_stride": args.node_stride,
+        "perturbations": _perturbations(params, static=False),
     }
     sidecar = {
         "format": "tether_jax simulation/1",
@@ -304,6 +367,7 @@ def cmd_modal(args) -> int:
         "stable": res.stable,
         "max_real_part": res.max_real_part,
         "modes": modes,
+        "perturbations": _perturbations(params),
     }
     lines = [f"latitude {record['latitude_deg']:g} deg, n = {params.n_segments}, stable: {res.stable}"]
     lines.append(f"{'mode':>4}  {'period_h':>12}  {'real_part_1/s':>14}  kind")
