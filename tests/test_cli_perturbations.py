@@ -55,7 +55,6 @@ def test_simulate_with_tides_records_the_work(capsys, tmp_path):
     out = tmp_path / "run"
     argv = ["simulate", "--latitude", "30", "--hours", "1", "--segments", "6", "--tides", "--solver", "tsit5"]
     rec = _json(capsys, [*argv, "--rtol", "1e-10", "--out", str(out)])
-    assert rec["native"] is False
     assert (
         rec["perturbations"]["tides"]["bodies"] == "moon+sun" and "note" not in rec["perturbations"]["tides"]
     )

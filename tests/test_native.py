@@ -20,6 +20,7 @@ from tether_jax import simulation as sim
 from tether_jax import state as st
 from tether_jax.constants import J2_EARTH
 from tether_jax.dynamics import make_reference
+from tether_jax.tides import Tides
 
 HAVE_COMPILER = native._compiler() is not None
 needs_native = pytest.mark.skipif(
@@ -34,8 +35,13 @@ def test_kernel_builds_where_a_compiler_exists():
     assert native.available(), native.unavailable_reason()
 
 
-def _problem(n=12, damping_time=0.0, slack=True, seed=0, j2=0.0):
-    p = tj.TetherParams(n_segments=n, damping_time=damping_time, earth=tj.Earth(j2=j2))
+# A stage time that is not zero, so that the tides' time dependence is exercised.
+T0 = 1234.5
+
+
+def _problem(n=12, damping_time=0.0, slack=True, seed=0, j2=0.0, tides=False):
+    tide = Tides.at("2026-03-20T00:00") if tides else None
+    p = tj.TetherParams(n_segments=n, damping_time=damping_time, earth=tj.Earth(j2=j2), tides=tide)
     eq = tj.solve_equilibrium(p, 25.0)
     system = eq.system(p)
     reference = make_reference(system, eq.positions)
@@ -46,14 +52,19 @@ def _problem(n=12, damping_time=0.0, slack=True, seed=0, j2=0.0):
         # Springs 4 and 5 shortened below their rest length (slack: no force).
         d = np.asarray(reference.differences)
         dx[4] = dx[3] - 0.7 * d[4]
-    state = st.SimState(st.TetherDeviation(jnp.asarray(dx), jnp.asarray(v)))
+    state = st.SimState(
+        st.TetherDeviation(jnp.asarray(dx), jnp.asarray(v)), jnp.asarray(7.0) if tides else None
+    )
     y, unpack = st.pack(state)
     args = (system, reference, reference.component_major())
     return p, eq, system, reference, state, y, unpack, args
 
 
-def _numpy_field(system, reference, dx, v):
-    """The displacement-form equations written out in NumPy (independent of both codes)."""
+def _numpy_field(system, reference, dx, v, t=T0):
+    """The displacement-form equations written out in NumPy (independent of both codes).
+
+    Returns the accelerations and, with tides, the tides' power (the direct
+    two-term formula at the ephemeris' body positions)."""
     d = np.asarray(reference.differences) + np.diff(np.vstack([np.zeros(3), dx]), axis=0)
     dv = np.diff(np.vstack([np.zeros(3), v]), axis=0)
     length = np.linalg.norm(d, axis=1)
@@ -71,47 +82,65 @@ def _numpy_field(system, reference, dx, v):
     acc = net / m - mu * r / rn**3 * oblate
     acc[:, 0] += w * w * r[:, 0] + 2 * w * v[:, 1]
     acc[:, 1] += w * w * r[:, 1] - 2 * w * v[:, 0]
-    return acc
+    if system.tides is None:
+        return acc, None
+    tide = np.zeros_like(r)
+    for mu_b, rb in system.tides.body_positions(t, system.earth):
+        rb, mu_b = np.asarray(rb), float(mu_b)
+        d = rb - r
+        tide += mu_b * (d / np.linalg.norm(d, axis=1)[:, None] ** 3 - rb / np.linalg.norm(rb) ** 3)
+    return acc + tide, float(np.sum(m * tide * v))
 
 
-# J2: the kernel's oblateness branch (MODEL.md 9), held to the same standard as the default.
-J2_CASES = [(0.0, 0.0), (3.0, 0.0), (0.0, J2_EARTH), (3.0, J2_EARTH)]
+# J2 and tides: the kernel's oblateness and tidal branches (MODEL.md 9), held to the same standard
+# as the default.
+J2_CASES = [(0.0, 0.0, False), (3.0, 0.0, False), (0.0, J2_EARTH, False), (3.0, J2_EARTH, False)]
+J2_CASES += [(0.0, 0.0, True), (3.0, J2_EARTH, True)]
 
 
 @needs_native
-@pytest.mark.parametrize(("damping_time", "j2"), J2_CASES)
-def test_kernel_field_matches_numpy(damping_time, j2):
+@pytest.mark.parametrize(("damping_time", "j2", "tides"), J2_CASES)
+def test_kernel_field_matches_numpy(damping_time, j2, tides):
     """RK4's first stage from y0 (have_f0 = 0) is h f(y0): the field itself."""
-    *_, system, reference, state, y, _, args = _problem(damping_time=damping_time, j2=j2)
+    *_, system, reference, state, y, _, args = _problem(damping_time=damping_time, j2=j2, tides=tides)
     h = 0.25
-    _, _, ks, _, finite = native._stages_native(integrate.RK4.tableau, y, jnp.zeros_like(y), h, False, args)
+    _, _, ks, _, finite = native._stages_native(
+        integrate.RK4.tableau, T0, y, jnp.zeros_like(y), h, False, args
+    )
     f = np.asarray(ks[0]) / h
     n = system.masses.shape[0]
-    acc = f[3 * n :].reshape(3, n).T
-    expected = _numpy_field(
+    acc = f[3 * n : 6 * n].reshape(3, n).T
+    expected, power = _numpy_field(
         system, reference, np.asarray(state.tether.displacements), np.asarray(state.tether.velocities)
     )
     np.testing.assert_allclose(acc, expected, rtol=1e-11, atol=1e-12 * np.max(np.abs(expected)))
+    assert f.shape == (6 * n + (1 if tides else 0),)
+    if tides:
+        assert float(f[-1]) == pytest.approx(power, rel=1e-9)
     np.testing.assert_array_equal(f[: 3 * n].reshape(3, n).T, np.asarray(state.tether.velocities))
     assert float(finite) == 1.0
 
 
 @needs_native
 @pytest.mark.parametrize(
-    ("name", "damping_time", "j2"),
-    [(name, eta, 0.0) for name in ("dopri8", "tsit5", "dopri5", "rk4_fixed") for eta in (0.0, 3.0)]
-    + [("dopri8", 3.0, J2_EARTH), ("rk4_fixed", 0.0, J2_EARTH)],
+    ("name", "damping_time", "j2", "tides"),
+    [(name, eta, 0.0, False) for name in ("dopri8", "tsit5", "dopri5", "rk4_fixed") for eta in (0.0, 3.0)]
+    + [
+        ("dopri8", 3.0, J2_EARTH, False),
+        ("rk4_fixed", 0.0, J2_EARTH, False),
+        ("dopri8", 3.0, J2_EARTH, True),
+    ],
 )
-def test_kernel_step_matches_pure_jax(name, damping_time, j2):
+def test_kernel_step_matches_pure_jax(name, damping_time, j2, tides):
     """y1, the error estimate, every stage and the FSAL derivative: the pure-JAX step's, to round-off."""
-    *_, y, unpack, args = _problem(damping_time=damping_time, j2=j2)
+    *_, y, unpack, args = _problem(damping_time=damping_time, j2=j2, tides=tides)
     tab = integrate.SOLVERS[name].tableau
     vf = st.flat_field(unpack)
-    f0 = vf(0.0, y, args)
+    f0 = vf(T0, y, args)
     h = 0.7
     for have in (True, False):
-        got = native._stages_native(tab, y, f0, h, have, args)
-        want = jax.jit(lambda y, f0, a, have=have: native._stages_jax(tab, vf, 0.0, y, f0, h, have, a))(
+        got = native._stages_native(tab, T0, y, f0, h, have, args)
+        want = jax.jit(lambda y, f0, a, have=have: native._stages_jax(tab, vf, T0, y, f0, h, have, a))(
             y, f0, args
         )
         k_scale = float(np.max(np.abs(np.asarray(want[2]))))
@@ -127,18 +156,21 @@ def test_kernel_flags_a_non_finite_state():
     *_, system, reference, state, y, unpack, args = _problem(slack=False)
     n = system.masses.shape[0]
     bad = y.at[5].set(jnp.inf)
-    *_, finite = native._stages_native(integrate.RK4.tableau, bad, jnp.zeros_like(y), 0.1, False, args)
+    *_, finite = native._stages_native(integrate.RK4.tableau, 0.0, bad, jnp.zeros_like(y), 0.1, False, args)
     assert float(finite) == 0.0
     assert n > 5
 
 
 @needs_native
 @pytest.mark.parametrize(
-    ("solver", "j2"), [("dopri8", 0.0), ("tsit5", 0.0), ("rk4_fixed", 0.0), ("dopri8", J2_EARTH)]
+    ("solver", "j2", "tides"),
+    [("dopri8", 0.0, False), ("tsit5", 0.0, False), ("rk4_fixed", 0.0, False), ("dopri8", J2_EARTH, False)]
+    + [("tsit5", J2_EARTH, True)],
 )
-def test_native_simulation_matches_pure_jax(solver, j2):
+def test_native_simulation_matches_pure_jax(solver, j2, tides):
     """The whole solve: the same steps (within one), saves equal well inside the tolerance."""
-    p = tj.TetherParams(n_segments=20, earth=tj.Earth(j2=j2))
+    tide = Tides.at("2026-03-20T00:00") if tides else None
+    p = tj.TetherParams(n_segments=20, earth=tj.Earth(j2=j2), tides=tide)
     eq = tj.solve_equilibrium(p, 20.0)
     kw = dict(
         counterweight_offset=500.0, chunk_duration=900.0, saves_per_chunk=5, solver=solver, fixed_dt=2.0
@@ -151,6 +183,8 @@ def test_native_simulation_matches_pure_jax(solver, j2):
     scale = float(np.max(np.abs(np.asarray(b.displacements))))
     np.testing.assert_allclose(np.asarray(a.displacements), np.asarray(b.displacements), atol=1e-9 * scale)
     np.testing.assert_allclose(np.asarray(a.energy), np.asarray(b.energy), rtol=1e-7)
+    if tides:
+        np.testing.assert_allclose(np.asarray(a.tidal_work), np.asarray(b.tidal_work), rtol=1e-7)
 
 
 def _solve(solver, y, unpack, args, controller, dt0=None):
@@ -207,9 +241,9 @@ def test_native_step_under_vmap():
     tab = integrate.SOLVERS["dopri8"].tableau
     ys = jnp.stack([y, 1.5 * y])
     f0 = jnp.zeros_like(ys)
-    out = jax.vmap(lambda y, f: native._stages_native(tab, y, f, 0.5, False, args))(ys, f0)
+    out = jax.vmap(lambda y, f: native._stages_native(tab, 0.0, y, f, 0.5, False, args))(ys, f0)
     for i in range(2):
-        one = native._stages_native(tab, ys[i], f0[i], 0.5, False, args)
+        one = native._stages_native(tab, 0.0, ys[i], f0[i], 0.5, False, args)
         np.testing.assert_array_equal(np.asarray(out[0][i]), np.asarray(one[0]))
 
 

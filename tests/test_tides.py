@@ -145,7 +145,6 @@ def test_jacobi_integral_changes_by_the_tidal_work(tethered):
     """H(t) - H(0) = the work of the tides, integrated alongside the state (undamped); damped, less."""
     p, eq = tethered
     sim = tj.simulate(p, eq, 6 * 3600.0, **RUN)
-    assert not sim.stats["native"]
     e, w = np.asarray(sim.energy), np.asarray(sim.tidal_work)
     assert np.max(np.abs(w)) > 1e3  # the tides do work (J) ...
     assert np.max(np.abs(sim.energy_residual)) < 1e-8 * np.max(np.abs(e))  # ... and it is all of dH
@@ -155,10 +154,8 @@ def test_jacobi_integral_changes_by_the_tidal_work(tethered):
     assert loss[-1] > 0 and np.all(np.diff(loss) > -1e-9 * np.max(np.abs(sim_d.energy)))
 
 
-def test_native_is_refused_with_tides_and_modes_ignore_them(tethered):
+def test_equilibrium_and_modes_ignore_tides(tethered):
     p, eq = tethered
-    with pytest.raises(ValueError, match="time dependent"):
-        tj.simulate(p, eq, 60.0, native=True)
     # tides are a forcing: the equilibrium and the modes are the tide-free ones
     plain = dataclasses.replace(p, tides=None)
     eq0 = tj.solve_equilibrium(plain, 30.0)

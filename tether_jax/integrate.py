@@ -59,22 +59,13 @@ SOLVERS = {
 NATIVE_SOLVERS = {name: _native.native_solver(method) for name, method in METHODS.items()}
 
 
-def choose_solvers(native: bool | None, pure_jax_reason: str | None = None) -> tuple[dict, bool]:
+def choose_solvers(native: bool | None) -> tuple[dict, bool]:
     """(solver table, whether it is the native one) for the ``native`` option of the simulators.
 
     None: the native kernel when it is available; True: require it; False: pure JAX.
-    ``pure_jax_reason``: why this problem needs the pure-JAX solvers (the kernel
-    lacks one of its terms); None then means pure JAX, and True is refused.
     """
     if native not in (None, True, False):
         raise ValueError(f"native = {native!r} is invalid: valid values are None, True, False")
-    if pure_jax_reason is not None:
-        if native:
-            raise ValueError(
-                f"native = True, but the native kernel cannot step this problem: {pure_jax_reason} "
-                "(the kernel knows the free tether with point-mass or J2 gravity); use native=None or False"
-            )
-        return SOLVERS, False
     if native is None:
         native = _native.available()
     elif native and not _native.available():

@@ -6,7 +6,9 @@ vector-field evaluations take 185 us and the stage sums most of the rest
 (docs/simulation.md). ``_native/rk_step.cc`` writes the same step by hand in
 C++: the stage combinations of the tableau and the displacement-form vector
 field of :func:`tether_jax.dynamics.displacement_accelerations`, on the
-simulator's flat component-major state. It is an XLA FFI handler, so it runs
+simulator's flat component-major state, with its J2 term and its tides (the
+tides' body positions are computed here in JAX, once per step for all stage
+times, and the kernel adds their tidal acceleration and power per node). It is an XLA FFI handler, so it runs
 inside the jit-compiled :func:`diffrax.diffeqsolve` loop, and diffrax keeps
 the step control, saving, events and the interpolation.
 
@@ -156,6 +158,23 @@ def _tableau_arrays(tab: diffrax.ButcherTableau):
     return a, np.asarray(tab.b_sol, np.float64), np.asarray(tab.b_error, np.float64)
 
 
+def _bodies(tab: diffrax.ButcherTableau, system, t0, h):
+    """(bodies (s x B x 3, flat), mu (B), B): the tidal bodies at every stage time t0 + c_i h.
+
+    One vectorised ephemeris evaluation per step (not one per stage, as the
+    pure-JAX field makes); zeros and B = 0 without tides.
+    """
+    s = len(tab.c) + 1
+    if system.tides is None:
+        return jnp.zeros(3 * s, jnp.float64), jnp.zeros(1, jnp.float64), 0
+    times = t0 + jnp.asarray(np.concatenate([[0.0], np.asarray(tab.c, np.float64)])) * h
+    positions = jax.vmap(lambda t: jnp.stack([r for _, r in system.tides.body_positions(t, system.earth)]))(
+        times
+    )
+    mu = jnp.stack([m for m, _ in system.tides.body_positions(t0, system.earth)])
+    return jnp.ravel(positions).astype(jnp.float64), mu.astype(jnp.float64), int(mu.shape[0])
+
+
 def _kernel_inputs(args):
     system, _, reference_cm = args
     return (
@@ -172,8 +191,9 @@ def _kernel_inputs(args):
     )
 
 
-def _stages_native(tab, y0, f0, h, have_f0, args):
+def _stages_native(tab, t0, y0, f0, h, have_f0, args):
     a, b_sol, b_err = _tableau_arrays(tab)
+    bodies, mu_bodies, n_bodies = _bodies(tab, args[0], t0, h)
     s = a.shape[0]
     f64 = jnp.float64
     out = (
@@ -190,10 +210,13 @@ def _stages_native(tab, y0, f0, h, have_f0, args):
         jnp.asarray(h, f64),
         jnp.asarray(have_f0, f64),
         *_kernel_inputs(args),
+        bodies,
+        mu_bodies,
         jnp.asarray(a),
         jnp.asarray(b_sol),
         jnp.asarray(b_err),
         ssal=np.int64(1 if tab.ssal else 0),
+        n_bodies=np.int64(n_bodies),
     )
 
 
@@ -216,7 +239,7 @@ def _stages(tab, terms, t0, y0, f0, h, have_f0, args):
     @jax.custom_jvp
     def stages(t0, y0, f0, h, have_f0, dynamic):
         _, args = eqx.combine(dynamic, static)
-        return _stages_native(tab, y0, f0, h, have_f0, args)
+        return _stages_native(tab, t0, y0, f0, h, have_f0, args)
 
     @stages.defjvp
     def stages_jvp(primals, tangents):

@@ -235,9 +235,8 @@ def simulate(
             n = 1000). None: when it is available (it needs a C++ compiler and
             the CPU backend); True: require it (error if unavailable); False:
             the pure-JAX solvers. Results agree to round-off either way;
-            ``stats["native"]`` says which ran. The kernel carries J2 but not
-            the tides (a time-dependent field): with ``params.tides`` None
-            means pure JAX and True is refused.
+            ``stats["native"]`` says which ran. The kernel carries J2 and the
+            tides (their body positions computed in JAX once per step).
 
     Returns:
         A :class:`Simulation`.
@@ -261,9 +260,7 @@ def simulate(
         if rtol >= 1:
             raise ValueError(f"rtol = {rtol} is invalid: valid range is (0, 1)")
     fixed_dt = positive_float("fixed_dt", fixed_dt, "s")
-    solvers, native = choose_solvers(
-        native, None if params.tides is None else "the tides make the vector field time dependent"
-    )
+    solvers, native = choose_solvers(native)
     if dt0 is not None:
         dt0 = positive_float("dt0", dt0, "s")
     chunk_duration = positive_float("chunk_duration", chunk_duration, "s")

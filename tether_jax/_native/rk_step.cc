@@ -8,12 +8,19 @@
 // stage state is y0 + sum_l a_il k_l with k_l = h f(stage l). Written by hand
 // because XLA's CPU backend splits this step into about 190 kernels (docs/simulation.md).
 //
-// Inputs (float64): y0 (6N), f0 (6N, f(y0) when `have_f0` is 1), h (), have_f0 (),
+// With tides (attribute n_bodies = B > 0, tether_jax.tides), the state has one more entry, the
+// tides' work (J), after the 6 rows: y = [..., W], with W' = sum_i m_i a_tide(r_i) . v_i (as
+// tether_jax.dynamics.tidal_power), and each node feels the third-body tide of
+// tether_jax.forces.third_body_tide (Battin's form) from the B bodies at the stage's positions.
+//
+// Inputs (float64): y0 (6N [+1]), f0 (same, f(y0) when `have_f0` is 1), h (), have_f0 (),
 //   rref (3N), dref (3N) (reference positions and spring vectors, component-major),
 //   stiffness, rest, damping, inv_masses (N each; 1 / node mass), mu (), omega (),
 //   j2 (), radius () (the J2 term of tether_jax.forces.gravity; j2 = 0: point mass, and the
-//   J2 arithmetic is skipped), a (s x s, row i = stage i's coefficients), b_sol (s), b_err (s).
-// Attribute: ssal (int64; 1 = y1 is the last stage's state).
+//   J2 arithmetic is skipped), bodies (s x B x 3: each stage's body positions in the rotating frame;
+//   any 3 s entries when B = 0), mu_bodies (B; any 1 entry when B = 0),
+//   a (s x s, row i = stage i's coefficients), b_sol (s), b_err (s).
+// Attributes: ssal (int64; 1 = y1 is the last stage's state), n_bodies (int64, B).
 // Outputs: y1 (6N), y_err (6N), ks (s x 6N; ks[i] = h f(stage i)), f_last (6N, f of the last
 //   stage), finite (() 1.0 if every entry of y1 is finite, else 0.0).
 #include <cmath>
@@ -29,11 +36,54 @@ namespace ffi = xla::ffi;
 
 namespace {
 
+constexpr std::size_t kMaxBodies = 4;
+
 struct Tether {
   std::size_t n;
   const double *rref, *dref, *k, *rest, *c, *inv_m;
   double mu, w, j2, radius;
+  std::size_t nb;          // tidal bodies (0: no tides)
+  const double* bodies;    // this stage's body positions (nb x 3)
+  const double* mu_b;      // their gravitational parameters (nb)
 };
+
+// Tidal accelerations ts (3N) at state y: the sum over the bodies of
+// -(mu_b / |r_b - r|^3) (r + f(q) r_b), q = r.(r - 2 r_b) / |r_b|^2, f(q) = (1 + q)^(3/2) - 1 in
+// Battin's form q (3 + 3q + q^2) / (1 + (1 + q)^(3/2)) (tether_jax.forces.third_body_tide).
+// A loop of its own, bodies outside, so that the node loop vectorises.
+void tides(const Tether& p, const double* __restrict y, double* __restrict ts) {
+  const std::size_t n = p.n;
+  const double *dx = y, *dy = y + n, *dz = y + 2 * n;
+  const double *rref = p.rref;
+  double *tx = ts, *ty = ts + n, *tz = ts + 2 * n;
+  for (std::size_t i = 0; i < 3 * n; ++i) ts[i] = 0.0;
+  for (std::size_t b = 0; b < p.nb; ++b) {
+    const double bx = p.bodies[3 * b], by = p.bodies[3 * b + 1], bz = p.bodies[3 * b + 2];
+    const double b2 = bx * bx + by * by + bz * bz;
+    const double b3 = std::pow(b2, 1.5), mu = p.mu_b[b];
+#pragma GCC ivdep
+    for (std::size_t i = 0; i < n; ++i) {
+      const double rx = rref[i] + dx[i], ry = rref[n + i] + dy[i], rz = rref[2 * n + i] + dz[i];
+      const double q = (rx * (rx - 2.0 * bx) + ry * (ry - 2.0 * by) + rz * (rz - 2.0 * bz)) / b2;
+      const double s = (1.0 + q) * std::sqrt(1.0 + q);
+      const double f = q * (3.0 + 3.0 * q + q * q) / (1.0 + s);
+      const double a = -(mu * (1.0 / (b3 * s)));
+      tx[i] += a * (rx + f * bx);
+      ty[i] += a * (ry + f * by);
+      tz[i] += a * (rz + f * bz);
+    }
+  }
+}
+
+// The tides' power sum_i m_i a_tide_i . v_i (W), from ts.
+double tidal_power(const Tether& p, const double* __restrict y, const double* __restrict ts) {
+  const std::size_t n = p.n;
+  const double *vx = y + 3 * n, *vy = y + 4 * n, *vz = y + 5 * n;
+  double power = 0.0;
+  for (std::size_t i = 0; i < n; ++i)
+    power += (ts[i] * vx[i] + ts[n + i] * vy[i] + ts[2 * n + i] * vz[i]) / p.inv_m[i];
+  return power;
+}
 
 // Spring forces fs (3N) of the springs j in [j0, j1) at state y.
 void springs(const Tether& p, const double* __restrict y, double* __restrict fs, std::size_t j0,
@@ -68,11 +118,13 @@ void springs(const Tether& p, const double* __restrict y, double* __restrict fs,
   for (std::size_t j = j0; j < j1; ++j) spring(j, dx[j - 1], dy[j - 1], dz[j - 1], vx[j - 1], vy[j - 1], vz[j - 1]);
 }
 
-// out = scale * f(y) at the nodes i in [i0, i1), from the spring forces fs. J2: with the
-// oblateness term (a template flag, so the point-mass loop carries no extra arithmetic).
-template <bool J2>
-void nodes_impl(const Tether& p, const double* __restrict y, const double* __restrict fs, double scale,
-           double* __restrict out, std::size_t i0, std::size_t i1) {
+// out = scale * f(y) at the nodes i in [i0, i1), from the spring forces fs (and the tidal
+// accelerations ts). J2, TIDES: with the oblateness term and the tides (template flags, so the
+// point-mass loop carries no extra arithmetic).
+template <bool J2, bool TIDES>
+void nodes_impl(const Tether& p, const double* __restrict y, const double* __restrict fs,
+                const double* __restrict ts, double scale, double* __restrict out, std::size_t i0,
+                std::size_t i1) {
   const std::size_t n = p.n;
   const double *dx = y, *dy = y + n, *dz = y + 2 * n;
   const double *vx = y + 3 * n, *vy = y + 4 * n, *vz = y + 5 * n;
@@ -102,9 +154,15 @@ void nodes_impl(const Tether& p, const double* __restrict y, const double* __res
     ox[i] = scale * vx[i];
     oy[i] = scale * vy[i];
     oz[i] = scale * vz[i];
-    gx_[i] = scale * ((nx * im + g * rx) + (w * w * rx + 2 * w * vy[i]));
-    gy_[i] = scale * ((ny * im + g * ry) + (w * w * ry - 2 * w * vx[i]));
-    gz_[i] = scale * (nz * im + g3 * rz);
+    if constexpr (TIDES) {
+      gx_[i] = scale * ((nx * im + g * rx) + ((w * w * rx + 2 * w * vy[i]) + ts[i]));
+      gy_[i] = scale * ((ny * im + g * ry) + ((w * w * ry - 2 * w * vx[i]) + ts[n + i]));
+      gz_[i] = scale * ((nz * im + g3 * rz) + ts[2 * n + i]);
+    } else {
+      gx_[i] = scale * ((nx * im + g * rx) + (w * w * rx + 2 * w * vy[i]));
+      gy_[i] = scale * ((ny * im + g * ry) + (w * w * ry - 2 * w * vx[i]));
+      gz_[i] = scale * (nz * im + g3 * rz);
+    }
   };
   const std::size_t last = i1 == n ? n - 1 : i1;
 #pragma GCC ivdep
@@ -112,12 +170,20 @@ void nodes_impl(const Tether& p, const double* __restrict y, const double* __res
   if (i1 == n && i0 < n) node(n - 1, 0, 0, 0);
 }
 
-void nodes(const Tether& p, const double* __restrict y, const double* __restrict fs, double scale,
-           double* __restrict out, std::size_t i0, std::size_t i1) {
-  if (p.j2 != 0.0)
-    nodes_impl<true>(p, y, fs, scale, out, i0, i1);
-  else
-    nodes_impl<false>(p, y, fs, scale, out, i0, i1);
+// The node loop for this problem's terms.
+void nodes(const Tether& p, const double* __restrict y, const double* __restrict fs,
+           const double* __restrict ts, double scale, double* __restrict out, std::size_t i0, std::size_t i1) {
+  const bool j2 = p.j2 != 0.0, tide = p.nb > 0;
+  if (tide) {
+    if (j2)
+      nodes_impl<true, true>(p, y, fs, ts, scale, out, i0, i1);
+    else
+      nodes_impl<false, true>(p, y, fs, ts, scale, out, i0, i1);
+  } else if (j2) {
+    nodes_impl<true, false>(p, y, fs, ts, scale, out, i0, i1);
+  } else {
+    nodes_impl<false, false>(p, y, fs, ts, scale, out, i0, i1);
+  }
 }
 
 // out = base + sum_l co[l] ks[l] over the nonzero co (base may be null: 0), four terms per pass,
@@ -162,54 +228,64 @@ void combination(std::size_t len, const double* base, const double* ks, const do
   combination_range(len, base, ks, co, count, out, 0, len);
 }
 
-// out = scale * f(y); fs is 3N scratch.
-void field(const Tether& p, const double* __restrict y, double scale, double* __restrict out,
-           double* __restrict fs) {
-  springs(p, y, fs, 0, p.n);
-  nodes(p, y, fs, scale, out, 0, p.n);
+// out = scale * f(y) at RK stage `stage` (its body positions); fs and ts are 3N scratch.
+void field(const Tether& p, std::size_t stage, const double* __restrict y, double scale, double* __restrict out,
+           double* __restrict fs, double* __restrict ts) {
+  Tether q = p;
+  q.bodies = p.bodies + stage * 3 * p.nb;
+  springs(q, y, fs, 0, q.n);
+  if (q.nb > 0) tides(q, y, ts);
+  nodes(q, y, fs, ts, scale, out, 0, q.n);
+  if (q.nb > 0) out[6 * q.n] = scale * tidal_power(q, y, ts);
 }
 
 ffi::Error RkStepImpl(ffi::Buffer<ffi::F64> y0, ffi::Buffer<ffi::F64> f0, ffi::Buffer<ffi::F64> h_buf,
                       ffi::Buffer<ffi::F64> have_f0, ffi::Buffer<ffi::F64> rref, ffi::Buffer<ffi::F64> dref,
                       ffi::Buffer<ffi::F64> stiffness, ffi::Buffer<ffi::F64> rest, ffi::Buffer<ffi::F64> damping,
                       ffi::Buffer<ffi::F64> inv_masses, ffi::Buffer<ffi::F64> mu, ffi::Buffer<ffi::F64> omega,
-                      ffi::Buffer<ffi::F64> j2, ffi::Buffer<ffi::F64> radius, ffi::Buffer<ffi::F64> a,
+                      ffi::Buffer<ffi::F64> j2, ffi::Buffer<ffi::F64> radius, ffi::Buffer<ffi::F64> bodies,
+                      ffi::Buffer<ffi::F64> mu_bodies, ffi::Buffer<ffi::F64> a,
                       ffi::Buffer<ffi::F64> b_sol, ffi::Buffer<ffi::F64> b_err,
-                      int64_t ssal, ffi::ResultBuffer<ffi::F64> y1,
+                      int64_t ssal, int64_t n_bodies, ffi::ResultBuffer<ffi::F64> y1,
                       ffi::ResultBuffer<ffi::F64> y_err, ffi::ResultBuffer<ffi::F64> ks,
                       ffi::ResultBuffer<ffi::F64> f_last, ffi::ResultBuffer<ffi::F64> finite) {
   const std::size_t n = inv_masses.element_count();
   const std::size_t len = y0.element_count();
   const std::size_t s = b_sol.element_count();
-  if (len != 6 * n || f0.element_count() != len || rref.element_count() != 3 * n ||
+  const std::size_t nb = n_bodies > 0 ? static_cast<std::size_t>(n_bodies) : 0;
+  if (len != 6 * n + (nb > 0 ? 1 : 0) || nb > kMaxBodies ||
+      bodies.element_count() != s * 3 * (nb > 0 ? nb : 1) || mu_bodies.element_count() != (nb > 0 ? nb : 1) ||
+      f0.element_count() != len || rref.element_count() != 3 * n ||
       dref.element_count() != 3 * n || stiffness.element_count() != n || rest.element_count() != n ||
       damping.element_count() != n || a.element_count() != s * s || b_err.element_count() != s ||
       ks->element_count() != s * len || s < 1 || n < 1)
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "tether_rk_step: inconsistent buffer sizes");
   const Tether p{n, rref.typed_data(), dref.typed_data(), stiffness.typed_data(), rest.typed_data(),
                  damping.typed_data(), inv_masses.typed_data(), mu.typed_data()[0], omega.typed_data()[0],
-                 j2.typed_data()[0], radius.typed_data()[0]};
+                 j2.typed_data()[0], radius.typed_data()[0], nb, bodies.typed_data(), mu_bodies.typed_data()};
   const double h = h_buf.typed_data()[0];
   const double* A = a.typed_data();
   const double* Y0 = y0.typed_data();
   double* K = ks->typed_data();
   double* Y1 = y1->typed_data();
   const bool have = have_f0.typed_data()[0] != 0.0;
-  thread_local std::vector<double> stage, fs;
+  thread_local std::vector<double> stage, fs, ts;
   stage.resize(len);
   fs.resize(3 * n);
+  ts.resize(nb > 0 ? 3 * n : 1);
   double* ST = stage.data();
   double* FS = fs.data();
+  double* TS = ts.data();
   if (have) {
     const double* f = f0.typed_data();
     for (std::size_t q = 0; q < len; ++q) K[q] = h * f[q];
   } else {
-    field(p, Y0, h, K, FS);
+    field(p, 0, Y0, h, K, FS, TS);
   }
   for (std::size_t i = 1; i < s; ++i) {
     double* yi = (ssal && i + 1 == s) ? Y1 : ST;
     combination(len, Y0, K, A + i * s, static_cast<int>(i), yi);
-    field(p, yi, h, K + i * len, FS);
+    field(p, i, yi, h, K + i * len, FS, TS);
   }
   if (!ssal) combination(len, Y0, K, b_sol.typed_data(), static_cast<int>(s), Y1);
   if (s == 1 && ssal)
@@ -247,10 +323,13 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(TetherRkStep, RkStepImpl,
                                   .Arg<ffi::Buffer<ffi::F64>>()  // omega
                                   .Arg<ffi::Buffer<ffi::F64>>()  // j2
                                   .Arg<ffi::Buffer<ffi::F64>>()  // radius
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // bodies
+                                  .Arg<ffi::Buffer<ffi::F64>>()  // mu_bodies
                                   .Arg<ffi::Buffer<ffi::F64>>()  // a
                                   .Arg<ffi::Buffer<ffi::F64>>()  // b_sol
                                   .Arg<ffi::Buffer<ffi::F64>>()  // b_err
                                   .Attr<int64_t>("ssal")
+                                  .Attr<int64_t>("n_bodies")
                                   .Ret<ffi::Buffer<ffi::F64>>()  // y1
                                   .Ret<ffi::Buffer<ffi::F64>>()  // y_err
                                   .Ret<ffi::Buffer<ffi::F64>>()  // ks
