@@ -56,7 +56,9 @@ def _add_perturbations(p: argparse.ArgumentParser) -> None:
         default=None,
         help="lunisolar tides in the time simulation (default: off); the equilibrium and modes are tide-free",
     )
-    p.add_argument("--epoch", default=DEFAULT_EPOCH, help=f"UTC epoch of t = 0 for --tides, default {DEFAULT_EPOCH}")
+    p.add_argument(
+        "--epoch", default=DEFAULT_EPOCH, help=f"UTC epoch of t = 0 for --tides, default {DEFAULT_EPOCH}"
+    )
     p.add_argument(
         "--anchor-longitude",
         type=float,
@@ -75,7 +77,10 @@ def _params(args):
         kwargs["earth"] = Earth(j2=args.j2)
     if getattr(args, "tides", None) is not None:
         kwargs["tides"] = Tides.at(
-            args.epoch, moon="moon" in args.tides, sun="sun" in args.tides, longitude_deg=args.anchor_longitude
+            args.epoch,
+            moon="moon" in args.tides,
+            sun="sun" in args.tides,
+            longitude_deg=args.anchor_longitude,
         )
     return TetherParams(**kwargs)
 
@@ -88,7 +93,9 @@ def _perturbations(params, static: bool = True) -> dict:
         "tides": None if params.tides is None else params.tides.metadata(),
     }
     if static and params.tides is not None:
-        out["tides"]["note"] = "tides are a forcing of the simulation: this static or modal result is tide-free"
+        out["tides"]["note"] = (
+            "tides are a forcing of the simulation: this static or modal result is tide-free"
+        )
     return out
 
 
@@ -377,6 +384,55 @@ def cmd_modal(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- studies
+def cmd_study(args) -> int:
+    params = _params(args)
+    log = lambda m: print(m, file=sys.stderr, flush=True)
+    out = args.out or f"study_{args.study}"
+    if args.study == "j2":
+        from .constants import J2_EARTH
+        from .study_j2 import j2_study
+
+        j2 = J2_EARTH if args.j2 is None else args.j2
+        if params.tides is not None:
+            raise ValueError("study j2: the equilibrium and modes are tide-free; drop --tides")
+        report = j2_study(out, params, j2=j2, log=log)
+    else:
+        from .study_tides import DAMPING_TIME, tides_study
+
+        latitudes = _float_list("--latitudes", args.latitudes)
+        if not (np.isfinite(args.days) and args.days > 0):
+            raise ValueError(f"--days = {args.days} is invalid: valid range is (0, inf)")
+        eta = DAMPING_TIME if args.damping_time is None else args.damping_time
+        if eta <= 0:
+            raise ValueError(f"--damping-time = {eta} is invalid: the damped case needs eta > 0 (s)")
+        params = eqx_replace(params, damping_time=0.0)
+        report = tides_study(
+            out, params, latitudes=latitudes, days=args.days, damping_time=eta, epoch=args.epoch, log=log
+        )
+    if args.json:
+        print(json.dumps({"report": str(report)}))
+    else:
+        print(report)
+    return 0
+
+
+def _float_list(name: str, text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"{name} = {text!r} is invalid: give comma-separated numbers, e.g. 0,30") from None
+    if not values or not all(np.isfinite(v) and -90 <= v <= 90 for v in values):
+        raise ValueError(f"{name} = {text!r} is invalid: latitudes must lie in [-90, 90] deg")
+    return values
+
+
+def eqx_replace(params, **fields):
+    import dataclasses
+
+    return dataclasses.replace(params, **fields)
+
+
 # ---------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="tether-jax", description="Nonequatorial space-elevator tether (Wang et al. 2018)")
@@ -434,6 +490,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--modes", default="7", help="number of oscillatory modes, 1..50 (default 7)")
     _add_params(p)
     p.set_defaults(func=cmd_modal)
+
+    p = sub.add_parser(
+        "study",
+        help="perturbation studies: j2 (equilibrium and modes with J2) or tides (a month of tidal forcing)",
+    )
+    p.add_argument("study", choices=("j2", "tides"), help="which study")
+    p.add_argument("--out", default=None, help="output folder (default: study_j2 or study_tides)")
+    p.add_argument("--days", type=float, default=30.0, help="tides: simulated days, default 30")
+    p.add_argument("--latitudes", default="0,30", help="tides: anchor latitudes (deg), default 0,30")
+    _add_params(p)
+    p.set_defaults(func=cmd_study)
 
     # Further subcommands register here (modal, simulate, reproduce).
     for register in _EXTRA_COMMANDS:
