@@ -24,6 +24,7 @@ balance.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import equinox as eqx
@@ -309,7 +310,7 @@ def solve_equilibrium(
     """
     check_range("latitude_deg", latitude_deg, -90.0, 90.0, "deg")
     lat = jnp.asarray(latitude_deg, dtype=jnp.float64)
-    eq = _solve(params, lat, rtol, atol, max_steps)
+    eq = _solve(_tide_free(params), lat, rtol, atol, max_steps)
     if not throw:
         return eq
     if is_concrete(eq.droop_angle_deg):
@@ -345,6 +346,11 @@ def solve_equilibrium(
         ~failed & ~eq.feasible,
         "latitude is beyond the maximum reachable latitude (see max_latitude(params))",
     )
+
+
+def _tide_free(params: TetherParams) -> TetherParams:
+    """``params`` without its tides: the static balance ignores them (and compiles once for both)."""
+    return params if params.tides is None else dataclasses.replace(params, tides=None)
 
 
 def _first(values, mask):
@@ -389,7 +395,7 @@ def max_latitude(
     differentiable with respect to every parameter. The southern limit is its
     negative. With ``throw=False`` a failure returns NaN.
     """
-    value, ok = _max_latitude(params, rtol, atol, max_steps)
+    value, ok = _max_latitude(_tide_free(params), rtol, atol, max_steps)
     if not throw:
         return jnp.where(ok, value, jnp.nan)
     if is_concrete(value):
