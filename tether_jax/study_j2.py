@@ -238,21 +238,31 @@ def report_lines(eq_rows, lim_rows, mode_rows_, n_segments, j2) -> list[str]:
     return lines
 
 
-def j2_study(out_dir, params: TetherParams | None = None, *, j2: float = J2_EARTH, log=print) -> pathlib.Path:
+def j2_study(
+    out_dir,
+    params: TetherParams | None = None,
+    *,
+    j2: float = J2_EARTH,
+    latitudes=LATITUDES,
+    stresses=STRESSES,
+    n_modes: int = N_MODES,
+    n_lat: int = 40,
+    log=print,
+) -> pathlib.Path:
     """Run the J2 study and write its report, numbers and figure in ``out_dir``; returns report.md."""
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     params = params or TetherParams()
     t0 = time.perf_counter()
     log("[study j2] equilibrium at 0/15/30 deg ...")
-    eq_rows = equilibrium_rows(params, j2)
+    eq_rows = equilibrium_rows(params, j2, latitudes)
     log("[study j2] maximum latitude across design stress ...")
-    lim_rows = max_latitude_rows(params, j2)
+    lim_rows = max_latitude_rows(params, j2, stresses)
     log("[study j2] droop curves (Fig. 6) ...")
-    curves = droop_curves(params, j2)
+    curves = droop_curves(params, j2, stresses, n_lat)
     plot_fig6(curves, lim_rows, out / "fig_j2_droop_and_max_latitude.png")
     log("[study j2] modes at 0/15/30 deg ...")
-    m_rows = mode_rows(params, j2)
+    m_rows = mode_rows(params, j2, latitudes, n_modes)
     wall = time.perf_counter() - t0
     lines = report_lines(eq_rows, lim_rows, m_rows, params.n_segments, j2)
     lines += [

@@ -51,8 +51,10 @@ __all__ = [
 ]
 
 LATITUDES = (0.0, 30.0)
-#: The "damping on" retardation time (s): about the largest that leaves the explicit step
-#: unchanged at n = 1000 (the stiffest springs' damping rate eta omega_max^2 stays below 1/step).
+#: The "damping on" retardation time (s): a strongly damped material (the longitudinal mode's
+#: damping ratio is 2e-3, the shortest springs are overdamped). At n = 1000 it makes the explicit
+#: solve stiffness-bound: the shortest springs' decay rate eta omega_max^2 (about 7 1/s) caps the
+#: step near 0.6 s, ten times more steps than undamped (docs/perturbations.md).
 DAMPING_TIME = 20.0
 #: Tidal lines fitted (periods in h, in the Earth-fixed frame); P1 (24.07 h) is inseparable from
 #: K1 and K2 (11.97 h) from S2 within a month (Rayleigh), so their fitted amplitudes include them.
@@ -209,7 +211,7 @@ def _fig_spectrum(cases, path) -> None:
                     lw=0.8,
                     label="undamped" if eta == 0 else f"eta = {eta:g} s",
                 )
-            lo, hi = 3.0, min(400.0, 0.5 * (group[0]["t_s"][-1] / 3600.0))
+            lo, hi = 3.0, max(12.0, min(400.0, 0.5 * (group[0]["t_s"][-1] / 3600.0)))
             inside = lambda p, lo=lo, hi=hi: lo < p < hi  # labels outside the axes break the layout
             for k, p in enumerate(group[0]["modes"]["periods_h"]):
                 ax.axvline(p, color="k", ls="--", lw=0.7, alpha=0.6)

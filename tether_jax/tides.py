@@ -11,8 +11,10 @@ come from :mod:`tether_jax.ephemeris` at TT = epoch + t, in the mean equator
 and equinox of date, and are turned into the model's rotating frame by the
 angle ``GMST(epoch) + longitude + omega_E t``: the frame's x axis is the
 anchor's meridian, at east longitude ``longitude`` (0: Greenwich), and the
-frame turns at the model's omega_E (its rate differs from the GMST rate by
-1e-7 relative, 0.001 deg in a month).
+frame turns at the model's omega_E, as the Earth does against inertial space;
+the series' equinox of date precesses by 50 arcsec a year against that, so
+the bodies drift by 4 arcsec in a month from where GMST would put them
+(tested; the series themselves are good to about 10 arcsec).
 
 Tides are a forcing, not part of the static balance: the equilibrium and the
 modal analysis stay tide-free (the tidal acceleration, at most 2e-5 m/s^2 at
