@@ -44,17 +44,28 @@ def test_max_latitude_and_modal_record_tides_as_tide_free(capsys):
         and "tide-free" in tides["note"]
     )
     modal = _json(
-        capsys, ["modal", "--latitude", "15", "--segments", "12", "--modes", "3", "--tides", "moon"]
+        capsys, ["modal", "--latitude", "20", "--segments", "20", "--modes", "3", "--tides", "moon"]
     )
-    plain = _json(capsys, ["modal", "--latitude", "15", "--segments", "12", "--modes", "3"])
+    plain = _json(capsys, ["modal", "--latitude", "20", "--segments", "20", "--modes", "3"])
     assert modal["perturbations"]["tides"]["bodies"] == "moon"
     assert [m["period_h"] for m in modal["modes"]] == [m["period_h"] for m in plain["modes"]]
 
 
 def test_simulate_with_tides_records_the_work(capsys, tmp_path):
     out = tmp_path / "run"
-    argv = ["simulate", "--latitude", "30", "--hours", "1", "--segments", "6", "--tides", "--solver", "tsit5"]
-    rec = _json(capsys, [*argv, "--rtol", "1e-10", "--out", str(out)])
+    argv = [
+        "simulate",
+        "--latitude",
+        "30",
+        "--hours",
+        "0.5",
+        "--segments",
+        "4",
+        "--tides",
+        "--solver",
+        "rk4_fixed",
+    ]
+    rec = _json(capsys, [*argv, "--fixed-dt", "10", "--out", str(out)])
     assert (
         rec["perturbations"]["tides"]["bodies"] == "moon+sun" and "note" not in rec["perturbations"]["tides"]
     )

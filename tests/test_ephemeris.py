@@ -66,12 +66,13 @@ def test_positions_are_differentiable_in_time():
     """d(position)/dt by autodiff against central differences; the Moon moves about 1 km/s."""
     t0 = 9500.3
     for fn in (ep.moon_position, ep.sun_position):
-        vel = np.asarray(jax.jacfwd(fn)(jnp.asarray(t0))) / 86400.0  # m/s
+        vel = np.asarray(jax.jit(jax.jacfwd(fn))(jnp.asarray(t0))) / 86400.0  # m/s
         h = 1e-3
-        fd = (np.asarray(fn(t0 + h)) - np.asarray(fn(t0 - h))) / (2 * h * 86400.0)
+        pos = jax.jit(fn)
+        fd = (np.asarray(pos(t0 + h)) - np.asarray(pos(t0 - h))) / (2 * h * 86400.0)
         np.testing.assert_allclose(vel, fd, rtol=1e-6, atol=1e-6 * np.linalg.norm(fd))
-    speed = np.linalg.norm(np.asarray(jax.jacfwd(ep.moon_position)(jnp.asarray(t0)))) / 86400.0
-    assert 900.0 < speed < 1150.0
+        if fn is ep.moon_position:
+            assert 900.0 < np.linalg.norm(vel) < 1150.0
 
 
 def test_utc_to_tt_and_bad_epochs():

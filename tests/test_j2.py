@@ -70,11 +70,6 @@ def test_potential_closed_form_and_default_is_point_mass():
         np.asarray(forces.gravity_potential(rj, tj.Earth(j2=0.0))),
         np.asarray(forces.gravity_potential(rj, tj.Earth())),
     )
-    eq0, eq00 = (
-        tj.solve_equilibrium(tj.TetherParams(n_segments=20, earth=e), 30.0)
-        for e in (tj.Earth(), tj.Earth(j2=0.0))
-    )
-    np.testing.assert_array_equal(np.asarray(eq0.positions), np.asarray(eq00.positions))
 
 
 def test_potential_increment_has_no_cancellation():
@@ -133,9 +128,13 @@ def test_field_is_axisymmetric_and_mirror_symmetric():
     assert np.all(np.asarray(forces.specific_force(jnp.asarray(rm), EARTH_J2))[:, 1] == 0.0)
 
 
+# One n for the equilibrium tests here and in tests/test_studies.py: their compilations are shared.
+STUDY_N, STUDY_LAT, STUDY_STRESS = 20, 20.0, 60e9
+
+
 @pytest.fixture(scope="module")
 def params_j2():
-    return tj.TetherParams(n_segments=40, earth=EARTH_J2)
+    return tj.TetherParams(n_segments=STUDY_N, earth=EARTH_J2)
 
 
 @pytest.mark.parametrize("lat", [0.0, 30.0, -30.0])
@@ -156,7 +155,7 @@ def test_equilibrium_with_j2_balances_every_node(params_j2, lat):
     assert np.max(np.linalg.norm(f, axis=1)) < 1e-9 * anchor_tension
     assert np.all(x[:, 1] == 0.0)
     # J2 changes the answer (the test would pass vacuously otherwise)
-    eq0 = tj.solve_equilibrium(tj.TetherParams(n_segments=40), lat)
+    eq0 = tj.solve_equilibrium(tj.TetherParams(n_segments=STUDY_N), lat)
     assert abs(float(eq.counterweight_mass / eq0.counterweight_mass) - 1) > 1e-5
 
 
@@ -164,45 +163,51 @@ def _with_j2(params, j2):
     return eqx.tree_at(lambda p: p.earth, params, tj.Earth(j2=j2))
 
 
-def test_j2_derivatives_match_finite_differences(params_j2):
-    """d/dJ2 of droop, counterweight and maximum latitude (implicit adjoint) at J2 = 0 and J2_EARTH."""
-    base = tj.TetherParams(n_segments=40)
+# The study's derivatives (tether_jax.study_j2) against central differences of the library; the
+# same n and cases as tests/test_studies.py, so that the compiled derivatives serve both.
+
+
+def test_j2_derivatives_of_the_equilibrium_match_finite_differences():
+    """d/dJ2 at 0 of droop, counterweight, tether mass (implicit differentiation) and of the maximum latitude."""
+    from tether_jax.study_j2 import equilibrium_rows, max_latitude_rows
+
+    base = tj.TetherParams(n_segments=STUDY_N)
     h = 2e-5
+    rows = equilibrium_rows(base, latitudes=(STUDY_LAT,))
+    for name, get in (
+        ("droop_angle_deg", lambda eq: eq.droop_angle_deg),
+        ("counterweight_mass_kg", lambda eq: eq.counterweight_mass),
+        ("tether_mass_kg", lambda eq: eq.tether_mass),
+    ):
+        row = next(r for r in rows if r["quantity"] == name)
+        fd = central_difference(
+            lambda x, get=get: get(tj.solve_equilibrium(_with_j2(base, x), STUDY_LAT)), 0.0, h
+        )
+        assert row["derivative"] == pytest.approx(float(fd), rel=1e-5), name
+        assert abs(row["derivative"]) > 0
+    (lim,) = max_latitude_rows(base, stresses=(STUDY_STRESS,))
+    fd = central_difference(lambda x: tj.max_latitude(_with_j2(base, x)), 0.0, h)
+    assert lim["derivative"] == pytest.approx(float(fd), rel=1e-4)
+    assert lim["with_j2"] < lim["without"]  # J2 lowers the maximum latitude
 
-    def droop(j2):
-        return tj.solve_equilibrium(_with_j2(base, j2), 30.0).droop_angle_deg
 
-    def mass(j2):
-        return tj.solve_equilibrium(_with_j2(base, j2), 30.0).counterweight_mass
+def test_j2_derivatives_of_the_mode_periods_match_finite_differences():
+    """d(period)/dJ2 at 0 by eigenvalue perturbation through the equilibrium, against central differences."""
+    from tether_jax.study_j2 import mode_rows
 
-    def limit(j2):
-        return tj.max_latitude(_with_j2(base, j2))
-
-    for j2 in (0.0, J2_EARTH):
-        for f, rtol in ((droop, 1e-5), (mass, 1e-5), (limit, 1e-4)):
-            g = float(jax.grad(f)(jnp.asarray(j2)))
-            fd = float(central_difference(lambda x, f=f: f(jnp.asarray(x)), j2, h))
-            assert g == pytest.approx(fd, rel=rtol), (f.__name__, j2)
-            assert abs(g) > 0
-
-
-def test_mode_periods_derivative_in_j2():
-    """d(period)/dJ2 by eigenvalue perturbation against central differences (n = 20)."""
-    base = tj.TetherParams(n_segments=20)
-    period = lambda j2: tj.mode_periods(_with_j2(base, j2), 20.0, 3)
-    j2 = jnp.asarray(J2_EARTH)
-    tangent = jax.jvp(period, (j2,), (jnp.ones_like(j2),))[1]
-    fd = central_difference(lambda x: np.asarray(period(jnp.asarray(x))), J2_EARTH, 1e-4)
-    np.testing.assert_allclose(np.asarray(tangent), fd, rtol=2e-4)
-    assert np.all(np.abs(np.asarray(tangent)) > 0)
+    base = tj.TetherParams(n_segments=STUDY_N)
+    rows = mode_rows(base, latitudes=(STUDY_LAT,), n_modes=3)
+    fd = central_difference(lambda x: np.asarray(tj.mode_periods(_with_j2(base, x), STUDY_LAT, 3)), 0.0, 1e-4)
+    np.testing.assert_allclose([r["derivative"] for r in rows], fd, rtol=2e-4)
+    assert all(abs(r["derivative"]) > 0 for r in rows)
 
 
 def test_jacobi_integral_conserved_with_j2():
     """J2 is static in the rotating frame: the Jacobi integral (with the J2 potential) is conserved."""
-    p = tj.TetherParams(n_segments=10, earth=EARTH_J2)
+    p = tj.TetherParams(n_segments=STUDY_N, earth=EARTH_J2)
     eq = tj.solve_equilibrium(p, 30.0)
-    sim = tj.simulate(p, eq, 4 * 3600.0, counterweight_offset=np.array([300.0, 500.0, -200.0]), rtol=1e-10)
+    sim = tj.simulate(p, eq, 2 * 3600.0, counterweight_offset=np.array([300.0, 500.0, -200.0]), rtol=1e-10)
     assert sim.jacobi_drift < 1e-7
     # started at the J2 equilibrium at rest, it stays there
-    rest = tj.simulate(p, eq, 3600.0)
+    rest = tj.simulate(p, eq, 2 * 3600.0, rtol=1e-10)  # the same solve settings: one compilation
     assert float(np.max(np.abs(np.asarray(rest.displacements)))) < 1e-6

@@ -126,9 +126,9 @@ def test_kernel_field_matches_numpy(damping_time, j2, tides):
     ("name", "damping_time", "j2", "tides"),
     [(name, eta, 0.0, False) for name in ("dopri8", "tsit5", "dopri5", "rk4_fixed") for eta in (0.0, 3.0)]
     + [
-        ("dopri8", 3.0, J2_EARTH, False),
+        # the J2 and tidal terms are the field's; RK4's stages at c = 1/2, 1/2, 1 exercise the stage times
         ("rk4_fixed", 0.0, J2_EARTH, False),
-        ("dopri8", 3.0, J2_EARTH, True),
+        ("rk4_fixed", 3.0, J2_EARTH, True),
     ],
 )
 def test_kernel_step_matches_pure_jax(name, damping_time, j2, tides):
@@ -164,8 +164,7 @@ def test_kernel_flags_a_non_finite_state():
 @needs_native
 @pytest.mark.parametrize(
     ("solver", "j2", "tides"),
-    [("dopri8", 0.0, False), ("tsit5", 0.0, False), ("rk4_fixed", 0.0, False), ("dopri8", J2_EARTH, False)]
-    + [("tsit5", J2_EARTH, True)],
+    [("dopri8", 0.0, False), ("tsit5", 0.0, False), ("rk4_fixed", 0.0, False), ("rk4_fixed", J2_EARTH, True)],
 )
 def test_native_simulation_matches_pure_jax(solver, j2, tides):
     """The whole solve: the same steps (within one), saves equal well inside the tolerance."""

@@ -98,6 +98,27 @@ def test_tides_sum_the_bodies_of_the_ephemeris_in_the_rotating_frame():
     assert np.linalg.norm(a1 - a0) < 0.5 * np.linalg.norm(a0)
 
 
+def test_rotating_frame_follows_sidereal_time_over_a_month():
+    """The frame turns at omega_E from GMST(epoch): the bodies' positions a month on match the
+    ephemeris rotated by GMST at that date to 3e-5 rad (6 arcsec: the equinox of date precesses by
+    50 arcsec a year against the frame that turns at omega_E; 4 arcsec in 30 days)."""
+    earth = tj.Earth()
+    for t in (0.0, 15.3 * 86400.0, 30 * 86400.0):
+        tt = TIDES.epoch_tt_days + t / 86400.0
+        ut1 = tt - TIDES.tt_minus_ut1 / 86400.0
+        for (_, got), fn in zip(
+            TIDES.body_positions(t, earth), (ephemeris.moon_position, ephemeris.sun_position), strict=True
+        ):
+            want = np.asarray(ephemeris.earth_fixed(fn(tt), ephemeris.gmst(ut1)))
+            got = np.asarray(got)
+            angle = np.arccos(np.clip(got @ want / (np.linalg.norm(got) * np.linalg.norm(want)), -1, 1))
+            assert angle < 3e-5 and abs(np.linalg.norm(got) / np.linalg.norm(want) - 1) < 1e-14
+    # and longitude moves the anchor meridian east: the bodies appear turned west by it
+    east = Tides.at("2026-03-20T00:00", longitude_deg=90.0)
+    a, b = (np.asarray(x.body_positions(0.0, earth)[0][1]) for x in (TIDES, east))
+    np.testing.assert_allclose(b, [a[1], -a[0], a[2]], rtol=1e-12, atol=1e-3)
+
+
 def test_tidal_acceleration_is_differentiable_in_time():
     r = jnp.array([[1e8 * 0.86, 0.0, 1e8 * 0.5]])
     earth = tj.Earth()
@@ -195,8 +216,8 @@ def test_tides_validation():
         Tides.at(longitude_deg=400.0)
     with pytest.raises(ValueError, match="must be a Tides"):
         tj.TetherParams(tides="moon")
-    p = tj.TetherParams(n_segments=4)
-    eq = tj.solve_equilibrium(p, 0.0)
-    y = SimState(TetherDeviation(jnp.zeros((5, 3)), jnp.zeros((5, 3))), jnp.zeros(()))
+    p = tj.TetherParams(n_segments=8)
+    eq = tj.solve_equilibrium(p, 30.0)  # compiled already (the tides are stripped from the static solve)
+    y = SimState(TetherDeviation(jnp.zeros((9, 3)), jnp.zeros((9, 3))), jnp.zeros(()))
     with pytest.raises(ValueError, match="tidal_work"):
         tj.simulate(p, eq, 60.0, y0=y)
