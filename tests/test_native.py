@@ -18,7 +18,9 @@ import tether_jax as tj
 from tether_jax import integrate, native
 from tether_jax import simulation as sim
 from tether_jax import state as st
+from tether_jax.constants import J2_EARTH
 from tether_jax.dynamics import make_reference
+from tether_jax.tides import Tides
 
 HAVE_COMPILER = native._compiler() is not None
 needs_native = pytest.mark.skipif(
@@ -33,8 +35,13 @@ def test_kernel_builds_where_a_compiler_exists():
     assert native.available(), native.unavailable_reason()
 
 
-def _problem(n=12, damping_time=0.0, slack=True, seed=0):
-    p = tj.TetherParams(n_segments=n, damping_time=damping_time)
+# A stage time that is not zero, so that the tides' time dependence is exercised.
+T0 = 1234.5
+
+
+def _problem(n=12, damping_time=0.0, slack=True, seed=0, j2=0.0, tides=False):
+    tide = Tides.at("2026-03-20T00:00") if tides else None
+    p = tj.TetherParams(n_segments=n, damping_time=damping_time, earth=tj.Earth(j2=j2), tides=tide)
     eq = tj.solve_equilibrium(p, 25.0)
     system = eq.system(p)
     reference = make_reference(system, eq.positions)
@@ -45,14 +52,19 @@ def _problem(n=12, damping_time=0.0, slack=True, seed=0):
         # Springs 4 and 5 shortened below their rest length (slack: no force).
         d = np.asarray(reference.differences)
         dx[4] = dx[3] - 0.7 * d[4]
-    state = st.SimState(st.TetherDeviation(jnp.asarray(dx), jnp.asarray(v)))
+    state = st.SimState(
+        st.TetherDeviation(jnp.asarray(dx), jnp.asarray(v)), jnp.asarray(7.0) if tides else None
+    )
     y, unpack = st.pack(state)
     args = (system, reference, reference.component_major())
     return p, eq, system, reference, state, y, unpack, args
 
 
-def _numpy_field(system, reference, dx, v):
-    """The displacement-form equations written out in NumPy (independent of both codes)."""
+def _numpy_field(system, reference, dx, v, t=T0):
+    """The displacement-form equations written out in NumPy (independent of both codes).
+
+    Returns the accelerations and, with tides, the tides' power (the direct
+    two-term formula at the ephemeris' body positions)."""
     d = np.asarray(reference.differences) + np.diff(np.vstack([np.zeros(3), dx]), axis=0)
     dv = np.diff(np.vstack([np.zeros(3), v]), axis=0)
     length = np.linalg.norm(d, axis=1)
@@ -63,43 +75,72 @@ def _numpy_field(system, reference, dx, v):
     r = np.asarray(reference.positions) + dx
     m = np.asarray(system.masses)[:, None]
     mu, w = float(system.earth.mu), float(system.earth.omega)
-    acc = net / m - mu * r / np.linalg.norm(r, axis=1)[:, None] ** 3
+    j2, radius = float(system.earth.j2), float(system.earth.radius)
+    rn = np.linalg.norm(r, axis=1)[:, None]
+    k, z2 = 1.5 * j2 * (radius / rn) ** 2, (r[:, 2:3] / rn) ** 2
+    oblate = np.hstack([1 + k * (1 - 5 * z2), 1 + k * (1 - 5 * z2), 1 + k * (3 - 5 * z2)])
+    acc = net / m - mu * r / rn**3 * oblate
     acc[:, 0] += w * w * r[:, 0] + 2 * w * v[:, 1]
     acc[:, 1] += w * w * r[:, 1] - 2 * w * v[:, 0]
-    return acc
+    if system.tides is None:
+        return acc, None
+    tide = np.zeros_like(r)
+    for mu_b, rb in system.tides.body_positions(t, system.earth):
+        rb, mu_b = np.asarray(rb), float(mu_b)
+        d = rb - r
+        tide += mu_b * (d / np.linalg.norm(d, axis=1)[:, None] ** 3 - rb / np.linalg.norm(rb) ** 3)
+    return acc + tide, float(np.sum(m * tide * v))
+
+
+# J2 and tides: the kernel's oblateness and tidal branches (MODEL.md 9), held to the same standard
+# as the default.
+J2_CASES = [(0.0, 0.0, False), (3.0, 0.0, False), (0.0, J2_EARTH, False), (3.0, J2_EARTH, False)]
+J2_CASES += [(0.0, 0.0, True), (3.0, J2_EARTH, True)]
 
 
 @needs_native
-@pytest.mark.parametrize("damping_time", [0.0, 3.0])
-def test_kernel_field_matches_numpy(damping_time):
+@pytest.mark.parametrize(("damping_time", "j2", "tides"), J2_CASES)
+def test_kernel_field_matches_numpy(damping_time, j2, tides):
     """RK4's first stage from y0 (have_f0 = 0) is h f(y0): the field itself."""
-    *_, system, reference, state, y, _, args = _problem(damping_time=damping_time)
+    *_, system, reference, state, y, _, args = _problem(damping_time=damping_time, j2=j2, tides=tides)
     h = 0.25
-    _, _, ks, _, finite = native._stages_native(integrate.RK4.tableau, y, jnp.zeros_like(y), h, False, args)
+    _, _, ks, _, finite = native._stages_native(
+        integrate.RK4.tableau, T0, y, jnp.zeros_like(y), h, False, args
+    )
     f = np.asarray(ks[0]) / h
     n = system.masses.shape[0]
-    acc = f[3 * n :].reshape(3, n).T
-    expected = _numpy_field(
+    acc = f[3 * n : 6 * n].reshape(3, n).T
+    expected, power = _numpy_field(
         system, reference, np.asarray(state.tether.displacements), np.asarray(state.tether.velocities)
     )
     np.testing.assert_allclose(acc, expected, rtol=1e-11, atol=1e-12 * np.max(np.abs(expected)))
+    assert f.shape == (6 * n + (1 if tides else 0),)
+    if tides:
+        assert float(f[-1]) == pytest.approx(power, rel=1e-9)
     np.testing.assert_array_equal(f[: 3 * n].reshape(3, n).T, np.asarray(state.tether.velocities))
     assert float(finite) == 1.0
 
 
 @needs_native
-@pytest.mark.parametrize("name", ["dopri8", "tsit5", "dopri5", "rk4_fixed"])
-@pytest.mark.parametrize("damping_time", [0.0, 3.0])
-def test_kernel_step_matches_pure_jax(name, damping_time):
+@pytest.mark.parametrize(
+    ("name", "damping_time", "j2", "tides"),
+    [(name, eta, 0.0, False) for name in ("dopri8", "tsit5", "dopri5", "rk4_fixed") for eta in (0.0, 3.0)]
+    + [
+        # the J2 and tidal terms are the field's; RK4's stages at c = 1/2, 1/2, 1 exercise the stage times
+        ("rk4_fixed", 0.0, J2_EARTH, False),
+        ("rk4_fixed", 3.0, J2_EARTH, True),
+    ],
+)
+def test_kernel_step_matches_pure_jax(name, damping_time, j2, tides):
     """y1, the error estimate, every stage and the FSAL derivative: the pure-JAX step's, to round-off."""
-    *_, y, unpack, args = _problem(damping_time=damping_time)
+    *_, y, unpack, args = _problem(damping_time=damping_time, j2=j2, tides=tides)
     tab = integrate.SOLVERS[name].tableau
     vf = st.flat_field(unpack)
-    f0 = vf(0.0, y, args)
+    f0 = vf(T0, y, args)
     h = 0.7
     for have in (True, False):
-        got = native._stages_native(tab, y, f0, h, have, args)
-        want = jax.jit(lambda y, f0, a, have=have: native._stages_jax(tab, vf, 0.0, y, f0, h, have, a))(
+        got = native._stages_native(tab, T0, y, f0, h, have, args)
+        want = jax.jit(lambda y, f0, a, have=have: native._stages_jax(tab, vf, T0, y, f0, h, have, a))(
             y, f0, args
         )
         k_scale = float(np.max(np.abs(np.asarray(want[2]))))
@@ -115,16 +156,20 @@ def test_kernel_flags_a_non_finite_state():
     *_, system, reference, state, y, unpack, args = _problem(slack=False)
     n = system.masses.shape[0]
     bad = y.at[5].set(jnp.inf)
-    *_, finite = native._stages_native(integrate.RK4.tableau, bad, jnp.zeros_like(y), 0.1, False, args)
+    *_, finite = native._stages_native(integrate.RK4.tableau, 0.0, bad, jnp.zeros_like(y), 0.1, False, args)
     assert float(finite) == 0.0
     assert n > 5
 
 
 @needs_native
-@pytest.mark.parametrize("solver", ["dopri8", "tsit5", "rk4_fixed"])
-def test_native_simulation_matches_pure_jax(solver):
+@pytest.mark.parametrize(
+    ("solver", "j2", "tides"),
+    [("dopri8", 0.0, False), ("tsit5", 0.0, False), ("rk4_fixed", 0.0, False), ("rk4_fixed", J2_EARTH, True)],
+)
+def test_native_simulation_matches_pure_jax(solver, j2, tides):
     """The whole solve: the same steps (within one), saves equal well inside the tolerance."""
-    p = tj.TetherParams(n_segments=20)
+    tide = Tides.at("2026-03-20T00:00") if tides else None
+    p = tj.TetherParams(n_segments=20, earth=tj.Earth(j2=j2), tides=tide)
     eq = tj.solve_equilibrium(p, 20.0)
     kw = dict(
         counterweight_offset=500.0, chunk_duration=900.0, saves_per_chunk=5, solver=solver, fixed_dt=2.0
@@ -137,6 +182,8 @@ def test_native_simulation_matches_pure_jax(solver):
     scale = float(np.max(np.abs(np.asarray(b.displacements))))
     np.testing.assert_allclose(np.asarray(a.displacements), np.asarray(b.displacements), atol=1e-9 * scale)
     np.testing.assert_allclose(np.asarray(a.energy), np.asarray(b.energy), rtol=1e-7)
+    if tides:
+        np.testing.assert_allclose(np.asarray(a.tidal_work), np.asarray(b.tidal_work), rtol=1e-7)
 
 
 def _solve(solver, y, unpack, args, controller, dt0=None):
@@ -194,9 +241,9 @@ def test_native_step_under_vmap():
     tab = integrate.SOLVERS["dopri8"].tableau
     ys = jnp.stack([y, 1.5 * y])
     f0 = jnp.zeros_like(ys)
-    out = jax.vmap(lambda y, f: native._stages_native(tab, y, f, 0.5, False, args))(ys, f0)
+    out = jax.vmap(lambda y, f: native._stages_native(tab, 0.0, y, f, 0.5, False, args))(ys, f0)
     for i in range(2):
-        one = native._stages_native(tab, ys[i], f0[i], 0.5, False, args)
+        one = native._stages_native(tab, 0.0, ys[i], f0[i], 0.5, False, args)
         np.testing.assert_array_equal(np.asarray(out[0][i]), np.asarray(one[0]))
 
 
@@ -232,3 +279,107 @@ def test_corrupt_cached_library_is_rebuilt_not_loaded(tmp_path, monkeypatch):
     import ctypes
 
     assert hasattr(ctypes.CDLL(str(path)), "TetherRkStep")
+
+
+# ---------------------------------------------------------------- the climb kernel
+def _climb_problem(parking="friction", reaction=True, damping_time=0.0, n_climbers=1, j2=None, seed=3):
+    """A perturbed climb state at n = 12 and the solver's (component-major) args."""
+    import equinox as eqx
+
+    from tether_jax.climb import initial_climb_state
+    from tether_jax.climb_dynamics import Climber, climb_geometry, stack_climbers
+    from tether_jax.control import SpeedProfile
+    from tether_jax.elevator import Coupling
+
+    earth = tj.Earth() if j2 is None else tj.Earth(j2=j2)
+    p = tj.TetherParams(n_segments=12, damping_time=damping_time, earth=earth)
+    eq = tj.solve_equilibrium(p, 30.0)
+    starts = [3.3e6, 41.7e6][:n_climbers]
+    climbers = stack_climbers(
+        [
+            Climber(
+                SpeedProfile(distance=2e7, cruise_speed=300.0, accel_distance=3e5, start_time=500.0),
+                start_distance=s,
+                mass=800.0 + 400.0 * i,
+                direction=1.0 if i == 0 else -1.0,
+            )
+            for i, s in enumerate(starts)
+        ]
+    )
+    coupling = Coupling(r_min=1500.0, reaction=reaction, parking=parking)
+    y = initial_climb_state(p, eq, climbers, coupling)
+    rng = np.random.default_rng(seed)
+    n_nodes = p.n_segments + 1
+    y = eqx.tree_at(
+        lambda s: (s.tether.displacements, s.tether.velocities),
+        y,
+        (
+            jnp.asarray(rng.normal(scale=200.0, size=(n_nodes, 3))),
+            jnp.asarray(rng.normal(scale=0.3, size=(n_nodes, 3))),
+        ),
+    )
+    y = eqx.tree_at(
+        lambda s: (s.elevator.positions, s.elevator.velocities, s.elevator.integral),
+        y,
+        (
+            y.elevator.positions + jnp.asarray(rng.normal(scale=30.0, size=(n_climbers, 3))),
+            jnp.asarray(rng.normal(scale=5.0, size=(n_climbers, 3))),
+            jnp.asarray(rng.normal(scale=3.0, size=n_climbers)),
+        ),
+    )
+    system = eq.system(p)
+    reference = make_reference(system, eq.positions)
+    args = (system, reference.component_major(), climb_geometry(eq).component_major(), climbers, coupling)
+    flat, unpack = st.pack(y)
+    return flat, unpack, args
+
+
+@needs_native
+@pytest.mark.parametrize(
+    "case",
+    [
+        dict(),
+        dict(parking="controller"),
+        dict(reaction=False),
+        dict(damping_time=20.0),
+        dict(n_climbers=2),
+        dict(j2=1.08263e-3, parking="controller"),
+    ],
+    ids=["friction", "controller", "no-reaction", "damped", "two-climbers", "j2"],
+)
+def test_climb_kernel_step_matches_pure_jax(case):
+    """Every stage of the climb kernel equals the pure-JAX climb step: before the start, moving, parked."""
+    from tether_jax.climb_dynamics import climb_field
+
+    flat, unpack, args = _climb_problem(**case)
+    vf = lambda t, y, a: st.flat_rows(climb_field(t, unpack(y), a, axis=0)[0])  # noqa: E731
+    # Dopri8's 13 stages once; the other cases check the climb field with RK4's 4 (the
+    # free tether's tests cover the stage combinations of every tableau).
+    tab = integrate.SOLVERS["dopri8" if not case else "rk4_fixed"].tableau
+    for t0 in (100.0, 2000.0, 9.0e4):  # parked before the start, climbing, arrived
+        f0 = vf(t0, flat, args)
+        nat = native._stages_native_climb(tab, t0, flat, f0, 1.7, False, args)
+        ref = native._stages_jax(tab, vf, t0, flat, f0, 1.7, False, args)
+        stage_scale = np.max(np.abs(np.asarray(ref[2])), axis=0) + 1e-300  # per state entry
+        for name, a, b in zip(("y1", "y_err", "ks", "f_last"), nat[:4], ref[:4], strict=True):
+            a, b = np.asarray(a), np.asarray(b)
+            # The error estimate is a difference of stages: compared on the stages' scale.
+            scale = stage_scale if name == "y_err" else np.max(np.abs(b), axis=-1, keepdims=True) + 1e-300
+            assert np.max(np.abs(a - b) / scale) < 1e-10, (name, t0, np.max(np.abs(a - b) / scale))
+        assert float(nat[4]) == 1.0
+
+
+@needs_native
+def test_native_climb_matches_pure_jax():
+    """A whole (short) climb with the kernel equals the pure-JAX one, and stats say which ran."""
+    p = tj.TetherParams(n_segments=10)
+    eq = tj.solve_equilibrium(p, 20.0)
+    cl = tj.paper_climber(eq, p, speed=1000.0, accel_distance=5e5)
+    kw = dict(t1=6 * 3600.0, progress=False)
+    a, b = tj.climb(p, eq, cl, native=True, **kw), tj.climb(p, eq, cl, native=False, **kw)
+    assert a.stats["native"] and not b.stats["native"]
+    # Round-off in the error estimate moves a few accept/reject decisions (1 % of the steps here).
+    assert abs(a.stats["steps"] - b.stats["steps"]) <= 0.03 * b.stats["steps"]
+    for key in ("counterweight_displacement", "positions", "energy"):
+        x, y = a.track[key], b.track[key]
+        assert np.max(np.abs(x - y)) <= 1e-6 * np.max(np.abs(y)) + 1e-6, key

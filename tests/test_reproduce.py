@@ -11,7 +11,8 @@ from tether_jax.cli import main
 
 def test_reproduce_small(tmp_path, capsys):
     out = tmp_path / "rep"
-    assert main(["reproduce", "--out", str(out), "--segments", "40"]) == 0
+    parts = "equilibrium,modal,simulation"  # the climb part: test_reproduce_climbs
+    assert main(["reproduce", "--out", str(out), "--segments", "40", "--parts", parts]) == 0
     report = (out / "report.md").read_text()
     for heading in ("## Equilibrium", "## Modes", "## Nonlinear simulation"):
         assert heading in report
@@ -29,3 +30,20 @@ def test_reproduce_small(tmp_path, capsys):
 def test_reproduce_rejects_unknown_part(tmp_path, capsys):
     assert main(["reproduce", "--out", str(tmp_path), "--parts", "nope"]) == 2
     assert "--parts" in capsys.readouterr().err
+
+
+def test_reproduce_climbs(tmp_path, capsys):
+    """The climb part end to end at n = 10: Fig. 15, both studies, the reaction comparison, every figure."""
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--out", str(out), "--segments", "10", "--parts", "climb"]) == 0
+    report = (out / "report.md").read_text()
+    assert "## Climbing elevator" in report and "### With and without the drive's reaction" in report
+    for name in re.findall(r"\]\(([^)]+\.png)\)", report):
+        assert (out / name).stat().st_size > 10_000, name
+    # Table 1: the climb times of the four latitudes (about 200 h at 50 m/s), the paper's 343 h beside ours
+    rows = re.findall(r"^\| (\d+) deg, 50 m/s \| ([0-9.]+) \|", report, re.M)
+    assert [r[0] for r in rows] == ["0", "10", "20", "30"]
+    assert all(195 < float(r[1]) < 210 for r in rows)
+    assert "~343 h" in report and "~12 km" in report
+    # a rerun finds every case done (resumes, nothing recomputed) and says so
+    assert main(["reproduce", "--out", str(out), "--segments", "10", "--parts", "climb", "--overwrite"]) == 0

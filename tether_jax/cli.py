@@ -47,6 +47,7 @@ def _add_params(p: argparse.ArgumentParser) -> None:
         help="largest nodal force residual of a feasible equilibrium, as a fraction of the anchor "
         "tension, default 1e-6",
     )
+    _add_perturbations(p)
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
@@ -55,11 +56,68 @@ def _tolerance(args) -> dict:
     return {} if args.residual_tol is None else {"residual_tol": args.residual_tol}
 
 
+def _add_perturbations(p: argparse.ArgumentParser) -> None:
+    """--j2 and --tides (MODEL.md 9), off by default; recorded in every output."""
+    from .constants import J2_EARTH
+    from .tides import DEFAULT_EPOCH
+
+    p.add_argument(
+        "--j2",
+        type=float,
+        nargs="?",
+        const=J2_EARTH,
+        default=None,
+        help=f"Earth's oblateness: J2 = VALUE, or {J2_EARTH} without one (default: off, point mass)",
+    )
+    p.add_argument(
+        "--tides",
+        nargs="?",
+        const="moon+sun",
+        choices=("moon+sun", "moon", "sun"),
+        default=None,
+        help="lunisolar tides in the time simulation (default: off); the equilibrium and modes are tide-free",
+    )
+    p.add_argument(
+        "--epoch", default=DEFAULT_EPOCH, help=f"UTC epoch of t = 0 for --tides, default {DEFAULT_EPOCH}"
+    )
+    p.add_argument(
+        "--anchor-longitude",
+        type=float,
+        default=0.0,
+        help="east longitude of the anchor meridian for --tides (deg), default 0",
+    )
+
+
 def _params(args):
+    from .constants import Earth
     from .params import TetherParams
+    from .tides import Tides
 
     kwargs = {f: getattr(args, f) for _, f, _, _ in PARAM_OPTIONS if getattr(args, f) is not None}
+    if getattr(args, "j2", None) is not None:
+        kwargs["earth"] = Earth(j2=args.j2)
+    if getattr(args, "tides", None) is not None:
+        kwargs["tides"] = Tides.at(
+            args.epoch,
+            moon="moon" in args.tides,
+            sun="sun" in args.tides,
+            longitude_deg=args.anchor_longitude,
+        )
     return TetherParams(**kwargs)
+
+
+def _perturbations(params, static: bool = True) -> dict:
+    """The perturbations of ``params`` for output metadata (MODEL.md 9); ``static``: a tide-free result."""
+    j2 = params.earth.j2
+    out = {
+        "j2": None if j2 is None else float(j2),
+        "tides": None if params.tides is None else params.tides.metadata(),
+    }
+    if static and params.tides is not None:
+        out["tides"]["note"] = (
+            "tides are a forcing of the simulation: this static or modal result is tide-free"
+        )
+    return out
 
 
 def _emit(args, record: dict, lines: list[str]) -> None:
@@ -92,6 +150,8 @@ def _fmt_table(record: dict) -> list[str]:
     width = max(len(k) for k in record)
     out = []
     for k, v in record.items():
+        if isinstance(v, dict):
+            v = strict_json(v)
         out.append(f"{k:<{width}}  {v:.10g}" if isinstance(v, float) else f"{k:<{width}}  {v}")
     return out
 
@@ -114,6 +174,7 @@ def cmd_equilibrium(args) -> int:
         "max_area_ratio": float(np.max(eq.areas) / eq.areas[0]),
         "max_force_residual_N": float(eq.max_force_residual * params.design_stress * params.anchor_area),
         "newton_steps": int(eq.iterations),
+        "perturbations": _perturbations(params),
     }
     _emit(args, record, _fmt_table(record))
     return 0
@@ -123,7 +184,10 @@ def cmd_max_latitude(args) -> int:
     from .equilibrium import max_latitude
 
     params = _params(args)
-    record = {"max_latitude_deg": float(max_latitude(params, **_tolerance(args)))}
+    record = {
+        "max_latitude_deg": float(max_latitude(params, **_tolerance(args))),
+        "perturbations": _perturbations(params),
+    }
     _emit(args, record, _fmt_table(record))
     return 0
 
@@ -137,8 +201,11 @@ def cmd_reproduce(args) -> int:
         if name not in PARTS:
             raise ValueError(f"--parts: unknown part {name!r}; valid parts are {', '.join(PARTS)}")
     params = TetherParams() if args.segments is None else TetherParams(n_segments=args.segments)
-    with OutputDir(args.out, overwrite=args.overwrite) as out:
-        reproduce(out.tmp, params, parts, log=lambda m: print(m, file=sys.stderr, flush=True))
+    # The climbs' finished cases and checkpoints live beside --out (the atomic output folder
+    # would take them away with an interrupted run): a rerun resumes there.
+    cases = args.cases or f"{os.path.normpath(args.out)}.cases"
+    with OutputDir(args.out, overwrite=args.overwrite, apart={"--cases": cases}) as out:
+        reproduce(out.tmp, params, parts, log=lambda m: print(m, file=sys.stderr, flush=True), cases=cases)
     print(f"{args.out}/report.md")
     return 0
 
@@ -148,7 +215,8 @@ SIMULATION_FILES = """Output of `tether-jax simulate` (in --out DIR):
   simulation.npz   arrays (SI units; T save times, K saved nodes, counterweight last):
                    ts_s (T,), node_indices (K,), reference_positions_m (K, 3) equilibrium positions,
                    displacements_m (T, K, 3) r - r_eq, velocities_m_s (T, K, 3),
-                   energy_J (T,) Jacobi integral minus its equilibrium value
+                   energy_J (T,) Jacobi integral minus its equilibrium value,
+                   tidal_work_J (T,) with --tides: the tides' work since t = 0 (energy_J - energy_J[0] equals it)
   simulation.json  inputs (parameters, latitude, perturbation, solver, tolerances) and stats
   counterweight.png  the counterweight's displacement from equilibrium against time"""
 
@@ -247,7 +315,8 @@ def cmd_simulate(args) -> int:
             max_memory_bytes=args.max_memory_gb * 1e9,
         )
         energy = np.asarray(sim.energy)
-        drift_j = float(np.max(np.abs(energy - energy[0])))
+        # H(t) - H(0) - (tidal work): zero for an exact undamped solve, with or without tides.
+        drift_j = float(np.max(np.abs(sim.energy_residual)))
         cw = np.asarray(sim.counterweight_displacement)
         record = {
             "latitude_deg": float(args.latitude),
@@ -260,11 +329,14 @@ def cmd_simulate(args) -> int:
             "compile_time_s": float(sim.stats["compile_time_s"]),
             "native": bool(sim.stats["native"]),
             "perturbation_energy_J": float(energy[0]),
-            "jacobi_drift": (drift_j / abs(float(energy[0]))) if energy[0] != 0 else None,
+            "jacobi_drift": sim.jacobi_drift if (energy[0] != 0 or sim.tidal_work is not None) else None,
             "jacobi_drift_J": drift_j,
             "max_counterweight_displacement_m": float(np.max(np.linalg.norm(cw, axis=-1))),
+            "perturbations": _perturbations(params, static=False),
             "out": os.path.abspath(args.out),
         }
+        if sim.tidal_work is not None:
+            record["tidal_work_J"] = float(np.asarray(sim.tidal_work)[-1])
         if mode_period_h is not None:
             record["mode_period_h"] = mode_period_h
         _write_simulation(out, args, params, sim, record, max_disp)
@@ -284,6 +356,8 @@ def _write_simulation(out: OutputDir, args, params, sim, record, max_disp) -> No
         "velocities_m_s": np.asarray(sim.velocities),
         "energy_J": np.asarray(sim.energy),
     }
+    if sim.tidal_work is not None:
+        arrays["tidal_work_J"] = np.asarray(sim.tidal_work)
     with open(out.file("simulation.npz"), "wb") as f:
         np.savez_compressed(f, **arrays)
     inputs = {
@@ -306,6 +380,7 @@ def _write_simulation(out: OutputDir, args, params, sim, record, max_disp) -> No
         "energy_check": None if args.no_energy_check else "auto",
         "energy_tolerance": args.energy_tolerance,
         "max_displacement_m": max_disp,
+        "perturbations": _perturbations(params, static=False),
     }
     sidecar = {
         "format": "tether_jax simulation/1",
@@ -373,6 +448,7 @@ def cmd_modal(args) -> int:
         "modes_requested": n_modes,
         "modes_found": res.n_found,
         "modes": modes,
+        "perturbations": _perturbations(params),
     }
     lines = [f"latitude {record['latitude_deg']:g} deg, n = {params.n_segments}, stable: {res.stable}"]
     if res.n_found < n_modes:
@@ -382,6 +458,55 @@ def cmd_modal(args) -> int:
         lines.append(f"{m['mode']:>4}  {m['period_h']:>12.6f}  {m['real_part']:>14.3e}  {m['kind']}")
     _emit(args, record, lines)
     return 0
+
+
+# ---------------------------------------------------------------- studies
+def cmd_study(args) -> int:
+    params = _params(args)
+    log = lambda m: print(m, file=sys.stderr, flush=True)
+    out = args.out or f"study_{args.study}"
+    if args.study == "j2":
+        from .constants import J2_EARTH
+        from .study_j2 import j2_study
+
+        j2 = J2_EARTH if args.j2 is None else args.j2
+        if params.tides is not None:
+            raise ValueError("study j2: the equilibrium and modes are tide-free; drop --tides")
+        report = j2_study(out, params, j2=j2, log=log)
+    else:
+        from .study_tides import DAMPING_TIME, tides_study
+
+        latitudes = _float_list("--latitudes", args.latitudes)
+        if not (np.isfinite(args.days) and args.days > 0):
+            raise ValueError(f"--days = {args.days} is invalid: valid range is (0, inf)")
+        eta = DAMPING_TIME if args.damping_time is None else args.damping_time
+        if eta <= 0:
+            raise ValueError(f"--damping-time = {eta} is invalid: the damped case needs eta > 0 (s)")
+        params = eqx_replace(params, damping_time=0.0)
+        report = tides_study(
+            out, params, latitudes=latitudes, days=args.days, damping_time=eta, epoch=args.epoch, log=log
+        )
+    if args.json:
+        print(strict_json({"report": str(report)}))
+    else:
+        print(report)
+    return 0
+
+
+def _float_list(name: str, text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"{name} = {text!r} is invalid: give comma-separated numbers, e.g. 0,30") from None
+    if not values or not all(np.isfinite(v) and -90 <= v <= 90 for v in values):
+        raise ValueError(f"{name} = {text!r} is invalid: latitudes must lie in [-90, 90] deg")
+    return values
+
+
+def eqx_replace(params, **fields):
+    import dataclasses
+
+    return dataclasses.replace(params, **fields)
 
 
 # ---------------------------------------------------------------- parser
@@ -401,6 +526,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="write the paper's figures and tables with ours beside them")
     add_output_options(p, "reproduce_out", "the figures and report.md")
     p.add_argument("--segments", type=int, default=None, help="number of segments n, default 1000")
+    p.add_argument(
+        "--cases",
+        default=None,
+        help="folder for the climbs' finished cases and checkpoints (resumed there), default OUT.cases",
+    )
     p.add_argument(
         "--parts",
         default=None,
@@ -469,6 +599,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--modes", default="7", help="number of oscillatory modes, 1..50 (default 7)")
     _add_params(p)
     p.set_defaults(func=cmd_modal)
+
+    p = sub.add_parser(
+        "study",
+        help="perturbation studies: j2 (equilibrium and modes with J2) or tides (a month of tidal forcing)",
+    )
+    p.add_argument("study", choices=("j2", "tides"), help="which study")
+    p.add_argument("--out", default=None, help="output folder (default: study_j2 or study_tides)")
+    p.add_argument("--days", type=float, default=30.0, help="tides: simulated days, default 30")
+    p.add_argument("--latitudes", default="0,30", help="tides: anchor latitudes (deg), default 0,30")
+    _add_params(p)
+    p.set_defaults(func=cmd_study)
 
     # Further subcommands register here (modal, simulate, reproduce).
     for register in _EXTRA_COMMANDS:

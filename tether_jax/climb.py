@@ -256,6 +256,26 @@ def _solve_chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, control
     return track, snaps, sol.ts[2][0], component_major(unpack(last[0])), ok, hit_max, stats
 
 
+def _climb_solvers(native, params: TetherParams):
+    """(solver table, native) for the climb's ``native`` option."""
+    from . import native as _native
+    from .integrate import NATIVE_CLIMB_SOLVERS
+
+    if native not in (None, True, False):
+        raise ValueError(f"native = {native!r} is invalid: valid values are None, True, False")
+    tides = getattr(params, "tides", None) is not None
+    if native and tides:
+        raise ValueError(
+            "native = True is invalid with tides: the climb kernel has none; use native=None or False"
+        )
+    if native and not _native.available():
+        raise ValueError(
+            f"native = True, but the native kernel is unavailable: {_native.unavailable_reason()}"
+        )
+    use = bool(native) or (native is None and not tides and _native.available())
+    return (NATIVE_CLIMB_SOLVERS if use else SOLVERS), use
+
+
 class _SplitNorm(eqx.Module):
     """max(RMS of the first ``n_tether`` entries, max |x| of the rest): the climb's error norm.
 
@@ -327,7 +347,7 @@ def climb(
     progress: bool | None = None,
     on_chunk: Callable[[int, dict], None] | None = None,
     throw: bool = True,
-    native: bool | None = False,
+    native: bool | None = None,
     energy_tolerance: float | None = 1e-3,
     max_displacement: float | None = None,
 ) -> Climb:
@@ -357,8 +377,12 @@ def climb(
         max_steps: step limit per chunk; None allows a mean step of 1 ms.
         checkpoint_dir: write each chunk there and resume from it.
         progress, on_chunk, throw: as :func:`tether_jax.simulate`.
-        native: the native kernel does not know the elevator; only False (the
-            pure-JAX solvers) or None (the same) are accepted.
+        native: step with the native climb kernel of :mod:`tether_jax.native`
+            (the same tableau, tether field and climber terms in C++, tested
+            equal to the JAX ones stage by stage; several times faster per step
+            at n = 1000). None: when it is available and there are no tides;
+            True: require it; False: the pure-JAX solvers (the reference, and
+            the derivatives either way). ``stats["native"]`` says which ran.
         energy_tolerance: stop when the energy balance (the Jacobi integral's
             change less the work of the drives and the damping) exceeds this
             fraction of the drives' work plus ten times the climbers' kink
@@ -375,10 +399,7 @@ def climb(
     coupling = Coupling() if coupling is None else coupling
     if not isinstance(coupling, Coupling):
         raise ValueError(f"coupling must be a tether_jax.elevator.Coupling, got {type(coupling).__name__}")
-    if native:
-        raise ValueError(
-            "native = True is invalid for climb: the native kernel has no elevator; use native=False"
-        )
+    solvers, native = _climb_solvers(native, params)
     if climbers is None:
         climbers = paper_climber(equilibrium, params, speed=speed, mass=mass)
     ensure_feasible(params, equilibrium, "climb")
@@ -433,16 +454,16 @@ def climb(
         work_atol = 1.0  # J
         controller = _controller(y0, n_nodes, rtol, atol, velocity_atol, work_atol, jumps)
         solver_obj, dt0_arr = (
-            SOLVERS[solver](),
+            solvers[solver](),
             None if dt0 is None else jnp.asarray(positive_float("dt0", dt0, "s")),
         )
     else:
-        controller, solver_obj = diffrax.ConstantStepSize(), SOLVERS["rk4_fixed"]()
+        controller, solver_obj = diffrax.ConstantStepSize(), solvers["rk4_fixed"]()
         dt0_arr = jnp.asarray(positive_float("fixed_dt", fixed_dt, "s"))
 
     fp = fingerprint(
         CLIMB_FORMAT,
-        [params.n_segments, coupling.parking, settle],
+        [params.n_segments, coupling.parking, settle, native],
         (params, equilibrium.positions, equilibrium.masses, climbers, coupling, y0),
         t1,
         solver,
@@ -556,6 +577,7 @@ def climb(
         "solver": solver,
         "rtol": rtol,
         "atol": atol,
+        "native": native,
     }
     return Climb.from_records(
         records,

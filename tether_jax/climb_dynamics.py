@@ -368,7 +368,9 @@ def climb_field(t, y: ClimbState, args, axis: int = -1):
     system, reference, geometry, climbers, coupling = args
     dev, elevator = y.tether, y.elevator
     load = _loads(t, system, geometry, climbers, coupling, elevator, axis)
-    acc, terms = displacement_accelerations(system, reference, dev.displacements, dev.velocities, axis, load)
+    acc, terms = displacement_accelerations(
+        system, reference, dev.displacements, dev.velocities, axis, t=t, load=load
+    )
     back = (lambda x: x.T) if axis == 0 else (lambda x: x)
     d_elevator = ElevatorState(
         positions=elevator.velocities,

@@ -37,15 +37,21 @@ def _residual_changes(cases: dict) -> str:
     return ", ".join(f"{a:.2f}" for a in amps)
 
 
-def climb_report(out, base: TetherParams, log=print, with_reaction_study: bool = True) -> list[str]:
-    """Run (or load) the climb studies at ``base.n_segments`` and write their figures; return report lines."""
+def climb_report(
+    out, base: TetherParams, log=print, with_reaction_study: bool = True, cases=None
+) -> list[str]:
+    """Run (or load) the climb studies at ``base.n_segments`` and write their figures; return report lines.
+
+    The climbs are kept (finished cases, checkpoints) under ``cases`` (default ``out``).
+    """
     out = pathlib.Path(out)
+    cases = out if cases is None else pathlib.Path(cases)
     t0 = time.perf_counter()
     track = studies.tracking_study(base, out, log=log)
     cplots.plot_tracking(track, out / "fig15_pi_tracking.png")
 
-    lat = studies.latitude_study(base, out, log=log)
-    speed = studies.speed_study(base, out, log=log)
+    lat = studies.latitude_study(base, cases, log=log)
+    speed = studies.speed_study(base, cases, log=log)
     lat_labels = list(lat)
     c0 = lat[lat_labels[0]]
     cplots.plot_response(
@@ -174,15 +180,15 @@ def climb_report(out, base: TetherParams, log=print, with_reaction_study: bool =
         "",
     ]
     if with_reaction_study:
-        lines += _reaction_study(base, out, lat, speed, log)
+        lines += _reaction_study(base, out, cases, lat, speed, log)
     lines += [f"(climb part: {time.perf_counter() - t0:.0f} s)", ""]
     return lines
 
 
-def _reaction_study(base, out, lat, speed, log) -> list[str]:
+def _reaction_study(base, out, cases, lat, speed, log) -> list[str]:
     """The same studies with the drive's reaction off (the paper's thrust-like reading)."""
-    lat_free = studies.latitude_study(base, out, log=log, reaction=False)
-    speed_free = studies.speed_study(base, out, log=log, reaction=False)
+    lat_free = studies.latitude_study(base, cases, log=log, reaction=False)
+    speed_free = studies.speed_study(base, cases, log=log, reaction=False)
     pairs = list(
         zip(
             list(lat.values()) + list(speed.values())[1:],

@@ -79,7 +79,7 @@ def _where(record) -> str:
     return f"in chunk {record['index']} ([{record['t_start']:.6g}, {record['t_end']:.6g}] s)"
 
 
-def energy_failure(ts, energy, e0, check, tolerance, floor, where="") -> EnergyDriftError | None:
+def energy_failure(ts, energy, e0, check, tolerance, floor, where="", scale=None) -> EnergyDriftError | None:
     """The error for the first save time whose energy breaks the bound, or None.
 
     Args:
@@ -88,13 +88,15 @@ def energy_failure(ts, energy, e0, check, tolerance, floor, where="") -> EnergyD
             damped system only loses energy); None checks nothing.
         tolerance: the bound as a fraction of |e0|, the perturbation energy.
         floor: added to the bound (J): a start at rest has e0 = 0.
+        scale: the energy the tolerance is a fraction of (J); default |e0|.
     """
     if check is None:
         return None
     energy = np.asarray(energy, float)
     change = energy - e0
     excess = np.abs(change) if check == "conserved" else change
-    bound = tolerance * abs(e0) + floor
+    scale = abs(e0) if scale is None else scale
+    bound = tolerance * scale + floor
     bad = ~(excess <= bound)  # NaN counts as bad
     if not np.any(bad):
         return None
@@ -103,7 +105,7 @@ def energy_failure(ts, energy, e0, check, tolerance, floor, where="") -> EnergyD
     why = "undamped, it must be conserved" if check == "conserved" else "damping can only remove energy"
     return EnergyDriftError(
         f"the Jacobi integral {verb} {change[i]:.3g} J by t = {float(ts[i]):.6g} s {where} ({why}): beyond "
-        f"energy_tolerance = {tolerance:.3g} of the perturbation energy {abs(e0):.3g} J plus {floor:.3g} J; "
+        f"energy_tolerance = {tolerance:.3g} of the energy scale {scale:.3g} J (the perturbation energy, or the tides' work) plus {floor:.3g} J; "
         "the solution is not an answer: the step is unstable or inaccurate (lower fixed_dt, or rtol and "
         "atol), or change energy_tolerance",
         float(ts[i]),
@@ -194,14 +196,22 @@ class PhysicsBounds:
     def __call__(self, record) -> PhysicsError | None:
         """The chunk's physics check (for :func:`tether_jax.chunks.run_chunks`)."""
         where = _where(record)
+        energy, scale = record["energy"], None
+        if "tidal_work" in record:
+            # The tides do work: H(t) - W_tide(t) is what is conserved (undamped), and the
+            # tolerance is relative to the larger of the start's energy and that work.
+            work = np.asarray(record["tidal_work"], float)
+            energy = np.asarray(energy, float) - work
+            scale = max(abs(self.e0), float(np.max(np.abs(work))))
         failure = energy_failure(
             record["ts"],
-            record["energy"],
+            energy,
             self.e0,
             self.energy_check,
             self.energy_tolerance,
             self.energy_floor,
             where,
+            scale=scale,
         )
         state = state_failure(
             record["ts"],
@@ -242,8 +252,10 @@ def _field_np(system, reference, y: SimState):
 
 
 def _state_from_record(record) -> SimState:
+    work = record.get("final_tidal_work")
     return SimState(
-        TetherDeviation(jnp.asarray(record["final_displacements"]), jnp.asarray(record["final_velocities"]))
+        TetherDeviation(jnp.asarray(record["final_displacements"]), jnp.asarray(record["final_velocities"])),
+        None if work is None else jnp.asarray(work),
     )
 
 

@@ -1,8 +1,16 @@
-"""The vector field of the free tether (MODEL.md section 3).
+"""The vector field of the free tether (MODEL.md sections 3 and 9).
 
 One function, :func:`vector_field`, serves the simulator, the modal analysis
 and the gradients. The elevator (a later extension) adds its forces to
 :func:`tether_forces` without touching this file's equations.
+
+Perturbations: J2 is part of gravity (``system.earth.j2``, in
+:func:`tether_jax.forces.gravity`), so every caller has it. The tides
+(``system.tides``, a :class:`tether_jax.tides.Tides` or None) are a
+time-dependent acceleration per unit mass, :func:`external_acceleration`,
+added where the frame terms are; with ``tides=None`` (the default) the vector
+field does not depend on t and compiles exactly as without the option. Their
+power, :func:`tidal_power`, is what changes the Jacobi integral.
 """
 
 from __future__ import annotations
@@ -14,6 +22,7 @@ from jaxtyping import Array, Float
 
 from . import forces
 from .constants import Earth
+from .tides import Tides
 
 
 class TetherState(eqx.Module):
@@ -30,6 +39,7 @@ class TetherSystem(eqx.Module):
     """Everything the vector field needs: masses, springs, anchor, frame.
 
     Spring j (0-based index j) joins node j-1 to node j; node -1 is the anchor.
+    ``tides``: the lunisolar forcing (None: none, the paper's model).
     """
 
     anchor: Float[Array, "3"]
@@ -38,10 +48,36 @@ class TetherSystem(eqx.Module):
     rest_lengths: Float[Array, " N"]
     damping: Float[Array, " N"]
     earth: Earth
+    tides: Tides | None = None
 
     @property
     def n_nodes(self) -> int:
         return self.masses.shape[0]
+
+    def without_tides(self) -> TetherSystem:
+        """The same system without the tidal forcing (for the static and modal analyses)."""
+        return TetherSystem(
+            self.anchor, self.masses, self.stiffness, self.rest_lengths, self.damping, self.earth
+        )
+
+
+def external_acceleration(system: TetherSystem, r, t, axis: int = -1):
+    """The time-dependent perturbing acceleration per unit mass at positions ``r`` (m/s^2), or None.
+
+    Today the tides (MODEL.md 9); None when ``system.tides`` is None. ``t`` is
+    the time since the tides' epoch (s).
+    """
+    if system.tides is None:
+        return None
+    if t is None:
+        raise ValueError("this system has tides: the vector field needs the time t")
+    return system.tides.acceleration(r, t, system.earth, axis)
+
+
+def tidal_power(system: TetherSystem, r, velocities, t, axis: int = -1) -> Float[Array, ""]:
+    """sum_i m_i a_tide(r_i, t) . v_i (W): the rate of change of the Jacobi integral due to the tides."""
+    a = external_acceleration(system, r, t, axis)
+    return jnp.sum(system.masses * forces.dot(a, velocities, axis))
 
 
 def _forces_from(system: TetherSystem, r, d, d_dot, axis: int = -1):
@@ -52,12 +88,13 @@ def _forces_from(system: TetherSystem, r, d, d_dot, axis: int = -1):
     return f_spring, forces.net_spring_force(f_spring, axis) + f_grav
 
 
-def _accelerations_from(system: TetherSystem, r, d, velocities, axis: int = -1, load=None):
-    """r'' in the rotating frame: F/m - 2 omega x r' - omega x (omega x r) (eq. 4, 5).
+def _accelerations_from(system: TetherSystem, r, d, velocities, axis: int = -1, t=None, load=None):
+    """r'' in the rotating frame: F/m - 2 omega x r' - omega x (omega x r) (eq. 4, 5), plus the tides.
 
     The one place where the forces and frame terms are combined; the spring
     vectors ``d`` may come from positions or from a reference plus displacements.
     ``axis`` is the component axis of every vector array (-1: (N, 3), 0: (3, N)).
+    ``t`` (s) matters only with tides.
 
     ``load``, if given, adds external node forces (the climbing elevator's
     coupling, :mod:`tether_jax.climb_dynamics`): it is called as
@@ -72,6 +109,9 @@ def _accelerations_from(system: TetherSystem, r, d, velocities, axis: int = -1, 
         extra, aux = load(r, velocities, d, d_dot, f_spring, f)
         f = f + extra
     frame = forces.frame_acceleration(r, velocities, system.earth, axis)
+    external = external_acceleration(system, r, t, axis)
+    if external is not None:
+        frame = frame + external
     # Assembled component by component: XLA then fuses each row into the output
     # instead of materialising a (3, N) intermediate (measured, docs/simulation.md).
     rows = [
@@ -93,18 +133,17 @@ def tether_forces(
 
 
 def accelerations(
-    system: TetherSystem, positions: Float[Array, "N 3"], velocities: Float[Array, "N 3"]
+    system: TetherSystem, positions: Float[Array, "N 3"], velocities: Float[Array, "N 3"], t=None
 ) -> Float[Array, "N 3"]:
-    """r'' in the rotating frame: F/m - 2 omega x r' - omega x (omega x r) (eq. 4, 5)."""
+    """r'' in the rotating frame: F/m - 2 omega x r' - omega x (omega x r) (eq. 4, 5), plus the tides at t (s)."""
     return _accelerations_from(
-        system, positions, forces.chain_differences(system.anchor, positions), velocities
+        system, positions, forces.chain_differences(system.anchor, positions), velocities, t=t
     )
 
 
 def vector_field(t, state: TetherState, system: TetherSystem) -> TetherState:
-    """First-order vector field x' = f(x) (diffrax signature ``(t, y, args)``)."""
-    del t
-    return TetherState(state.velocities, accelerations(system, state.positions, state.velocities))
+    """First-order vector field x' = f(t, x) (diffrax signature ``(t, y, args)``); t matters with tides only."""
+    return TetherState(state.velocities, accelerations(system, state.positions, state.velocities, t))
 
 
 def static_residual(system: TetherSystem, positions: Float[Array, "N 3"]) -> Float[Array, "N 3"]:
@@ -169,9 +208,10 @@ def displacement_accelerations(
     displacements: Float[Array, "N 3"],
     velocities: Float[Array, "N 3"],
     axis: int = -1,
+    t=None,
     load=None,
 ) -> Float[Array, "N 3"]:
-    """r'' at r = r_ref + dx, with spring vectors d_ref + (dx_j - dx_{j-1}) (eq. 4-10).
+    """r'' at r = r_ref + dx, with spring vectors d_ref + (dx_j - dx_{j-1}) (eq. 4-10), tides at t (s).
 
     The same forces as :func:`accelerations`, evaluated without forming the
     difference of two 1e8 m positions. ``axis`` is the component axis of all
@@ -181,16 +221,7 @@ def displacement_accelerations(
     """
     zero = jnp.zeros(3, displacements.dtype)
     d = reference.differences + forces.chain_differences(zero, displacements, axis)
-    return _accelerations_from(system, reference.positions + displacements, d, velocities, axis, load)
-
-
-def _norm_increment(a, b):
-    """|a + b| - |a| without cancellation: (2 a.b + |b|^2) / (|a + b| + |a|)."""
-    na = forces.safe_norm(a)
-    nab = forces.safe_norm(a + b)
-    num = 2.0 * jnp.sum(a * b, axis=-1) + jnp.sum(b * b, axis=-1)
-    den = nab + na
-    return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0), na, nab
+    return _accelerations_from(system, reference.positions + displacements, d, velocities, axis, t, load)
 
 
 def perturbation_energy(
@@ -208,7 +239,7 @@ def perturbation_energy(
     kinetic = 0.5 * jnp.sum(m * jnp.sum(velocities**2, axis=-1))
     zero = jnp.zeros(3, displacements.dtype)
     delta = forces.chain_differences(zero, displacements)
-    dlen, len_ref, _ = _norm_increment(reference.differences, delta)
+    dlen, len_ref, _ = forces.norm_increment(reference.differences, delta)
     s_ref = len_ref - system.rest_lengths
     s_new = s_ref + dlen
     # (s_new)_+^2 - (s_ref)_+^2, exact when both are taut: dlen (2 s_ref + dlen).
@@ -219,9 +250,8 @@ def perturbation_energy(
         jnp.maximum(s_new, 0.0) ** 2 - jnp.maximum(s_ref, 0.0) ** 2,
     )
     elastic = 0.5 * jnp.sum(system.stiffness * sq_diff)
-    dr, r_ref, r_new = _norm_increment(reference.positions, displacements)
-    # -mu/|r| + mu/|r_ref| = mu (|r| - |r_ref|) / (|r| |r_ref|)
-    gravity = jnp.sum(m * system.earth.mu * dr / (r_new * r_ref))
-    x, dxy = reference.positions[:, :2], displacements[:, :2]
-    centrifugal = -0.5 * system.earth.omega**2 * jnp.sum(m * jnp.sum(dxy * (2.0 * x + dxy), axis=-1))
-    return kinetic + elastic + gravity + centrifugal
+    # Gravity (J2 included) and the centrifugal potential, differenced in closed form.
+    potential = jnp.sum(
+        m * forces.effective_potential_increment(reference.positions, displacements, system.earth)
+    )
+    return kinetic + elastic + potential

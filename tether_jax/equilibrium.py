@@ -26,10 +26,17 @@ residual is below ``residual_tol`` (default 1e-6) of the anchor tension.
 With ``throw=True`` a failed status becomes one exception whose one-line
 message gives the physical reason, computed in Python from the values
 (:func:`infeasibility_error`).
+
+Perturbations (MODEL.md 9): J2 enters through ``forces.specific_force`` (it is
+axisymmetric and north-south symmetric, so the meridian plane stays a plane
+of symmetry and one angle still closes the chain); tides (``params.tides``)
+are ignored here: they are a time-dependent forcing, not part of the static
+balance.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import equinox as eqx
@@ -166,7 +173,7 @@ class Equilibrium(eqx.Module):
         return self.node_masses.shape[-1]
 
     def system(self, params: TetherParams) -> TetherSystem:
-        """The vector-field parameters at this equilibrium (damping C_j = eta K_j)."""
+        """The vector-field parameters at this equilibrium (damping C_j = eta K_j; the tides of ``params``)."""
         return TetherSystem(
             anchor=self.anchor,
             masses=self.masses,
@@ -174,6 +181,7 @@ class Equilibrium(eqx.Module):
             rest_lengths=self.rest_lengths,
             damping=params.damping_time * self.stiffness,
             earth=params.earth,
+            tides=params.tides,
         )
 
 
@@ -447,7 +455,7 @@ def solve_equilibrium(
     if not (isinstance(residual_tol, (int, float)) and 0 < residual_tol < 1):
         raise ValueError(f"residual_tol = {residual_tol!r} is invalid: valid range is (0, 1)")
     lat = jnp.asarray(latitude_deg, dtype=jnp.float64)
-    eq = _solve(params, lat, rtol, atol, max_steps, float(residual_tol))
+    eq = _solve(_tide_free(params), lat, rtol, atol, max_steps, float(residual_tol))
     if not throw:
         return eq
     if is_concrete(eq.droop_angle_deg):
@@ -655,6 +663,11 @@ def _top_force(eq, params):
     return np.asarray(forces.specific_force(jnp.asarray(eq.positions[-1]), params.earth))
 
 
+def _tide_free(params: TetherParams) -> TetherParams:
+    """``params`` without its tides: the static balance ignores them (and compiles once for both)."""
+    return params if params.tides is None else dataclasses.replace(params, tides=None)
+
+
 @eqx.filter_jit
 def _max_latitude(params: TetherParams, rtol, atol, max_steps, residual_tol):
     def fn(lat, p):
@@ -718,7 +731,7 @@ def max_latitude(
     ``throw=False`` a failure returns NaN; with ``throw=True`` it raises the
     physical reason (:class:`NoEquilibriumError`) or :class:`EquilibriumError`.
     """
-    value, tangent = _max_latitude(params, rtol, atol, max_steps, float(residual_tol))
+    value, tangent = _max_latitude(_tide_free(params), rtol, atol, max_steps, float(residual_tol))
     ok = tangent.feasible
     if not throw:
         return jnp.where(ok, value, jnp.nan)

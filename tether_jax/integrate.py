@@ -57,6 +57,8 @@ SOLVERS = {
 # The same methods, each step computed by the native kernel of tether_jax.native
 # (used when it builds; see simulate's ``native``).
 NATIVE_SOLVERS = {name: _native.native_solver(method) for name, method in METHODS.items()}
+# ... and those of the climb (tether plus climbers).
+NATIVE_CLIMB_SOLVERS = {name: _native.native_climb_solver(method) for name, method in METHODS.items()}
 
 
 def choose_solvers(native: bool | None) -> tuple[dict, bool]:

@@ -405,8 +405,13 @@ def modal_analysis(
             f"needs {params.n_segments + 1}: solve the equilibrium with the same params"
         )
     ensure_feasible(params, equilibrium, "modal_analysis")
+    # Tides are a forcing of the simulation, not part of the linearisation (docs/perturbations.md).
     return analyse_system(
-        equilibrium.system(params), equilibrium.positions, n_modes, stability_rtol=stability_rtol, dense=dense
+        equilibrium.system(params).without_tides(),
+        equilibrium.positions,
+        n_modes,
+        stability_rtol=stability_rtol,
+        dense=dense,
     )
 
 
@@ -526,7 +531,7 @@ def _eigenpairs(blocks: BlockJacobian, system: TetherSystem, n_modes: int):
 
 def _linearisation_point(params: TetherParams, latitude_deg):
     eq = solve_equilibrium(params, latitude_deg, throw=False)
-    return eq.system(params), eq.positions
+    return eq.system(params).without_tides(), eq.positions
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(2,))

@@ -6,7 +6,9 @@ vector-field evaluations take 185 us and the stage sums most of the rest
 (docs/simulation.md). ``_native/rk_step.cc`` writes the same step by hand in
 C++: the stage combinations of the tableau and the displacement-form vector
 field of :func:`tether_jax.dynamics.displacement_accelerations`, on the
-simulator's flat component-major state. It is an XLA FFI handler, so it runs
+simulator's flat component-major state, with its J2 term and its tides (the
+tides' body positions are computed here in JAX, once per step for all stage
+times, and the kernel adds their tidal acceleration and power per node). It is an XLA FFI handler, so it runs
 inside the jit-compiled :func:`diffrax.diffeqsolve` loop, and diffrax keeps
 the step control, saving, events and the interpolation.
 
@@ -42,6 +44,7 @@ import subprocess
 import tempfile
 import threading
 from pathlib import Path
+from typing import ClassVar
 
 import diffrax
 import equinox as eqx
@@ -51,10 +54,11 @@ import numpy as np
 
 from .solvers import _UnrolledERK, result_if_finite, rk_stages, solver_class
 
-__all__ = ["available", "native_solver", "unavailable_reason"]
+__all__ = ["available", "native_climb_solver", "native_solver", "unavailable_reason"]
 
 SOURCE = Path(__file__).with_name("_native") / "rk_step.cc"
 TARGET = "tether_jax_rk_step"
+CLIMB_TARGET = "tether_jax_climb_step"
 FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-std=c++17", "-shared", "-fPIC")
 
 _lock = threading.Lock()
@@ -171,6 +175,7 @@ def _load() -> None:
     path = _build()
     lib = ctypes.cdll.LoadLibrary(str(path))
     jax.ffi.register_ffi_target(TARGET, jax.ffi.pycapsule(lib.TetherRkStep), platform="cpu")
+    jax.ffi.register_ffi_target(CLIMB_TARGET, jax.ffi.pycapsule(lib.TetherClimbStep), platform="cpu")
     _state["lib"] = lib  # kept alive: the registered handler points into it
 
 
@@ -201,6 +206,23 @@ def _tableau_arrays(tab: diffrax.ButcherTableau):
     return a, np.asarray(tab.b_sol, np.float64), np.asarray(tab.b_error, np.float64)
 
 
+def _bodies(tab: diffrax.ButcherTableau, system, t0, h):
+    """(bodies (s x B x 3, flat), mu (B), B): the tidal bodies at every stage time t0 + c_i h.
+
+    One vectorised ephemeris evaluation per step (not one per stage, as the
+    pure-JAX field makes); zeros and B = 0 without tides.
+    """
+    s = len(tab.c) + 1
+    if system.tides is None:
+        return jnp.zeros(3 * s, jnp.float64), jnp.zeros(1, jnp.float64), 0
+    times = t0 + jnp.asarray(np.concatenate([[0.0], np.asarray(tab.c, np.float64)])) * h
+    positions = jax.vmap(lambda t: jnp.stack([r for _, r in system.tides.body_positions(t, system.earth)]))(
+        times
+    )
+    mu = jnp.stack([m for m, _ in system.tides.body_positions(t0, system.earth)])
+    return jnp.ravel(positions).astype(jnp.float64), mu.astype(jnp.float64), int(mu.shape[0])
+
+
 def _kernel_inputs(args):
     system, _, reference_cm = args
     return (
@@ -212,11 +234,14 @@ def _kernel_inputs(args):
         1.0 / system.masses,
         jnp.asarray(system.earth.mu, jnp.float64),
         jnp.asarray(system.earth.omega, jnp.float64),
+        jnp.asarray(0.0 if system.earth.j2 is None else system.earth.j2, jnp.float64),
+        jnp.asarray(system.earth.radius, jnp.float64),
     )
 
 
-def _stages_native(tab, y0, f0, h, have_f0, args):
+def _stages_native(tab, t0, y0, f0, h, have_f0, args):
     a, b_sol, b_err = _tableau_arrays(tab)
+    bodies, mu_bodies, n_bodies = _bodies(tab, args[0], t0, h)
     s = a.shape[0]
     f64 = jnp.float64
     out = (
@@ -233,10 +258,72 @@ def _stages_native(tab, y0, f0, h, have_f0, args):
         jnp.asarray(h, f64),
         jnp.asarray(have_f0, f64),
         *_kernel_inputs(args),
+        bodies,
+        mu_bodies,
         jnp.asarray(a),
         jnp.asarray(b_sol),
         jnp.asarray(b_err),
         ssal=np.int64(1 if tab.ssal else 0),
+        n_bodies=np.int64(n_bodies),
+    )
+
+
+def _climb_inputs(args):
+    """The climb kernel's inputs after the tether's: the climbers (9 x K), the coupling, tangents, anchor."""
+    from .climb_dynamics import FRICTION_TIME
+
+    system, reference_cm, geometry_cm, climbers, coupling = args
+    prof = climbers.profile
+    rows = (
+        climbers.mass,
+        climbers.direction,
+        prof.start_time,
+        prof.accel_time,
+        prof.cruise_time,
+        prof.decel_time,
+        prof.cruise_speed,
+        climbers.gains.kp,
+        climbers.gains.ki,
+    )
+    f64 = jnp.float64
+    table = jnp.stack([jnp.atleast_1d(jnp.asarray(r, f64)) for r in rows])
+    couple = jnp.stack(
+        [
+            jnp.asarray(x, f64)
+            for x in (coupling.r_min, coupling.reaction, coupling.feed_forward, FRICTION_TIME)
+        ]
+    )
+    return table.ravel(), couple, jnp.ravel(geometry_cm.tangents), jnp.asarray(system.anchor, f64)
+
+
+def _stages_native_climb(tab, t0, y0, f0, h, have_f0, args):
+    """The climb's step by the kernel: args = (system, reference_cm, geometry_cm, climbers, coupling)."""
+    a, b_sol, b_err = _tableau_arrays(tab)
+    system, reference_cm, _, _, coupling = args
+    s = a.shape[0]
+    f64 = jnp.float64
+    times = t0 + jnp.asarray(np.concatenate([[0.0], np.asarray(tab.c, np.float64)])) * h
+    out = (
+        jax.ShapeDtypeStruct(y0.shape, f64),
+        jax.ShapeDtypeStruct(y0.shape, f64),
+        jax.ShapeDtypeStruct((s, y0.shape[0]), f64),
+        jax.ShapeDtypeStruct(y0.shape, f64),
+        jax.ShapeDtypeStruct((), f64),
+    )
+    call = jax.ffi.ffi_call(CLIMB_TARGET, out, vmap_method="sequential")
+    return call(
+        y0,
+        f0,
+        jnp.asarray(h, f64),
+        jnp.asarray(have_f0, f64),
+        *_kernel_inputs((system, None, reference_cm)),
+        times.astype(f64),
+        *_climb_inputs(args),
+        jnp.asarray(a),
+        jnp.asarray(b_sol),
+        jnp.asarray(b_err),
+        ssal=np.int64(1 if tab.ssal else 0),
+        friction=np.int64(1 if coupling.parking == "friction" else 0),
     )
 
 
@@ -248,8 +335,8 @@ def _stages_jax(tab, vf, t0, y0, f0, h, have_f0, args):
     return y1, y_err, jnp.stack(ks), f_last, finite
 
 
-def _stages(tab, terms, t0, y0, f0, h, have_f0, args):
-    """The kernel's step, with the pure-JAX step's derivative (a custom JVP).
+def _stages(tab, terms, t0, y0, f0, h, have_f0, args, native=_stages_native):
+    """The kernel's step (``native``), with the pure-JAX step's derivative (a custom JVP).
 
     Every traced value is an argument (a custom JVP may not close over tracers):
     the arrays of ``terms`` too, which diffrax may wrap around traced values.
@@ -259,7 +346,7 @@ def _stages(tab, terms, t0, y0, f0, h, have_f0, args):
     @jax.custom_jvp
     def stages(t0, y0, f0, h, have_f0, dynamic):
         _, args = eqx.combine(dynamic, static)
-        return _stages_native(tab, y0, f0, h, have_f0, args)
+        return native(tab, t0, y0, f0, h, have_f0, args)
 
     @stages.defjvp
     def stages_jvp(primals, tangents):
@@ -273,7 +360,9 @@ def _stages(tab, terms, t0, y0, f0, h, have_f0, args):
 
 
 class _NativeERK(_UnrolledERK):
-    """An explicit RK solver whose step is the native kernel (simulator's tether state only)."""
+    """An explicit RK solver whose step is the native kernel (the free tether's state)."""
+
+    native_step: ClassVar = staticmethod(_stages_native)
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         tab = self.tableau
@@ -283,13 +372,30 @@ class _NativeERK(_UnrolledERK):
             have_f0 = jnp.logical_not(first_step | made_jump)
         else:
             f0, have_f0 = jnp.zeros_like(y0), jnp.array(False)
-        y1, y_err, ks, f_last, finite = _stages(tab, terms, t0, y0, f0, h, have_f0, args)
+        y1, y_err, ks, f_last, finite = _stages(tab, terms, t0, y0, f0, h, have_f0, args, self.native_step)
         # The kernel returns the stages stacked, as diffrax's own interpolations
         # take them (slicing them into a tuple would copy every stage, every step).
         dense_info = dict(y0=y0, y1=y1, k=ks)
         new_state = (jnp.array(False), f_last) if tab.fsal else None
         # As solvers.finite_result: an accepted non-finite state ends the solve.
         return y1, y_err, dense_info, new_state, result_if_finite(finite > 0)
+
+
+class _NativeClimbERK(_NativeERK):
+    """An explicit RK solver whose step is the native climb kernel (tether and climbers, no tides)."""
+
+    native_step: ClassVar = staticmethod(_stages_native_climb)
+
+
+def native_climb_solver(solver_cls: type[diffrax.AbstractERK]) -> type[diffrax.AbstractERK]:
+    """The climb-kernel version of an explicit diffrax RK class (same tableau, order, interpolation)."""
+    return solver_class(
+        _NativeClimbERK,
+        solver_cls,
+        solver_cls.interpolation_cls,
+        f"NativeClimb{solver_cls.__name__}",
+        f"{solver_cls.__name__} stepped by the native climb kernel (see :mod:`tether_jax.native`).",
+    )
 
 
 def native_solver(

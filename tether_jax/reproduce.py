@@ -219,11 +219,14 @@ def simulation_part(out: pathlib.Path, base: TetherParams, hours: float = 48.0) 
     ]
 
 
-def climb_part(out: pathlib.Path, base: TetherParams, log=print) -> list[str]:
-    """Fig. 15, the latitude study (Table 1, Figs. 16-22) and the speed study (Table 2, Figs. 23-26)."""
+def climb_part(out: pathlib.Path, base: TetherParams, log=print, cases=None) -> list[str]:
+    """Fig. 15, the latitude study (Table 1, Figs. 16-22) and the speed study (Table 2, Figs. 23-26).
+
+    ``cases``: the folder of the finished climbs and their checkpoints (default: ``out``).
+    """
     from . import climb_report
 
-    return climb_report.climb_report(out, base, log=log)
+    return climb_report.climb_report(out, base, log=log, cases=out if cases is None else cases)
 
 
 PARTS = {
@@ -234,8 +237,11 @@ PARTS = {
 }
 
 
-def reproduce(out_dir, params: TetherParams | None = None, parts=None, log=print) -> pathlib.Path:
-    """Run the selected parts and write ``report.md`` in ``out_dir``."""
+def reproduce(out_dir, params: TetherParams | None = None, parts=None, log=print, cases=None) -> pathlib.Path:
+    """Run the selected parts and write ``report.md`` in ``out_dir``.
+
+    ``cases``: where the climbs' finished cases and checkpoints are kept (default: ``out_dir``).
+    """
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     params = params or TetherParams()
@@ -243,7 +249,7 @@ def reproduce(out_dir, params: TetherParams | None = None, parts=None, log=print
     for name in parts or PARTS:
         log(f"[reproduce] {name} ...")
         part = PARTS[name]
-        lines += part(out, params, log=log) if name == "climb" else part(out, params)
+        lines += part(out, params, log=log, cases=cases) if name == "climb" else part(out, params)
     report = out / "report.md"
     report.write_text("\n".join(lines))
     log(f"[reproduce] wrote {report}")
