@@ -6,13 +6,15 @@
   RK4 step, each against a tight reference (Dopri8, rtol 1e-11, atol 1e-4 m):
   wall time and error of the counterweight's and the climber's positions.
 * The whole longest case (204 h of climb + 140 h parked) with our default.
-* The tolerance study: the same whole case at atol 10, 1 and 0.1 m (the
-  velocities' tolerance follows as atol x omega_E): the studies' answers (max
-  lateral deflection, residual amplitudes and periods) and their change
-  against the tightest.
+* The tolerance study: the same whole case at atol 10, 1, 0.1 m (rtol 1e-8),
+  1 m at rtol 1e-6, and a reference at 0.01 m, rtol 1e-10 (the velocities'
+  tolerance follows as atol x omega_E): the studies' answers (max lateral
+  deflection, residual amplitudes and periods) and their change against the
+  reference.
 
 Environment: BENCH_CLIMB_N (default 1000), BENCH_CLIMB_FULL=0 skips the whole
-runs, BENCH_CLIMB_ATOLS (default "10,1,0.1").
+runs, BENCH_CLIMB_TOLS (atol:rtol pairs, default "10:1e-8,1:1e-8,1:1e-6,0.1:1e-8,0.01:1e-10",
+the last the reference).
 Run: ``PYTHONPATH=$PWD python3 benchmarks/run.py climb``.
 """
 
@@ -25,7 +27,11 @@ import numpy as np
 
 N = int(os.environ.get("BENCH_CLIMB_N", "1000"))
 FULL = os.environ.get("BENCH_CLIMB_FULL", "1") != "0"
-ATOLS = tuple(float(a) for a in os.environ.get("BENCH_CLIMB_ATOLS", "10,1,0.1").split(","))
+# (atol m, rtol) pairs of the tolerance study; the last is the reference.
+TOLS = tuple(
+    tuple(float(x) for x in pair.split(":"))
+    for pair in os.environ.get("BENCH_CLIMB_TOLS", "10:1e-8,1:1e-8,1:1e-6,0.1:1e-8,0.01:1e-10").split(",")
+)
 LATITUDE, SPEED, SPAN = 30.0, 50.0, 2 * 3600.0
 
 
@@ -77,11 +83,11 @@ def short_span(p, eq) -> list[str]:
     ]
 
 
-def whole_case(p, eq, atol, native=None):
+def whole_case(p, eq, atol, rtol=1e-8, native=None):
     import tether_jax as tj
 
     t0 = time.perf_counter()
-    c = tj.climb(p, eq, speed=SPEED, atol=atol, progress=False, native=native)
+    c = tj.climb(p, eq, speed=SPEED, atol=atol, rtol=rtol, progress=False, native=native)
     return c, time.perf_counter() - t0
 
 
@@ -95,32 +101,34 @@ def full_runs(p, eq) -> list[str]:
         "residual_vertical_period_h",
     )
     results = {}
-    for atol in ATOLS:
-        c, wall = whole_case(p, eq, atol)
-        results[atol] = (c.summary(), wall, c.stats)
-        print(f"atol {atol}: {wall:.0f} s, {c.stats['steps']} steps", flush=True)
-    tight = results[min(ATOLS)][0]
+    for atol, rtol in TOLS:
+        c, wall = whole_case(p, eq, atol, rtol)
+        results[(atol, rtol)] = (c.summary(), wall, c.stats)
+        print(f"atol {atol}, rtol {rtol}: {wall:.0f} s, {c.stats['steps']} steps", flush=True)
+    tight = results[TOLS[-1]][0]
     rows = []
-    for atol in ATOLS:
-        s, wall, st = results[atol]
+    for atol, rtol in TOLS:
+        s, wall, st = results[(atol, rtol)]
         change = max(abs(s[k] - tight[k]) / abs(tight[k]) for k in keys if tight[k])
         rows.append(
-            f"| {atol:g} | {st['steps']} | {wall:.0f} | {st['compile_time_s']:.0f} | "
-            + " | ".join(f"{s[k]:.3f}" for k in keys)
-            + f" | {100 * change:.2f} % |"
+            f"| {atol:g} | {rtol:g} | {st['steps']} | {wall:.0f} | {st['compile_time_s']:.0f} | "
+            + " | ".join(f"{s[k]:.4f}" for k in keys)
+            + f" | {change:.1e} |"
         )
-    default = results[1.0] if 1.0 in results else results[ATOLS[0]]
+    default = results.get((1.0, 1e-8), results[TOLS[0]])
     return [
         f"### The longest case whole: {LATITUDE:g} deg, {SPEED:g} m/s, n = {p.n_segments}, climb + 140 h",
         "",
-        f"Default tolerances (atol 1 m): {default[1]:.0f} s wall in all ({default[2]['steps']} steps, compile "
-        f"{default[2]['compile_time_s']:.0f} s). Issue 10 asks for under 5 minutes, goal under 2.",
+        f"Default tolerances (rtol 1e-8, atol 1 m): {default[1]:.0f} s wall in all ({default[2]['steps']} steps, "
+        f"compile {default[2]['compile_time_s']:.0f} s; the first run of the process compiles). Issue 10 asks for "
+        "under 5 minutes, goal under 2.",
         "",
-        "### Tolerance study (rtol 1e-8; velocities atol x omega_E)",
+        "### Tolerance study (velocities atol x omega_E)",
         "",
-        "| atol (m) | steps | wall (s) | compile (s) | max lateral (km) | max vertical (km) | residual lateral (km) "
-        "| residual vertical (km) | lateral period (h) | vertical period (h) | largest change vs tightest |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| atol (m) | rtol | steps | wall (s) | compile (s) | max lateral (km) | max vertical (km) | residual lateral "
+        "(km) | residual vertical (km) | lateral period (h) | vertical period (h) | largest relative change vs "
+        "the last |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
         "",
     ]

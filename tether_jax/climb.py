@@ -334,7 +334,7 @@ def climb(
     t1: float | None = None,
     solver: str = "dopri8",
     rtol: float = 1e-8,
-    atol: float = 1e-3,
+    atol: float = 1.0,
     velocity_atol: float | None = None,
     dt0: float | None = None,
     fixed_dt: float = 0.05,
@@ -368,8 +368,9 @@ def climb(
         solver, rtol, atol, velocity_atol, dt0, fixed_dt: as :func:`tether_jax.simulate`;
             ``atol`` (m) also bounds the elevators' positions and the PI
             integral, ``velocity_atol`` (default ``atol * omega_E``) all
-            velocities. The default atol of 1e-3 m is the loosest at which the
-            answers stay converged to 1 % (docs/climb.md).
+            velocities. At the default atol of 1 m the studies' answers agree
+            with a 100x tighter solve to 1e-5 (benchmarks/RESULTS.md); the
+            step is then bound by stability, not accuracy.
         chunk_duration: one compiled solve, progress tick and checkpoint per chunk (s).
         save_interval: spacing of the track saves (s).
         snapshot_interval: spacing of the tether-shape snapshots (s).
