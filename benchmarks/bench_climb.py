@@ -6,6 +6,8 @@
   RK4 step, each against a tight reference (Dopri8, rtol 1e-11, atol 1e-4 m):
   wall time and error of the counterweight's and the climber's positions.
 * The whole longest case (204 h of climb + 140 h parked) with our default.
+* The same whole case as R_min shrinks (8 to 0.5 km), and with the
+  controller instead of static friction holding the parked climber.
 * The tolerance study: the same whole case at atol 10, 1, 0.1 m (rtol 1e-8),
   1 m at rtol 1e-6, and a reference at 0.01 m, rtol 1e-10 (the velocities'
   tolerance follows as atol x omega_E): the studies' answers (max lateral
@@ -134,6 +136,55 @@ def full_runs(p, eq) -> list[str]:
     ]
 
 
+RMINS = tuple(float(r) for r in os.environ.get("BENCH_CLIMB_RMINS", "8000,4000,2000,1000,500").split(","))
+KEYS = (
+    "max_lateral_deflection_km",
+    "max_vertical_deflection_km",
+    "residual_lateral_amplitude_km",
+    "residual_vertical_amplitude_km",
+)
+
+
+def model_choices(p, eq) -> list[str]:
+    """The whole longest case across R_min, and with the controller holding the parked climber."""
+    import tether_jax as tj
+
+    rows, results = [], {}
+    for r_min in RMINS:
+        c = tj.climb(p, eq, speed=SPEED, coupling=tj.Coupling(r_min=r_min), progress=False)
+        results[r_min] = c.summary()
+        print(f"r_min {r_min}: {c.stats['wall_time_s']:.0f} s", flush=True)
+    ref = results[RMINS[-1]]
+    for r_min in RMINS:
+        s = results[r_min]
+        change = max(abs(s[k] - ref[k]) / abs(ref[k]) for k in KEYS)
+        rows.append(f"| {r_min / 1e3:g} | " + " | ".join(f"{s[k]:.4f}" for k in KEYS) + f" | {change:.1e} |")
+    ctrl = tj.climb(p, eq, speed=SPEED, coupling=tj.Coupling(parking="controller"), progress=False).summary()
+    fric = results.get(2000.0) or results[RMINS[0]]
+    diff = max(abs(ctrl[k] - fric[k]) / abs(fric[k]) for k in KEYS[2:])
+    return [
+        "### Convergence as R_min shrinks (the whole longest case)",
+        "",
+        "| R_min (km) | max lateral (km) | max vertical (km) | residual lateral (km) | residual vertical (km) "
+        "| largest relative change vs the smallest R_min |",
+        "|---|---|---|---|---|---|",
+        *rows,
+        "",
+        "### Parking: static friction (the default) against the PI controller holding V = 0",
+        "",
+        "| parking | residual lateral (km) | residual vertical (km) | lateral period (h) | vertical period (h) |",
+        "|---|---|---|---|---|",
+        *[
+            f"| {name} | {s['residual_lateral_amplitude_km']:.4f} | {s['residual_vertical_amplitude_km']:.4f} | "
+            f"{s['residual_lateral_period_h']:.3f} | {s['residual_vertical_period_h']:.3f} |"
+            for name, s in (("friction", fric), ("controller", ctrl))
+        ],
+        "",
+        f"Largest relative difference of the residual amplitudes: {100 * diff:.2f} % (issue 10: within 2 %).",
+        "",
+    ]
+
+
 def main() -> str:
     import tether_jax as tj
 
@@ -143,4 +194,5 @@ def main() -> str:
     lines += short_span(p, eq)
     if FULL:
         lines += full_runs(p, eq)
+        lines += model_choices(p, eq)
     return "\n".join(lines)

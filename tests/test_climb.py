@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import tether_jax as tj
-from tether_jax.climb import climb, paper_climber
 from tether_jax.climb_dynamics import Climber, kink_energy
+from tether_jax.climbing import climb, paper_climber
 from tether_jax.control import SpeedProfile
 from tether_jax.elevator import Coupling
 

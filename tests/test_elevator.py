@@ -10,8 +10,8 @@ import pytest
 
 import tether_jax as tj
 from tether_jax import elevator as el
-from tether_jax.climb import initial_climb_state, paper_climber
 from tether_jax.climb_dynamics import climb_field, climb_geometry, point_at_distance, stack_climbers
+from tether_jax.climbing import initial_climb_state, paper_climber
 from tether_jax.dynamics import make_reference
 
 RNG = np.random.default_rng(7)

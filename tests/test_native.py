@@ -286,8 +286,8 @@ def _climb_problem(parking="friction", reaction=True, damping_time=0.0, n_climbe
     """A perturbed climb state at n = 12 and the solver's (component-major) args."""
     import equinox as eqx
 
-    from tether_jax.climb import initial_climb_state
     from tether_jax.climb_dynamics import Climber, climb_geometry, stack_climbers
+    from tether_jax.climbing import initial_climb_state
     from tether_jax.control import SpeedProfile
     from tether_jax.elevator import Coupling
 

@@ -3,98 +3,79 @@
 Implements Wang, Cui, Fan & Liu, "Modal and Dynamic Analysis of a Tether for a
 Nonequatorial Space Elevator", IEEE Access 6 (2018). float64 is enabled on
 import: positions of 1e8 m and displacements of 1 m need it.
+
+The public names below are imported on first use (PEP 562), so that
+``import tether_jax`` costs only JAX's own import and a command that needs the
+equilibrium alone never loads the integrators, the eigen-solvers or matplotlib.
 """
+
+import importlib
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from .checkpoints import CheckpointError  # noqa: E402
-from .chunks import Interrupted  # noqa: E402
-from .climb import climb, paper_climber  # noqa: E402
-from .climb_dynamics import Climber  # noqa: E402
-from .climb_result import Climb  # noqa: E402
-from .constants import Earth  # noqa: E402
-from .control import PIGains, SpeedProfile  # noqa: E402
-from .diagnosis import (  # noqa: E402
-    EnergyDriftError,
-    MaxStepsError,
-    NonFiniteError,
-    PhysicsError,
-    SimulationError,
-    StateBoundError,
-)
-from .dynamics import (  # noqa: E402
-    TetherState,
-    TetherSystem,
-    accelerations,
-    jacobi_integral,
-    potential_energy,
-    static_residual,
-    tether_forces,
-    vector_field,
-)
-from .elevator import Coupling  # noqa: E402
-from .equilibrium import (  # noqa: E402
-    Equilibrium,
-    EquilibriumError,
-    EquilibriumStatus,
-    LatitudeError,
-    NoEquilibriumError,
-    closure_residual,
-    max_latitude,
-    solve_equilibrium,
-)
-from .modal import ModalError, ModalResult, ModalWarning, modal_analysis, modal_table, mode_periods  # noqa: E402
-from .params import TetherParams  # noqa: E402
-from .simulation import Simulation, simulate  # noqa: E402
-from .state import SimState, TetherDeviation, initial_state  # noqa: E402
-
 __version__ = "0.1.0"
 
-__all__ = [
-    "CheckpointError",
-    "Climb",
-    "Climber",
-    "Coupling",
-    "PIGains",
-    "SpeedProfile",
-    "climb",
-    "paper_climber",
-    "EnergyDriftError",
-    "Interrupted",
-    "ModalError",
-    "ModalWarning",
-    "PhysicsError",
-    "StateBoundError",
-    "Earth",
-    "TetherParams",
-    "TetherState",
-    "TetherSystem",
-    "Equilibrium",
-    "EquilibriumError",
-    "EquilibriumStatus",
-    "LatitudeError",
-    "NoEquilibriumError",
-    "MaxStepsError",
-    "NonFiniteError",
-    "SimState",
-    "Simulation",
-    "SimulationError",
-    "TetherDeviation",
-    "accelerations",
-    "closure_residual",
-    "initial_state",
-    "jacobi_integral",
-    "max_latitude",
-    "modal_analysis",
-    "modal_table",
-    "mode_periods",
-    "ModalResult",
-    "potential_energy",
-    "simulate",
-    "solve_equilibrium",
-    "static_residual",
-    "tether_forces",
-    "vector_field",
-]
+#: public name -> the submodule that defines it
+_EXPORTS = {
+    "CheckpointError": "checkpoints",
+    "Interrupted": "chunks",
+    "climb": "climbing",
+    "paper_climber": "climbing",
+    "Climber": "climb_dynamics",
+    "Climb": "climb_result",
+    "Earth": "constants",
+    "PIGains": "control",
+    "SpeedProfile": "control",
+    "EnergyDriftError": "diagnosis",
+    "MaxStepsError": "diagnosis",
+    "NonFiniteError": "diagnosis",
+    "PhysicsError": "diagnosis",
+    "SimulationError": "diagnosis",
+    "StateBoundError": "diagnosis",
+    "TetherState": "dynamics",
+    "TetherSystem": "dynamics",
+    "accelerations": "dynamics",
+    "jacobi_integral": "dynamics",
+    "potential_energy": "dynamics",
+    "static_residual": "dynamics",
+    "tether_forces": "dynamics",
+    "vector_field": "dynamics",
+    "Coupling": "elevator",
+    "Equilibrium": "equilibrium",
+    "EquilibriumError": "equilibrium",
+    "EquilibriumStatus": "equilibrium",
+    "LatitudeError": "equilibrium",
+    "NoEquilibriumError": "equilibrium",
+    "closure_residual": "equilibrium",
+    "max_latitude": "equilibrium",
+    "solve_equilibrium": "equilibrium",
+    "ModalError": "modal",
+    "ModalResult": "modal",
+    "ModalWarning": "modal",
+    "modal_analysis": "modal",
+    "modal_table": "modal",
+    "mode_periods": "modal",
+    "TetherParams": "params",
+    "Simulation": "simulation",
+    "simulate": "simulation",
+    "SimState": "state",
+    "TetherDeviation": "state",
+    "initial_state": "state",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'tether_jax' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -616,6 +616,12 @@ def build_parser() -> argparse.ArgumentParser:
         register(sub)
     for command in sub.choices.values():  # every subcommand, registered ones included
         command.add_argument("--debug", action="store_true", help="show the traceback of a failure")
+        command.add_argument(
+            "--no-compile-cache",
+            action="store_true",
+            help="do not use JAX's persistent compilation cache (default: on, in ~/.cache/tether_jax/xla; "
+            "also off with TETHER_JAX_COMPILE_CACHE=0)",
+        )
     return parser
 
 
@@ -657,6 +663,13 @@ def main(argv=None) -> int:
     """Run one command; every failure is one line on stderr and exit code 2 (bad input) or 1."""
     args = build_parser().parse_args(argv)
     debug = getattr(args, "debug", False)
+    if not getattr(args, "no_compile_cache", False):
+        from ._cache import enable_compilation_cache
+
+        try:
+            enable_compilation_cache()
+        except OSError:  # an unwritable cache folder costs speed, not the run
+            pass
     with one_line_warnings(), signals_as_interrupts():
         try:
             code = args.func(args)

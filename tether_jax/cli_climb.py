@@ -76,7 +76,7 @@ def cmd_climb(args) -> int:
     from . import climb_plots
     from ._outputs import OutputDir, strict_json
     from .cli import _emit, _fmt_table, _params, _positive, _tolerance
-    from .climb import climb, paper_climber
+    from .climbing import climb, paper_climber
     from .control import SpeedProfile
     from .elevator import Coupling
     from .equilibrium import solve_equilibrium

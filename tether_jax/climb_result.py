@@ -70,8 +70,8 @@ class Climb(eqx.Module):
 
     @classmethod
     def from_records(cls, records, y0, args, snap_nodes, equilibrium, climbers, coupling, stats, result):
-        """Assemble the chunk records of :func:`tether_jax.climb.climb` (the initial state first)."""
-        from .climb import _TRACK, _first_track, _state_from_record
+        """Assemble the chunk records of :func:`tether_jax.climbing.climb` (the initial state first)."""
+        from .climbing import _TRACK, _first_track, _state_from_record
 
         first = _first_track(y0, args)
         track = {}

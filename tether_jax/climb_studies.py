@@ -5,7 +5,7 @@
   at 0, 10, 20, 30 deg, then 140 h parked.
 * Speed study (Table 2, Figs. 23-26): 50, 80, 100 m/s at 30 deg.
 
-Each case is one :func:`tether_jax.climb.climb`, checkpointed under
+Each case is one :func:`tether_jax.climbing.climb`, checkpointed under
 ``DIR/checkpoints/<case>`` and saved as ``DIR/cases/<case>.npz``: an
 interrupted study resumes where it stopped, and a finished case is not rerun.
 """
@@ -20,9 +20,9 @@ import time
 import numpy as np
 
 from . import climb_plots as cplots
-from .climb import climb
 from .climb_dynamics import Climber
 from .climb_result import HOUR, Climb
+from .climbing import climb
 from .control import SpeedProfile
 from .elevator import Coupling
 from .equilibrium import solve_equilibrium

@@ -66,10 +66,9 @@ _state: dict = {"checked": False, "ok": False, "reason": None, "lib": None}
 
 
 def _cache_dir() -> Path:
-    if os.environ.get("TETHER_JAX_CACHE"):
-        return Path(os.environ["TETHER_JAX_CACHE"])
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "tether_jax"
+    from ._cache import cache_root
+
+    return cache_root()
 
 
 def _cpu_signature() -> str:
