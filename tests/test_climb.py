@@ -322,3 +322,18 @@ def test_cli_climb_refuses_bad_input_in_one_line(tmp_path, capsys, extra, match)
     assert main(args) == 2
     err = capsys.readouterr().err
     assert match in err and err.count("\n") == 1
+
+
+def test_tides_do_work_on_a_parked_climber_and_the_tether():
+    """With lunisolar tides the energy balance includes their work (tether and climber), integrated alongside."""
+    from tether_jax.tides import Tides
+
+    p = tj.TetherParams(n_segments=N, tides=Tides.at("2026-03-20T00:00"))
+    eq = tj.solve_equilibrium(p, 0.0)
+    prof = SpeedProfile(distance=1e6, start_time=10 * 86400.0)  # parked for the whole day
+    c = climb(p, eq, Climber(prof, start_distance=5e6), t1=86400.0, progress=False)
+    assert not c.stats["native"]  # the climb kernel has no tides: the pure-JAX solvers run
+    tidal = c.track["tidal_work"]
+    assert np.max(np.abs(tidal)) > 1e3  # the tides pump joules in and out
+    # Without the tides' work the balance would be off by it; with it, it closes far below.
+    assert np.max(np.abs(c.energy_balance)) < 1e-3 * np.max(np.abs(tidal))

@@ -192,6 +192,10 @@ def cmd_max_latitude(args) -> int:
     return 0
 
 
+#: n of ``reproduce --quick``
+QUICK_SEGMENTS = 100
+
+
 def cmd_reproduce(args) -> int:
     from .params import TetherParams
     from .reproduce import PARTS, reproduce
@@ -200,12 +204,20 @@ def cmd_reproduce(args) -> int:
     for name in parts or []:
         if name not in PARTS:
             raise ValueError(f"--parts: unknown part {name!r}; valid parts are {', '.join(PARTS)}")
-    params = TetherParams() if args.segments is None else TetherParams(n_segments=args.segments)
+    n = args.segments if args.segments is not None else (QUICK_SEGMENTS if args.quick else None)
+    params = TetherParams() if n is None else TetherParams(n_segments=n)
     # The climbs' finished cases and checkpoints live beside --out (the atomic output folder
     # would take them away with an interrupted run): a rerun resumes there.
     cases = args.cases or f"{os.path.normpath(args.out)}.cases"
     with OutputDir(args.out, overwrite=args.overwrite, apart={"--cases": cases}) as out:
-        reproduce(out.tmp, params, parts, log=lambda m: print(m, file=sys.stderr, flush=True), cases=cases)
+        reproduce(
+            out.tmp,
+            params,
+            parts,
+            log=lambda m: print(m, file=sys.stderr, flush=True),
+            cases=cases,
+            quick=args.quick,
+        )
     print(f"{args.out}/report.md")
     return 0
 
@@ -526,6 +538,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="write the paper's figures and tables with ours beside them")
     add_output_options(p, "reproduce_out", "the figures and report.md")
     p.add_argument("--segments", type=int, default=None, help="number of segments n, default 1000")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"the same studies at reduced size (n = {QUICK_SEGMENTS} unless --segments): a few minutes",
+    )
     p.add_argument(
         "--cases",
         default=None,

@@ -75,7 +75,7 @@ def register(sub) -> None:
 def cmd_climb(args) -> int:
     from . import climb_plots
     from ._outputs import OutputDir, strict_json
-    from .cli import _emit, _fmt_table, _params, _positive, _tolerance
+    from .cli import _emit, _fmt_table, _params, _perturbations, _positive, _tolerance
     from .climbing import climb, paper_climber
     from .control import SpeedProfile
     from .elevator import Coupling
@@ -140,7 +140,12 @@ def cmd_climb(args) -> int:
             progress=None if not args.json else False,
         )
         record = c.summary()
-        record.update(out=os.path.abspath(args.out), compile_s=float(c.stats["compile_time_s"]))
+        record.update(
+            out=os.path.abspath(args.out),
+            compile_s=float(c.stats["compile_time_s"]),
+            native=bool(c.stats["native"]),
+            perturbations=_perturbations(params, static=False),
+        )
         c.save(out.file("climb.npz"))
         inputs = {
             k: v for k, v in vars(args).items() if k not in ("func", "json", "debug", "overwrite", "out")

@@ -37,7 +37,14 @@ from jaxtyping import Array, Float
 from . import forces
 from ._validate import check_nonnegative, check_positive, is_concrete
 from .control import PIGains, SpeedProfile, drive_force
-from .dynamics import Reference, TetherSystem, displacement_accelerations, perturbation_energy
+from .dynamics import (
+    Reference,
+    TetherSystem,
+    displacement_accelerations,
+    external_acceleration,
+    perturbation_energy,
+    tidal_power,
+)
 from .elevator import contact_spring, coupling_forces, gather_node, node_tangents
 from .equilibrium import Equilibrium
 from .state import TetherDeviation
@@ -125,11 +132,13 @@ class ElevatorState(eqx.Module):
 
 
 class ClimbState(eqx.Module):
-    """The integrated state of a climb: the tether's deviation, the elevators, the damping's work (J)."""
+    """The integrated state of a climb: the tether's deviation, the elevators, the damping's work (J),
+    and with tides (else None) the work of the tidal forces on tether and elevators (J)."""
 
     tether: TetherDeviation
     elevator: ElevatorState
     damping_work: Float[Array, ""]
+    tidal_work: Float[Array, ""] | None = None
 
 
 class ClimbGeometry(eqx.Module):
@@ -280,6 +289,9 @@ def climb_terms(t, system, geometry, climber, coupling, r, vel, f_spring, f, r_e
     damp = jnp.where(cf["series_stretch"] >= 0, damping * rate, 0.0) * tan
     da0, db0 = cf["node_a"] + damp - f_k, cf["node_b"] - damp + f_k
     frame_e = forces.frame_acceleration(r_e, v_e, system.earth)
+    tide_e = external_acceleration(system, r_e, t)  # None without tides
+    if tide_e is not None:
+        frame_e = frame_e + tide_e
     free_e = cf["elevator"] / climber.mass + forces.gravity(r_e, system.earth) + frame_e
     if coupling.parking == "friction":
         # The tangential contact force that holds the elevator on the tether:
@@ -288,6 +300,9 @@ def climb_terms(t, system, geometry, climber, coupling, r, vel, f_spring, f, r_e
         m_a, m_b = system.masses[ka], system.masses[k]
         acc_a = (gather_node(f, ka, axis) + da0) / m_a + forces.frame_acceleration(r_a, v_a, system.earth)
         acc_b = (gather_node(f, k, axis) + db0) / m_b + forces.frame_acceleration(r_b, v_b, system.earth)
+        if tide_e is not None:  # the nodes' tides, as the tether's field adds them
+            acc_a = acc_a + external_acceleration(system, r_a, t)
+            acc_b = acc_b + external_acceleration(system, r_b, t)
         acc_rel = jnp.dot(free_e - (1.0 - xi) * jnp.where(has_a, acc_a, 0.0) - xi * acc_b, tan)
         inv_mass = 1.0 / climber.mass + jnp.where(has_a, (1.0 - xi) ** 2 / m_a, 0.0) + xi**2 / m_b
         hold = (-rel_speed / FRICTION_TIME - acc_rel) / inv_mass
@@ -306,6 +321,7 @@ def climb_terms(t, system, geometry, climber, coupling, r, vel, f_spring, f, r_e
         "acceleration": acc_e,
         "d_integral": d_integral,
         "power": drive * (jnp.dot(v_e, tan) - weight * jnp.dot(v_contact, tan)),
+        "tidal_power": 0.0 if tide_e is None else climber.mass * jnp.dot(tide_e, v_e),
         "relative_speed": rel_speed,
         "target_speed": target,
         "drive": drive,
@@ -378,7 +394,11 @@ def climb_field(t, y: ClimbState, args, axis: int = -1):
         integral=terms["d_integral"],
         drive_work=terms["power"],
     )
-    dy = ClimbState(TetherDeviation(dev.velocities, acc), d_elevator, terms["damping_power"])
+    d_tides = None
+    if y.tidal_work is not None:
+        r = reference.positions + dev.displacements
+        d_tides = tidal_power(system, r, dev.velocities, t, axis) + jnp.sum(terms["tidal_power"])
+    dy = ClimbState(TetherDeviation(dev.velocities, acc), d_elevator, terms["damping_power"], d_tides)
     return dy, terms
 
 

@@ -15,6 +15,8 @@ from .climb_result import HOUR, Climb
 
 __all__ = ["plot_projections", "plot_residual", "plot_response", "plot_tracking", "projections"]
 
+MAX_LANES = 24
+
 
 def projections(c: Climb, which: str = "lateral", relative: str = "fixed"):
     """(distance along the line (m), deflections (S, M) (m)) of the snapshot nodes.
@@ -74,7 +76,11 @@ def plot_projections(
     for ax, (label, c) in zip(axes[0], cases.items(), strict=True):
         along, defl = projections(c, which, relative)
         t_max = float(np.max(c.arrival_times)) if climbing_only else None
-        picks = _every(c, every_h, t_max)
+        step_h = every_h
+        if staggered:  # at most MAX_LANES lanes, or the curves are too thin to read
+            span_h = (t_max if t_max is not None else float(c.snapshot_ts[-1])) / HOUR
+            step_h = max(every_h, float(np.ceil(span_h / MAX_LANES / every_h)) * every_h)
+        picks = _every(c, step_h, t_max)
         colors = plots.plt.cm.viridis(np.linspace(0, 1, max(picks.size, 1)))
         span = max(float(np.max(np.abs(defl[picks]))), 1e-9)
         e_along = _elevator_along(c, c.snapshot_ts[picks])
@@ -89,12 +95,9 @@ def plot_projections(
                     color="tab:red",
                     ms=2.5,
                 )
-        kind = "relative to the anchor-counterweight line" if relative == "line" else "from equilibrium"
-        ax.set(
-            xlabel=f"{which} deflection {kind} (km)" + (" (staggered by time)" if staggered else ""),
-            ylabel="distance along the anchor-counterweight line (1000 km)",
-            title=label,
-        )
+        kind = "relative to the line" if relative == "line" else "from equilibrium"
+        xlabel = f"{which} deflection {kind} (km)" + (f", one lane per {step_h:g} h" if staggered else "")
+        ax.set(xlabel=xlabel, ylabel="distance along the anchor-counterweight line (1000 km)", title=label)
     fig.suptitle(title or f"{which} projections every {every_h:g} h")
     return plots.save(fig, path)
 

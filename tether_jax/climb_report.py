@@ -66,7 +66,7 @@ def climb_report(
         relative="line",
         every_h=1.5,
         staggered=True,
-        title="Fig. 17: lateral shape relative to the anchor-counterweight line, 0 deg, every 1.5 h",
+        title="Fig. 17: lateral shape relative to the anchor-counterweight line, 0 deg",
     )
     cplots.plot_projections(
         {lat_labels[0]: c0},
@@ -90,7 +90,7 @@ def climb_report(
         which="lateral",
         relative="line",
         staggered=True,
-        title="Fig. 21: lateral shape relative to the anchor-counterweight line, every 1 h",
+        title="Fig. 21: lateral shape relative to the anchor-counterweight line",
     )
     cplots.plot_residual(
         lat,
@@ -116,7 +116,7 @@ def climb_report(
         which="lateral",
         relative="line",
         staggered=True,
-        title="Fig. 25: lateral shape relative to the line at 30 deg, every 1 h",
+        title="Fig. 25: lateral shape relative to the anchor-counterweight line at 30 deg",
     )
     cplots.plot_residual(
         speed,
@@ -126,20 +126,16 @@ def climb_report(
     )
     everything = {**lat, **{k: v for k, v in speed.items() if k not in lat}}
     studies.write_json(everything, out / "climb_summary.json")
-
-    paper = studies.PAPER_CLIMB
-    s0 = c0.summary()
-    longest = max(c.ts[-1] for c in everything.values()) / HOUR
-    v80, v100 = (speed[k].residual_amplitude("lateral") / 1e3 for k in list(speed)[1:])
-    bend0 = float(np.max(np.abs(cplots.projections(c0, "lateral", "line")[1]))) / 1e3
+    free_lat = studies.latitude_study(base, cases, log=log, reaction=False) if with_reaction_study else None
+    free_speed = studies.speed_study(base, cases, log=log, reaction=False) if with_reaction_study else None
     lines = [
         "## Climbing elevator (Figs. 15-26, Tables 1-2)",
         "",
         f"n = {base.n_segments}; the paper's climber (1000 kg, K_P = 0.1, K_I = 5, feed-forward of the tangential "
         "load, H_a = 25 km, T_d = 1000 s) from 0.1 km up the tether to where it reaches the GEO radius, then 140 h "
-        "parked (static friction); R_min = 2 km; the drive's reaction acts on the tether; Dopri8, rtol 1e-8, "
-        "atol 1 m (velocities 1 m x omega_E). Lateral = east (y); vertical = in the meridian plane, normal to the "
-        "equilibrium anchor-counterweight line; all deflections from the equilibrium.",
+        "parked (static friction); R_min = 2 km; the drive's reaction acts on the tether unless said; Dopri8, "
+        "rtol 1e-8, atol 1 m (velocities 1 m x omega_E). Lateral = east (y); vertical = in the meridian plane, "
+        "normal to the equilibrium anchor-counterweight line; all deflections from the equilibrium.",
         "",
         "Fig. 15 (equator): largest speed error "
         + ", ".join(
@@ -148,47 +144,105 @@ def climb_report(
         )
         + " (paper: little overshoot).",
         "",
-        "### Tables 1-2 and the studies' numbers (ours)",
+        "### Tables 1-2 and the studies' numbers (ours, with the drive's reaction)",
         "",
         *studies.summary_table(everything),
         "",
-        "### Beside the paper's words",
-        "",
-        "| quantity | ours | paper |",
-        "|---|---|---|",
-        f"| longest run (30 deg, 50 m/s, climb + 140 h) | {longest:.1f} h | ~343 h |",
-        f"| lateral peak during the climb, 0 deg | {s0['max_lateral_deflection_km']:.2f} km from equilibrium; "
-        f"{bend0:.2f} km relative to the anchor-counterweight line | ~{paper['lateral_peak_km_0deg']} km |",
-        f"| counterweight's lateral deflection at the end, 0 deg | {abs(c0.counterweight_lateral[-1]) / 1e3:.2f} km "
-        f"({np.degrees(abs(c0.counterweight_lateral[-1]) / np.linalg.norm(c0.snapshot_reference[-1] - c0.anchor)):.2g}"
-        " deg) | ~12 km (0.0065 deg) |",
-        f"| residual lateral amplitude, 0/10/20/30 deg | {_residual_changes(lat)} km | grows with latitude |",
-        f"| residual lateral amplitude, 50/80/100 m/s | {_residual_changes(speed)} km | grows with speed |",
-        f"| lateral growth 80 -> 100 m/s | {v100 - v80:+.2f} km | ~+{paper['lateral_growth_80_to_100_km']:.0f} km |",
-        "",
-        "![Fig. 15](fig15_pi_tracking.png)",
-        "![Figs. 16, 19](fig16-19_response_latitudes.png)",
-        "![Fig. 17](fig17_lateral_along_line_0deg.png)",
-        "![Fig. 18](fig18_lateral_direct_0deg.png)",
-        "![Fig. 20](fig20_vertical_latitudes.png)",
-        "![Fig. 21](fig21_along_line_latitudes.png)",
-        "![Fig. 22](fig22_residual_latitudes.png)",
-        "![Fig. 23](fig23_response_speeds.png)",
-        "![Fig. 24](fig24_vertical_speeds.png)",
-        "![Fig. 25](fig25_along_line_speeds.png)",
-        "![Fig. 26](fig26_residual_speeds.png)",
-        "",
     ]
     if with_reaction_study:
-        lines += _reaction_study(base, out, cases, lat, speed, log)
+        free = {**free_lat, **{k: v for k, v in free_speed.items() if k not in free_lat}}
+        lines += [
+            "### The same without the drive's reaction (thrust-like)",
+            "",
+            *studies.summary_table(free),
+            "",
+        ]
+    lines += _beside_the_paper(lat, speed, free_lat, free_speed)
+    lines += [f"![{name}]({name}.png)" for name in FIGURES] + [""]
+    if with_reaction_study:
+        lines += _reaction_study(out, lat, speed, free_lat, free_speed)
     lines += [f"(climb part: {time.perf_counter() - t0:.0f} s)", ""]
     return lines
 
 
-def _reaction_study(base, out, cases, lat, speed, log) -> list[str]:
-    """The same studies with the drive's reaction off (the paper's thrust-like reading)."""
-    lat_free = studies.latitude_study(base, cases, log=log, reaction=False)
-    speed_free = studies.speed_study(base, cases, log=log, reaction=False)
+FIGURES = (
+    "fig15_pi_tracking",
+    "fig16-19_response_latitudes",
+    "fig17_lateral_along_line_0deg",
+    "fig18_lateral_direct_0deg",
+    "fig20_vertical_latitudes",
+    "fig21_along_line_latitudes",
+    "fig22_residual_latitudes",
+    "fig23_response_speeds",
+    "fig24_vertical_speeds",
+    "fig25_along_line_speeds",
+    "fig26_residual_speeds",
+)
+
+
+def _peak_after(c) -> float:
+    """The largest lateral deflection of the counterweight after arrival (m)."""
+    return float(np.max(np.abs(c.counterweight_lateral[c.parked])))
+
+
+def _beside_the_paper(lat, speed, free_lat, free_speed) -> list[str]:
+    """Our numbers (with / without the reaction) beside the paper's words (MODEL.md 8)."""
+    paper = studies.PAPER_CLIMB
+    both = free_lat is not None
+
+    def pair(f, a, b=None):
+        return f"{f(a)}" + (f" / {f(b)}" if both and b is not None else "")
+
+    c0, f0 = lat[list(lat)[0]], (free_lat[list(free_lat)[0]] if both else None)
+    length = np.linalg.norm(c0.snapshot_reference[-1] - c0.anchor)
+    longest = max(c.ts[-1] for c in list(lat.values()) + list(speed.values())) / HOUR
+    amps = lambda d: ", ".join(f"{c.residual_amplitude('lateral') / 1e3:.1f}" for c in d.values())  # noqa: E731
+    vert = lambda d: ", ".join(f"{c.residual_amplitude('vertical') / 1e3:.1f}" for c in d.values())  # noqa: E731
+    growth = lambda d: (
+        (
+            list(d.values())[2].residual_amplitude("lateral")  # noqa: E731
+            - list(d.values())[1].residual_amplitude("lateral")
+        )
+        / 1e3
+    )
+    periods = lambda d: ", ".join(f"{c.residual_period('lateral') / HOUR:.1f}" for c in d.values())  # noqa: E731
+    bend = lambda c: float(np.max(np.abs(cplots.projections(c, "lateral", "line")[1])))  # noqa: E731
+    head = "ours, with / without the reaction" if both else "ours"
+    return [
+        "### Beside the paper's words",
+        "",
+        f"| quantity | {head} | paper |",
+        "|---|---|---|",
+        f"| longest run (30 deg, 50 m/s, climb + 140 h) | {longest:.1f} h | ~{paper['longest_run_h']:.0f} h |",
+        f"| lateral peak during the climb, 0 deg: any node, from equilibrium | "
+        f"{pair(lambda c: f'{c.max_lateral_deflection() / 1e3:.2f} km', c0, f0)} | ~{paper['lateral_peak_km_0deg']} km |",
+        f"| the same relative to the anchor-counterweight line (the bending) | "
+        f"{pair(lambda c: f'{bend(c) / 1e3:.2f} km', c0, f0)} | |",
+        f"| peak lateral deflection of the counterweight after arrival, 0 deg | "
+        f"{pair(lambda c: f'{_peak_after(c) / 1e3:.1f} km ({np.degrees(_peak_after(c) / length):.4f} deg)', c0, f0)}"
+        f" | ~{paper['end_deflection_km_0deg']:.0f} km (0.0065 deg) |",
+        f"| residual lateral amplitude at 0/10/20/30 deg (km) | {amps(lat)}"
+        + (f" / {amps(free_lat)}" if both else "")
+        + " | grows with latitude, most steeply far from the equator |",
+        f"| residual lateral period at 0/10/20/30 deg (h) | {periods(lat)} | between 124 and 139 h |",
+        f"| residual vertical amplitude at 0/10/20/30 deg (km) | {vert(lat)}"
+        + (f" / {vert(free_lat)}" if both else "")
+        + " | grows with latitude; period ~23 h |",
+        f"| residual lateral amplitude at 50/80/100 m/s, 30 deg (km) | {amps(speed)}"
+        + (f" / {amps(free_speed)}" if both else "")
+        + " | grows with speed |",
+        f"| its growth from 80 to 100 m/s | {growth(speed):+.1f} km"
+        + (f" / {growth(free_speed):+.1f} km" if both else "")
+        + f" | ~+{paper['lateral_growth_80_to_100_km']:.0f} km |",
+        f"| residual vertical amplitude at 50/80/100 m/s (km) | {vert(speed)}"
+        + (f" / {vert(free_speed)}" if both else "")
+        + " | grows substantially with speed |",
+        "",
+    ]
+
+
+def _reaction_study(out, lat, speed, lat_free, speed_free) -> list[str]:
+    """What the drive's reaction changes (the studies without it are the paper's thrust-like reading)."""
     pairs = list(
         zip(
             list(lat.values()) + list(speed.values())[1:],
@@ -197,7 +251,7 @@ def _reaction_study(base, out, cases, lat, speed, log) -> list[str]:
         )
     )
     cplots.plot_residual(
-        {**{f"{k} (reaction)": v for k, v in lat.items()}, **{f"{k}": v for k, v in lat_free.items()}},
+        {**{f"{k} (reaction)": v for k, v in lat.items()}, **dict(lat_free.items())},
         out / "climb_reaction.png",
         title="Residual with and without the drive's reaction on the tether, 50 m/s",
     )

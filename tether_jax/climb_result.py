@@ -82,7 +82,7 @@ class Climb(eqx.Module):
         dx0 = np.asarray(y0.tether.displacements)[snap_nodes][None]
         snapshot_ts = np.concatenate([[0.0]] + [r["snapshot_ts"] for r in records])
         snapshots = np.concatenate([dx0] + [r["snapshots"] for r in records])
-        final = _state_from_record(records[-1]) if records else y0
+        final = _state_from_record(records[-1], y0.tidal_work is not None) if records else y0
         return cls(
             ts=ts,
             track=track,
@@ -189,9 +189,10 @@ class Climb(eqx.Module):
 
     @property
     def energy_balance(self) -> np.ndarray:
-        """(T,) E(t) - E(0) - (drive work + damping work): zero for an exactly conservative coupling (J)."""
+        """(T,) E(t) - E(0) - (drive + damping + tidal work): zero for an exactly conservative coupling (J)."""
         e = self.track["energy"]
         work = np.sum(self.track["drive_work"], axis=-1) + self.track["damping_work"]
+        work = work + self.track.get("tidal_work", 0.0)
         return (e - e[0]) - (work - work[0])
 
     # ------------------------------------------------------------ the studies' numbers

@@ -79,6 +79,7 @@ _TRACK = (
     "max_vertical_node",
     "energy",
     "damping_work",
+    "tidal_work",
 )
 _FINAL = (
     "final_displacements",
@@ -88,6 +89,7 @@ _FINAL = (
     "final_integral",
     "final_drive_work",
     "final_damping_work",
+    "final_tidal_work",
 )
 _SCALARS = ("index", "t_start", "t_end", "steps", "accepted_steps", "rejected_steps", "wall_time_s")
 
@@ -166,7 +168,8 @@ def initial_climb_state(
     elevator = ElevatorState(
         jnp.asarray(np.array(pos)), jnp.zeros((n_cl, 3)), jnp.zeros(n_cl), jnp.zeros(n_cl)
     )
-    return ClimbState(TetherDeviation(zeros, zeros), elevator, jnp.zeros(()))
+    tides = jnp.zeros(()) if params.tides is not None else None
+    return ClimbState(TetherDeviation(zeros, zeros), elevator, jnp.zeros(()), tides)
 
 
 # ---------------------------------------------------------------- compiled chunk
@@ -199,6 +202,7 @@ def _track_fn(unpack, args):
             "max_vertical_node": jnp.argmax(vertical).astype(jnp.float64),
             "energy": climb_energy(system, reference, geometry, climbers, coupling, y),
             "damping_work": y.damping_work,
+            "tidal_work": jnp.zeros(()) if y.tidal_work is None else y.tidal_work,
         }
 
     return fn
@@ -306,11 +310,13 @@ def _controller(y0, n_nodes, rtol, atol, velocity_atol, work_atol, jump_ts):
             full(atol, (k, 3)), full(velocity_atol, (k, 3)), full(atol, (k,)), full(work_atol, (k,))
         ),
         jnp.asarray(work_atol),
+        None if y0.tidal_work is None else jnp.asarray(work_atol),
     )
     rtol_tree = ClimbState(
         TetherDeviation(full(rtol, (n_nodes, 3)), full(rtol, (n_nodes, 3))),
         ElevatorState(full(0.0, (k, 3)), full(rtol, (k, 3)), full(rtol, (k,)), full(rtol, (k,))),
         jnp.asarray(rtol),
+        None if y0.tidal_work is None else jnp.asarray(rtol),
     )
     pid = diffrax.PIDController(
         rtol=pack(rtol_tree)[0], atol=pack(atol_tree)[0], norm=_SplitNorm(6 * n_nodes)
@@ -533,13 +539,13 @@ def climb(
             rejected_steps=int(stats["num_rejected_steps"]),
             wall_time_s=time.perf_counter() - c0,
         )
-        work = np.sum(record["drive_work"], axis=-1) + record["damping_work"]
+        work = np.sum(record["drive_work"], axis=-1) + record["damping_work"] + record["tidal_work"]
         record["energy_balance"] = record["energy"] - energy0 - work
         if bool(ok) and all(np.all(np.isfinite(record[key])) for key in _TRACK + _FINAL):
             return record, y_end, None
         return record, y_end, _failure(record, bool(hit_max), max_steps, solver, tb)
 
-    y_start = y0 if not records else _state_from_record(records[-1])
+    y_start = y0 if not records else _state_from_record(records[-1], y0.tidal_work is not None)
     start = time.perf_counter()
     bounds = ClimbBounds(
         energy_tolerance=None
@@ -624,7 +630,11 @@ class ClimbBounds(eqx.Module):
         ts = record["ts"]
         if self.energy_tolerance is not None:
             balance = record["energy_balance"]
-            work = np.abs(record["drive_work"]).sum(axis=-1) + np.abs(record["damping_work"])
+            work = (
+                np.abs(record["drive_work"]).sum(axis=-1)
+                + np.abs(record["damping_work"])
+                + np.abs(record["tidal_work"])
+            )
             bound = self.energy_tolerance * work + self.energy_floor
             bad = ~(np.abs(balance) <= bound)
             if np.any(bad):
@@ -665,10 +675,12 @@ def _final_arrays(y: ClimbState) -> dict:
         "final_integral": np.asarray(y.elevator.integral),
         "final_drive_work": np.asarray(y.elevator.drive_work),
         "final_damping_work": np.asarray(y.damping_work),
+        "final_tidal_work": np.asarray(0.0 if y.tidal_work is None else y.tidal_work),
     }
 
 
-def _state_from_record(r: dict) -> ClimbState:
+def _state_from_record(r: dict, tides: bool = False) -> ClimbState:
+    """The state at the end of a chunk's record (``tides``: the state carries the tides' work)."""
     j = jnp.asarray
     return ClimbState(
         TetherDeviation(j(r["final_displacements"]), j(r["final_velocities"])),
@@ -679,6 +691,7 @@ def _state_from_record(r: dict) -> ClimbState:
             j(r["final_drive_work"]),
         ),
         j(r["final_damping_work"]),
+        j(r["final_tidal_work"]) if tides else None,
     )
 
 

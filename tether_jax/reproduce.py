@@ -237,19 +237,37 @@ PARTS = {
 }
 
 
-def reproduce(out_dir, params: TetherParams | None = None, parts=None, log=print, cases=None) -> pathlib.Path:
+def reproduce(
+    out_dir, params: TetherParams | None = None, parts=None, log=print, cases=None, quick: bool = False
+) -> pathlib.Path:
     """Run the selected parts and write ``report.md`` in ``out_dir``.
 
     ``cases``: where the climbs' finished cases and checkpoints are kept (default: ``out_dir``).
+    ``quick``: label the report as the reduced (quick) reproduction.
     """
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     params = params or TetherParams()
+    t_start = time.perf_counter()
     lines = ["# tether_jax: reproduction of Wang et al. (2018)", ""]
+    if quick or params.n_segments != 1000:
+        lines += [
+            f"**Reduced reproduction: n = {params.n_segments} segments** (the paper's n = 1000: "
+            "`tether-jax reproduce`). The same studies, figures and tables; the numbers move with n "
+            "(the modes converge at second order, docs/modal.md).",
+            "",
+        ]
+    lines += [
+        "Parameters (MODEL.md 8): design stress 60 GPa, E = 1000 GPa, density 1100 kg/m^3, A_1 = 5 mm^2, "
+        f"L = 100,000 km, n = {params.n_segments}; climber 1000 kg, K_P = 0.1, K_I = 5, H_a = 25 km, "
+        "T_d = 1000 s, 0.1 km to the GEO radius, then 140 h parked.",
+        "",
+    ]
     for name in parts or PARTS:
         log(f"[reproduce] {name} ...")
         part = PARTS[name]
         lines += part(out, params, log=log, cases=cases) if name == "climb" else part(out, params)
+    lines += [f"Total: {time.perf_counter() - t_start:.0f} s on this machine.", ""]
     report = out / "report.md"
     report.write_text("\n".join(lines))
     log(f"[reproduce] wrote {report}")
