@@ -98,26 +98,78 @@ def spectrum(t_s, x, pad: int = 4) -> tuple[np.ndarray, np.ndarray]:
     return 1.0 / freq[keep] / 3600.0, amp[keep]
 
 
-def harmonic_fit(t_s, x, periods_h: dict[str, float]) -> tuple[dict[str, float], dict]:
-    """Least-squares amplitudes (m) of x(t) = c0 + c1 t + sum_k (a_k cos w_k t + b_k sin w_k t).
-
-    Returns ({name: amplitude}, {"mean": c0, "rms_residual": ..., "condition": ...}).
-    """
+def _design(t_s, periods_h):
     t = np.asarray(t_s, float)
     tc = t - t.mean()
     cols = [np.ones_like(t), tc / (t.max() - t.min())]
     for p in periods_h.values():
         w = 2 * np.pi / (p * 3600.0)
         cols += [np.cos(w * t), np.sin(w * t)]
-    a = np.stack(cols, axis=1)
-    coef, *_ = np.linalg.lstsq(a, np.asarray(x), rcond=None)
-    resid = np.asarray(x) - a @ coef
-    amps = {name: float(np.hypot(coef[2 + 2 * k], coef[3 + 2 * k])) for k, name in enumerate(periods_h)}
+    return np.stack(cols, axis=1)
+
+
+def harmonic_coefficients(t_s, x, periods_h: dict[str, float]) -> dict[str, np.ndarray]:
+    """Least-squares fit of x(t) = c0 + c1 t + sum_k Re(C_k exp(i w_k t)) for each column of x (T, m).
+
+    Returns {"mean": c0, name: C_k} (arrays of m; C_k = a_k - i b_k for a_k cos + b_k sin).
+    """
+    coef, *_ = np.linalg.lstsq(_design(t_s, periods_h), np.asarray(x), rcond=None)
+    out = {"mean": coef[0]}
+    for k, name in enumerate(periods_h):
+        out[name] = coef[2 + 2 * k] - 1j * coef[3 + 2 * k]
+    return out
+
+
+def harmonic_fit(t_s, x, periods_h: dict[str, float]) -> tuple[dict[str, float], dict]:
+    """Least-squares amplitudes (m) of x(t) = c0 + c1 t + sum_k (a_k cos w_k t + b_k sin w_k t).
+
+    Returns ({name: amplitude}, {"mean": c0, "rms_residual": ..., "condition": ...}).
+    """
+    a = _design(t_s, periods_h)
+    coef = harmonic_coefficients(t_s, np.asarray(x)[:, None], periods_h)
+    resid = np.asarray(x) - a @ np.linalg.lstsq(a, np.asarray(x), rcond=None)[0]
+    amps = {name: float(np.abs(coef[name][0])) for name in periods_h}
     return amps, {
-        "mean": float(coef[0]),
+        "mean": float(coef["mean"][0]),
         "rms_residual": float(np.sqrt(np.mean(resid**2))),
         "condition": float(np.linalg.cond(a / np.linalg.norm(a, axis=0))),
     }
+
+
+def linear_response(
+    params: TetherParams, eq, t_s, periods_h: dict[str, float]
+) -> dict[str, dict[str, float]]:
+    """The linear theory's forced response of the counterweight at each tidal line (m), independent of the solve.
+
+    The tidal acceleration at the equilibrium nodes over the same record is
+    split into the same lines by :func:`harmonic_coefficients`, giving the
+    complex forcing B_k (per unit mass, node by node); the steady response of
+    x' = J x + B_k exp(i w_k t), with J the exact Jacobian of the modal
+    analysis, is X_k = (i w_k I - J)^-1 B_k (a sparse solve; w = 0 for the
+    mean). Returns {line: {component: |X_k|}}, "mean" included (signed there).
+    """
+    import jax
+    import scipy.sparse
+    import scipy.sparse.linalg
+
+    from .modal import jacobian_blocks
+
+    system = eq.system(params).without_tides()
+    jac = jacobian_blocks(system, eq.positions).to_scipy().tocsc()
+    n = eq.positions.shape[0]
+    accel = jax.jit(jax.vmap(lambda t: params.tides.acceleration(eq.positions, t, params.earth)))
+    t = np.asarray(t_s, float)
+    a = np.concatenate([np.asarray(accel(jnp.asarray(c))) for c in np.array_split(t, max(1, t.size // 256))])
+    coef = harmonic_coefficients(t, a.reshape(t.size, 3 * n), periods_h)
+    eye = scipy.sparse.identity(6 * n, format="csc")
+    out = {}
+    for name, forcing in coef.items():
+        w = 0.0 if name == "mean" else 2 * np.pi / (periods_h[name] * 3600.0)
+        rhs = np.concatenate([np.zeros(3 * n), forcing])
+        x = scipy.sparse.linalg.spsolve((1j * w * eye - jac).tocsc(), rhs.astype(complex))
+        cw = components(eq.anchor, eq.positions[-1], x[3 * (n - 1) : 3 * n][None])
+        out[name] = {k: float(v[0].real) if name == "mean" else float(np.abs(v[0])) for k, v in cw.items()}
+    return out
 
 
 def _case_name(latitude, eta) -> str:
@@ -148,6 +200,8 @@ def run_case(params: TetherParams, latitude: float, days: float, checkpoint_dir,
     for name, x in parts.items():
         amps, info = harmonic_fit(ts, x, periods)
         fits[name] = {"amplitudes_m": amps, **info, "max_abs_m": float(np.max(np.abs(x)))}
+    # The linear theory's forced response at the same lines, from the same record's forcing.
+    linear = linear_response(params, eq, ts, periods)
     log(
         f"[study tides] {_case_name(latitude, float(params.damping_time))}: {wall:.0f} s, "
         f"{sim.stats['steps']} steps, max lateral {fits['lateral']['max_abs_m']:.0f} m, "
@@ -166,6 +220,7 @@ def run_case(params: TetherParams, latitude: float, days: float, checkpoint_dir,
             ],
         },
         "fits": fits,
+        "linear": {k: v for k, v in linear.items() if k == "mean" or k in TIDAL_LINES_H},
         "stats": {k: sim.stats[k] for k in ("steps", "rejected_steps", "native", "chunks")},
         "wall_time_s": wall,
         "solve_time_s": float(sim.stats["solve_time_s"]),
@@ -266,6 +321,28 @@ def report_lines(cases, params, days, epoch, wall_total) -> list[str]:
             vals = " | ".join(f"{f['amplitudes_m'][k]:.0f}" for k in names)
             lines.append(
                 f"| {c['latitude_deg']:g} | {c['damping_time_s']:g} | {comp} | {vals} | {f['rms_residual']:.0f} |"
+            )
+    lines += [
+        "",
+        "## The forced lines against linear theory",
+        "",
+        "The same lines predicted without the time simulation: the tidal acceleration at the "
+        "equilibrium nodes over the same record, split into the same lines, and the steady response "
+        "(i w I - J)^-1 B of the linearised tether (J: the modal analysis's exact Jacobian). 'sim' is "
+        "the harmonic analysis of the nonlinear run above; 'mean' is the static offset (signed).",
+        "",
+        "| latitude | eta (s) | component | "
+        + " | ".join(f"{k} sim / linear" for k in ["mean", *TIDAL_LINES_H])
+        + " |",
+        "|---:|---:|---|" + "---:|" * (len(TIDAL_LINES_H) + 1),
+    ]
+    for c in cases:
+        for comp in ("lateral", "vertical"):
+            f, lin = c["fits"][comp], c["linear"]
+            cells = [f"{f['mean']:.0f} / {lin['mean'][comp]:.0f}"]
+            cells += [f"{f['amplitudes_m'][k]:.0f} / {lin[k][comp]:.0f}" for k in TIDAL_LINES_H]
+            lines.append(
+                f"| {c['latitude_deg']:g} | {c['damping_time_s']:g} | {comp} | " + " | ".join(cells) + " |"
             )
     lines += ["", "## Modes at these equilibria (tide-free; damping ratio with eta)", ""]
     lines += ["| latitude | eta (s) | " + " | ".join(f"mode {k + 1}" for k in range(N_MODES)) + " |"]
