@@ -10,7 +10,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 from .checkpoints import CheckpointError  # noqa: E402
-from .constants import Earth  # noqa: E402
+from .constants import J2_EARTH, Earth  # noqa: E402
 from .diagnosis import MaxStepsError, NonFiniteError, SimulationError  # noqa: E402
 from .dynamics import (  # noqa: E402
     TetherState,
@@ -34,12 +34,14 @@ from .modal import ModalResult, modal_analysis, modal_table, mode_periods  # noq
 from .params import TetherParams  # noqa: E402
 from .simulation import Simulation, simulate  # noqa: E402
 from .state import SimState, TetherDeviation, initial_state  # noqa: E402
+from .tides import Tides  # noqa: E402
 
 __version__ = "0.1.0"
 
 __all__ = [
     "CheckpointError",
     "Earth",
+    "J2_EARTH",
     "TetherParams",
     "TetherState",
     "TetherSystem",
@@ -52,6 +54,7 @@ __all__ = [
     "Simulation",
     "SimulationError",
     "TetherDeviation",
+    "Tides",
     "accelerations",
     "closure_residual",
     "initial_state",

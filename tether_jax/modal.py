@@ -25,6 +25,11 @@ Jacobian. :func:`mode_periods` makes the periods differentiable through the
 equilibrium by first-order eigenvalue perturbation,
 ``d lambda = w^T (dJ) v / (w^T v)`` with the left eigenvector ``w``, where
 ``(dJ) v`` is a JVP of the Jacobian-vector product, so no dense ``dJ`` exists.
+
+Perturbations (MODEL.md 9): J2 is in the vector field's gravity, so the
+Jacobian, the periods and their derivatives (d/dJ2 included) carry it; the
+tides are a time-dependent forcing and are left out of the linearisation
+(``TetherSystem.without_tides``).
 """
 
 from __future__ import annotations

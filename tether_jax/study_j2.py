@@ -205,6 +205,9 @@ def report_lines(eq_rows, lim_rows, mode_rows_, n_segments, j2) -> list[str]:
     ]
     for r in eq_rows:
         diff = r["with_j2"] - r["without"]
+        if max(abs(r["without"]), abs(r["with_j2"])) < 1e-12:  # the equatorial droop: zero by symmetry
+            lines.append(f"| {r['latitude_deg']:g} | {r['quantity']} | 0 | 0 | 0 (symmetry) | 0 |")
+            continue
         lines.append(
             f"| {r['latitude_deg']:g} | {r['quantity']} | {r['without']:.8g} | {r['with_j2']:.8g} | "
             f"{diff:+.4g} ({_pct(r['without'], r['with_j2']):+.4f} %) | {j2 * r['derivative']:+.4g} |"
@@ -223,17 +226,17 @@ def report_lines(eq_rows, lim_rows, mode_rows_, n_segments, j2) -> list[str]:
         )
     lines += [
         "",
-        "## Mode periods (h)",
+        "## Mode periods",
         "",
-        "| mode | kind | latitude | point mass | J2 | J2 - point mass | linear |",
+        "| mode | kind | latitude | point mass (h) | J2 (h) | J2 - point mass (s) | linear (s) |",
         "|---:|---|---:|---:|---:|---:|---:|",
     ]
     for r in mode_rows_:
         kind = r["kind"] if r["kind"] == r["kind_with_j2"] else f"{r['kind']} / {r['kind_with_j2']}"
-        diff = r["with_j2"] - r["without"]
+        diff = 3600 * (r["with_j2"] - r["without"])
         lines.append(
-            f"| {r['mode']} | {kind} | {r['latitude_deg']:g} | {r['without']:.4f} | {r['with_j2']:.4f} | "
-            f"{diff:+.4f} ({_pct(r['without'], r['with_j2']):+.3f} %) | {j2 * r['derivative']:+.4f} |"
+            f"| {r['mode']} | {kind} | {r['latitude_deg']:g} | {r['without']:.5f} | {r['with_j2']:.5f} | "
+            f"{diff:+.2f} ({_pct(r['without'], r['with_j2']):+.4f} %) | {3600 * j2 * r['derivative']:+.2f} |"
         )
     return lines
 
