@@ -95,10 +95,15 @@ def astropy_reference():
     from astropy.time import Time
     from astropy.utils import iers
 
-    iers.conf.auto_download = False  # no network in CI: the bundled IERS tables
-    iers.conf.iers_degraded_accuracy = "warn"
     out = {}
-    with warnings.catch_warnings(), solar_system_ephemeris.set("builtin"):
+    # No downloads (the bundled IERS tables), and dates past them (2035) only warn: UT1 - UTC is
+    # then taken as 0, an error of less than 0.9 s (14 arcsec), well inside the tolerances.
+    with (
+        iers.conf.set_temp("auto_download", False),
+        iers.conf.set_temp("iers_degraded_accuracy", "warn"),
+        warnings.catch_warnings(),
+        solar_system_ephemeris.set("builtin"),
+    ):
         warnings.simplefilter("ignore")
         for date in DATES:
             t = Time(date, scale="utc")
