@@ -283,6 +283,9 @@ def _fig_spectrum(cases, path) -> None:
 
 
 def report_lines(cases, params, days, epoch, wall_total) -> list[str]:
+    # max |H(t) - H(0) - W(t)| / max |H - H_eq|, undamped (damped, the difference is the dissipation)
+    residual = lambda c: "-" if c["jacobi_drift"] is None else f"{c['jacobi_drift']:.1e}"
+    zeta = lambda z: "0" if abs(z) < 1e-10 else f"{z:.1e}"  # below 1e-10: round-off of an undamped mode
     lines = [
         "# Tides: what the Moon and the Sun do to the free tether",
         "",
@@ -293,15 +296,15 @@ def report_lines(cases, params, days, epoch, wall_total) -> list[str]:
         "## Counterweight motion",
         "",
         "| latitude | damping eta (s) | max lateral (m) | max vertical (m) | max longitudinal (m) | "
-        "mean vertical (m) | steps | wall time (s) |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "mean vertical (m) | tides' work at the end (MJ) | energy residual | steps | solve time (s) |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for c in cases:
         f = c["fits"]
         lines.append(
             f"| {c['latitude_deg']:g} | {c['damping_time_s']:g} | {f['lateral']['max_abs_m']:.0f} | "
             f"{f['vertical']['max_abs_m']:.0f} | {f['longitudinal']['max_abs_m']:.1f} | {f['vertical']['mean']:.0f} | "
-            f"{c['stats']['steps']} | {c['wall_time_s']:.0f} |"
+            f"{c['tidal_work_end_J'] / 1e6:.2f} | {residual(c)} | {c['stats']['steps']} | {c['solve_time_s']:.0f} |"
         )
     names = list(TIDAL_LINES_H) + [f"mode {k + 1}" for k in range(3)]
     lines += [
@@ -350,7 +353,7 @@ def report_lines(cases, params, days, epoch, wall_total) -> list[str]:
     for c in cases:
         m = c["modes"]
         cells = " | ".join(
-            f"{p:.2f} h, zeta {z:.1e}" for p, z in zip(m["periods_h"], m["damping_ratios"], strict=True)
+            f"{p:.2f} h, zeta {zeta(z)}" for p, z in zip(m["periods_h"], m["damping_ratios"], strict=True)
         )
         lines.append(f"| {c['latitude_deg']:g} | {c['damping_time_s']:g} | {cells} |")
     lines += [
@@ -358,7 +361,8 @@ def report_lines(cases, params, days, epoch, wall_total) -> list[str]:
         "![response](fig_tides_response.png)",
         "![spectrum](fig_tides_spectrum.png)",
         "",
-        f"(total wall time {wall_total:.0f} s)",
+        f"(solve times are summed over the chunks, so they hold for a run resumed from its checkpoints; "
+        f"this call's wall time {wall_total:.0f} s)",
         "",
     ]
     return lines
