@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -70,6 +71,9 @@ def test_tide_tends_to_its_quadrupole():
     np.testing.assert_allclose(ratios, 2.0, rtol=0.1)  # first order in |r| / |r_b|
 
 
+_acceleration = eqx.filter_jit(lambda tides, r, t: tides.acceleration(r, jnp.asarray(t), tj.Earth()))
+
+
 def test_tides_sum_the_bodies_of_the_ephemeris_in_the_rotating_frame():
     """Tides.acceleration = the two bodies' direct formula at their rotating-frame positions (NumPy)."""
     earth = tj.Earth()
@@ -83,18 +87,18 @@ def test_tides_sum_the_bodies_of_the_ephemeris_in_the_rotating_frame():
         c, s = np.cos(float(angle)), np.sin(float(angle))
         rb = np.array([c * pos[0] + s * pos[1], -s * pos[0] + c * pos[1], pos[2]])
         want += _direct_longdouble(r, rb, mu)
-    got = np.asarray(TIDES.acceleration(jnp.asarray(r), t, earth))
+    got = np.asarray(_acceleration(TIDES, jnp.asarray(r), jnp.asarray(t)))
     np.testing.assert_allclose(got, want.astype(float), rtol=1e-11, atol=1e-11 * float(np.max(np.abs(want))))
     # the Moon and the Sun alone add up to both
     only = [
-        Tides.at("2026-03-20T00:00", moon=m, sun=not m).acceleration(jnp.asarray(r), t, earth)
+        _acceleration(Tides.at("2026-03-20T00:00", moon=m, sun=not m), jnp.asarray(r), jnp.asarray(t))
         for m in (True, False)
     ]
     np.testing.assert_allclose(np.asarray(only[0] + only[1]), got, rtol=1e-13, atol=1e-22)
     # the frame turns with the Earth: a day later the lunar tide pattern has moved by about 12 deg
     # (the Moon's daily motion), not by a whole turn
-    a0 = np.asarray(TIDES.acceleration(jnp.array([[4.2e7, 0, 0.0]]), 0.0, earth))[0]
-    a1 = np.asarray(TIDES.acceleration(jnp.array([[4.2e7, 0, 0.0]]), 86164.1, earth))[0]
+    a0 = np.asarray(_acceleration(TIDES, jnp.array([[4.2e7, 0, 0.0]]), jnp.asarray(0.0)))[0]
+    a1 = np.asarray(_acceleration(TIDES, jnp.array([[4.2e7, 0, 0.0]]), jnp.asarray(86164.1)))[0]
     assert np.linalg.norm(a1 - a0) < 0.5 * np.linalg.norm(a0)
 
 
@@ -122,9 +126,9 @@ def test_rotating_frame_follows_sidereal_time_over_a_month():
 def test_tidal_acceleration_is_differentiable_in_time():
     r = jnp.array([[1e8 * 0.86, 0.0, 1e8 * 0.5]])
     earth = tj.Earth()
-    f = lambda t: TIDES.acceleration(r, t, earth)[0]
+    f = jax.jit(lambda t: TIDES.acceleration(r, t, earth)[0])
     t0, h = 5000.0, 10.0
-    d = np.asarray(jax.jvp(f, (jnp.asarray(t0),), (jnp.asarray(1.0),))[1])
+    d = np.asarray(jax.jit(lambda t: jax.jvp(f, (t,), (jnp.ones_like(t),))[1])(jnp.asarray(t0)))
     fd = (np.asarray(f(t0 + h)) - np.asarray(f(t0 - h))) / (2 * h)
     np.testing.assert_allclose(d, fd, rtol=1e-6, atol=1e-8 * float(np.max(np.abs(fd))))
 
