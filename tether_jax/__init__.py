@@ -26,6 +26,8 @@ _EXPORTS = {
     "Climber": "climb_dynamics",
     "Climb": "climb_result",
     "Earth": "constants",
+    "J2_EARTH": "constants",
+    "Tides": "tides",
     "PIGains": "control",
     "SpeedProfile": "control",
     "EnergyDriftError": "diagnosis",
