@@ -19,7 +19,6 @@ Units: SI (s, m, m/s, J).
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from collections.abc import Callable
@@ -31,21 +30,28 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._validate import count, positive_float
 from .checkpoints import Checkpoints, fingerprint
-from .diagnosis import ENERGY_CHECKS, PhysicsBounds, _state_from_record, diagnose
+from .diagnosis import _state_from_record, diagnose
 from .dynamics import make_reference, perturbation_energy
-from .equilibrium import Equilibrium, ensure_feasible
-from .integrate import SOLVERS, choose_solvers, rhs_evaluations
+from .equilibrium import Equilibrium
+from .integrate import choose_solvers, rhs_evaluations
 from .params import TetherParams
-from .state import SimState, TetherDeviation, check_field, component_major, flat_field, initial_state, pack
+from .sim_setup import (  # noqa: F401  (chunk_times, estimate_memory, saved_nodes: re-exported)
+    MAX_STEPS_LIMIT,
+    RunPlan,
+    chunk_times,
+    estimate_memory,
+    physics_bounds,
+    plan_run,
+    saved_nodes,
+    start_state,
+)
+from .state import SimState, TetherDeviation, component_major, flat_field, pack
 
 __all__ = ["CHECKPOINT_FORMAT", "MAX_STEPS_LIMIT", "Simulation", "estimate_memory", "simulate"]
 
 # /2: the manifest holds each chunk's SHA-256; the fingerprint includes the native/pure-JAX choice.
 CHECKPOINT_FORMAT = "tether_jax.simulate/2"
-#: The most steps one compiled chunk can count (diffrax's int32 step counter).
-MAX_STEPS_LIMIT = 2**31 - 1
 _ARRAY_KEYS = ("ts", "displacements", "velocities", "energy", "final_displacements", "final_velocities")
 # With tides: the saved tidal work and its final value (SimState.tidal_work).
 _TIDE_KEYS = ("tidal_work", "final_tidal_work")
@@ -157,14 +163,6 @@ def _solve_chunk(y0, t0, t1, ts, dt0, system, reference, node_indices, solver, c
     ok = sol.result == diffrax.RESULTS.successful
     hit_max = sol.result == diffrax.RESULTS.max_steps_reached
     return saved, sol.ts[1][0], component_major(unpack(last[0])), ok, hit_max, stats
-
-
-def chunk_times(k: int, n_chunks: int, chunk_len: float, t1: float, saves_per_chunk: int):
-    """(start, end, save times) of chunk k of ``n_chunks`` equal chunks of [0, t1] (s)."""
-    ta, tb = k * chunk_len, (k + 1) * chunk_len if k + 1 < n_chunks else t1
-    ts = ta + (tb - ta) * np.arange(1, saves_per_chunk + 1) / saves_per_chunk
-    ts[-1] = tb
-    return ta, tb, ts
 
 
 def _all_finite(record):
@@ -284,154 +282,127 @@ def simulate(
             message says when, in which chunk, and the cause.
         tether_jax.chunks.Interrupted: a KeyboardInterrupt, naming the chunk.
     """
-    t1 = positive_float("t1", t1, "s")
-    if solver not in SOLVERS:
-        raise ValueError(f"solver = {solver!r} is invalid: valid choices are {', '.join(SOLVERS)}")
-    adaptive = solver != "rk4_fixed"
-    if adaptive:
-        rtol = positive_float("rtol", rtol, "")
-        atol = positive_float("atol", atol, "")
-        if velocity_atol is None:
-            velocity_atol = atol * float(params.earth.omega)
-        velocity_atol = positive_float("velocity_atol", velocity_atol, "m/s")
-        if rtol >= 1:
-            raise ValueError(f"rtol = {rtol} is invalid: valid range is (0, 1)")
-    fixed_dt = positive_float("fixed_dt", fixed_dt, "s")
+    plan = plan_run(
+        params, equilibrium, t1, solver=solver, rtol=rtol, atol=atol, velocity_atol=velocity_atol, dt0=dt0,
+        fixed_dt=fixed_dt, chunk_duration=chunk_duration, saves_per_chunk=saves_per_chunk,
+        node_stride=node_stride, max_steps=max_steps, max_chunks=max_chunks, max_memory_bytes=max_memory_bytes,
+    )  # fmt: skip
     solvers, native = choose_solvers(native)
-    if dt0 is not None:
-        dt0 = positive_float("dt0", dt0, "s")
-    chunk_duration = positive_float("chunk_duration", chunk_duration, "s")
-    saves_per_chunk = count("saves_per_chunk", saves_per_chunk, 1, 10_000_000)
-    n_nodes = equilibrium.positions.shape[0]
-    if equilibrium.positions.shape != (params.n_segments + 1, 3):
-        raise ValueError(
-            f"equilibrium has {n_nodes} nodes but params.n_segments = {params.n_segments} needs "
-            f"{params.n_segments + 1}: solve the equilibrium with these params"
-        )
-    ensure_feasible(params, equilibrium, "simulate")
-    node_indices = saved_nodes(n_nodes, node_stride)
-
-    max_chunks = count("max_chunks", max_chunks, 1, 10**9)
-    n_chunks_exact = t1 / chunk_duration
-    if n_chunks_exact > max_chunks + 1e-9:
-        raise ValueError(
-            f"chunk_duration = {chunk_duration:.6g} s splits t1 = {t1:.6g} s into {math.ceil(n_chunks_exact):.6g} "
-            f"chunks, more than max_chunks = {max_chunks}: lengthen chunk_duration or raise max_chunks"
-        )
-    n_chunks = max(1, math.ceil(n_chunks_exact - 1e-9))
-    chunk_len = t1 / n_chunks
-    if not adaptive and fixed_dt > chunk_len:
-        raise ValueError(f"fixed_dt = {fixed_dt} s is invalid: it exceeds the chunk length {chunk_len} s")
-    steps_per_chunk = math.ceil(chunk_len / fixed_dt - 1e-9) if not adaptive else None
-    if not adaptive and steps_per_chunk + 16 > MAX_STEPS_LIMIT:
-        raise ValueError(
-            f"rk4_fixed at fixed_dt = {fixed_dt:.6g} s needs {steps_per_chunk:.3g} steps in each chunk of "
-            f"{chunk_len:.6g} s, beyond the {MAX_STEPS_LIMIT} steps one compiled solve can count: raise "
-            "fixed_dt or shorten chunk_duration"
-        )
-    if max_steps is None:
-        if adaptive:
-            max_steps = min(max(16_384, math.ceil(chunk_len / 1e-3)), MAX_STEPS_LIMIT)
-        else:
-            max_steps = steps_per_chunk + 16
-    max_steps = count("max_steps", max_steps, 1, MAX_STEPS_LIMIT)
-    if not adaptive and max_steps < steps_per_chunk:
-        raise ValueError(
-            f"max_steps = {max_steps} is below the {steps_per_chunk} steps of fixed_dt = {fixed_dt:.6g} s in "
-            f"each chunk of {chunk_len:.6g} s: raise max_steps or fixed_dt"
-        )
-    need = estimate_memory(n_chunks, saves_per_chunk, len(node_indices), n_nodes)
-    if not (isinstance(max_memory_bytes, (int, float)) and max_memory_bytes > 0):
-        raise ValueError(f"max_memory_bytes = {max_memory_bytes!r} is invalid: valid range is (0, inf)")
-    if need > max_memory_bytes:
-        raise ValueError(
-            f"the output would take about {need / 1e9:.3g} GB ({n_chunks} chunks x {saves_per_chunk} saves x "
-            f"{len(node_indices)} saved nodes, and each chunk's final state): more than max_memory_bytes = "
-            f"{max_memory_bytes / 1e9:.3g} GB; save fewer nodes (node_stride) or times (saves_per_chunk), or "
-            "raise max_memory_bytes"
-        )
-
-    if y0 is None:
-        y0 = initial_state(
-            equilibrium,
-            displacement=displacement,
-            velocity=velocity,
-            counterweight_offset=counterweight_offset,
-        )
-    elif any(x is not None for x in (displacement, velocity, counterweight_offset)):
-        raise ValueError("give either y0 or displacement/velocity/counterweight_offset, not both")
-    else:
-        check_field("y0.tether.displacements", y0.tether.displacements, n_nodes, "m")
-        check_field("y0.tether.velocities", y0.tether.velocities, n_nodes, "m/s")
-    tides = params.tides is not None
-    if tides and y0.tidal_work is None:
-        y0 = SimState(y0.tether, jnp.zeros((), jnp.float64))  # the work is counted from t = 0
-    elif not tides and y0.tidal_work is not None:
-        raise ValueError("y0.tidal_work is set but params.tides is None: there is no tidal work to integrate")
-
+    y0 = start_state(params, equilibrium, y0, displacement, velocity, counterweight_offset)
     system = equilibrium.system(params)
     reference = make_reference(system, equilibrium.positions)
     e0 = float(_energy_jit(system, reference, y0))
-    bounds = _physics_bounds(
-        params, equilibrium, node_indices, e0, energy_check, energy_tolerance, energy_floor, max_displacement
+    bounds = physics_bounds(
+        params,
+        equilibrium,
+        plan.node_indices,
+        e0,
+        energy_check,
+        energy_tolerance,
+        energy_floor,
+        max_displacement,
     )
     if physics_checks:
         bounds.check_initial(y0.tether.displacements)
-    if adaptive:
-        solver_obj = solvers[solver]()
-        # One tolerance per state component (diffrax broadcasts an array atol).
-        atol_tree = SimState(
-            TetherDeviation(
-                jnp.full((n_nodes, 3), atol, jnp.float64), jnp.full((n_nodes, 3), velocity_atol, jnp.float64)
-            ),
-            # The tidal work (J) stays out of the error norm: an atol this large scales it to zero.
-            jnp.asarray(1e300) if tides else None,
-        )
-        controller = diffrax.PIDController(rtol=rtol, atol=pack(atol_tree)[0])
-        dt0_arr = None if dt0 is None else jnp.asarray(dt0)
-    else:
-        solver_obj = solvers["rk4_fixed"]()
-        controller = diffrax.ConstantStepSize()
-        dt0_arr = jnp.asarray(fixed_dt)
-
-    fp = fingerprint(
-        CHECKPOINT_FORMAT,
-        # The tides' static choices (which bodies) are not array leaves: named here.
-        [params.n_segments] + ([("tides", params.tides.moon, params.tides.sun)] if tides else []),
-        (params, equilibrium.positions, equilibrium.masses, y0),
-        t1,
-        solver,
-        rtol,
-        atol,
-        velocity_atol,
-        dt0,
-        fixed_dt,
-        n_chunks,
-        saves_per_chunk,
-        node_indices,
-        bool(native),
-    )  # not max_steps or the physics bounds: changing them to resume changes no finished chunk
     store = None
     if checkpoint_dir is not None:
         store = Checkpoints(
             checkpoint_dir,
-            fp,
-            n_chunks,
+            _fingerprint(plan, params, equilibrium, y0, native),
+            plan.n_chunks,
             fmt=CHECKPOINT_FORMAT,
-            array_keys=_ARRAY_KEYS + (_TIDE_KEYS if tides else ()),
+            array_keys=_ARRAY_KEYS + (_TIDE_KEYS if params.tides is not None else ()),
             scalar_keys=_SCALAR_KEYS,
             units=_UNITS,
         )
     records = store.load() if store is not None else []
-
     timing = {"compile": 0.0}
-    first = len(records)
-    node_idx = jnp.asarray(node_indices)
+    solve_chunk = _chunk_solver(plan, solvers, system, reference, y0, len(records), timing)
+
+    from .chunks import run_chunks
+
+    start = time.perf_counter()
+    records, failure = run_chunks(
+        solve_chunk,
+        y0 if not records else _state_from_record(records[-1]),
+        records,
+        plan.n_chunks,
+        store=store,
+        check=bounds if physics_checks else None,
+        progress=progress,
+        desc=f"simulate {plan.t1 / 3600:.3g} h",
+        on_chunk=on_chunk,
+    )
+    wall_total = time.perf_counter() - start
+    if failure is not None and throw:
+        raise failure
+    return _assemble(
+        records,
+        y0,
+        e0,
+        equilibrium,
+        plan.node_indices,
+        plan.solver,
+        plan.dt0 is None and plan.adaptive,
+        plan.n_chunks,
+        wall_total,
+        timing["compile"],
+        "successful" if failure is None else str(failure),
+        native,
+    )
+
+
+def _fingerprint(plan: RunPlan, params, equilibrium, y0, native) -> str:
+    """What a checkpointed chunk depends on: not max_steps or the physics bounds (changing them
+    to resume changes no finished chunk)."""
+    tides = params.tides is not None
+    return fingerprint(
+        CHECKPOINT_FORMAT,
+        # The tides' static choices (which bodies) are not array leaves: named here.
+        [params.n_segments] + ([("tides", params.tides.moon, params.tides.sun)] if tides else []),
+        (params, equilibrium.positions, equilibrium.masses, y0),
+        plan.t1,
+        plan.solver,
+        plan.rtol,
+        plan.atol,
+        plan.velocity_atol,
+        plan.dt0,
+        plan.fixed_dt,
+        plan.n_chunks,
+        plan.saves_per_chunk,
+        plan.node_indices,
+        bool(native),
+    )
+
+
+def _step_control(plan: RunPlan, solvers, n_nodes: int, tides: bool):
+    """(solver, step-size controller, first step) of a run."""
+    if not plan.adaptive:
+        return solvers["rk4_fixed"](), diffrax.ConstantStepSize(), jnp.asarray(plan.fixed_dt)
+    # One tolerance per state component (diffrax broadcasts an array atol).
+    atol_tree = SimState(
+        TetherDeviation(
+            jnp.full((n_nodes, 3), plan.atol, jnp.float64),
+            jnp.full((n_nodes, 3), plan.velocity_atol, jnp.float64),
+        ),
+        # The tidal work (J) stays out of the error norm: an atol this large scales it to zero.
+        jnp.asarray(1e300) if tides else None,
+    )
+    controller = diffrax.PIDController(rtol=plan.rtol, atol=pack(atol_tree)[0])
+    return solvers[plan.solver](), controller, None if plan.dt0 is None else jnp.asarray(plan.dt0)
+
+
+def _chunk_solver(plan: RunPlan, solvers, system, reference, y0, first: int, timing: dict):
+    """``solve_chunk(k, y) -> (record, final state, failure or None)`` for :func:`run_chunks`;
+    the first chunk solved here also records the compile time in ``timing``."""
+    tides = y0.tidal_work is not None
+    solver_obj, controller, dt0_arr = _step_control(plan, solvers, y0.tether.displacements.shape[0], tides)
+    node_idx = jnp.asarray(plan.node_indices)
 
     def solve_chunk(k, y):
-        ta, tb, ts = chunk_times(k, n_chunks, chunk_len, t1, saves_per_chunk)
+        ta, tb, ts = chunk_times(k, plan.n_chunks, plan.chunk_len, plan.t1, plan.saves_per_chunk)
         args = (y, jnp.asarray(ta), jnp.asarray(tb), jnp.asarray(ts), dt0_arr, system, reference, node_idx)
-        args = (*args, solver_obj, controller, max_steps)
+        args = (*args, solver_obj, controller, plan.max_steps)
         if k == first:
             c0 = time.perf_counter()
             _solve_chunk.lower(*args).compile()
@@ -466,89 +437,12 @@ def simulate(
             return _solve_chunk(*args[:2], jnp.asarray(t_end), jnp.full_like(args[3], t_end), *args[4:])[2]
 
         record["initial_state"] = y
-        failure = diagnose(record, bool(hit_max), system, reference, solver, max_steps, tb, fixed_dt, rerun)
+        failure = diagnose(
+            record, bool(hit_max), system, reference, plan.solver, plan.max_steps, tb, plan.fixed_dt, rerun
+        )
         return record, y_end, failure
 
-    from .chunks import run_chunks
-
-    y_start = y0 if not records else _state_from_record(records[-1])
-    start = time.perf_counter()
-    records, failure = run_chunks(
-        solve_chunk,
-        y_start,
-        records,
-        n_chunks,
-        store=store,
-        check=bounds if physics_checks else None,
-        progress=progress,
-        desc=f"simulate {t1 / 3600:.3g} h",
-        on_chunk=on_chunk,
-    )
-    wall_total = time.perf_counter() - start
-    if failure is not None and throw:
-        raise failure
-    return _assemble(
-        records,
-        y0,
-        e0,
-        equilibrium,
-        node_indices,
-        solver,
-        dt0 is None and adaptive,
-        n_chunks,
-        wall_total,
-        timing["compile"],
-        "successful" if failure is None else str(failure),
-        native,
-    )
-
-
-def estimate_memory(n_chunks: int, saves_per_chunk: int, saved_nodes: int, n_nodes: int) -> float:
-    """Bytes the saved output of a run takes (float64): every chunk's saves and final state, then
-    the assembled arrays (a second copy of the saves)."""
-    per_save = 8 * (6 * saved_nodes + 2)  # displacements, velocities, energy, time
-    saves = n_chunks * saves_per_chunk + 1
-    return float(2 * saves * per_save + n_chunks * 8 * 6 * n_nodes)
-
-
-def _physics_bounds(params, eq, node_indices, e0, energy_check, tolerance, floor, max_displacement):
-    if energy_check == "auto":
-        energy_check = "conserved" if float(params.damping_time) == 0 else "dissipative"
-    if energy_check is not None and energy_check not in ENERGY_CHECKS:
-        raise ValueError(
-            f"energy_check = {energy_check!r} is invalid: valid values are 'auto', "
-            f"{', '.join(repr(c) for c in ENERGY_CHECKS)}, None"
-        )
-    tolerance = positive_float("energy_tolerance", tolerance, "")
-    if not (isinstance(floor, (int, float)) and math.isfinite(floor) and floor >= 0):
-        raise ValueError(f"energy_floor = {floor!r} is invalid: valid range is [0, inf) (J)")
-    if max_displacement is None:
-        max_displacement = 0.1 * float(params.length)
-    if not (isinstance(max_displacement, (int, float)) and max_displacement > 0):
-        raise ValueError(f"max_displacement = {max_displacement!r} is invalid: valid range is (0, inf] (m)")
-    positions = np.asarray(eq.positions)
-    return PhysicsBounds(
-        e0=e0,
-        energy_check=energy_check,
-        energy_tolerance=tolerance,
-        energy_floor=float(floor),
-        max_displacement=float(max_displacement),
-        min_radius=float(params.earth.radius),
-        saved_reference=positions[node_indices],
-        saved_nodes=np.asarray(node_indices),
-        reference=positions,
-    )
-
-
-def saved_nodes(n_nodes: int, node_stride: int | None) -> np.ndarray:
-    """Indices of the saved nodes: every ``node_stride``-th tether node and the counterweight.
-
-    None saves all nodes when N <= 101, else about 100 nodes.
-    """
-    if node_stride is None:
-        node_stride = 1 if n_nodes <= 101 else math.ceil((n_nodes - 1) / 100)
-    node_stride = count("node_stride", node_stride, 1, n_nodes)
-    return np.unique(np.concatenate([np.arange(0, n_nodes - 1, node_stride), [n_nodes - 1]]))
+    return solve_chunk
 
 
 # ---------------------------------------------------------------- result assembly
