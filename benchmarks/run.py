@@ -31,7 +31,8 @@ def machine() -> str:
         pass
     return (
         f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-        f"jax {jax.__version__} on {jax.default_backend()}"
+        f"jax {jax.__version__} on {jax.default_backend()}; 1-min load average {os.getloadavg()[0]:.1f} "
+        "when the section was written (other work on the machine slows wall times)"
     )
 
 

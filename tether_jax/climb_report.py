@@ -52,6 +52,50 @@ def climb_report(
 
     lat = studies.latitude_study(base, cases, log=log)
     speed = studies.speed_study(base, cases, log=log)
+    _study_figures(out, lat, speed)
+    everything = {**lat, **{k: v for k, v in speed.items() if k not in lat}}
+    studies.write_json(everything, out / "climb_summary.json")
+    free_lat = studies.latitude_study(base, cases, log=log, reaction=False) if with_reaction_study else None
+    free_speed = studies.speed_study(base, cases, log=log, reaction=False) if with_reaction_study else None
+    lines = [
+        "## Climbing elevator (Figs. 15-26, Tables 1-2)",
+        "",
+        f"n = {base.n_segments}; the paper's climber (1000 kg, K_P = 0.1, K_I = 5, feed-forward of the tangential "
+        "load, H_a = 25 km, T_d = 1000 s) from 0.1 km up the tether to where it reaches the GEO radius, then 140 h "
+        "parked (static friction); R_min = 2 km; the drive's reaction acts on the tether unless said; Dopri8, "
+        "rtol 1e-8, atol 1 m (velocities 1 m x omega_E). Lateral = east (y); vertical = in the meridian plane, "
+        "normal to the equilibrium anchor-counterweight line; all deflections from the equilibrium.",
+        "",
+        "Fig. 15 (equator): largest speed error "
+        + ", ".join(
+            f"{k}: {c.speed_error():.3g} m/s ({100 * c.speed_error() / float(k.split()[0]):.2f} %)"
+            for k, c in track.items()
+        )
+        + " (paper: little overshoot).",
+        "",
+        "### Tables 1-2 and the studies' numbers (ours, with the drive's reaction)",
+        "",
+        *studies.summary_table(everything),
+        "",
+    ]
+    if with_reaction_study:
+        free = {**free_lat, **{k: v for k, v in free_speed.items() if k not in free_lat}}
+        lines += [
+            "### The same without the drive's reaction (thrust-like)",
+            "",
+            *studies.summary_table(free),
+            "",
+        ]
+    lines += _beside_the_paper(lat, speed, free_lat, free_speed)
+    lines += [f"![{name}]({name}.png)" for name in FIGURES] + [""]
+    if with_reaction_study:
+        lines += _reaction_study(out, lat, speed, free_lat, free_speed)
+    lines += [f"(climb part: {time.perf_counter() - t0:.0f} s)", ""]
+    return lines
+
+
+def _study_figures(out: pathlib.Path, lat: dict, speed: dict) -> None:
+    """Figs. 16-26 from the latitude and the speed studies' climbs."""
     lat_labels = list(lat)
     c0 = lat[lat_labels[0]]
     cplots.plot_response(
@@ -124,45 +168,6 @@ def climb_report(
         title="Fig. 26: residual oscillation of the counterweight at 30 deg",
         paper_note="paper: grows with speed; lateral +~25 km from 80 to 100 m/s",
     )
-    everything = {**lat, **{k: v for k, v in speed.items() if k not in lat}}
-    studies.write_json(everything, out / "climb_summary.json")
-    free_lat = studies.latitude_study(base, cases, log=log, reaction=False) if with_reaction_study else None
-    free_speed = studies.speed_study(base, cases, log=log, reaction=False) if with_reaction_study else None
-    lines = [
-        "## Climbing elevator (Figs. 15-26, Tables 1-2)",
-        "",
-        f"n = {base.n_segments}; the paper's climber (1000 kg, K_P = 0.1, K_I = 5, feed-forward of the tangential "
-        "load, H_a = 25 km, T_d = 1000 s) from 0.1 km up the tether to where it reaches the GEO radius, then 140 h "
-        "parked (static friction); R_min = 2 km; the drive's reaction acts on the tether unless said; Dopri8, "
-        "rtol 1e-8, atol 1 m (velocities 1 m x omega_E). Lateral = east (y); vertical = in the meridian plane, "
-        "normal to the equilibrium anchor-counterweight line; all deflections from the equilibrium.",
-        "",
-        "Fig. 15 (equator): largest speed error "
-        + ", ".join(
-            f"{k}: {c.speed_error():.3g} m/s ({100 * c.speed_error() / float(k.split()[0]):.2f} %)"
-            for k, c in track.items()
-        )
-        + " (paper: little overshoot).",
-        "",
-        "### Tables 1-2 and the studies' numbers (ours, with the drive's reaction)",
-        "",
-        *studies.summary_table(everything),
-        "",
-    ]
-    if with_reaction_study:
-        free = {**free_lat, **{k: v for k, v in free_speed.items() if k not in free_lat}}
-        lines += [
-            "### The same without the drive's reaction (thrust-like)",
-            "",
-            *studies.summary_table(free),
-            "",
-        ]
-    lines += _beside_the_paper(lat, speed, free_lat, free_speed)
-    lines += [f"![{name}]({name}.png)" for name in FIGURES] + [""]
-    if with_reaction_study:
-        lines += _reaction_study(out, lat, speed, free_lat, free_speed)
-    lines += [f"(climb part: {time.perf_counter() - t0:.0f} s)", ""]
-    return lines
 
 
 FIGURES = (
