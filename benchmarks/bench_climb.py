@@ -149,16 +149,22 @@ def model_choices(p, eq) -> list[str]:
     """The whole longest case across R_min, and with the controller holding the parked climber."""
     import tether_jax as tj
 
-    rows, results = [], {}
+    rows, results, balance = [], {}, {}
     for r_min in RMINS:
-        c = tj.climb(p, eq, speed=SPEED, coupling=tj.Coupling(r_min=r_min), progress=False)
+        # No energy check: with R_min far above 2 km the capped normal force (20) is not the
+        # gradient of the spring energy within R_min of a node, so the balance does not close to
+        # the kink energy there (the table reports by how much).
+        c = tj.climb(p, eq, speed=SPEED, coupling=tj.Coupling(r_min=r_min), progress=False, energy_tolerance=None)
         results[r_min] = c.summary()
+        balance[r_min] = float(np.max(np.abs(c.energy_balance)) / np.sum(c.track["drive_work"][-1]))
         print(f"r_min {r_min}: {c.stats['wall_time_s']:.0f} s", flush=True)
     ref = results[RMINS[-1]]
     for r_min in RMINS:
         s = results[r_min]
         change = max(abs(s[k] - ref[k]) / abs(ref[k]) for k in KEYS)
-        rows.append(f"| {r_min / 1e3:g} | " + " | ".join(f"{s[k]:.4f}" for k in KEYS) + f" | {change:.1e} |")
+        rows.append(
+            f"| {r_min / 1e3:g} | " + " | ".join(f"{s[k]:.4f}" for k in KEYS) + f" | {change:.1e} | {balance[r_min]:.1e} |"
+        )
     ctrl = tj.climb(p, eq, speed=SPEED, coupling=tj.Coupling(parking="controller"), progress=False).summary()
     fric = results.get(2000.0) or results[RMINS[0]]
     diff = max(abs(ctrl[k] - fric[k]) / abs(fric[k]) for k in KEYS[2:])
@@ -166,8 +172,8 @@ def model_choices(p, eq) -> list[str]:
         "### Convergence as R_min shrinks (the whole longest case)",
         "",
         "| R_min (km) | max lateral (km) | max vertical (km) | residual lateral (km) | residual vertical (km) "
-        "| largest relative change vs the smallest R_min |",
-        "|---|---|---|---|---|---|",
+        "| largest relative change vs the smallest R_min | max energy imbalance / drive work |",
+        "|---|---|---|---|---|---|---|",
         *rows,
         "",
         "### Parking: static friction (the default) against the PI controller holding V = 0",
