@@ -330,8 +330,10 @@ def test_tides_do_work_on_a_parked_climber_and_the_tether():
 
     p = tj.TetherParams(n_segments=N, tides=Tides.at("2026-03-20T00:00"))
     eq = tj.solve_equilibrium(p, 0.0)
-    prof = SpeedProfile(distance=1e6, start_time=10 * 86400.0)  # parked for the whole day
-    c = climb(p, eq, Climber(prof, start_distance=5e6), t1=86400.0, progress=False)
+    prof = SpeedProfile(distance=1e6, start_time=10 * 86400.0)  # parked all along
+    # 4 h and Tsit5: the ephemeris inside every stage makes the compilation the cost (Dopri8's 13
+    # stages compile in twice Tsit5's time); the tides still do 2e5 J of work by then.
+    c = climb(p, eq, Climber(prof, start_distance=5e6), t1=4 * HOUR, progress=False, solver="tsit5")
     assert not c.stats["native"]  # the climb kernel has no tides: the pure-JAX solvers run
     tidal = c.track["tidal_work"]
     assert np.max(np.abs(tidal)) > 1e3  # the tides pump joules in and out
