@@ -63,6 +63,8 @@ _EXPORTS = {
     "Simulation": "simulation",
     "simulate": "simulation",
     "SimState": "state",
+    "TaperEquilibrium": "taper",
+    "solve_taper": "taper",
     "TetherDeviation": "state",
     "initial_state": "state",
 }
