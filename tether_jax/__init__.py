@@ -72,7 +72,13 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
+#: submodules reachable as attributes before they are imported (``tj.design.design_taper``)
+_SUBMODULES = ("design",)
+
+
 def __getattr__(name):
+    if name in _SUBMODULES:
+        return importlib.import_module(f".{name}", __name__)
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'tether_jax' has no attribute {name!r}")
@@ -82,4 +88,4 @@ def __getattr__(name):
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_EXPORTS))
+    return sorted(set(globals()) | set(_EXPORTS) | set(_SUBMODULES))

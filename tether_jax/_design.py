@@ -49,7 +49,7 @@ class Evaluations:
 
 
 def minimize(fn, x0, *, kind: str, bounds, max_iterations: int, tol: float) -> dict:
-    """SLSQP on ``fn`` (see :class:`Evaluations`) with constraints of ``kind`` ('ineq': c >= 0, or 'eq').
+    """SLSQP on ``fn`` (see :class:`Evaluations`) with constraints of ``kind`` ('ineq': c >= 0, 'eq', or None).
 
     Returns x, iterations, evaluations, success, message and wall_s. A
     non-finite objective or constraint at a trial point stops the run with
@@ -71,7 +71,7 @@ def minimize(fn, x0, *, kind: str, bounds, max_iterations: int, tol: float) -> d
         jac=lambda x: checked(x)[1],
         method="SLSQP",
         bounds=bounds,
-        constraints=[cons],
+        constraints=[cons] if kind is not None else [],
         options=dict(maxiter=max_iterations, ftol=tol),
     )
     return dict(

@@ -188,9 +188,13 @@ def _solve(params, areas, loads, latitude_deg, anchor_tension, rtol, atol, max_s
         throw=False,
     )
     sol = optx.root_find(
-        fn, optx.Newton(rtol=rtol, atol=atol), jax.lax.stop_gradient(coarse.value), args,
-        max_steps=max_steps, throw=False,
-    )  # fmt: skip
+        fn,
+        optx.Newton(rtol=rtol, atol=atol),
+        jax.lax.stop_gradient(coarse.value),
+        args,
+        max_steps=max_steps,
+        throw=False,
+    )
     phi = -_hemisphere(lat) * sol.value
     r0, positions, tensions, masses, t_top = _march(params, areas, loads, lat, phi, anchor_tension)
     g_top = forces.specific_force(positions[-1], params.earth)
@@ -198,8 +202,14 @@ def _solve(params, areas, loads, latitude_deg, anchor_tension, rtol, atol, max_s
     rest = params.spring_rest_lengths
     stiffness = params.youngs_modulus * areas / rest
     sg = jax.lax.stop_gradient
-    system = TetherSystem(r0, jnp.concatenate([masses, m_c[None]]) + loads, stiffness, rest,
-                          jnp.zeros_like(stiffness), params.earth)  # fmt: skip
+    system = TetherSystem(
+        r0,
+        jnp.concatenate([masses, m_c[None]]) + loads,
+        stiffness,
+        rest,
+        jnp.zeros_like(stiffness),
+        params.earth,
+    )
     max_resid = sg(jnp.max(forces.safe_norm(static_residual(system, positions))) / anchor_tension)
     finite = jnp.all(jnp.isfinite(positions)) & jnp.isfinite(m_c)
     physical = jnp.all(tensions > 0) & (m_c > 0) & (jnp.dot(t_top, g_top) > 0)

@@ -71,10 +71,14 @@ def _vertex(params, lat, tension, sigma_max, climber, areas, max_iterations=500)
         areas = new
         if change < 1e-14:
             return areas, k + 1
-    raise RuntimeError(f"design_taper: the uniform-stress vertex did not converge in {max_iterations} iterations")
+    raise RuntimeError(
+        f"design_taper: the uniform-stress vertex did not converge in {max_iterations} iterations"
+    )
 
 
-def _check(n_segments, latitude_deg, sigma_max, anchor_tension, climber_mass, climber_height, length, fraction):
+def _check(
+    n_segments, latitude_deg, sigma_max, anchor_tension, climber_mass, climber_height, length, fraction
+):
     check_int("n_segments", n_segments, 2, 5000)
     check_range("latitude_deg", latitude_deg, -89.0, 89.0, "deg")
     check_positive("sigma_max", sigma_max, "Pa")
@@ -122,8 +126,16 @@ def design_taper(
     sigma_max = float(params.design_stress) if sigma_max is None else sigma_max
     tension = sigma_max * float(params.anchor_area) if anchor_tension is None else anchor_tension
     length = float(params.length)
-    _check(params.n_segments, latitude_deg, sigma_max, tension, climber_mass, climber_height, length,
-           start_stress_fraction)  # fmt: skip
+    _check(
+        params.n_segments,
+        latitude_deg,
+        sigma_max,
+        tension,
+        climber_mass,
+        climber_height,
+        length,
+        start_stress_fraction,
+    )
     t_start = time.perf_counter()
     sigma_max, tension, lat = float(sigma_max), float(tension), float(latitude_deg)
     climber = (jnp.asarray(float(climber_mass)), jnp.asarray(float(climber_height)))
@@ -142,29 +154,42 @@ def design_taper(
         m, g, c, jac = _evaluate(params, jnp.asarray(x), *args)
         return m * scale, np.asarray(g) * scale, c, jac
 
-    run = minimize(fn, x0, kind="ineq", bounds=[(0.05, 50.0)] * x0.size, max_iterations=max_iterations, tol=tol)
+    run = minimize(
+        fn, x0, kind="ineq", bounds=[(0.05, 50.0)] * x0.size, max_iterations=max_iterations, tol=tol
+    )
     areas = jnp.asarray(run["x"] * a_ref)
     m_final = float(_evaluate(params, jnp.asarray(run["x"]), *args)[0])
     # From scratch: a fresh equilibrium of the optimal areas (it must be feasible), masses summed in NumPy.
-    fresh = solve_taper(params, areas, lat, tension, climber_mass=float(climber_mass),
-                        climber_height=float(climber_height))  # fmt: skip
+    fresh = solve_taper(
+        params, areas, lat, tension, climber_mass=float(climber_mass), climber_height=float(climber_height)
+    )
     resolved = _mass_numpy(params, areas, fresh.counterweight_mass)
     ratio = np.asarray(fresh.stresses) / sigma_max
     # The vertex: every spring at sigma_max (the uniform-stress taper, with the climber if any).
-    classical = solve_equilibrium(dataclasses.replace(params, design_stress=sigma_max, anchor_area=a_ref), lat)
+    classical = solve_equilibrium(
+        dataclasses.replace(params, design_stress=sigma_max, anchor_area=a_ref), lat
+    )
     if float(climber_mass) > 0:
         v_areas, v_iter = _vertex(params, lat, tension, sigma_max, climber, classical.areas)
     else:
         v_areas, v_iter = classical.areas, 0
     m_v, g_v, _, jac_v = _evaluate(params, v_areas / a_ref, *args)
     lam = np.linalg.solve(np.asarray(jac_v).T, np.asarray(g_v))  # grad M = sum lambda_j grad c_j
-    plain = solve_taper(params, classical.areas, lat, tension, climber_mass=float(climber_mass),
-                        climber_height=float(climber_height), throw=False)  # fmt: skip
+    plain = solve_taper(
+        params,
+        classical.areas,
+        lat,
+        tension,
+        climber_mass=float(climber_mass),
+        climber_height=float(climber_height),
+        throw=False,
+    )
     return dict(
         study="taper",
         objective="tether + counterweight mass (kg)",
         n_segments=params.n_segments,
         latitude_deg=lat,
+        length_m=length,
         sigma_max_pa=sigma_max,
         anchor_tension_n=tension,
         climber_mass_kg=float(climber_mass),
