@@ -57,7 +57,8 @@ def plot_period(result: dict, path) -> str:
     ax.plot(k, result["design"]["periods_h"], "x", color=plots.OURS_COLOR, ms=9, mew=2, label="design")
     for name, p in FORCING_PERIODS_H.items():
         ax.axhline(p, color=plots.PAPER_COLOR, lw=0.8, ls="--")
-        ax.text(len(modes) + 0.3, p, f"{name} {p:g} h", fontsize=7, va="center", color=plots.PAPER_COLOR)
+        va = "bottom" if name.startswith("lunar") else "top"
+        ax.text(len(modes) + 0.3, p, f"{name} {p:g} h", fontsize=7, va=va, color=plots.PAPER_COLOR)
     ax.axhline(result["target_period_h"], color=plots.OURS_COLOR, lw=0.8, ls=":")
     ax.set_yscale("log")
     ax.set_xlim(0.5, len(modes) + 2.6)

@@ -32,7 +32,7 @@ from .equilibrium import solve_equilibrium
 from .params import TetherParams
 from .taper import solve_taper
 
-__all__ = ["design_taper"]
+__all__ = ["design_taper", "uniform_stress_vertex"]
 
 
 @eqx.filter_jit
@@ -62,8 +62,12 @@ def _mass_numpy(params: TetherParams, areas, counterweight) -> float:
     return float(np.sum(0.5 * float(params.density) * seg * (a[:-1] + a[1:])) + float(counterweight))
 
 
-def _vertex(params, lat, tension, sigma_max, climber, areas, max_iterations=500):
-    """The taper with every spring at sigma_max (all constraints active), by A_j <- |T_j| / sigma_max."""
+def uniform_stress_vertex(params, lat, tension, sigma_max, climber, areas, max_iterations=500):
+    """The taper with every spring at sigma_max (all constraints active), by A_j <- |T_j| / sigma_max.
+
+    ``climber`` is (mass (kg), unstrained distance from the anchor (m)); ``areas`` the first guess
+    (for example the uniform-stress taper without the climber). Returns (areas, iterations).
+    """
     for k in range(max_iterations):
         eq = solve_taper(params, areas, lat, tension, climber_mass=climber[0], climber_height=climber[1])
         new = eq.tensions / sigma_max
@@ -98,7 +102,7 @@ def design_taper(
     climber_height: float = 1.0e7,
     start_stress_fraction: float = 0.8,
     max_iterations: int = 100,
-    tol: float = 1e-12,
+    tol: float = 1e-10,
     objective_scale: float = 1.0,
     params: TetherParams | None = None,
 ) -> dict:
@@ -170,7 +174,7 @@ def design_taper(
         dataclasses.replace(params, design_stress=sigma_max, anchor_area=a_ref), lat
     )
     if float(climber_mass) > 0:
-        v_areas, v_iter = _vertex(params, lat, tension, sigma_max, climber, classical.areas)
+        v_areas, v_iter = uniform_stress_vertex(params, lat, tension, sigma_max, climber, classical.areas)
     else:
         v_areas, v_iter = classical.areas, 0
     m_v, g_v, _, jac_v = _evaluate(params, v_areas / a_ref, *args)
