@@ -11,6 +11,7 @@
 # See docs/design.md for the method and the numbers.
 
 # %%
+import json
 import os
 import pathlib
 import tempfile
@@ -121,3 +122,11 @@ ax.set(
 )
 for h, c in zip(heights, cost, strict=True):
     print(f"{h / 1e6:6.1f} Mm: {c:+8.3f} kg/kg")
+fig.savefig(FIGURES / "design_taper_climber_cost.png")
+if not SMOKE:  # the numbers docs/design.md quotes
+    out = FIGURES.parent / "design"
+    out.mkdir(exist_ok=True)
+    for name, res in (("taper", r), ("taper_climber", rc)):
+        (out / f"{name}_n{n}.json").write_text(json.dumps(res, indent=1))
+    sweep = dict(n_segments=n, climber_mass_kg=1000.0, heights_m=heights.tolist(), cost_kg_per_kg=cost)
+    (out / f"taper_climber_cost_n{n}.json").write_text(json.dumps(sweep, indent=1))

@@ -104,6 +104,7 @@ def design_taper(
     max_iterations: int = 100,
     tol: float = 1e-10,
     objective_scale: float = 1.0,
+    restarts: int = 2,
     params: TetherParams | None = None,
 ) -> dict:
     """Minimise tether + counterweight mass over the areas, with every stress <= sigma_max.
@@ -119,6 +120,7 @@ def design_taper(
             fraction of sigma_max with the same anchor tension (feasible, heavier).
         max_iterations, tol: SLSQP's iteration limit and ftol (on the scaled mass).
         objective_scale: SLSQP sees mass / start mass times this times n + 1.
+        restarts: SLSQP runs again from where it stopped, at most this often, until it succeeds.
         params: the tether (E, density, length, n, earth); default the paper's.
 
     Returns a JSON-able dict: objective_initial, objective_final,
@@ -158,9 +160,21 @@ def design_taper(
         m, g, c, jac = _evaluate(params, jnp.asarray(x), *args)
         return m * scale, np.asarray(g) * scale, c, jac
 
-    run = minimize(
-        fn, x0, kind="ineq", bounds=[(0.05, 50.0)] * x0.size, max_iterations=max_iterations, tol=tol
-    )
+    bounds = [(0.05, 50.0)] * x0.size
+    run = minimize(fn, x0, kind="ineq", bounds=bounds, max_iterations=max_iterations, tol=tol)
+    for _ in range(restarts):
+        # SLSQP can stop on a failed line search next to the vertex, a constraint off by ~1e-6;
+        # a fresh start from there (a new quadratic model) finishes the job.
+        if run["success"] or run["iterations"] >= max_iterations:
+            break
+        again = minimize(fn, run["x"], kind="ineq", bounds=bounds, max_iterations=max_iterations, tol=tol)
+        again.update(
+            iterations=run["iterations"] + again["iterations"],
+            evaluations=run["evaluations"] + again["evaluations"],
+            wall_s=run["wall_s"] + again["wall_s"],
+            restarts=run.get("restarts", 0) + 1,
+        )
+        run = again
     areas = jnp.asarray(run["x"] * a_ref)
     m_final = float(_evaluate(params, jnp.asarray(run["x"]), *args)[0])
     # From scratch: a fresh equilibrium of the optimal areas (it must be feasible), masses summed in NumPy.
@@ -210,6 +224,7 @@ def design_taper(
         ),
         iterations=run["iterations"],
         evaluations=run["evaluations"],
+        restarts=run.get("restarts", 0),
         success=run["success"],
         message=run["message"],
         wall_s=time.perf_counter() - t_start,
