@@ -11,8 +11,6 @@ import dataclasses
 import json
 import os
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -60,16 +58,17 @@ def test_taper_design_reaches_the_uniform_stress_vertex(taper):
 
 
 def test_taper_multipliers_obey_the_envelope_theorem(taper):
-    """sum_j lambda_j = dM/d(ln sigma_max) of the uniform-stress taper at fixed anchor tension."""
+    """sum_j lambda_j = -dM/d(ln sigma_max) of the uniform-stress taper at fixed anchor tension."""
     p = tj.TetherParams(n_segments=N_TAPER)
     tension = float(p.design_stress * p.anchor_area)
 
     def mass(log_sigma):
-        s = 60e9 * jnp.exp(log_sigma)
+        s = 60e9 * float(np.exp(log_sigma))  # a Python float, like the defaults: no recompilation
         eq = tj.solve_equilibrium(dataclasses.replace(p, design_stress=s, anchor_area=tension / s), 30.0)
-        return eq.tether_mass + eq.counterweight_mass
+        return float(eq.tether_mass + eq.counterweight_mass)
 
-    dm = float(jax.grad(mass)(jnp.asarray(0.0)))
+    h = 1e-4
+    dm = (mass(h) - mass(-h)) / (2 * h)  # central difference of fresh equilibria
     np.testing.assert_allclose(-dm, taper["uniform_stress"]["multipliers_sum_kg"], rtol=1e-6)
 
 

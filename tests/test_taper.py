@@ -3,13 +3,13 @@ independent NumPy force balance, finite differences, and a parked climber's load
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import tether_jax as tj
 from tether_jax.taper import climber_weights, solve_taper
+from tether_jax.taper_design import _evaluate
 
 MU, OMEGA = 3.986004418e14, 7.2921150e-5
 N = 12
@@ -74,25 +74,31 @@ def test_force_balance_at_every_node(params, lat):
 
 
 def test_area_gradients_against_central_differences(params):
+    """The mass gradient (reverse mode) and the stress Jacobian (forward mode) that the taper design
+    uses, against central differences of solve_taper."""
     lat = 30.0
     areas = _wavy(params, lat)
+    tension = float(params.design_stress * params.anchor_area)
+    climber = (jnp.asarray(0.0), jnp.asarray(0.0))
+    args = (jnp.asarray(1.0), jnp.asarray(lat), jnp.asarray(tension), climber, jnp.asarray(60e9))
+    mass, grad, cons, jac = _evaluate(params, areas, *args)
 
     def outputs(a):
-        eq = solve_taper(params, a, lat, throw=False)
-        return jnp.stack([eq.total_mass, eq.droop_angle_deg, jnp.max(eq.stresses)])
+        eq = solve_taper(params, a, lat, tension)
+        return np.append(float(eq.total_mass), 1.0 - np.asarray(eq.stresses) / 60e9)
 
-    grad = jax.grad(lambda a: outputs(a)[0])(areas)  # reverse mode: the design's objective
+    np.testing.assert_allclose(outputs(areas), np.append(float(mass), cons), rtol=1e-13, atol=1e-15)
     direction = jnp.asarray(np.random.default_rng(0).normal(size=N + 1)) * areas
-    _, jvp = jax.jvp(outputs, (areas,), (direction,))  # forward mode, all three outputs
-    np.testing.assert_allclose(grad @ direction, jvp[0], rtol=1e-10)
     h = 1e-4
     fd = (outputs(areas + h * direction) - outputs(areas - h * direction)) / (2 * h)
-    np.testing.assert_allclose(jvp, fd, rtol=1e-6)
+    np.testing.assert_allclose(grad @ direction, fd[0], rtol=1e-6)
+    np.testing.assert_allclose(jac @ direction, fd[1:], rtol=1e-6, atol=1e-9)
     for i in (0, N // 2, N):  # single areas, the anchor's and the top's included
         hi = 1e-4 * float(areas[i])
         e = jnp.zeros(N + 1).at[i].set(hi)
-        fd_i = (outputs(areas + e)[0] - outputs(areas - e)[0]) / (2 * hi)
-        np.testing.assert_allclose(grad[i], fd_i, rtol=1e-6)
+        fd_i = (outputs(areas + e) - outputs(areas - e)) / (2 * hi)
+        np.testing.assert_allclose(grad[i], fd_i[0], rtol=1e-6)
+        np.testing.assert_allclose(jac[:, i], fd_i[1:], rtol=1e-6, atol=1e-6 * np.abs(jac[:, i]).max())
 
 
 def test_parked_climber_is_balanced(params):
