@@ -31,7 +31,7 @@ import numpy as np
 
 from ._design import minimize
 from ._validate import check_int, check_positive, check_range
-from .equilibrium import solve_equilibrium
+from .equilibrium import NoEquilibriumError, solve_equilibrium
 from .modal import modal_analysis, mode_periods
 from .params import TetherParams
 
@@ -155,9 +155,14 @@ def design_period(
     t0 = time.perf_counter()
     lat, tension = jnp.asarray(float(latitude_deg)), jnp.asarray(float(anchor_tension))
     # The box's hardest corner (longest segments, lowest stress) must hold an equilibrium.
-    solve_equilibrium(
-        _at(base, jnp.array([length_bounds[1] / _L_REF, stress_bounds[0] / _S_REF]), tension), lat
-    )
+    corner = jnp.array([length_bounds[1] / _L_REF, stress_bounds[0] / _S_REF])
+    try:
+        solve_equilibrium(_at(base, corner, tension), lat)
+    except NoEquilibriumError as exc:
+        raise NoEquilibriumError(
+            f"the design box's corner L = {length_bounds[1]:.6g} m, sigma0 = {stress_bounds[0]:.6g} Pa "
+            f"(length_bounds, stress_bounds) has no equilibrium: {exc}"
+        ) from None
     box = (
         (length_bounds[0] / _L_REF, length_bounds[1] / _L_REF),
         (stress_bounds[0] / _S_REF, stress_bounds[1] / _S_REF),
