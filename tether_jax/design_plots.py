@@ -32,13 +32,14 @@ def plot_taper(result: dict, path) -> str:
         h = result["climber_height_m"] / result["length_m"]
         ax.axvline(h, color="k", lw=0.8, ls=":", label=f"parked climber, {result['climber_mass_kg']:g} kg")
     ax.set_ylabel("area / (T_1 / sigma_max)")
-    ax.legend(loc="lower right")
+    ax.set_ylim(top=ax.get_ylim()[1] * 1.3)  # room for the legend above the curves
+    ax.legend(loc="upper right", ncol=2, fontsize=7)
     ax.set_title(
         f"taper design, n = {n}, {result['latitude_deg']:g} deg: tether + counterweight "
         f"{result['objective_initial'] / 1e3:,.0f} t -> {result['objective_final'] / 1e3:,.0f} t"
     )
-    bx.plot(s, d["stress_over_sigma_max"], color=plots.OURS_COLOR)
-    bx.set_ylabel("stress / sigma_max at the optimum")
+    bx.plot(s, np.asarray(d["stress_over_sigma_max"]) - 1.0, color=plots.OURS_COLOR)
+    bx.set_ylabel("stress / sigma_max - 1 at the optimum")
     bx.set_xlabel("unstrained distance from the anchor / L")
     return plots.save(fig, path)
 
