@@ -105,6 +105,66 @@ def _modes_table(base, x, jac, periods, box, lat, tension, n_modes):
     return rows
 
 
+def _within(value: float, bounds) -> bool:
+    return bool(bounds[0] * (1 - 1e-9) <= value <= bounds[1] * (1 + 1e-9))
+
+
+def _check(base, latitude_deg, target_period_h, anchor_tension, n_modes, length_bounds, stress_bounds, start):
+    """The inputs' ranges, and an equilibrium at the box's hardest corner."""
+    check_int("n_segments", base.n_segments, 2, 5000)
+    check_range("latitude_deg", latitude_deg, -60.0, 60.0, "deg")
+    check_positive("target_period_h", target_period_h, "h")
+    check_positive("anchor_tension", anchor_tension, "N")
+    check_int("n_modes", n_modes, 1, 20)
+    for name, (lo, hi), unit in (
+        ("length_bounds", length_bounds, "m"),
+        ("stress_bounds", stress_bounds, "Pa"),
+    ):
+        check_positive(f"{name}[0]", lo, unit)
+        if not hi > lo:
+            raise ValueError(f"{name} = ({lo}, {hi}) is invalid: the upper bound must exceed the lower")
+    check_range("start[0] (length)", start[0], *length_bounds, "m")
+    check_range("start[1] (stress)", start[1], *stress_bounds, "Pa")
+    # The box's hardest corner (longest segments, lowest stress) must hold an equilibrium.
+    corner = jnp.array([length_bounds[1] / _L_REF, stress_bounds[0] / _S_REF])
+    try:
+        solve_equilibrium(_at(base, corner, jnp.asarray(float(anchor_tension))), float(latitude_deg))
+    except NoEquilibriumError as exc:
+        raise NoEquilibriumError(
+            f"the design box's corner L = {length_bounds[1]:.6g} m, sigma0 = {stress_bounds[0]:.6g} Pa "
+            f"(length_bounds, stress_bounds) has no equilibrium: {exc}"
+        ) from None
+
+
+def _stages(base, x0, box, lat, tension, n_modes, target, m0, p0, max_iterations, tol):
+    """Stage 1: the shortest fundamental period in the box; stage 2 (if reachable): the least mass at the target."""
+
+    def stage1(x):
+        v, j = _evaluate(base, jnp.asarray(x), lat, tension, n_modes)
+        return v[1] / p0, np.asarray(j[1]) / p0, np.zeros(1), np.zeros((1, 2))
+
+    s1 = minimize(stage1, x0, kind=None, bounds=box, max_iterations=max_iterations, tol=tol)
+    v1, _ = _evaluate(base, jnp.asarray(s1["x"]), lat, tension, n_modes)
+    p_min = float(v1[1])
+    reachable = target >= p_min
+    if reachable:
+
+        def stage2(x):
+            v, j = _evaluate(base, jnp.asarray(x), lat, tension, n_modes)
+            c = (v[1] - target) / target
+            return (
+                v[0] / m0,
+                np.asarray(j[0]) / m0,
+                np.atleast_1d(c),
+                np.asarray(j[1])[None] / target,
+            )
+
+        run = minimize(stage2, x0, kind="eq", bounds=box, max_iterations=max_iterations, tol=tol)
+    else:
+        run = s1
+    return s1, run, reachable, p_min
+
+
 def design_period(
     n_segments: int = 50,
     latitude_deg: float = 0.0,
@@ -138,31 +198,9 @@ def design_period(
     closest design. Both stages are in the dict (``minimum_period`` is stage 1).
     """
     base = params if params is not None else TetherParams(n_segments=n_segments)
-    check_int("n_segments", base.n_segments, 2, 5000)
-    check_range("latitude_deg", latitude_deg, -60.0, 60.0, "deg")
-    check_positive("target_period_h", target_period_h, "h")
-    check_positive("anchor_tension", anchor_tension, "N")
-    check_int("n_modes", n_modes, 1, 20)
-    for name, (lo, hi), unit in (
-        ("length_bounds", length_bounds, "m"),
-        ("stress_bounds", stress_bounds, "Pa"),
-    ):
-        check_positive(f"{name}[0]", lo, unit)
-        if not hi > lo:
-            raise ValueError(f"{name} = ({lo}, {hi}) is invalid: the upper bound must exceed the lower")
-    check_range("start[0] (length)", start[0], *length_bounds, "m")
-    check_range("start[1] (stress)", start[1], *stress_bounds, "Pa")
+    _check(base, latitude_deg, target_period_h, anchor_tension, n_modes, length_bounds, stress_bounds, start)
     t0 = time.perf_counter()
     lat, tension = jnp.asarray(float(latitude_deg)), jnp.asarray(float(anchor_tension))
-    # The box's hardest corner (longest segments, lowest stress) must hold an equilibrium.
-    corner = jnp.array([length_bounds[1] / _L_REF, stress_bounds[0] / _S_REF])
-    try:
-        solve_equilibrium(_at(base, corner, tension), lat)
-    except NoEquilibriumError as exc:
-        raise NoEquilibriumError(
-            f"the design box's corner L = {length_bounds[1]:.6g} m, sigma0 = {stress_bounds[0]:.6g} Pa "
-            f"(length_bounds, stress_bounds) has no equilibrium: {exc}"
-        ) from None
     box = (
         (length_bounds[0] / _L_REF, length_bounds[1] / _L_REF),
         (stress_bounds[0] / _S_REF, stress_bounds[1] / _S_REF),
@@ -171,35 +209,13 @@ def design_period(
     v0, _ = _evaluate(base, jnp.asarray(x0), lat, tension, n_modes)
     m0, p0 = float(v0[0]), float(v0[1])
 
-    def stage1(x):
-        v, j = _evaluate(base, jnp.asarray(x), lat, tension, n_modes)
-        return v[1] / p0, np.asarray(j[1]) / p0, np.zeros(1), np.zeros((1, 2))
-
-    s1 = minimize(stage1, x0, kind=None, bounds=box, max_iterations=max_iterations, tol=tol)
-    v1, _ = _evaluate(base, jnp.asarray(s1["x"]), lat, tension, n_modes)
-    p_min = float(v1[1])
-    reachable = target_period_h >= p_min
+    s1, run, reachable, p_min = _stages(
+        base, x0, box, lat, tension, n_modes, target_period_h, m0, p0, max_iterations, tol
+    )
     if reachable:
-
-        def stage2(x):
-            v, j = _evaluate(base, jnp.asarray(x), lat, tension, n_modes)
-            c = (v[1] - target_period_h) / target_period_h
-            return (
-                v[0] / m0,
-                np.asarray(j[0]) / m0,
-                np.atleast_1d(c),
-                np.asarray(j[1])[None] / target_period_h,
-            )
-
-        run = minimize(stage2, x0, kind="eq", bounds=box, max_iterations=max_iterations, tol=tol)
         objective, initial, k = "tether + counterweight mass (kg) at period_1 = target", m0, 0
     else:
-        run, objective, initial, k = (
-            s1,
-            "fundamental period (h): the target is below the shortest reachable",
-            p0,
-            1,
-        )
+        objective, initial, k = "fundamental period (h): the target is below the shortest reachable", p0, 1
     x = run["x"]
     values, jac = (np.asarray(a) for a in _evaluate(base, jnp.asarray(x), lat, tension, n_modes))
     length, stress = float(x[0] * _L_REF), float(x[1] * _S_REF)
@@ -219,12 +235,8 @@ def design_period(
             period_h=float(values[1]),
             period_resolved_h=float(periods_r[0]),
             period_minus_target_h=float(values[1] - target_period_h),
-            length_within_bounds=bool(
-                length_bounds[0] * (1 - 1e-9) <= length <= length_bounds[1] * (1 + 1e-9)
-            ),
-            stress_within_bounds=bool(
-                stress_bounds[0] * (1 - 1e-9) <= stress <= stress_bounds[1] * (1 + 1e-9)
-            ),
+            length_within_bounds=_within(length, length_bounds),
+            stress_within_bounds=_within(stress, stress_bounds),
         ),
         iterations=run["iterations"],
         evaluations=run["evaluations"],
@@ -251,8 +263,6 @@ def design_period(
             iterations=s1["iterations"],
             success=s1["success"],
         ),
-        bounds=dict(
-            length_m=list(map(float, length_bounds)), design_stress_pa=list(map(float, stress_bounds))
-        ),
+        bounds=dict(length_m=list(length_bounds), design_stress_pa=list(stress_bounds)),
         modes=_modes_table(base, x, jac, values[1:], box, lat, tension, n_modes),
     )

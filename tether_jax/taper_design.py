@@ -92,6 +92,55 @@ def _check(
     check_range("start_stress_fraction", fraction, 0.1, 1.0)
 
 
+def _optimise(fn, x0, max_iterations, tol, restarts) -> dict:
+    """SLSQP on the scaled areas, run again from where it stopped (at most ``restarts`` times) until it succeeds."""
+    bounds = [(0.05, 50.0)] * x0.size
+    run = minimize(fn, x0, kind="ineq", bounds=bounds, max_iterations=max_iterations, tol=tol)
+    for _ in range(restarts):
+        # SLSQP can stop on a failed line search next to the vertex with a constraint off by
+        # ~1e-6; a fresh start from there (a new quadratic model) sometimes finishes the job.
+        if run["success"] or run["iterations"] >= max_iterations:
+            break
+        again = minimize(fn, run["x"], kind="ineq", bounds=bounds, max_iterations=max_iterations, tol=tol)
+        again.update(
+            iterations=run["iterations"] + again["iterations"],
+            evaluations=run["evaluations"] + again["evaluations"],
+            wall_s=run["wall_s"] + again["wall_s"],
+            restarts=run.get("restarts", 0) + 1,
+        )
+        run = again
+    return run
+
+
+def _vertex_comparison(params, lat, tension, sigma_max, climber, args, areas, m_final):
+    """(the comparison with the all-active vertex, the vertex's areas): module docstring."""
+    a_ref = tension / sigma_max
+    classical = solve_equilibrium(
+        dataclasses.replace(params, design_stress=sigma_max, anchor_area=a_ref), lat
+    )
+    if float(climber[0]) > 0:
+        v_areas, v_iter = uniform_stress_vertex(params, lat, tension, sigma_max, climber, classical.areas)
+    else:
+        v_areas, v_iter = classical.areas, 0
+    m_v, g_v, _, jac_v = _evaluate(params, v_areas / a_ref, *args)
+    lam = np.linalg.solve(np.asarray(jac_v).T, np.asarray(g_v))  # grad M = sum lambda_j grad c_j
+    plain = solve_taper(
+        params, classical.areas, lat, tension, climber_mass=climber[0], climber_height=climber[1], throw=False
+    )
+    comparison = dict(
+        mass=float(m_v),
+        iterations=v_iter,
+        optimum_over_vertex_minus_1=m_final / float(m_v) - 1.0,
+        max_area_deviation=float(jnp.max(jnp.abs(areas / v_areas - 1.0))),
+        multipliers_min_kg=float(lam.min()),
+        multipliers_max_kg=float(lam.max()),
+        multipliers_sum_kg=float(lam.sum()),
+        classical_mass=float(classical.tether_mass + classical.counterweight_mass),
+        classical_max_stress_over_sigma_max=float(jnp.max(plain.stresses) / sigma_max),
+    )
+    return comparison, v_areas
+
+
 def design_taper(
     n_segments: int = 50,
     latitude_deg: float = 30.0,
@@ -132,16 +181,8 @@ def design_taper(
     sigma_max = float(params.design_stress) if sigma_max is None else sigma_max
     tension = sigma_max * float(params.anchor_area) if anchor_tension is None else anchor_tension
     length = float(params.length)
-    _check(
-        params.n_segments,
-        latitude_deg,
-        sigma_max,
-        tension,
-        climber_mass,
-        climber_height,
-        length,
-        start_stress_fraction,
-    )
+    _check(params.n_segments, latitude_deg, sigma_max, tension, climber_mass, climber_height, length,
+           start_stress_fraction)  # fmt: skip
     t_start = time.perf_counter()
     sigma_max, tension, lat = float(sigma_max), float(tension), float(latitude_deg)
     climber = (jnp.asarray(float(climber_mass)), jnp.asarray(float(climber_height)))
@@ -160,21 +201,7 @@ def design_taper(
         m, g, c, jac = _evaluate(params, jnp.asarray(x), *args)
         return m * scale, np.asarray(g) * scale, c, jac
 
-    bounds = [(0.05, 50.0)] * x0.size
-    run = minimize(fn, x0, kind="ineq", bounds=bounds, max_iterations=max_iterations, tol=tol)
-    for _ in range(restarts):
-        # SLSQP can stop on a failed line search next to the vertex, a constraint off by ~1e-6;
-        # a fresh start from there (a new quadratic model) finishes the job.
-        if run["success"] or run["iterations"] >= max_iterations:
-            break
-        again = minimize(fn, run["x"], kind="ineq", bounds=bounds, max_iterations=max_iterations, tol=tol)
-        again.update(
-            iterations=run["iterations"] + again["iterations"],
-            evaluations=run["evaluations"] + again["evaluations"],
-            wall_s=run["wall_s"] + again["wall_s"],
-            restarts=run.get("restarts", 0) + 1,
-        )
-        run = again
+    run = _optimise(fn, x0, max_iterations, tol, restarts)
     areas = jnp.asarray(run["x"] * a_ref)
     m_final = float(_evaluate(params, jnp.asarray(run["x"]), *args)[0])
     # From scratch: a fresh equilibrium of the optimal areas (it must be feasible), masses summed in NumPy.
@@ -183,25 +210,7 @@ def design_taper(
     )
     resolved = _mass_numpy(params, areas, fresh.counterweight_mass)
     ratio = np.asarray(fresh.stresses) / sigma_max
-    # The vertex: every spring at sigma_max (the uniform-stress taper, with the climber if any).
-    classical = solve_equilibrium(
-        dataclasses.replace(params, design_stress=sigma_max, anchor_area=a_ref), lat
-    )
-    if float(climber_mass) > 0:
-        v_areas, v_iter = uniform_stress_vertex(params, lat, tension, sigma_max, climber, classical.areas)
-    else:
-        v_areas, v_iter = classical.areas, 0
-    m_v, g_v, _, jac_v = _evaluate(params, v_areas / a_ref, *args)
-    lam = np.linalg.solve(np.asarray(jac_v).T, np.asarray(g_v))  # grad M = sum lambda_j grad c_j
-    plain = solve_taper(
-        params,
-        classical.areas,
-        lat,
-        tension,
-        climber_mass=float(climber_mass),
-        climber_height=float(climber_height),
-        throw=False,
-    )
+    uniform, v_areas = _vertex_comparison(params, lat, tension, sigma_max, climber, args, areas, m_final)
     return dict(
         study="taper",
         objective="tether + counterweight mass (kg)",
@@ -229,17 +238,7 @@ def design_taper(
         message=run["message"],
         wall_s=time.perf_counter() - t_start,
         optimizer_wall_s=run["wall_s"],
-        uniform_stress=dict(
-            mass=float(m_v),
-            iterations=v_iter,
-            optimum_over_vertex_minus_1=m_final / float(m_v) - 1.0,
-            max_area_deviation=float(jnp.max(jnp.abs(areas / v_areas - 1.0))),
-            multipliers_min_kg=float(lam.min()),
-            multipliers_max_kg=float(lam.max()),
-            multipliers_sum_kg=float(lam.sum()),
-            classical_mass=float(classical.tether_mass + classical.counterweight_mass),
-            classical_max_stress_over_sigma_max=float(jnp.max(plain.stresses) / sigma_max),
-        ),
+        uniform_stress=uniform,
         design=dict(
             areas_m2=[float(a) for a in np.asarray(areas)],
             stress_over_sigma_max=[float(r) for r in ratio],
