@@ -320,6 +320,132 @@ def _controller(y0, n_nodes, rtol, atol, velocity_atol, work_atol, jump_ts):
     return pid
 
 
+# ---------------------------------------------------------------- shared by climb and climb_batch
+def climb_args(params: TetherParams, equilibrium: Equilibrium, climbers: Climber, coupling: Coupling):
+    """The vector field's ``args``: (system, reference, geometry, climbers, coupling), node-major."""
+    system = equilibrium.system(params)
+    return (
+        system,
+        make_reference(system, equilibrium.positions),
+        climb_geometry(equilibrium),
+        climbers,
+        coupling,
+    )
+
+
+def jump_times(climbers: Climber, coupling: Coupling) -> list[float]:
+    """Times where the force law jumps: every start and arrival with friction parking (else none)."""
+    if coupling.parking != "friction":
+        return []
+    # The force law changes (drive <-> friction) at every start and arrival.
+    ends = np.atleast_1d(np.asarray(climbers.profile.end_time))
+    starts = np.atleast_1d(np.asarray(climbers.profile.start_time))
+    return [float(x) for x in np.concatenate([starts, ends])]
+
+
+def snapshot_nodes(n_nodes: int, node_stride: int | None) -> np.ndarray:
+    """The snapshot nodes: every ``node_stride``-th (None: about 200 nodes) and the counterweight."""
+    if node_stride is None:
+        node_stride = max(1, math.ceil((n_nodes - 1) / 200))
+    return saved_nodes(n_nodes, node_stride)
+
+
+def energy_balance(record: dict, energy0) -> np.ndarray:
+    """E(t) - E(0) less the drives' and the damping's work, per track save (J)."""
+    work = np.sum(record["drive_work"], axis=-1) + record["damping_work"]
+    return record["energy"] - np.asarray(energy0)[..., None] - work
+
+
+def _residual_time(residual_time) -> float:
+    residual_time = float(residual_time)
+    if not (math.isfinite(residual_time) and residual_time >= 0):
+        raise ValueError(f"residual_time = {residual_time} is invalid: valid range is [0, inf) s")
+    return residual_time
+
+
+class _SolveOptions(eqx.Module):
+    """The validated solver options of a climb (shared by :func:`climb` and the batched climb)."""
+
+    solver: str
+    rtol: float
+    atol: float
+    velocity_atol: float
+    chunk_duration: float
+    save_interval: float
+    snapshot_interval: float
+    max_steps: int
+    solver_obj: object
+    dt0: object
+    adaptive: bool
+
+    @classmethod
+    def make(
+        cls,
+        params,
+        solvers,
+        *,
+        solver,
+        rtol,
+        atol,
+        velocity_atol,
+        dt0,
+        fixed_dt,
+        chunk_duration,
+        save_interval,
+        snapshot_interval,
+        max_steps,
+    ):
+        if solver not in SOLVERS:
+            raise ValueError(f"solver = {solver!r} is invalid: valid choices are {', '.join(SOLVERS)}")
+        adaptive = solver != "rk4_fixed"
+        rtol = positive_float("rtol", rtol, "")
+        atol = positive_float("atol", atol, "m")
+        velocity_atol = positive_float(
+            "velocity_atol",
+            atol * float(params.earth.omega) if velocity_atol is None else velocity_atol,
+            "m/s",
+        )
+        chunk_duration = positive_float("chunk_duration", chunk_duration, "s")
+        if max_steps is None:
+            max_steps = max(16_384, math.ceil(chunk_duration / 1e-3))
+        if adaptive:
+            solver_obj = solvers[solver]()
+            dt0_arr = None if dt0 is None else jnp.asarray(positive_float("dt0", dt0, "s"))
+        else:
+            solver_obj = solvers["rk4_fixed"]()
+            dt0_arr = jnp.asarray(positive_float("fixed_dt", fixed_dt, "s"))
+        return cls(
+            solver=solver,
+            rtol=rtol,
+            atol=atol,
+            velocity_atol=velocity_atol,
+            chunk_duration=chunk_duration,
+            save_interval=positive_float("save_interval", save_interval, "s"),
+            snapshot_interval=positive_float("snapshot_interval", snapshot_interval, "s"),
+            max_steps=count("max_steps", max_steps, 1, 2**31 - 1),
+            solver_obj=solver_obj,
+            dt0=dt0_arr,
+            adaptive=adaptive,
+        )
+
+    def chunks(self, t1: float):
+        """(n_chunks, chunk length (s), saves per chunk, snapshots per chunk) of a run to ``t1``.
+
+        The counts follow chunk_duration (not t1), so climbs with equal options
+        share one compilation (the arrays' shapes are static).
+        """
+        n_chunks = max(1, math.ceil(t1 / self.chunk_duration - 1e-9))
+        saves = max(1, math.ceil(self.chunk_duration / self.save_interval - 1e-9))
+        snaps = max(1, math.ceil(self.chunk_duration / self.snapshot_interval - 1e-9))
+        return n_chunks, t1 / n_chunks, saves, snaps
+
+    def controller(self, y0, n_nodes, jumps):
+        if not self.adaptive:
+            return diffrax.ConstantStepSize()
+        work_atol = 1.0  # J
+        return _controller(y0, n_nodes, self.rtol, self.atol, self.velocity_atol, work_atol, jumps)
+
+
 # ---------------------------------------------------------------- climb
 def climb(
     params: TetherParams,
@@ -406,61 +532,32 @@ def climb(
     ensure_feasible(params, equilibrium, "climb")
     climbers = stack_climbers(climbers)
     _check_climbers(params, equilibrium, climbers)
-    residual_time = float(residual_time)
-    if not (math.isfinite(residual_time) and residual_time >= 0):
-        raise ValueError(f"residual_time = {residual_time} is invalid: valid range is [0, inf) s")
+    residual_time = _residual_time(residual_time)
     arrival = float(np.max(np.asarray(climbers.profile.end_time)))
     t1 = positive_float("t1", arrival + residual_time if t1 is None else t1, "s")
-    if solver not in SOLVERS:
-        raise ValueError(f"solver = {solver!r} is invalid: valid choices are {', '.join(SOLVERS)}")
-    adaptive = solver != "rk4_fixed"
-    rtol = positive_float("rtol", rtol, "")
-    atol = positive_float("atol", atol, "m")
-    velocity_atol = positive_float(
-        "velocity_atol", atol * float(params.earth.omega) if velocity_atol is None else velocity_atol, "m/s"
+    opts = _SolveOptions.make(
+        params,
+        solvers,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        velocity_atol=velocity_atol,
+        dt0=dt0,
+        fixed_dt=fixed_dt,
+        chunk_duration=chunk_duration,
+        save_interval=save_interval,
+        snapshot_interval=snapshot_interval,
+        max_steps=max_steps,
     )
-    chunk_duration = positive_float("chunk_duration", chunk_duration, "s")
-    save_interval = positive_float("save_interval", save_interval, "s")
-    snapshot_interval = positive_float("snapshot_interval", snapshot_interval, "s")
-    n_chunks = max(1, math.ceil(t1 / chunk_duration - 1e-9))
-    chunk_len = t1 / n_chunks
-    # Counts follow chunk_duration (not t1), so climbs with equal options share
-    # one compilation (the arrays' shapes are static).
-    saves = max(1, math.ceil(chunk_duration / save_interval - 1e-9))
-    snaps = max(1, math.ceil(chunk_duration / snapshot_interval - 1e-9))
+    rtol, atol, velocity_atol = opts.rtol, opts.atol, opts.velocity_atol
+    n_chunks, chunk_len, saves, snaps = opts.chunks(t1)
+    max_steps, solver_obj, dt0_arr = opts.max_steps, opts.solver_obj, opts.dt0
     n_nodes = equilibrium.positions.shape[0]
-    if node_stride is None:
-        node_stride = max(1, math.ceil((n_nodes - 1) / 200))
-    snap_nodes = saved_nodes(n_nodes, node_stride)
-    if max_steps is None:
-        max_steps = max(16_384, math.ceil(chunk_duration / 1e-3))
-    max_steps = count("max_steps", max_steps, 1, 2**31 - 1)
+    snap_nodes = snapshot_nodes(n_nodes, node_stride)
 
     y0 = initial_climb_state(params, equilibrium, climbers, coupling, settle=settle)
-    system = equilibrium.system(params)
-    args = (
-        system,
-        make_reference(system, equilibrium.positions),
-        climb_geometry(equilibrium),
-        climbers,
-        coupling,
-    )
-    jumps = []
-    if coupling.parking == "friction":
-        # The force law changes (drive <-> friction) at every start and arrival.
-        ends = np.atleast_1d(np.asarray(climbers.profile.end_time))
-        starts = np.atleast_1d(np.asarray(climbers.profile.start_time))
-        jumps = [float(x) for x in np.concatenate([starts, ends])]
-    if adaptive:
-        work_atol = 1.0  # J
-        controller = _controller(y0, n_nodes, rtol, atol, velocity_atol, work_atol, jumps)
-        solver_obj, dt0_arr = (
-            solvers[solver](),
-            None if dt0 is None else jnp.asarray(positive_float("dt0", dt0, "s")),
-        )
-    else:
-        controller, solver_obj = diffrax.ConstantStepSize(), solvers["rk4_fixed"]()
-        dt0_arr = jnp.asarray(positive_float("fixed_dt", fixed_dt, "s"))
+    args = climb_args(params, equilibrium, climbers, coupling)
+    controller = opts.controller(y0, n_nodes, jump_times(climbers, coupling))
 
     fp = fingerprint(
         CLIMB_FORMAT,
@@ -533,26 +630,14 @@ def climb(
             rejected_steps=int(stats["num_rejected_steps"]),
             wall_time_s=time.perf_counter() - c0,
         )
-        work = np.sum(record["drive_work"], axis=-1) + record["damping_work"]
-        record["energy_balance"] = record["energy"] - energy0 - work
+        record["energy_balance"] = energy_balance(record, energy0)
         if bool(ok) and all(np.all(np.isfinite(record[key])) for key in _TRACK + _FINAL):
             return record, y_end, None
         return record, y_end, _failure(record, bool(hit_max), max_steps, solver, tb)
 
     y_start = y0 if not records else _state_from_record(records[-1])
     start = time.perf_counter()
-    bounds = ClimbBounds(
-        energy_tolerance=None
-        if energy_tolerance is None
-        else positive_float("energy_tolerance", energy_tolerance, ""),
-        max_displacement=positive_float(
-            "max_displacement",
-            0.1 * float(params.length) if max_displacement is None else max_displacement,
-            "m",
-        ),
-        max_offset=float(np.max(np.asarray(params.segment_lengths))),
-        energy_floor=max(1e6, 10.0 * kink_energy(params, equilibrium, climbers)),
-    )
+    bounds = ClimbBounds.make(params, equilibrium, climbers, energy_tolerance, max_displacement)
     records, failure = run_chunks(
         solve_chunk,
         y_start,
@@ -618,6 +703,22 @@ class ClimbBounds(eqx.Module):
     energy_floor: float
     max_displacement: float
     max_offset: float
+
+    @classmethod
+    def make(cls, params, equilibrium, climbers, energy_tolerance, max_displacement) -> ClimbBounds:
+        """The bounds of :func:`climb`'s ``energy_tolerance`` and ``max_displacement`` for one tether."""
+        return cls(
+            energy_tolerance=None
+            if energy_tolerance is None
+            else positive_float("energy_tolerance", energy_tolerance, ""),
+            max_displacement=positive_float(
+                "max_displacement",
+                0.1 * float(params.length) if max_displacement is None else max_displacement,
+                "m",
+            ),
+            max_offset=float(np.max(np.asarray(params.segment_lengths))),
+            energy_floor=max(1e6, 10.0 * kink_energy(params, equilibrium, climbers)),
+        )
 
     def check(self, record) -> Exception | None:
         where = f"in chunk {record['index']} ([{record['t_start']:.6g}, {record['t_end']:.6g}] s)"
