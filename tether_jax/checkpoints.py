@@ -91,6 +91,9 @@ class Checkpoints:
         fmt: the format name written to the manifest.
         array_keys, scalar_keys: the record entries stored per chunk.
         units: the units of the array entries, for the manifest's reader.
+        finite_keys: the array entries that must be finite in a good chunk
+            (default: every float array); a batch of cases keeps a failed
+            case's rows as NaN, so it names only the ones that never are.
     """
 
     def __init__(
@@ -103,6 +106,7 @@ class Checkpoints:
         array_keys: Sequence[str],
         scalar_keys: Sequence[str],
         units: dict,
+        finite_keys: Sequence[str] | None = None,
     ):
         self.dir = os.fspath(directory)
         self.fingerprint = fingerprint
@@ -111,6 +115,7 @@ class Checkpoints:
         self.array_keys = tuple(array_keys)
         self.scalar_keys = tuple(scalar_keys)
         self.units = dict(units)
+        self.finite_keys = self.array_keys if finite_keys is None else tuple(finite_keys)
         os.makedirs(self.dir, exist_ok=True)
         self.manifest = os.path.join(self.dir, "manifest.json")
         self._digests: list[str] = []
@@ -190,7 +195,7 @@ class Checkpoints:
                 rec.update({key: z[key].item() for key in self.scalar_keys})
         except Exception as err:  # noqa: BLE001 - any unreadable npz is a bad chunk
             return None, f"unreadable ({type(err).__name__}: {err})"
-        for key in self.array_keys:
+        for key in self.finite_keys:
             a = rec[key]
             if a.dtype.kind in "fc" and not np.all(np.isfinite(a)):
                 return None, f"not finite ({key!r} holds NaN or inf)"
