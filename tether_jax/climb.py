@@ -211,6 +211,11 @@ def _first_track(y0, args):
     return _track_fn(unpack, args)(0.0, flat, None)
 
 
+def _flat_state(t, y_flat, args):
+    del t, args
+    return y_flat
+
+
 def _snapshot_fn(unpack, nodes):
     def fn(t, y_flat, _):
         del t
@@ -221,6 +226,17 @@ def _snapshot_fn(unpack, nodes):
 
 @eqx.filter_jit
 def _solve_chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, max_steps):
+    return _chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, max_steps, track=True)
+
+
+def _chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, max_steps, *, track: bool):
+    """One chunk's solve: (track or states, snapshots, t_end, y_end, ok, hit_max, stats).
+
+    ``track``: save the track quantities at ``ts`` (evaluated inside the
+    solve's save loop, :func:`climb`'s way); False saves the flat state at
+    ``ts`` instead, for the caller to evaluate the track after the solve
+    (:mod:`tether_jax.climb_batch`: under ``vmap`` that compiles 5x faster).
+    """
     y0_flat, unpack = pack(y0)
     system, reference, geometry, climbers, coupling = args
     args_cm = (system, reference.component_major(), geometry.component_major(), climbers, coupling)
@@ -230,7 +246,7 @@ def _solve_chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, control
 
     saveat = diffrax.SaveAt(
         subs=[
-            diffrax.SubSaveAt(ts=ts, fn=_track_fn(unpack, args)),
+            diffrax.SubSaveAt(ts=ts, fn=_track_fn(unpack, args) if track else _flat_state),
             diffrax.SubSaveAt(ts=snap_ts, fn=_snapshot_fn(unpack, snap_nodes)),
             diffrax.SubSaveAt(t1=True),
         ]
@@ -249,11 +265,11 @@ def _solve_chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, control
         adjoint=diffrax.ForwardMode(),
         throw=False,
     )
-    track, snaps, last = sol.ys
+    saved, snaps, last = sol.ys
     stats = {k: sol.stats[k] for k in ("num_steps", "num_accepted_steps", "num_rejected_steps")}
     ok = sol.result == diffrax.RESULTS.successful
     hit_max = sol.result == diffrax.RESULTS.max_steps_reached
-    return track, snaps, sol.ts[2][0], component_major(unpack(last[0])), ok, hit_max, stats
+    return saved, snaps, sol.ts[2][0], component_major(unpack(last[0])), ok, hit_max, stats
 
 
 def _climb_solvers(native, params: TetherParams):

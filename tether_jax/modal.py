@@ -63,6 +63,7 @@ __all__ = [
     "jacobian_blocks",
     "modal_analysis",
     "analyse_system",
+    "modes_from_jacobian",
     "mode_periods",
     "modal_table",
     "classify_mode",
@@ -431,12 +432,47 @@ def analyse_system(
     positions = jnp.asarray(positions)
     _check_modes(n_modes, positions.shape[0])
     jac = jacobian_blocks(system, positions).to_scipy()
+    result, warning = modes_from_jacobian(
+        jac,
+        np.asarray(system.masses),
+        np.asarray(system.anchor),
+        np.asarray(positions),
+        float(system.earth.omega),
+        bool(np.any(np.asarray(system.damping) > 0)),
+        n_modes,
+        stability_rtol=stability_rtol,
+        dense=dense,
+    )
+    if warning is not None:
+        warnings.warn(ModalWarning(warning), stacklevel=2)
+    return result
+
+
+def modes_from_jacobian(
+    jac: scipy.sparse.csr_matrix,
+    masses,
+    anchor,
+    positions,
+    omega: float,
+    damped: bool,
+    n_modes: int,
+    *,
+    stability_rtol: float = 1e-8,
+    dense: bool = False,
+) -> tuple[ModalResult, str | None]:
+    """The host half of :func:`analyse_system`: the modes of a CSR Jacobian (NumPy in, NumPy out).
+
+    Returns ``(result, warning)``: ``warning`` is the :class:`ModalWarning`'s
+    text when fewer than ``n_modes`` modes are oscillatory, else None (the
+    caller warns, or records it: the sweeps call this per case from a host
+    callback). Raises :class:`ModalError` as :func:`analyse_system` does.
+    """
     if not np.all(np.isfinite(jac.data)):
         raise ModalError(
             "the Jacobian of the vector field at this configuration is not finite (an overflowing "
             "stiffness, damping or mass): no modes can be computed"
         )
-    bal = balancing(system.masses, BALANCE_FREQUENCY * float(system.earth.omega))
+    bal = balancing(masses, BALANCE_FREQUENCY * omega)
     if dense:
         lam_all, vec_all = scipy.linalg.eig(jac.toarray())
     else:
@@ -445,25 +481,22 @@ def analyse_system(
     if lam.size < n_modes and not dense:
         lam_all, vec_all = _eigs_nearest_zero(jac, min(4 * n_modes + 20, jac.shape[0] - 2), bal)
         lam, vec = _select_oscillatory(lam_all, vec_all, n_modes)
+    warning = None
     if lam.size < n_modes:
-        damped = bool(np.any(np.asarray(system.damping) > 0))
         why = (
             "the other eigenvalues nearest zero are real: with this damping those modes are overdamped"
             if damped
             else "the other eigenvalues nearest zero are real"
         )
-        warnings.warn(
-            ModalWarning(f"only {lam.size} of the {n_modes} requested modes are oscillatory: {why}"),
-            stacklevel=2,
-        )
-    return _result(system, positions, lam, vec, lam_all, stability_rtol, n_modes)
+        warning = f"only {lam.size} of the {n_modes} requested modes are oscillatory: {why}"
+    return _result(anchor, masses, positions, lam, vec, lam_all, stability_rtol, n_modes), warning
 
 
-def _result(system, positions, lam, vec, lam_all, stability_rtol, n_requested):
+def _result(anchor, masses, positions, lam, vec, lam_all, stability_rtol, n_requested):
     n = positions.shape[0]
     disp = vec[: 3 * n].T.reshape(-1, n, 3)
-    tangent, normal = tangents_and_normals(system.anchor, positions)
-    masses = np.asarray(system.masses)
+    tangent, normal = tangents_and_normals(anchor, positions)
+    masses = np.asarray(masses)
     shapes_c = np.empty_like(disp)
     kinds, fracs, crossings = [], [], []
     for m in range(disp.shape[0]):
