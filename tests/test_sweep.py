@@ -18,7 +18,7 @@ import pytest
 import sweep_setup as S
 
 import tether_jax as tj
-from tether_jax.climb import climb, paper_climber
+from tether_jax.climbing import climb, paper_climber
 from tether_jax.sweep import equilibrium_sweep
 from tether_jax.sweeps import CaseList, Grid, load_sweep, save_sweep, sweep_climbs, sweep_equilibria
 

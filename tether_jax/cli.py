@@ -192,6 +192,10 @@ def cmd_max_latitude(args) -> int:
     return 0
 
 
+#: n of ``reproduce --quick``
+QUICK_SEGMENTS = 100
+
+
 def cmd_reproduce(args) -> int:
     from .params import TetherParams
     from .reproduce import PARTS, reproduce
@@ -200,12 +204,20 @@ def cmd_reproduce(args) -> int:
     for name in parts or []:
         if name not in PARTS:
             raise ValueError(f"--parts: unknown part {name!r}; valid parts are {', '.join(PARTS)}")
-    params = TetherParams() if args.segments is None else TetherParams(n_segments=args.segments)
+    n = args.segments if args.segments is not None else (QUICK_SEGMENTS if args.quick else None)
+    params = TetherParams() if n is None else TetherParams(n_segments=n)
     # The climbs' finished cases and checkpoints live beside --out (the atomic output folder
     # would take them away with an interrupted run): a rerun resumes there.
     cases = args.cases or f"{os.path.normpath(args.out)}.cases"
     with OutputDir(args.out, overwrite=args.overwrite, apart={"--cases": cases}) as out:
-        reproduce(out.tmp, params, parts, log=lambda m: print(m, file=sys.stderr, flush=True), cases=cases)
+        reproduce(
+            out.tmp,
+            params,
+            parts,
+            log=lambda m: print(m, file=sys.stderr, flush=True),
+            cases=cases,
+            quick=args.quick,
+        )
     print(f"{args.out}/report.md")
     return 0
 
@@ -527,6 +539,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_output_options(p, "reproduce_out", "the figures and report.md")
     p.add_argument("--segments", type=int, default=None, help="number of segments n, default 1000")
     p.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"the same studies at reduced size (n = {QUICK_SEGMENTS} unless --segments): a few minutes",
+    )
+    p.add_argument(
         "--cases",
         default=None,
         help="folder for the climbs' finished cases and checkpoints (resumed there), default OUT.cases",
@@ -616,6 +633,12 @@ def build_parser() -> argparse.ArgumentParser:
         register(sub)
     for command in sub.choices.values():  # every subcommand, registered ones included
         command.add_argument("--debug", action="store_true", help="show the traceback of a failure")
+        command.add_argument(
+            "--no-compile-cache",
+            action="store_true",
+            help="do not use JAX's persistent compilation cache (default: on, in ~/.cache/tether_jax/xla; "
+            "also off with TETHER_JAX_COMPILE_CACHE=0)",
+        )
     return parser
 
 
@@ -657,6 +680,13 @@ def main(argv=None) -> int:
     """Run one command; every failure is one line on stderr and exit code 2 (bad input) or 1."""
     args = build_parser().parse_args(argv)
     debug = getattr(args, "debug", False)
+    if not getattr(args, "no_compile_cache", False):
+        from ._cache import enable_compilation_cache
+
+        try:
+            enable_compilation_cache()
+        except OSError:  # an unwritable cache folder costs speed, not the run
+            pass
     with one_line_warnings(), signals_as_interrupts():
         try:
             code = args.func(args)

@@ -31,6 +31,11 @@ the Jacobian finite, and a failed factorisation or ARPACK run is a
 :class:`ModalError` with the reason. Fewer oscillatory modes than asked (strong
 damping makes the others real, overdamped) is never silent: a
 :class:`ModalWarning` says so and ``ModalResult.n_requested`` keeps the request.
+
+Perturbations (MODEL.md 9): J2 is in the vector field's gravity, so the
+Jacobian, the periods and their derivatives (d/dJ2 included) carry it; the
+tides are a time-dependent forcing and are left out of the linearisation
+(``TetherSystem.without_tides``).
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ import dataclasses
 
 import numpy as np
 
-from .climb import PAPER_RESIDUAL_TIME, PAPER_START, _check_climbers, paper_climber
+from .climbing import PAPER_RESIDUAL_TIME, PAPER_START, _check_climbers, paper_climber
 from .climb_batch import ClimbBatch, climb_batch
 from .climb_dynamics import stack_climbers
 from .control import PIGains
