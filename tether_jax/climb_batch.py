@@ -41,7 +41,7 @@ import numpy as np
 
 from .checkpoints import Checkpoints, fingerprint
 from .chunks import run_chunks
-from .climb import (
+from .climbing import (
     _FINAL,
     _SCALARS,
     _TRACK,
