@@ -18,8 +18,8 @@ import pytest
 import sweep_setup as S
 
 import tether_jax as tj
+from tether_jax.batching import equilibrium_sweep
 from tether_jax.climbing import climb, paper_climber
-from tether_jax.sweep import equilibrium_sweep
 from tether_jax.sweeps import CaseList, Grid, load_sweep, save_sweep, sweep_climbs, sweep_equilibria
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -42,14 +42,14 @@ def climb_ds():
     return S.climb_sweep()
 
 
-def _run_workers(folder, argvs):
-    """Run the worker processes at once; (folder, [(return code, output)])."""
+def _start_workers(folder, argvs):
+    """Start the worker processes (in the background); the running processes."""
     env = {
         **os.environ,
         "PYTHONPATH": os.pathsep.join([os.path.dirname(HERE), os.environ.get("PYTHONPATH", "")]),
     }
     os.makedirs(folder, exist_ok=True)
-    procs = [
+    return [
         subprocess.Popen(
             [sys.executable, WORKER, str(folder), *argv],
             env=env,
@@ -59,15 +59,46 @@ def _run_workers(folder, argvs):
         )
         for argv in argvs
     ]
+
+
+def _wait(procs, timeout=400):
+    """[(return code, output)] of the worker processes, each waited for at most ``timeout`` s."""
     logs = []
     for p in procs:
         try:
-            text, _ = p.communicate(timeout=400)
+            text, _ = p.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
             p.kill()
             text, _ = p.communicate()
+            text += f"\n(killed after {timeout} s)"
         logs.append((p.returncode, text))
-    return str(folder), logs
+    return logs
+
+
+@pytest.fixture(scope="module", autouse=True)
+def workers(tmp_path_factory):
+    """The multi-device and multi-process runs, started before this module's first test.
+
+    They compile and run in their own processes while this one computes the single-device sweeps
+    they are compared with (the last two tests wait for them): the module's wall time is about the
+    longest of the three, not their sum. {"devices" | "processes": (folder, processes)}.
+    """
+    four = tmp_path_factory.mktemp("four_devices")
+    two = tmp_path_factory.mktemp("two_processes")
+    port = str(_free_port())
+    runs = {
+        "devices": (four, _start_workers(four, [["4", "equilibrium,modal,climb"]])),
+        "processes": (
+            two,
+            _start_workers(two, [["2", "equilibrium,modal", str(i), "2", port] for i in range(2)]),
+        ),
+    }
+    yield runs
+    for _, procs in runs.values():
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
 
 
 def _free_port() -> int:
@@ -264,8 +295,13 @@ def _compare(single, many, what):
     for name, var in single.data_vars.items():
         got, want = many[name].values, var.values
         if var.dtype.kind == "f":
+            # relative to the variable's scale: the equator's droop angle is 1e-29 deg of rounding;
+            # the undamped modes' real parts (1e-18 1/s of eigen-solver noise) to |lambda|
+            scale = np.nanmax(np.abs(want)) if np.any(np.isfinite(want)) else 0.0
+            if name in ("real_part", "max_real_part"):
+                scale = float(np.nanmax(2 * np.pi / single["period"].values))
             np.testing.assert_allclose(
-                got, want, rtol=1e-9, atol=0, equal_nan=True, err_msg=f"{what}: {name}"
+                got, want, rtol=1e-9, atol=1e-12 * scale, equal_nan=True, err_msg=f"{what}: {name}"
             )
         else:
             assert got.astype(str).tolist() == want.astype(str).tolist(), f"{what}: {name}"
@@ -280,22 +316,23 @@ def _check_runs(folder, logs, names, singles, processes):
         _compare(singles[name], many, f"{processes} process(es)/{name}")
 
 
-def test_sweeps_on_four_devices_equal_the_single_device_ones(tmp_path, eq_ds, modal_ds, climb_ds):
+def test_sweeps_on_four_devices_equal_the_single_device_ones(workers, eq_ds, modal_ds, climb_ds):
     """All three sweeps with the batch sharded over 4 forced CPU devices (padding included)."""
-    folder, logs = _run_workers(tmp_path, [["4", "equilibrium,modal,climb"]])
+    folder, procs = workers["devices"]
+    logs = _wait(procs)
     singles = {"equilibrium": eq_ds, "modal": modal_ds, "climb": climb_ds}
     _check_runs(folder, logs, singles, singles, processes=1)
 
 
-def test_sweeps_on_two_processes_equal_the_single_device_ones(tmp_path, eq_ds, modal_ds):
+def test_sweeps_on_two_processes_equal_the_single_device_ones(workers, eq_ds, modal_ds):
     """Two jax.distributed processes on 127.0.0.1 (gloo), 2 forced CPU devices each: 4 global devices.
 
     The equilibrium sweep (XLA's partitioner) and the modal sweep (shard_map with a host callback
     per case on every process); the climbs' shard_map path is the modal one plus the native kernel,
     checked on 4 devices above (left out here to keep the suite's time).
     """
-    port = str(_free_port())
-    folder, logs = _run_workers(tmp_path, [["2", "equilibrium,modal", str(i), "2", port] for i in range(2)])
+    folder, procs = workers["processes"]
+    logs = _wait(procs)
     _check_runs(
         folder, logs, ("equilibrium", "modal"), {"equilibrium": eq_ds, "modal": modal_ds}, processes=2
     )

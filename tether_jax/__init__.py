@@ -65,6 +65,14 @@ _EXPORTS = {
     "SimState": "state",
     "TetherDeviation": "state",
     "initial_state": "state",
+    "CaseList": "sweeps",
+    "Grid": "sweeps",
+    "load_sweep": "sweeps",
+    "save_sweep": "sweeps",
+    "sweep": "sweeps",
+    "ClimbBatch": "climb_batch",
+    "climb_batch": "climb_batch",
+    "equilibrium_sweep": "batching",
 }
 
 __all__ = sorted(_EXPORTS)

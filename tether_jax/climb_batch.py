@@ -1,8 +1,8 @@
-"""Many climbs as one computation: :func:`climb_batch`, the batched :func:`tether_jax.climb.climb` (issue 11).
+"""Many climbs as one computation: :func:`climb_batch`, the batched :func:`tether_jax.climb` (issue 11).
 
 Each chunk of the run is one jit-compiled ``vmap`` of the climb's chunk solve
-(:func:`tether_jax.climb._solve_chunk`) over the cases, the batch sharded over
-every device (and process) by :func:`tether_jax.sweep.run_batched`. Every case
+(:func:`tether_jax.climbing._solve_chunk`) over the cases, the batch sharded over
+every device (and process) by :func:`tether_jax.batching.run_batched`. Every case
 has its own state, equilibrium, climbers, coupling leaves, jump times, step
 size and contact springs: the contact search is a pure function of each
 case's state, so a case switches segments on its own (cases that sit on
@@ -39,8 +39,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .batching import run_batched
 from .checkpoints import Checkpoints, fingerprint
 from .chunks import run_chunks
+from .climb_dynamics import Climber, stack_climbers
+from .climb_result import Climb
 from .climbing import (
     _FINAL,
     _SCALARS,
@@ -63,15 +66,12 @@ from .climbing import (
     jump_times,
     snapshot_nodes,
 )
-from .climb_dynamics import Climber, stack_climbers
-from .climb_result import Climb
 from .diagnosis import EnergyDriftError, MaxStepsError, NonFiniteError, StateBoundError
 from .elevator import Coupling
 from .equilibrium import Equilibrium, ensure_feasible
 from .params import TetherParams
 from .simulation import chunk_times
 from .state import pack
-from .sweep import run_batched
 
 __all__ = ["CASE_CODES", "CLIMB_BATCH_FORMAT", "ClimbBatch", "climb_batch"]
 
@@ -125,6 +125,13 @@ def _chunk_case(case, shared):
     track = jax.vmap(lambda t, s: fn(t, s, None))(ts, states)
     first = fn(t0, y_flat, None)
     return track, first, snaps, t_end, y_end, ok, hit_max, stats
+
+
+def _batch_final_arrays(y, size: int) -> dict:
+    """:func:`_final_arrays` of a batched state, every entry with the case first (no tides: zero work)."""
+    out = _final_arrays(y)
+    out["final_tidal_work"] = np.broadcast_to(np.asarray(out["final_tidal_work"], np.float64), (size,)).copy()
+    return out
 
 
 def _stack(trees):
@@ -263,7 +270,7 @@ def climb_batch(
         residual_time: time parked after each case's last arrival (s), one or one per case.
         t1: the end time of every case (s); default: each case's arrival plus its residual time.
         devices: the mesh's devices (default: all, of every process).
-        others: as :func:`tether_jax.climb.climb`.
+        others: as :func:`tether_jax.climbing.climb`.
 
     Returns:
         A :class:`ClimbBatch`; ``status``/``messages`` say per case whether it finished.
@@ -377,6 +384,10 @@ def climb_batch(
             "failed_at": np.asarray(last["case_failed_at"], float),
         }
     y0_host = jax.tree_util.tree_map(np.asarray, y0)
+    tides = y0.tidal_work is not None
+
+    def finals(y):
+        return _batch_final_arrays(y, size)
 
     def solve_chunk(k, y):
         ta, tb, ts = chunk_times(k, n_chunks, chunk_len, t_run, saves)
@@ -410,7 +421,7 @@ def climb_batch(
         }
         record.update({key: np.asarray(track[key]) for key in _TRACK})
         record.update(record_first)
-        record.update(_final_arrays(y_end))
+        record.update(finals(y_end))
         record["energy_balance"] = energy_balance(record, energy0)
         record["case_steps"] = np.asarray(stats["num_steps"])
         record["case_accepted"] = np.asarray(stats["num_accepted_steps"])
@@ -427,10 +438,10 @@ def climb_batch(
             record[key] = a
         y_next = jax.tree_util.tree_map(
             lambda end, init: np.where(dead.reshape((-1,) + (1,) * (end.ndim - 1)), init, end),
-            _state_from_record(record),
+            _state_from_record(record, tides),
             y0_host,
         )
-        record.update(_final_arrays(y_next))
+        record.update(finals(y_next))
         record["case_status"] = cases["status"].copy()
         record["case_message"] = cases["message"].copy()
         record["case_failed_at"] = cases["failed_at"].copy()
@@ -440,7 +451,9 @@ def climb_batch(
         record["wall_time_s"] = time.perf_counter() - c0
         return record, y_next, None
 
-    y_start = y0_host if not records else jax.tree_util.tree_map(np.asarray, _state_from_record(records[-1]))
+    y_start = y0_host
+    if records:
+        y_start = jax.tree_util.tree_map(np.asarray, _state_from_record(records[-1], tides))
     records, _ = run_chunks(
         solve_chunk,
         y_start,

@@ -18,9 +18,9 @@ import dataclasses
 
 import numpy as np
 
-from .climbing import PAPER_RESIDUAL_TIME, PAPER_START, _check_climbers, paper_climber
 from .climb_batch import ClimbBatch, climb_batch
 from .climb_dynamics import stack_climbers
+from .climbing import PAPER_RESIDUAL_TIME, PAPER_START, _check_climbers, paper_climber
 from .control import PIGains
 from .elevator import Coupling
 from .sweep_cases import split
@@ -305,14 +305,14 @@ def _add_climbs(lab: Labelled, batch: ClimbBatch | None, chosen, size: int) -> N
     )
     for name, values, dims, units, long in series:
         lab.add(name, spread(values), dims, units, long)
-    work = np.sum(tr["drive_work"], axis=-1) + tr["damping_work"]
+    work = np.sum(tr["drive_work"], axis=-1) + tr["damping_work"] + tr["tidal_work"]
     balance = (tr["energy"] - tr["energy"][:, :1]) - (work - work[:, :1])
     lab.add(
         "energy_balance",
         spread(balance),
         ("time",),
         "J",
-        "Jacobi integral change less the drives' and damping's work",
+        "Jacobi integral change less the drives', damping's and tides' work",
     )
     lab.add(
         "tether_displacement",

@@ -2,7 +2,7 @@
 
 * :func:`sweep_equilibria`: every case's equilibrium in one compiled, vmapped
   computation, the batch sharded over every device and process
-  (:func:`tether_jax.sweep.run_batched`).
+  (:func:`tether_jax.batching.run_batched`).
 * :func:`sweep_modes`: the same computation goes on to each case's Jacobian
   (18 compressed JVPs, vmapped) and its eigen-solve, ARPACK on the host called
   per case through ``jax.pure_callback`` (``vmap_method="sequential"``): one
@@ -30,10 +30,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .batching import run_batched
 from .equilibrium import RESIDUAL_TOL, EquilibriumStatus, infeasibility_error, solve_equilibrium
 from .modal import MODE_KINDS, SECONDS_PER_HOUR, ModalError, jacobian_blocks, modes_from_jacobian
 from .params import TetherParams
-from .sweep import run_batched
 from .sweep_cases import as_cases, check_uses, split
 from .sweep_dataset import Labelled, params_json
 
@@ -377,7 +377,7 @@ def sweep_modes(
     the equilibria (as :func:`sweep_equilibria`), then each case's Jacobian
     and its eigen-solve (a host callback per case). (One would do, but
     optimistix's root find inside ``shard_map`` trips an equinox check: see
-    :func:`tether_jax.sweep.run_batched`.)
+    :func:`tether_jax.batching.run_batched`.)
 
     Returns:
         The equilibrium's variables (without the node arrays) and, over

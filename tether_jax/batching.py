@@ -1,4 +1,4 @@
-"""Sweeps: one compiled computation over many cases, sharded over devices and hosts.
+"""Batches: one compiled computation over many cases, sharded over devices and hosts (the sweeps' engine).
 
 :func:`run_batched` maps a function over the leading (batch) axis of a pytree
 of cases with ``jax.vmap``, inside one ``jit``, with the batch split over
@@ -6,7 +6,7 @@ every device by ``jax.shard_map`` on a one-axis mesh: each device runs the
 vmapped function on its own cases, with no communication between devices
 during the computation (the host callbacks of the modal analysis and the
 native climb kernel run per device, on that device's cases). With
-``jax.distributed`` (one process per host, see ``docs/sweeps.md``) the mesh
+``jax.distributed`` (one process per host, see ``docs/sweep.md``) the mesh
 spans every device of every process; each process puts its own shards on its
 devices, and the results are gathered to every process.
 
@@ -31,7 +31,7 @@ from jax.sharding import NamedSharding, PartitionSpec
 from .equilibrium import solve_equilibrium
 from .params import TetherParams
 
-__all__ = ["batch_mesh", "equilibrium_sweep", "run_batched", "sweep", "to_host"]
+__all__ = ["batch_mesh", "equilibrium_sweep", "map_sharded", "run_batched", "to_host"]
 
 AXIS = "batch"
 
@@ -144,7 +144,7 @@ def _call(fn, case, shared):
     return fn(case)
 
 
-def sweep(fn, cases, *, devices=None):
+def map_sharded(fn, cases, *, devices=None):
     """``vmap(fn)(cases)`` in one compiled computation, sharded over devices; NumPy results.
 
     The batch is padded to a multiple of the device count (with copies of the
