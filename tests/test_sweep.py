@@ -110,8 +110,10 @@ def _free_port() -> int:
 # ---------------------------------------------------------------- equilibria
 def test_sweep_keeps_failures_as_values():
     p = tj.TetherParams(n_segments=20)
-    eqs = equilibrium_sweep(p, [0.0, 30.0, 85.0])
-    assert np.asarray(eqs.feasible).tolist() == [True, True, False]
+    eqs = equilibrium_sweep(p, [0.0, 30.0, 85.0, 10.0, 20.0, 40.0])  # 6 cases: eq_ds's compilation
+    assert np.asarray(eqs.feasible).tolist() == [True, True, False, True, True, True]
+    one = tj.solve_equilibrium(p, 30.0)
+    assert float(eqs.counterweight_mass[1]) == pytest.approx(float(one.counterweight_mass), rel=1e-12)
 
 
 def test_sweep_rejects_bad_input():
@@ -123,7 +125,7 @@ def test_sweep_rejects_bad_input():
         Grid(stiffness=[1.0])
     with pytest.raises(ValueError, match="no effect on a equilibrium sweep"):
         sweep_equilibria(Grid(speed=[50.0]), tj.TetherParams(n_segments=20))
-    with pytest.raises(ValueError, match="sweep case 1.*design_stress"):
+    with pytest.raises(ValueError, match=r"design_stress = \[60000000000.0, -1.0\] is invalid"):
         sweep_equilibria(Grid(design_stress=[60e9, -1.0]), tj.TetherParams(n_segments=20))
 
 

@@ -28,7 +28,6 @@ import jax
 import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
-from .equilibrium import solve_equilibrium
 from .params import TetherParams
 
 __all__ = ["batch_mesh", "equilibrium_sweep", "map_sharded", "run_batched", "to_host"]
@@ -155,17 +154,19 @@ def map_sharded(fn, cases, *, devices=None):
     return run_batched(functools.partial(_call, fn), cases, None, devices=devices)
 
 
-def _equilibrium(case, params):
-    lat = case
-    return solve_equilibrium(params, lat, throw=False)
-
-
 def equilibrium_sweep(params: TetherParams, latitudes_deg, *, devices=None):
-    """Equilibria at many latitudes (deg), as NumPy arrays; read ``feasible`` and ``status`` per case."""
+    """Equilibria at many latitudes (deg), as NumPy arrays; read ``feasible`` and ``status`` per case.
+
+    The batched :class:`tether_jax.Equilibrium` (the case first); the labelled
+    form, over any parameter, is :func:`tether_jax.sweep` ("equilibrium").
+    """
+    from ._validate import check_range
+    from .sweep_runs import _equilibria
+
     lats = np.asarray(latitudes_deg, dtype=np.float64)
     if lats.ndim != 1:
         raise ValueError(f"latitudes_deg must be one-dimensional, got shape {lats.shape}")
-    from ._validate import check_range
-
     check_range("latitudes_deg", lats, -90.0, 90.0, "deg")
-    return run_batched(_equilibrium, lats, params, devices=devices, partition="auto")
+    if not isinstance(params, TetherParams):
+        raise ValueError(f"params must be a TetherParams, got {type(params).__name__}")
+    return _equilibria([params] * lats.size, lats, None, devices)

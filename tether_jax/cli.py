@@ -648,7 +648,13 @@ def _register_climb(sub) -> None:
     register(sub)
 
 
-_EXTRA_COMMANDS: list = [_register_climb]
+def _register_sweep(sub) -> None:
+    from .cli_sweep import register
+
+    register(sub)
+
+
+_EXTRA_COMMANDS: list = [_register_climb, _register_sweep]
 
 
 #: Library argument names that messages mention, and the options that set them.

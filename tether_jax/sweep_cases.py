@@ -33,28 +33,40 @@ class Parameter:
     field: str
     units: str
     long_name: str
+    valid: str = "positive"  # the valid range: a key of RANGES
+
+
+#: The valid ranges, checked before anything is compiled: (low, high, low included, text).
+RANGES = {
+    "latitude": (-90.0, 90.0, True, "[-90, 90]"),
+    "positive": (0.0, np.inf, False, "(0, inf)"),
+    "nonnegative": (0.0, np.inf, True, "[0, inf)"),
+    "unit": (0.0, 1.0, True, "[0, 1]"),
+}
 
 
 #: Every parameter a sweep can vary (SI units; the latitude in degrees).
 PARAMETERS: dict[str, Parameter] = {
-    "latitude_deg": Parameter("case", "latitude_deg", "deg", "anchor latitude"),
+    "latitude_deg": Parameter("case", "latitude_deg", "deg", "anchor latitude", "latitude"),
     "design_stress": Parameter("tether", "design_stress", "Pa", "design stress sigma0"),
     "youngs_modulus": Parameter("tether", "youngs_modulus", "Pa", "Young's modulus E"),
     "density": Parameter("tether", "density", "kg/m^3", "tether density"),
     "anchor_area": Parameter("tether", "anchor_area", "m^2", "anchor cross-section A_1"),
     "length": Parameter("tether", "length", "m", "unstrained tether length L"),
-    "damping_time": Parameter("tether", "damping_time", "s", "Kelvin-Voigt retardation time eta"),
+    "damping_time": Parameter(
+        "tether", "damping_time", "s", "Kelvin-Voigt retardation time eta", "nonnegative"
+    ),
     "speed": Parameter("climber", "speed", "m/s", "climber cruise speed v_c"),
     "mass": Parameter("climber", "mass", "kg", "climber mass m_e"),
     "start_distance": Parameter("climber", "start_distance", "m", "climber start, along the tether"),
     "accel_distance": Parameter("climber", "accel_distance", "m", "distance covered accelerating H_a"),
     "decel_time": Parameter("climber", "decel_time", "s", "duration of the ramp down T_d"),
-    "kp": Parameter("gains", "kp", "N s/m", "PI proportional gain K_P"),
-    "ki": Parameter("gains", "ki", "N/m", "PI integral gain K_I"),
+    "kp": Parameter("gains", "kp", "N s/m", "PI proportional gain K_P", "nonnegative"),
+    "ki": Parameter("gains", "ki", "N/m", "PI integral gain K_I", "nonnegative"),
     "r_min": Parameter("coupling", "r_min", "m", "proximity tolerance R_min"),
-    "reaction": Parameter("coupling", "reaction", "1", "drive reaction on the tether (1 on, 0 off)"),
-    "feed_forward": Parameter("coupling", "feed_forward", "1", "drive feed-forward (1 on, 0 off)"),
-    "residual_time": Parameter("climb", "residual_time", "s", "time parked after arrival"),
+    "reaction": Parameter("coupling", "reaction", "1", "drive reaction on the tether (1 on, 0 off)", "unit"),
+    "feed_forward": Parameter("coupling", "feed_forward", "1", "drive feed-forward (1 on, 0 off)", "unit"),
+    "residual_time": Parameter("climb", "residual_time", "s", "time parked after arrival", "nonnegative"),
 }
 
 ALIASES = {"latitude": "latitude_deg", "speeds": "speed", "latitudes": "latitude_deg"}
@@ -83,8 +95,13 @@ def _values(name: str, values) -> np.ndarray:
         raise ValueError(f"sweep parameter {name} = {values!r} is invalid: give a non-empty list of numbers")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"sweep parameter {name} = {arr.tolist()} is invalid: every value must be finite")
-    if name == "latitude_deg" and not np.all(np.abs(arr) <= 90):
-        raise ValueError(f"latitude_deg = {arr.tolist()} is invalid: valid range is [-90, 90] deg")
+    p = PARAMETERS[name]
+    low, high, closed, text = RANGES[p.valid]
+    ok = (arr >= low if closed else arr > low) & (arr <= high)
+    if not np.all(ok):
+        raise ValueError(
+            f"{name} = {arr.tolist()} is invalid: valid range is {text} {p.units} ({arr[~ok].tolist()} outside)"
+        )
     return arr
 
 
