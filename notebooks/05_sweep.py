@@ -20,8 +20,6 @@ import tether_jax as tj
 SMOKE = os.environ.get("SMOKE_TEST") == "1"
 n = 10 if SMOKE else 1000
 params = tj.TetherParams(n_segments=n)
-limit = float(tj.max_latitude(params))
-print(f"n = {n}; the maximum reachable latitude at 60 GPa is {limit:.2f} deg")
 
 # %% [markdown]
 # ## Equilibria and modes over latitude (and design stress)

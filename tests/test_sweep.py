@@ -87,7 +87,7 @@ def workers(tmp_path_factory):
     two = tmp_path_factory.mktemp("two_processes")
     port = str(_free_port())
     runs = {
-        "devices": (four, _start_workers(four, [["4", "equilibrium,modal,climb"]])),
+        "devices": (four, _start_workers(four, [["4", "equilibrium,climb"]])),
         "processes": (
             two,
             _start_workers(two, [["2", "equilibrium,modal", str(i), "2", port] for i in range(2)]),
@@ -318,11 +318,11 @@ def _check_runs(folder, logs, names, singles, processes):
         _compare(singles[name], many, f"{processes} process(es)/{name}")
 
 
-def test_sweeps_on_four_devices_equal_the_single_device_ones(workers, eq_ds, modal_ds, climb_ds):
-    """All three sweeps with the batch sharded over 4 forced CPU devices (padding included)."""
+def test_sweeps_on_four_devices_equal_the_single_device_ones(workers, eq_ds, climb_ds):
+    """The equilibrium and climb sweeps with the batch sharded over 4 forced CPU devices (padded)."""
     folder, procs = workers["devices"]
     logs = _wait(procs)
-    singles = {"equilibrium": eq_ds, "modal": modal_ds, "climb": climb_ds}
+    singles = {"equilibrium": eq_ds, "climb": climb_ds}
     _check_runs(folder, logs, singles, singles, processes=1)
 
 
@@ -330,8 +330,8 @@ def test_sweeps_on_two_processes_equal_the_single_device_ones(workers, eq_ds, mo
     """Two jax.distributed processes on 127.0.0.1 (gloo), 2 forced CPU devices each: 4 global devices.
 
     The equilibrium sweep (XLA's partitioner) and the modal sweep (shard_map with a host callback
-    per case on every process); the climbs' shard_map path is the modal one plus the native kernel,
-    checked on 4 devices above (left out here to keep the suite's time).
+    per case on every process). The climbs' shard_map path is the modal one's plus the native
+    kernel, checked on 4 devices above; they are left out here to keep the suite's time.
     """
     folder, procs = workers["processes"]
     logs = _wait(procs)

@@ -1,7 +1,7 @@
 """``tether-jax sweep``: the labelled file, the summary JSON and the figures; bad input fails before compiling.
 
-The cases are those of tests/sweep_setup.py (the same shapes: the compilations are shared with
-tests/test_sweep.py in one pytest process); the physics of the sweeps is checked there against the
+The cases have the shapes of tests/sweep_setup.py's (the compilations are shared with
+tests/test_sweep.py, which runs first in one pytest process); the physics of the sweeps is checked there against the
 single runs, here the command's output is checked against the library's sweep of the same cases.
 """
 
@@ -74,22 +74,24 @@ def test_modal_sweep_command_periods(tmp_path, capsys):
 
 
 def test_climb_sweep_command_figures(tmp_path, capsys):
-    """Speeds and latitudes on one grid (4 climbs, the shapes of sweep_setup's batch)."""
+    """Five latitudes at 1000 m/s, one beyond the maximum (the shapes of sweep_setup's batch)."""
     out = tmp_path / "climb"
     code, stdout, err = _run(
         capsys,
-        *("sweep", "--what", "climb", "--latitudes", "0,20", "--speeds", "700,1000"),
+        *("sweep", "--what", "climb", "--latitudes", "0,10,20,30,70", "--speeds", "1000"),
         *("--segments", str(S.CLIMB_N), "--accel-km", "500", "--hours", "12", "--out", str(out), "--json"),
     )
     assert code == 0, err
     record = json.loads(stdout)
-    assert record["dims"] == {"latitude_deg": 2, "speed": 2}
+    assert record["dims"] == {"latitude_deg": 5, "speed": 1} and record["feasible"] == 4
     ds = load_sweep(out / "sweep.nc")
-    assert ds.climb_status.values.astype(str).tolist() == [["successful"] * 2] * 2
+    status = ds.climb_status.values[:, 0].astype(str).tolist()
+    assert status == ["successful"] * 4 + ["beyond_max_latitude"]
+    assert "maximum reachable latitude" in record["rows"][4]["reason"]
     row = record["rows"][3]
-    assert (row["latitude_deg"], row["speed"]) == (20.0, 1000.0)
-    amp = float(ds.residual_lateral_amplitude.sel(latitude_deg=20.0, speed=1000.0))
-    assert row["residual_lateral_amplitude_km"] == pytest.approx(amp / 1e3, rel=1e-12)
+    assert (row["latitude_deg"], row["speed"]) == (30.0, 1000.0)
+    amp = float(ds.residual_lateral_amplitude.sel(latitude_deg=30.0, speed=1000.0))
+    assert amp > 0 and row["residual_lateral_amplitude_km"] == pytest.approx(amp / 1e3, rel=1e-12)
     for axis in ("latitude_deg", "speed"):
         for stem in ("residual", "deflection"):
             assert os.path.getsize(out / f"{stem}_vs_{axis}.png") > 0
