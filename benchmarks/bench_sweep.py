@@ -8,7 +8,7 @@
   speeds 50-100 m/s): ``tj.sweep("climb", ...)`` against a loop of
   ``solve_equilibrium`` + ``paper_climber`` + ``tj.climb``.
 
-Batch sizes 1, 2, 4, 8, 16. Every timing is the second call (the first
+Batch sizes 1, 2, 4, 8, 16. Every timing is after the first call (the first
 compiles: each batch size is its own compilation); the loop's cost per case
 is its mean over the 16 cases, measured in the same process. Cost per case =
 wall / B; "loop / batch" > 1 means the batch is cheaper per case.
@@ -29,12 +29,22 @@ MODAL_N = int(os.environ.get("BENCH_SWEEP_MODAL_N", "1000"))
 CLIMB_N = int(os.environ.get("BENCH_SWEEP_CLIMB_N", "250"))
 N_MODES = 10
 SPAN = 2 * 3600.0
+REPEATS = int(os.environ.get("BENCH_SWEEP_REPEATS", "2"))
 
 
 def _timed(fn):
     t0 = time.perf_counter()
     out = fn()
     return time.perf_counter() - t0, out
+
+
+def _best(fn, repeats=REPEATS):
+    """The least wall time of ``repeats`` calls (the machine is shared: the least is the least disturbed)."""
+    best, out = np.inf, None
+    for _ in range(repeats):
+        wall, out = _timed(fn)
+        best = min(best, wall)
+    return best, out
 
 
 def _cases(b_max):
@@ -54,7 +64,7 @@ def modal_rows(log) -> tuple[list[str], dict]:
         return tj.modal_analysis(p, eq, N_MODES).periods_h
 
     compile_single, _ = _timed(lambda: single(lats[0]))
-    loop_wall, loop_periods = _timed(lambda: [single(lat) for lat in lats])
+    loop_wall, loop_periods = _best(lambda: [single(lat) for lat in lats])
     loop = loop_wall / lats.size
     log(f"modal loop: {loop:.3f} s per case (first call {compile_single:.1f} s)")
     rows, walls = [], {}
@@ -65,7 +75,7 @@ def modal_rows(log) -> tuple[list[str], dict]:
             return tj.sweep("modal", grid, p, n_modes=N_MODES, shapes=False)
 
         first, _ = _timed(run)
-        wall, ds = _timed(run)
+        wall, ds = _best(run)
         err = np.max(np.abs(ds.period_h.values - np.array(loop_periods[:b])) / np.array(loop_periods[:b]))
         walls[b] = wall
         rows.append(
@@ -88,7 +98,7 @@ def climb_rows(log) -> tuple[list[str], dict]:
         return tj.climb(p, eq, cl, **opts)
 
     compile_single, _ = _timed(lambda: single(lats[0], speeds[0]))
-    loop_wall, singles = _timed(lambda: [single(a, v) for a, v in zip(lats, speeds, strict=True)])
+    loop_wall, singles = _best(lambda: [single(a, v) for a, v in zip(lats, speeds, strict=True)])
     loop = loop_wall / lats.size
     steps = np.mean([c.stats["steps"] for c in singles])
     log(f"climb loop: {loop:.3f} s per case, {steps:.0f} steps (first call {compile_single:.1f} s)")
@@ -102,7 +112,7 @@ def climb_rows(log) -> tuple[list[str], dict]:
             return tj.sweep("climb", cases, p, **opts)
 
         first, _ = _timed(run)
-        wall, ds = _timed(run)
+        wall, ds = _best(run)
         want = np.stack([c.track["counterweight_displacement"] for c in singles[:b]])
         err = np.max(np.abs(ds.counterweight_displacement.values - want)) / np.max(np.abs(want))
         ok = bool(np.all(ds.climb_status.values.astype(str) == "successful"))
@@ -126,7 +136,8 @@ def main() -> str:
             "## Sweeps: a batch against a loop of single runs (`benchmarks/bench_sweep.py`)",
             "",
             f"Machine: 2-core CPU (shared, loaded), {jax.device_count()} JAX device(s); no GPU was available to "
-            "this run. Each wall time is the second call (the first compiles: each batch size compiles once).",
+            "this run. Each wall time is the least of the calls after the first (the first compiles: each batch "
+            "size compiles once).",
             "",
             f"### Modal analyses, n = {MODAL_N}, {N_MODES} modes (latitudes 0-45 deg)",
             "",

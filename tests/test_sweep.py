@@ -75,9 +75,9 @@ def _wait(procs, timeout=400):
     return logs
 
 
-@pytest.fixture(scope="module", autouse=True)
+@pytest.fixture(scope="module")
 def workers(tmp_path_factory):
-    """The multi-device and multi-process runs, started before this module's first test.
+    """The multi-device and multi-process runs, started by this module's first test (and the last two).
 
     They compile and run in their own processes while this one computes the single-device sweeps
     they are compared with (the last two tests wait for them): the module's wall time is about the
@@ -108,7 +108,8 @@ def _free_port() -> int:
 
 
 # ---------------------------------------------------------------- equilibria
-def test_sweep_keeps_failures_as_values():
+def test_sweep_keeps_failures_as_values(workers):
+    del workers  # started here, first: they run beside the rest of the module
     p = tj.TetherParams(n_segments=20)
     eqs = equilibrium_sweep(p, [0.0, 30.0, 85.0, 10.0, 20.0, 40.0])  # 6 cases: eq_ds's compilation
     assert np.asarray(eqs.feasible).tolist() == [True, True, False, True, True, True]

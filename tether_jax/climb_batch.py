@@ -34,104 +34,31 @@ import os
 import time
 from collections.abc import Callable, Sequence
 
-import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from .batching import run_batched
-from .checkpoints import Checkpoints, fingerprint
+from .checkpoints import fingerprint
 from .chunks import run_chunks
+from .climb_batch_chunks import CLIMB_BATCH_FORMAT, BatchChunks, open_store
+from .climb_batch_result import CASE_CODES, ClimbBatch, assemble
 from .climb_dynamics import Climber, stack_climbers
-from .climb_result import Climb
 from .climbing import (
-    _FINAL,
-    _SCALARS,
-    _TRACK,
-    _UNITS,
     PAPER_RESIDUAL_TIME,
     ClimbBounds,
     _check_climbers,
-    _chunk,
     _climb_solvers,
-    _failure,
-    _final_arrays,
     _residual_time,
     _SolveOptions,
-    _state_from_record,
-    _track_fn,
     climb_args,
-    energy_balance,
     initial_climb_state,
     jump_times,
     snapshot_nodes,
 )
-from .diagnosis import EnergyDriftError, MaxStepsError, NonFiniteError, StateBoundError
 from .elevator import Coupling
 from .equilibrium import Equilibrium, ensure_feasible
 from .params import TetherParams
-from .simulation import chunk_times
-from .state import pack
 
 __all__ = ["CASE_CODES", "CLIMB_BATCH_FORMAT", "ClimbBatch", "climb_batch"]
-
-CLIMB_BATCH_FORMAT = "tether_jax.climb_batch/1"
-
-#: The result code of each case of a batch, by index.
-CASE_CODES = ("successful", "max_steps_reached", "non_finite", "energy_drift", "state_bound", "solver_failed")
-
-_FIRST = "first_"  # prefix of the track at t = 0 in every record
-_CASE_ARRAYS = (
-    "case_steps",
-    "case_accepted",
-    "case_rejected",
-    "case_t_end",
-    "case_status",
-    "case_message",
-    "case_failed_at",
-)
-
-
-def _code(err) -> int:
-    if isinstance(err, MaxStepsError) and "max_steps" in str(err):
-        return CASE_CODES.index("max_steps_reached")
-    if isinstance(err, NonFiniteError):
-        return CASE_CODES.index("non_finite")
-    if isinstance(err, EnergyDriftError):
-        return CASE_CODES.index("energy_drift")
-    if isinstance(err, StateBoundError):
-        return CASE_CODES.index("state_bound")
-    return CASE_CODES.index("solver_failed")
-
-
-# ---------------------------------------------------------------- the compiled pieces
-def _chunk_case(case, shared):
-    """One case's chunk (vmapped and sharded by run_batched): the solve, then its track.
-
-    The track quantities are evaluated on the saved states after the solve
-    (not in its save loop as :func:`climb` does: under ``vmap`` that compiled
-    about 5x slower); the same states, the same functions. ``first`` is the
-    track at the chunk's start (the first row of the result, from chunk 0).
-    """
-    y, args, jumps = case
-    t0, t1, ts, snap_ts, dt0, snap_nodes, solver, controller, max_steps = shared
-    if jumps is not None:
-        controller = eqx.tree_at(lambda c: c.jump_ts, controller, jumps)
-    states, snaps, t_end, y_end, ok, hit_max, stats = _chunk(
-        y, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, max_steps, track=False
-    )
-    y_flat, unpack = pack(y)
-    fn = _track_fn(unpack, args)
-    track = jax.vmap(lambda t, s: fn(t, s, None))(ts, states)
-    first = fn(t0, y_flat, None)
-    return track, first, snaps, t_end, y_end, ok, hit_max, stats
-
-
-def _batch_final_arrays(y, size: int) -> dict:
-    """:func:`_final_arrays` of a batched state, every entry with the case first (no tides: zero work)."""
-    out = _final_arrays(y)
-    out["final_tidal_work"] = np.broadcast_to(np.asarray(out["final_tidal_work"], np.float64), (size,)).copy()
-    return out
 
 
 def _stack(trees):
@@ -147,91 +74,6 @@ def _per_case(name, value, size, kind):
     return value
 
 
-# ---------------------------------------------------------------- the result
-class ClimbBatch(eqx.Module):
-    """The climbs of a batch (NumPy arrays, the case first; SI units).
-
-    Attributes:
-        ts: (T,) the shared track save times, t = 0 first (s).
-        track: each (B, T, ...): the series of :class:`tether_jax.climb_result.Climb`'s track.
-        snapshot_ts: (S,) snapshot times (s).
-        snapshot_nodes: (M,) the snapshot nodes (counterweight last).
-        snapshot_reference: (B, M, 3) their equilibrium positions (m).
-        snapshots: (B, S, M, 3) their displacements from equilibrium (m).
-        anchors, verticals: (B, 3).
-        start_times, arrival_times: (B, K) (s).
-        end_times: (B,) where each case's own run ends (s): arrival plus its
-            residual time, or ``t1``.
-        latitudes_deg: (B,).
-        status: (B,) the result codes (:data:`CASE_CODES`); messages: (B,)
-            the failure's message ("" when successful).
-        failed_at: (B,) the start of the chunk where a case failed (its data
-            end there; NaN when successful) (s).
-        steps, rejected_steps: (B,) per case.
-        stats: chunks, wall/solve time (s), solver, tolerances, native, devices.
-    """
-
-    ts: np.ndarray
-    track: dict
-    snapshot_ts: np.ndarray
-    snapshot_nodes: np.ndarray
-    snapshot_reference: np.ndarray
-    snapshots: np.ndarray
-    anchors: np.ndarray
-    verticals: np.ndarray
-    start_times: np.ndarray
-    arrival_times: np.ndarray
-    end_times: np.ndarray
-    latitudes_deg: np.ndarray
-    status: np.ndarray
-    messages: np.ndarray
-    failed_at: np.ndarray
-    steps: np.ndarray
-    rejected_steps: np.ndarray
-    stats: dict = eqx.field(static=True)
-
-    @property
-    def size(self) -> int:
-        return int(self.end_times.shape[0])
-
-    @property
-    def successful(self) -> np.ndarray:
-        return self.status == "successful"
-
-    def case(self, i: int) -> Climb:
-        """Case ``i`` as a :class:`Climb`, cut at its own end time (and at its failure, if it failed)."""
-        end = float(self.end_times[i])
-        if np.isfinite(self.failed_at[i]):
-            end = min(end, float(self.failed_at[i]))
-        keep = self.ts <= end * (1 + 1e-12)
-        keep_snap = self.snapshot_ts <= end * (1 + 1e-12)
-        stats = {
-            "steps": int(self.steps[i]),
-            "rejected_steps": int(self.rejected_steps[i]),
-            "wall_time_s": float(self.stats["wall_time_s"]) / max(self.size, 1),
-            "batch_wall_time_s": float(self.stats["wall_time_s"]),
-            **{k: self.stats[k] for k in ("solver", "rtol", "atol", "native")},
-        }
-        result = "successful" if self.status[i] == "successful" else str(self.messages[i])
-        return Climb(
-            ts=self.ts[keep],
-            track={k: v[i][keep] for k, v in self.track.items()},
-            snapshot_ts=self.snapshot_ts[keep_snap],
-            snapshot_nodes=self.snapshot_nodes,
-            snapshot_reference=self.snapshot_reference[i],
-            snapshots=self.snapshots[i][keep_snap],
-            anchor=self.anchors[i],
-            vertical=self.verticals[i],
-            start_times=self.start_times[i],
-            arrival_times=self.arrival_times[i],
-            latitude_deg=float(self.latitudes_deg[i]),
-            final_state=None,
-            stats=stats,
-            result=result,
-        )
-
-
-# ---------------------------------------------------------------- the batched climb
 def climb_batch(
     params: TetherParams | Sequence[TetherParams],
     equilibria: Sequence[Equilibrium],
@@ -365,98 +207,15 @@ def climb_batch(
         snaps,
         snap_nodes,
     )
-    store, records = _open_store(checkpoint_dir, fp, n_chunks)
+    store, records = open_store(checkpoint_dir, fp, n_chunks)
     start = time.perf_counter()
-    # The track at t = 0 (the result's first row; its energy is E(0) of the balance):
-    # from chunk 0's call, carried by every record so that a resumed run has it.
-    saved = {"first": {key: records[-1][_FIRST + key] for key in _TRACK}} if records else {}
-    nodes_j = jnp.asarray(snap_nodes)
-    cases = {
-        "status": np.zeros(size, int),
-        "message": np.full(size, "", dtype="<U1024"),
-        "failed_at": np.full(size, np.nan),
-    }
-    if records:
-        last = records[-1]
-        cases = {
-            "status": np.asarray(last["case_status"]).astype(int),
-            "message": np.asarray(last["case_message"]),
-            "failed_at": np.asarray(last["case_failed_at"], float),
-        }
-    y0_host = jax.tree_util.tree_map(np.asarray, y0)
-    tides = y0.tidal_work is not None
-
-    def finals(y):
-        return _batch_final_arrays(y, size)
-
-    def solve_chunk(k, y):
-        ta, tb, ts = chunk_times(k, n_chunks, chunk_len, t_run, saves)
-        _, _, snap_ts = chunk_times(k, n_chunks, chunk_len, t_run, snaps)
-        shared = (
-            jnp.asarray(ta),
-            jnp.asarray(tb),
-            jnp.asarray(ts),
-            jnp.asarray(snap_ts),
-            opts.dt0,
-            nodes_j,
-            opts.solver_obj,
-            controller,
-            opts.max_steps,
-        )
-        c0 = time.perf_counter()
-        track, first, snap, t_end, y_end, ok, hit_max, stats = run_batched(
-            _chunk_case, (y, args, batched_jumps), shared, devices=devices
-        )
-        if k == 0:
-            saved["first"] = {key: np.asarray(first[key], np.float64) for key in _TRACK}
-        energy0 = saved["first"]["energy"]
-        record_first = {_FIRST + key: v for key, v in saved["first"].items()}
-        record = {
-            "index": k,
-            "t_start": ta,
-            "t_end": tb,
-            "ts": ts,
-            "snapshot_ts": snap_ts,
-            "snapshots": np.asarray(snap),
-        }
-        record.update({key: np.asarray(track[key]) for key in _TRACK})
-        record.update(record_first)
-        record.update(finals(y_end))
-        record["energy_balance"] = energy_balance(record, energy0)
-        record["case_steps"] = np.asarray(stats["num_steps"])
-        record["case_accepted"] = np.asarray(stats["num_accepted_steps"])
-        record["case_rejected"] = np.asarray(stats["num_rejected_steps"])
-        record["case_t_end"] = np.asarray(t_end, float)
-        dead_before = cases["status"] != 0
-        for key in ("case_steps", "case_accepted", "case_rejected"):
-            record[key] = np.where(dead_before, 0, record[key])  # restarted cases do no counted work
-        _mark_failures(record, cases, bounds, np.asarray(ok), np.asarray(hit_max), opts, tb)
-        dead = cases["status"] != 0
-        for key in _TRACK + ("energy_balance", "snapshots"):
-            a = record[key].astype(np.float64)
-            a[dead] = np.nan
-            record[key] = a
-        y_next = jax.tree_util.tree_map(
-            lambda end, init: np.where(dead.reshape((-1,) + (1,) * (end.ndim - 1)), init, end),
-            _state_from_record(record, tides),
-            y0_host,
-        )
-        record.update(finals(y_next))
-        record["case_status"] = cases["status"].copy()
-        record["case_message"] = cases["message"].copy()
-        record["case_failed_at"] = cases["failed_at"].copy()
-        record["steps"] = int(np.sum(record["case_steps"]))
-        record["accepted_steps"] = int(np.sum(record["case_accepted"]))
-        record["rejected_steps"] = int(np.sum(record["case_rejected"]))
-        record["wall_time_s"] = time.perf_counter() - c0
-        return record, y_next, None
-
-    y_start = y0_host
-    if records:
-        y_start = jax.tree_util.tree_map(np.asarray, _state_from_record(records[-1], tides))
+    times = (n_chunks, chunk_len, t_run, saves, snaps)
+    solve = BatchChunks(
+        y0, args, batched_jumps, controller, opts, bounds, times, snap_nodes, records, devices
+    )
     records, _ = run_chunks(
-        solve_chunk,
-        y_start,
+        solve,
+        solve.start(records),
         records,
         n_chunks,
         store=store,
@@ -477,8 +236,8 @@ def climb_batch(
         "devices": len(jax.devices()) if devices is None else len(list(devices)),
         "processes": jax.process_count(),
     }
-    return _assemble(
-        records, saved.get("first"), y0, args, snap_nodes, equilibria, climbers_l, ends, cases, stats
+    return assemble(
+        records, solve.first, y0, args, snap_nodes, equilibria, climbers_l, ends, solve.cases, stats
     )
 
 
@@ -498,99 +257,3 @@ def _check_shared(params_l, climbers_l, couplings_l) -> None:
                 f"climb_batch: {name} differs between cases; one batch needs the same value for all "
                 "(run one batch per value)"
             )
-
-
-def _open_store(checkpoint_dir, fp, n_chunks):
-    """(store or None, the finished chunks' records): process 0 writes; every process reads."""
-    if checkpoint_dir is None:
-        return None, []
-    keys = ("ts", "snapshot_ts", "snapshots") + _TRACK + _FINAL + ("energy_balance",) + _CASE_ARRAYS
-    keys += tuple(_FIRST + key for key in _TRACK)
-
-    def open_():
-        return Checkpoints(
-            checkpoint_dir,
-            fp,
-            n_chunks,
-            fmt=CLIMB_BATCH_FORMAT,
-            array_keys=keys,
-            scalar_keys=_SCALARS,
-            units=_UNITS,
-            finite_keys=("ts", "snapshot_ts") + _FINAL,
-        )
-
-    if jax.process_count() == 1:
-        store = open_()
-        return store, store.load()
-    from jax.experimental import multihost_utils
-
-    store = open_() if jax.process_index() == 0 else None
-    records = store.load() if store is not None else []
-    multihost_utils.sync_global_devices("tether_jax climb_batch checkpoints")
-    if store is None:
-        records = open_().load()
-    counts = np.asarray(multihost_utils.process_allgather(np.asarray(len(records))))
-    if np.any(counts != counts.flat[0]):
-        raise ValueError(
-            f"checkpoint_dir = {os.fspath(checkpoint_dir)!r}: the processes found {counts.tolist()} finished "
-            "chunks; a multi-process batch needs its checkpoint directory on a filesystem every process shares"
-        )
-    return store, records
-
-
-def _mark_failures(record, cases, bounds, ok, hit_max, opts, t_goal) -> None:
-    """Give each case that failed in this chunk its code, message and time (its data end at the chunk's start)."""
-    scalar = {"index": record["index"], "t_start": record["t_start"]}
-    for c in np.nonzero(cases["status"] == 0)[0]:
-        one = {key: record[key][c] for key in _TRACK + _FINAL + ("energy_balance",)}
-        one.update(
-            scalar,
-            ts=record["ts"],
-            t_end=float(record["case_t_end"][c]),
-            steps=int(record["case_steps"][c]),
-            rejected_steps=int(record["case_rejected"][c]),
-        )
-        failure = None
-        if not (bool(ok[c]) and all(np.all(np.isfinite(one[key])) for key in _TRACK + _FINAL)):
-            failure = _failure(one, bool(hit_max[c]), opts.max_steps, opts.solver, t_goal)
-        else:
-            failure = bounds[c].check(one)
-        if failure is not None:
-            cases["status"][c] = _code(failure)
-            cases["message"][c] = str(failure)[:1024]
-            cases["failed_at"][c] = record["t_start"]
-
-
-def _assemble(records, first, y0, args, snap_nodes, equilibria, climbers_l, ends, cases, stats) -> ClimbBatch:
-    size = len(equilibria)
-    track = {}
-    for key in _TRACK:
-        parts = [np.asarray(first[key], np.float64)[:, None]] + [r[key] for r in records]
-        track[key] = np.concatenate(parts, axis=1)
-    ts = np.concatenate([[0.0]] + [r["ts"] for r in records])
-    dx0 = np.asarray(y0.tether.displacements)[:, snap_nodes][:, None]
-    snapshot_ts = np.concatenate([[0.0]] + [r["snapshot_ts"] for r in records])
-    snapshots = np.concatenate([dx0] + [r["snapshots"] for r in records], axis=1)
-    steps = np.sum([r["case_steps"] for r in records], axis=0) if records else np.zeros(size, int)
-    rejected = np.sum([r["case_rejected"] for r in records], axis=0) if records else np.zeros(size, int)
-    status = np.array([CASE_CODES[s] for s in cases["status"]], dtype=object)
-    return ClimbBatch(
-        ts=ts,
-        track=track,
-        snapshot_ts=snapshot_ts,
-        snapshot_nodes=np.asarray(snap_nodes),
-        snapshot_reference=np.stack([np.asarray(eq.positions)[snap_nodes] for eq in equilibria]),
-        snapshots=snapshots,
-        anchors=np.stack([np.asarray(eq.anchor) for eq in equilibria]),
-        verticals=np.asarray(args[2].vertical),
-        start_times=np.stack([np.atleast_1d(np.asarray(c.profile.start_time, float)) for c in climbers_l]),
-        arrival_times=np.stack([np.atleast_1d(np.asarray(c.profile.end_time, float)) for c in climbers_l]),
-        end_times=np.asarray(ends, float),
-        latitudes_deg=np.array([float(eq.latitude_deg) for eq in equilibria]),
-        status=status,
-        messages=np.asarray(cases["message"], dtype=object),
-        failed_at=np.asarray(cases["failed_at"], float),
-        steps=np.asarray(steps, int),
-        rejected_steps=np.asarray(rejected, int),
-        stats=stats,
-    )

@@ -21,7 +21,8 @@ from __future__ import annotations
 from .sweep_cases import PARAMETERS, CaseList, Grid, as_cases
 from .sweep_climbs import sweep_climbs
 from .sweep_dataset import load_sweep, save_sweep
-from .sweep_runs import sweep_equilibria, sweep_modes
+from .sweep_modal import sweep_modes
+from .sweep_runs import sweep_equilibria
 
 __all__ = [
     "PARAMETERS",
