@@ -123,23 +123,9 @@ def climb_batch(
     """
     equilibria = list(equilibria)
     size = len(equilibria)
-    if size == 0:
-        raise ValueError("climb_batch: no cases (equilibria is empty)")
-    params_l = _per_case("params", params, size, TetherParams)
-    couplings_l = [Coupling() if c is None else c for c in _per_case("couplings", couplings, size, Coupling)]
-    residual_l = [_residual_time(r) for r in _per_case("residual_time", residual_time, size, (int, float))]
-    climbers = list(climbers)
-    if len(climbers) != size:
-        raise ValueError(f"climbers has {len(climbers)} entries for {size} cases: give one per case")
-    climbers_l = [stack_climbers(c) for c in climbers]
-    for i, (p, eq, cl, cp) in enumerate(zip(params_l, equilibria, climbers_l, couplings_l, strict=True)):
-        if not isinstance(cp, Coupling):
-            raise ValueError(
-                f"couplings[{i}] must be a tether_jax.elevator.Coupling, got {type(cp).__name__}"
-            )
-        ensure_feasible(p, eq, f"climb_batch (case {i})")
-        _check_climbers(p, eq, cl)
-    _check_shared(params_l, climbers_l, couplings_l)
+    params_l, climbers_l, couplings_l, residual_l = _validated(
+        params, equilibria, climbers, couplings, residual_time
+    )
     solvers, native = _climb_solvers(native, params_l[0])
     arrivals = [float(np.max(np.asarray(cl.profile.end_time))) for cl in climbers_l]
     ends = np.array([a + r if t1 is None else float(t1) for a, r in zip(arrivals, residual_l, strict=True)])
@@ -164,25 +150,9 @@ def climb_batch(
     n_nodes = equilibria[0].positions.shape[0]
     snap_nodes = snapshot_nodes(n_nodes, node_stride)
 
-    y0s = [
-        initial_climb_state(p, eq, cl, cp, settle=settle)
-        for p, eq, cl, cp in zip(params_l, equilibria, climbers_l, couplings_l, strict=True)
-    ]
-    args_l = [
-        climb_args(p, eq, cl, cp)
-        for p, eq, cl, cp in zip(params_l, equilibria, climbers_l, couplings_l, strict=True)
-    ]
-    jumps_l = [jump_times(cl, cp) for cl, cp in zip(climbers_l, couplings_l, strict=True)]
-    controller = opts.controller(y0s[0], n_nodes, jumps_l[0])
-    batched_jumps = None
-    if jumps_l[0] and opts.adaptive:
-        batched_jumps = np.stack([np.sort(np.asarray(j, np.float64)) for j in jumps_l])
-    y0 = _stack(y0s)
-    args = _stack(args_l)
-    bounds = [
-        ClimbBounds.make(p, eq, cl, energy_tolerance, max_displacement)
-        for p, eq, cl in zip(params_l, equilibria, climbers_l, strict=True)
-    ]
+    y0, args, controller, batched_jumps, bounds = _batch_state(
+        params_l, equilibria, climbers_l, couplings_l, settle, opts, energy_tolerance, max_displacement
+    )
 
     fp = fingerprint(
         CLIMB_BATCH_FORMAT,
@@ -197,14 +167,8 @@ def climb_batch(
         ),
         ends,
         solver,
-        opts.rtol,
-        opts.atol,
-        opts.velocity_atol,
-        dt0,
-        fixed_dt,
-        n_chunks,
-        saves,
-        snaps,
+        (opts.rtol, opts.atol, opts.velocity_atol, dt0, fixed_dt),
+        (n_chunks, saves, snaps),
         snap_nodes,
     )
     store, records = open_store(checkpoint_dir, fp, n_chunks)
@@ -239,6 +203,57 @@ def climb_batch(
     return assemble(
         records, solve.first, y0, args, snap_nodes, equilibria, climbers_l, ends, solve.cases, stats
     )
+
+
+def _validated(params, equilibria, climbers, couplings, residual_time):
+    """Per-case lists (params, stacked climbers, couplings, residual times), every input checked."""
+    size = len(equilibria)
+    if size == 0:
+        raise ValueError("climb_batch: no cases (equilibria is empty)")
+    params_l = _per_case("params", params, size, TetherParams)
+    couplings_l = [Coupling() if c is None else c for c in _per_case("couplings", couplings, size, Coupling)]
+    residual_l = [_residual_time(r) for r in _per_case("residual_time", residual_time, size, (int, float))]
+    climbers = list(climbers)
+    if len(climbers) != size:
+        raise ValueError(f"climbers has {len(climbers)} entries for {size} cases: give one per case")
+    climbers_l = [stack_climbers(c) for c in climbers]
+    for i, (p, eq, cl, cp) in enumerate(zip(params_l, equilibria, climbers_l, couplings_l, strict=True)):
+        if not isinstance(cp, Coupling):
+            raise ValueError(
+                f"couplings[{i}] must be a tether_jax.elevator.Coupling, got {type(cp).__name__}"
+            )
+        ensure_feasible(p, eq, f"climb_batch (case {i})")
+        _check_climbers(p, eq, cl)
+    _check_shared(params_l, climbers_l, couplings_l)
+    return params_l, climbers_l, couplings_l, residual_l
+
+
+def _batch_state(
+    params_l, equilibria, climbers_l, couplings_l, settle, opts, energy_tolerance, max_displacement
+):
+    """The batch's (y0, args, controller, jump times, bounds): each case's set-up (host), stacked."""
+    n_nodes = equilibria[0].positions.shape[0]
+    y0s = [
+        initial_climb_state(p, eq, cl, cp, settle=settle)
+        for p, eq, cl, cp in zip(params_l, equilibria, climbers_l, couplings_l, strict=True)
+    ]
+    args_l = [
+        climb_args(p, eq, cl, cp)
+        for p, eq, cl, cp in zip(params_l, equilibria, climbers_l, couplings_l, strict=True)
+    ]
+    jumps_l = [jump_times(cl, cp) for cl, cp in zip(climbers_l, couplings_l, strict=True)]
+    controller = opts.controller(y0s[0], n_nodes, jumps_l[0])
+    batched_jumps = None
+    if jumps_l[0] and opts.adaptive:
+        batched_jumps = np.stack([np.sort(np.asarray(j, np.float64)) for j in jumps_l])
+    y0 = _stack(y0s)
+    args = _stack(args_l)
+    bounds = [
+        ClimbBounds.make(p, eq, cl, energy_tolerance, max_displacement)
+        for p, eq, cl in zip(params_l, equilibria, climbers_l, strict=True)
+    ]
+
+    return y0, args, controller, batched_jumps, bounds
 
 
 def _check_shared(params_l, climbers_l, couplings_l) -> None:

@@ -142,13 +142,21 @@ def sweep_climbs(
     )
     lab.add("message", messages, long_name="why the case failed or does not exist ('' when successful)")
     _add_climbs(lab, batch, chosen, size)
-    options = {
-        "latitude_deg": latitude_deg,
-        "speed": speed,
-        "mass": mass,
-        "start_distance": start_distance,
-        "accel_distance": accel_distance,
-        "decel_time": decel_time,
+    defaults.update(latitude_deg=latitude_deg, coupling=coupling, residual_time=residual_time, t1=t1)
+    options = _options_json(defaults, climb_options, batch)
+    return lab.build(
+        {"title": "tether_jax climb sweep", "what": "climb", "inputs": _inputs("climb", spec, base, options)}
+    )
+
+
+def _options_json(defaults: dict, climb_options: dict, batch) -> dict:
+    """The sweep's options, as JSON values, for the dataset's attributes."""
+    gains, coupling = defaults["gains"], defaults["coupling"]
+    return {
+        **{
+            k: defaults[k]
+            for k in ("latitude_deg", "speed", "mass", "start_distance", "accel_distance", "decel_time")
+        },
         "gains": None if gains is None else {"kp": float(gains.kp), "ki": float(gains.ki)},
         "coupling": {
             "r_min": float(coupling.r_min),
@@ -156,19 +164,15 @@ def sweep_climbs(
             "parking": coupling.parking,
             "feed_forward": float(coupling.feed_forward),
         },
-        "residual_time": residual_time,
-        "t1": t1,
+        "residual_time": defaults["residual_time"],
+        "t1": defaults["t1"],
         "climb_options": {
-            k: (str(v) if k == "checkpoint_dir" else v)
-            for k, v in climb_options.items()
-            if k not in ("on_chunk",)
+            k: (str(v) if k == "checkpoint_dir" else v) for k, v in climb_options.items() if k != "on_chunk"
         },
         "stats": None if batch is None else dict(batch.stats),
-        "residual_window": "each case over its own [arrival, arrival + residual_time] (or [arrival, t1]); all cases run to the longest end time",
+        "residual_window": "each case over its own [arrival, arrival + residual_time] (or [arrival, t1]); "
+        "all cases run to the longest end time",
     }
-    return lab.build(
-        {"title": "tether_jax climb sweep", "what": "climb", "inputs": _inputs("climb", spec, base, options)}
-    )
 
 
 SUMMARY = (
@@ -224,37 +228,11 @@ def _summary(batch: ClimbBatch, j: int) -> dict:
     }
 
 
-def _add_climbs(lab: Labelled, batch: ClimbBatch | None, chosen, size: int) -> None:
-    """The climbs' numbers and series (NaN for the cases left out of the batch)."""
-    summaries = {i: _summary(batch, j) for j, i in enumerate(chosen)} if batch is not None else {}
-    for name, key, units, long in SUMMARY:
-        values = np.array([summaries[i][key] if i in summaries else np.nan for i in range(size)])
-        lab.add(name, values, units=units, long_name=long)
-    steps = np.zeros(size, np.int64)
-    rejected = np.zeros(size, np.int64)
-    if batch is not None:
-        steps[chosen] = batch.steps
-        rejected[chosen] = batch.rejected_steps
-    lab.add("steps", steps, units="1", long_name="solver steps (accepted + rejected)")
-    lab.add("rejected_steps", rejected, units="1", long_name="rejected solver steps")
-    if batch is None:
-        return
-    k = batch.start_times.shape[1]
-    lab.coord("time", batch.ts, "s", "time since the start")
-    lab.coord("climber", np.arange(k), "1", "climber index")
-    lab.coord("component", np.array(COMPONENTS, dtype=object), None, "rotating-frame axis")
-    lab.coord("snapshot_time", batch.snapshot_ts, "s", "snapshot time")
-    lab.coord("snapshot_node", batch.snapshot_nodes, "1", "snapshot node index (counterweight last)")
-
-    def spread(values):
-        values = np.asarray(values, np.float64)
-        out = np.full((size,) + values.shape[1:], np.nan)
-        out[chosen] = values
-        return out
-
+def _series(batch: ClimbBatch) -> tuple:
+    """(variable, values (B, ...), extra dims, units, long name) of each series of the climbs."""
     tr = batch.track
     cw = tr["counterweight_displacement"]
-    series = (
+    return (
         (
             "counterweight_displacement",
             cw,
@@ -303,8 +281,39 @@ def _add_climbs(lab: Labelled, batch: ClimbBatch | None, chosen, size: int) -> N
             "Jacobi integral of tether and climbers less the equilibrium's",
         ),
     )
-    for name, values, dims, units, long in series:
+
+
+def _add_climbs(lab: Labelled, batch: ClimbBatch | None, chosen, size: int) -> None:
+    """The climbs' numbers and series (NaN for the cases left out of the batch)."""
+    summaries = {i: _summary(batch, j) for j, i in enumerate(chosen)} if batch is not None else {}
+    for name, key, units, long in SUMMARY:
+        values = np.array([summaries[i][key] if i in summaries else np.nan for i in range(size)])
+        lab.add(name, values, units=units, long_name=long)
+    steps = np.zeros(size, np.int64)
+    rejected = np.zeros(size, np.int64)
+    if batch is not None:
+        steps[chosen] = batch.steps
+        rejected[chosen] = batch.rejected_steps
+    lab.add("steps", steps, units="1", long_name="solver steps (accepted + rejected)")
+    lab.add("rejected_steps", rejected, units="1", long_name="rejected solver steps")
+    if batch is None:
+        return
+    k = batch.start_times.shape[1]
+    lab.coord("time", batch.ts, "s", "time since the start")
+    lab.coord("climber", np.arange(k), "1", "climber index")
+    lab.coord("component", np.array(COMPONENTS, dtype=object), None, "rotating-frame axis")
+    lab.coord("snapshot_time", batch.snapshot_ts, "s", "snapshot time")
+    lab.coord("snapshot_node", batch.snapshot_nodes, "1", "snapshot node index (counterweight last)")
+
+    def spread(values):
+        values = np.asarray(values, np.float64)
+        out = np.full((size,) + values.shape[1:], np.nan)
+        out[chosen] = values
+        return out
+
+    for name, values, dims, units, long in _series(batch):
         lab.add(name, spread(values), dims, units, long)
+    tr = batch.track
     work = np.sum(tr["drive_work"], axis=-1) + tr["damping_work"] + tr["tidal_work"]
     balance = (tr["energy"] - tr["energy"][:, :1]) - (work - work[:, :1])
     lab.add(
