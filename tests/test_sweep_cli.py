@@ -110,6 +110,8 @@ def test_climb_sweep_command_figures(tmp_path, capsys):
         (["--what", "modal", "--param", "stiffness=1"], "sweep parameter 'stiffness' is unknown"),
         (["--what", "modal", "--param", "mass=1,2"], "no effect on a modal sweep"),
         (["--what", "modal", "--param", "design_stress"], "write NAME=V1,V2"),
+        (["--what", "climb", "--speeds", "50", "--param", "speed=60"], "speed is already an axis"),
+        (["--what", "modal", "--param", "latitude=5"], "parameter 'latitude_deg' is given twice"),
         (["--what", "modal", "--modes", "0"], "--modes = 0 is invalid"),
         (["--what", "climb", "--mass", "-1"], "--mass = -1.0 is invalid"),
         (["--what", "equilibrium", "--stress", "-1"], "design_stress"),

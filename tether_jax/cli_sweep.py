@@ -112,11 +112,13 @@ def _grid(args):
             raise ValueError(
                 f"--param = {item!r} is invalid: write NAME=V1,V2 (e.g. design_stress=50e9,60e9)"
             )
-        axes[name.strip()] = _numbers(f"--param {name.strip()}", values)
-    grid = Grid(**axes)
-    if len(set(grid.dims)) != len(axes):
-        raise ValueError(f"--param: a parameter is given twice (axes {', '.join(axes)})")
-    return grid
+        name = name.strip()
+        if name in axes:
+            raise ValueError(
+                f"--param {name} is invalid: {name} is already an axis (of --latitudes, --speeds or --param)"
+            )
+        axes[name] = _numbers(f"--param {name}", values)
+    return Grid(**axes)
 
 
 def _options(args, params) -> dict:
