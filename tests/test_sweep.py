@@ -117,6 +117,18 @@ def test_sweep_keeps_failures_as_values(workers):
     assert float(eqs.counterweight_mass[1]) == pytest.approx(float(one.counterweight_mass), rel=1e-12)
 
 
+def test_public_names_are_the_functions():
+    """tj.sweep is the function, not a submodule (submodule imports set package attributes)."""
+    import tether_jax.batching
+    import tether_jax.sweeps
+
+    assert (
+        tj.sweep is tether_jax.sweeps.sweep and tj.equilibrium_sweep is tether_jax.batching.equilibrium_sweep
+    )
+    with pytest.raises(ValueError, match="what = 'modes' is invalid"):
+        tj.sweep("modes", {"latitude_deg": [0.0]})
+
+
 def test_sweep_rejects_bad_input():
     with pytest.raises(ValueError, match="latitudes_deg"):
         equilibrium_sweep(tj.TetherParams(n_segments=20), [0.0, 120.0])

@@ -71,7 +71,6 @@ _EXPORTS = {
     "save_sweep": "sweeps",
     "sweep": "sweeps",
     "ClimbBatch": "climb_batch",
-    "climb_batch": "climb_batch",
     "equilibrium_sweep": "batching",
 }
 
