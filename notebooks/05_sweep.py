@@ -48,16 +48,18 @@ ax[1].set(xlabel="latitude (deg)", ylabel="period (h)", yscale="log")
 plt.show()
 
 # %% [markdown]
-# The batch equals the one-by-one analysis (tested in `tests/test_sweep.py`);
-# here one case, checked again:
+# The batch equals the one-by-one analysis (tested case by case in
+# `tests/test_sweep.py`); here one case again (at full size only: under
+# SMOKE it would add two compilations):
 
 # %%
-eq30 = tj.solve_equilibrium(params, 30.0)
-one = tj.modal_analysis(params, eq30, 4)
-np.testing.assert_allclose(
-    modes.period_h.sel(latitude_deg=30.0, design_stress=60e9), one.periods_h, rtol=1e-9
-)
-print("periods at 30 deg (h):", np.round(one.periods_h, 4))
+if not SMOKE:
+    eq30 = tj.solve_equilibrium(params, 30.0)
+    one = tj.modal_analysis(params, eq30, 4)
+    np.testing.assert_allclose(
+        modes.period_h.sel(latitude_deg=30.0, design_stress=60e9), one.periods_h, rtol=1e-9
+    )
+    print("periods at 30 deg (h):", np.round(one.periods_h, 4))
 
 # %% [markdown]
 # ## A climb sweep: latitude x speed (the paper's Figs. 22 and 26 in one call)
