@@ -31,6 +31,8 @@ def main(argv):
 
     assert len(jax.local_devices()) == devices, jax.local_devices()
     sweeps = {"equilibrium": cases.equilibrium_sweep, "modal": cases.modal_sweep, "climb": cases.climb_sweep}
+    if jax.process_count() > 1:  # the climbs also check their checkpoint folder across the processes
+        sweeps["climb"] = lambda: cases.climb_sweep(checkpoint_dir=os.path.join(out, "climb.ckpt"))
     results = {name: sweeps[name]() for name in what}
     if jax.process_index() == 0:
         for name, ds in results.items():

@@ -87,10 +87,10 @@ def workers(tmp_path_factory):
     two = tmp_path_factory.mktemp("two_processes")
     port = str(_free_port())
     runs = {
-        "devices": (four, _start_workers(four, [["4", "equilibrium,climb"]])),
+        "devices": (four, _start_workers(four, [["4", "equilibrium,modal"]])),
         "processes": (
             two,
-            _start_workers(two, [["2", "equilibrium,modal", str(i), "2", port] for i in range(2)]),
+            _start_workers(two, [["2", "equilibrium,climb", str(i), "2", port] for i in range(2)]),
         ),
     }
     yield runs
@@ -331,23 +331,24 @@ def _check_runs(folder, logs, names, singles, processes):
         _compare(singles[name], many, f"{processes} process(es)/{name}")
 
 
-def test_sweeps_on_four_devices_equal_the_single_device_ones(workers, eq_ds, climb_ds):
-    """The equilibrium and climb sweeps with the batch sharded over 4 forced CPU devices (padded)."""
+def test_sweeps_on_four_devices_equal_the_single_device_ones(workers, eq_ds, modal_ds):
+    """The equilibrium sweep (XLA's partitioner) and the modal sweep (shard_map, a host callback per
+    case) with the batch sharded over 4 forced CPU devices of one process (6 cases padded to 8)."""
     folder, procs = workers["devices"]
     logs = _wait(procs)
-    singles = {"equilibrium": eq_ds, "climb": climb_ds}
+    singles = {"equilibrium": eq_ds, "modal": modal_ds}
     _check_runs(folder, logs, singles, singles, processes=1)
 
 
-def test_sweeps_on_two_processes_equal_the_single_device_ones(workers, eq_ds, modal_ds):
+def test_sweeps_on_two_processes_equal_the_single_device_ones(workers, eq_ds, climb_ds):
     """Two jax.distributed processes on 127.0.0.1 (gloo), 2 forced CPU devices each: 4 global devices.
 
-    The equilibrium sweep (XLA's partitioner) and the modal sweep (shard_map with a host callback
-    per case on every process). The climbs' shard_map path is the modal one's plus the native
-    kernel, checked on 4 devices above; they are left out here to keep the suite's time.
+    The equilibrium sweep and the climb sweep (shard_map with the native kernel on every process,
+    the per-chunk gathering, the per-case failures, and the checkpoint folder that process 0 writes
+    and both read).
     """
     folder, procs = workers["processes"]
     logs = _wait(procs)
-    _check_runs(
-        folder, logs, ("equilibrium", "modal"), {"equilibrium": eq_ds, "modal": modal_ds}, processes=2
-    )
+    singles = {"equilibrium": eq_ds, "climb": climb_ds}
+    _check_runs(folder, logs, singles, singles, processes=2)
+    assert os.path.isfile(os.path.join(folder, "climb.ckpt", "manifest.json"))
