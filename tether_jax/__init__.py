@@ -67,6 +67,13 @@ _EXPORTS = {
     "solve_taper": "taper",
     "TetherDeviation": "state",
     "initial_state": "state",
+    "CaseList": "sweeps",
+    "Grid": "sweeps",
+    "load_sweep": "sweeps",
+    "save_sweep": "sweeps",
+    "sweep": "sweeps",
+    "ClimbBatch": "climb_batch",
+    "equilibrium_sweep": "batching",
 }
 
 __all__ = sorted(_EXPORTS)
