@@ -571,9 +571,7 @@ def climb(
         snapshot_interval=snapshot_interval,
         max_steps=max_steps,
     )
-    rtol, atol, velocity_atol = opts.rtol, opts.atol, opts.velocity_atol
-    n_chunks, chunk_len, saves, snaps = opts.chunks(t1)
-    max_steps, solver_obj, dt0_arr = opts.max_steps, opts.solver_obj, opts.dt0
+    n_chunks = opts.chunks(t1)[0]
     n_nodes = equilibrium.positions.shape[0]
     snap_nodes = snapshot_nodes(n_nodes, node_stride)
 
@@ -581,82 +579,15 @@ def climb(
     args = climb_args(params, equilibrium, climbers, coupling)
     controller = opts.controller(y0, n_nodes, jump_times(climbers, coupling))
 
-    fp = fingerprint(
-        CLIMB_FORMAT,
-        [params.n_segments, coupling.parking, settle, native],
-        (params, equilibrium.positions, equilibrium.masses, climbers, coupling, y0),
-        t1,
-        solver,
-        rtol,
-        atol,
-        velocity_atol,
-        dt0,
-        fixed_dt,
-        n_chunks,
-        saves,
-        snaps,
-        snap_nodes,
-    )
-    store = None
-    if checkpoint_dir is not None:
-        store = Checkpoints(
-            checkpoint_dir,
-            fp,
-            n_chunks,
-            fmt=CLIMB_FORMAT,
-            array_keys=("ts", "snapshot_ts", "snapshots") + _TRACK + _FINAL,
-            scalar_keys=_SCALARS,
-            units=_UNITS,
-        )
+    choices = (settle, native, solver, dt0, fixed_dt)
+    fp = _fingerprint(params, equilibrium, climbers, coupling, y0, choices, opts, t1, snap_nodes)
+    store = _store(checkpoint_dir, n_chunks, fp)
     records = store.load() if store is not None else []
     timing = {"compile": 0.0}
-    first = len(records)
-    nodes_j = jnp.asarray(snap_nodes)
     energy0 = float(_first_track(y0, args)["energy"])  # the Jacobi integral at t = 0
-
-    def solve_chunk(k, y):
-        ta, tb, ts = chunk_times(k, n_chunks, chunk_len, t1, saves)
-        _, _, snap_ts = chunk_times(k, n_chunks, chunk_len, t1, snaps)
-        call = (
-            y,
-            jnp.asarray(ta),
-            jnp.asarray(tb),
-            jnp.asarray(ts),
-            jnp.asarray(snap_ts),
-            dt0_arr,
-            args,
-            nodes_j,
-            solver_obj,
-            controller,
-            max_steps,
-        )
-        if k == first:
-            c0 = time.perf_counter()
-            _solve_chunk.lower(*call).compile()
-            timing["compile"] = time.perf_counter() - c0
-        c0 = time.perf_counter()
-        track, snap, t_end, y_end, ok, hit_max, stats = jax.block_until_ready(_solve_chunk(*call))
-        record = {
-            "index": k,
-            "t_start": ta,
-            "t_end": float(t_end),
-            "ts": ts,
-            "snapshot_ts": snap_ts,
-            "snapshots": np.asarray(snap),
-        }
-        record.update({key: np.asarray(track[key]) for key in _TRACK})
-        record.update(_final_arrays(y_end))
-        record.update(
-            steps=int(stats["num_steps"]),
-            accepted_steps=int(stats["num_accepted_steps"]),
-            rejected_steps=int(stats["num_rejected_steps"]),
-            wall_time_s=time.perf_counter() - c0,
-        )
-        record["energy_balance"] = energy_balance(record, energy0)
-        if bool(ok) and all(np.all(np.isfinite(record[key])) for key in _TRACK + _FINAL):
-            return record, y_end, None
-        return record, y_end, _failure(record, bool(hit_max), max_steps, solver, tb)
-
+    solve_chunk = _chunk_solver(
+        opts, t1, solver, y0, args, controller, snap_nodes, energy0, len(records), timing
+    )
     y_start = y0 if not records else _state_from_record(records[-1], y0.tidal_work is not None)
     start = time.perf_counter()
     bounds = ClimbBounds.make(params, equilibrium, climbers, energy_tolerance, max_displacement)
@@ -683,8 +614,8 @@ def climb(
         "compile_time_s": timing["compile"],
         "solve_time_s": sum(r["wall_time_s"] for r in records),
         "solver": solver,
-        "rtol": rtol,
-        "atol": atol,
+        "rtol": opts.rtol,
+        "atol": opts.atol,
         "native": native,
     }
     return Climb.from_records(
@@ -698,6 +629,84 @@ def climb(
         stats,
         "successful" if failure is None else str(failure),
     )
+
+
+def _fingerprint(params, equilibrium, climbers, coupling, y0, choices, opts, t1, snap_nodes):
+    """What a checkpointed climb chunk depends on (not max_steps or the physics bounds);
+    ``choices`` = (settle, native, solver, dt0, fixed_dt) as given."""
+    settle, native, solver, dt0, fixed_dt = choices
+    n_chunks, _, saves, snaps = opts.chunks(t1)
+    return fingerprint(
+        CLIMB_FORMAT,
+        [params.n_segments, coupling.parking, settle, native],
+        (params, equilibrium.positions, equilibrium.masses, climbers, coupling, y0),
+        t1,
+        solver,
+        opts.rtol,
+        opts.atol,
+        opts.velocity_atol,
+        dt0,
+        fixed_dt,
+        n_chunks,
+        saves,
+        snaps,
+        snap_nodes,
+    )
+
+
+def _store(checkpoint_dir, n_chunks: int, fp: str) -> Checkpoints | None:
+    if checkpoint_dir is None:
+        return None
+    return Checkpoints(
+        checkpoint_dir,
+        fp,
+        n_chunks,
+        fmt=CLIMB_FORMAT,
+        array_keys=("ts", "snapshot_ts", "snapshots") + _TRACK + _FINAL,
+        scalar_keys=_SCALARS,
+        units=_UNITS,
+    )
+
+
+def _chunk_solver(opts, t1, solver, y0, args, controller, snap_nodes, energy0, first: int, timing: dict):
+    """``solve_chunk(k, y) -> (record, final state, failure or None)`` for :func:`run_chunks`;
+    the first chunk solved here also records the compile time in ``timing``."""
+    n_chunks, chunk_len, saves, snaps = opts.chunks(t1)
+    nodes_j = jnp.asarray(snap_nodes)
+
+    def solve_chunk(k, y):
+        ta, tb, ts = chunk_times(k, n_chunks, chunk_len, t1, saves)
+        _, _, snap_ts = chunk_times(k, n_chunks, chunk_len, t1, snaps)
+        call = (y, jnp.asarray(ta), jnp.asarray(tb), jnp.asarray(ts), jnp.asarray(snap_ts), opts.dt0, args)
+        call = (*call, nodes_j, opts.solver_obj, controller, opts.max_steps)
+        if k == first:
+            c0 = time.perf_counter()
+            _solve_chunk.lower(*call).compile()
+            timing["compile"] = time.perf_counter() - c0
+        c0 = time.perf_counter()
+        track, snap, t_end, y_end, ok, hit_max, stats = jax.block_until_ready(_solve_chunk(*call))
+        record = {
+            "index": k,
+            "t_start": ta,
+            "t_end": float(t_end),
+            "ts": ts,
+            "snapshot_ts": snap_ts,
+            "snapshots": np.asarray(snap),
+        }
+        record.update({key: np.asarray(track[key]) for key in _TRACK})
+        record.update(_final_arrays(y_end))
+        record.update(
+            steps=int(stats["num_steps"]),
+            accepted_steps=int(stats["num_accepted_steps"]),
+            rejected_steps=int(stats["num_rejected_steps"]),
+            wall_time_s=time.perf_counter() - c0,
+        )
+        record["energy_balance"] = energy_balance(record, energy0)
+        if bool(ok) and all(np.all(np.isfinite(record[key])) for key in _TRACK + _FINAL):
+            return record, y_end, None
+        return record, y_end, _failure(record, bool(hit_max), opts.max_steps, solver, tb)
+
+    return solve_chunk
 
 
 _UNITS = {
