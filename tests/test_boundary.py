@@ -289,6 +289,12 @@ def test_native_choice_is_in_the_fingerprint(tmp_path, monkeypatch):
         tj.simulate(p, eq, 600.0, checkpoint_dir=tmp_path / "c", native=True)
 
 
+def _default_sigint():
+    # A suite started in the background by a non-interactive shell inherits SIGINT ignored, and
+    # so would the child (Python then installs no KeyboardInterrupt handler): give it the default.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _cli_process(args, **kw):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     return subprocess.Popen(
@@ -297,6 +303,7 @@ def _cli_process(args, **kw):
         stderr=subprocess.PIPE,
         text=True,
         env=env,
+        preexec_fn=_default_sigint,
         **kw,
     )
 
