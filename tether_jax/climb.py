@@ -256,8 +256,13 @@ def _solve_chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, control
     return track, snaps, sol.ts[2][0], component_major(unpack(last[0])), ok, hit_max, stats
 
 
-def _climb_solvers(native, params: TetherParams):
-    """(solver table, native) for the climb's ``native`` option."""
+def _climb_solvers(native, params: TetherParams, climbers: Climber | None = None):
+    """(solver table, native) for the climb's ``native`` option.
+
+    The kernel has the half-sine :class:`SpeedProfile` built in: climbers with
+    another profile (:class:`tether_jax.control.ShapedSpeedProfile`) use the
+    pure-JAX solvers.
+    """
     from . import native as _native
     from .integrate import NATIVE_CLIMB_SOLVERS
 
@@ -268,6 +273,14 @@ def _climb_solvers(native, params: TetherParams):
         raise ValueError(
             "native = True is invalid with tides: the climb kernel has none; use native=None or False"
         )
+    other = climbers is not None and type(climbers.profile) is not SpeedProfile
+    if native and other:
+        raise ValueError(
+            f"native = True is invalid with a {type(climbers.profile).__name__}: the climb kernel has only "
+            "the half-sine SpeedProfile built in; use native=None or False"
+        )
+    if other:
+        return SOLVERS, False
     if native and not _native.available():
         raise ValueError(
             f"native = True, but the native kernel is unavailable: {_native.unavailable_reason()}"
@@ -400,11 +413,11 @@ def climb(
     coupling = Coupling() if coupling is None else coupling
     if not isinstance(coupling, Coupling):
         raise ValueError(f"coupling must be a tether_jax.elevator.Coupling, got {type(coupling).__name__}")
-    solvers, native = _climb_solvers(native, params)
     if climbers is None:
         climbers = paper_climber(equilibrium, params, speed=speed, mass=mass)
     ensure_feasible(params, equilibrium, "climb")
     climbers = stack_climbers(climbers)
+    solvers, native = _climb_solvers(native, params, climbers)
     _check_climbers(params, equilibrium, climbers)
     residual_time = float(residual_time)
     if not (math.isfinite(residual_time) and residual_time >= 0):

@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
-from jaxtyping import Array, Float
+from jaxtyping import Array, Float, Int
 
 from . import forces
 from ._validate import check_nonnegative, check_positive, is_concrete
@@ -143,14 +143,20 @@ class ClimbGeometry(eqx.Module):
             anchor's meridian plane, normal to the equilibrium
             anchor-to-counterweight line, pointing away from the equatorial
             plane (north for a northern anchor). "Lateral" is y (east).
+        contact: None (the default: each climber's contact spring is found from
+            the state, rule (22)), or (K,) contact springs held fixed: the
+            differentiable climb (:mod:`tether_jax.climb_objective`) solves
+            between node crossings with the contact of each stretch given, so
+            that a crossing is a solve boundary at a differentiable time.
     """
 
     tangents: Float[Array, "M 3"]
     arc: Float[Array, " N"]
     vertical: Float[Array, "3"]
+    contact: Int[Array, " K"] | None = None
 
     def component_major(self) -> ClimbGeometry:
-        return ClimbGeometry(self.tangents.T, self.arc, self.vertical)
+        return ClimbGeometry(self.tangents.T, self.arc, self.vertical, self.contact)
 
 
 def climb_geometry(equilibrium: Equilibrium) -> ClimbGeometry:
@@ -233,12 +239,12 @@ def _vec(x, axis):
     return x.T if axis == 0 else x
 
 
-def _contact(system, r, vel, geometry, r_e, axis):
-    """Contact spring k, its end nodes (positions, velocities) and whether node a is a tether node."""
+def _contact(system, r, vel, geometry, r_e, axis, contact=None):
+    """Contact spring k (``contact`` if given), its end nodes (positions, velocities) and whether node a is a tether node."""
     node = 1 if axis == 0 else 0
     n = r.shape[node]
     nodes = lax.slice_in_dim(r, 0, n - 1, axis=node)
-    k = contact_spring(r_e, nodes, geometry.tangents, axis)
+    k = contact_spring(r_e, nodes, geometry.tangents, axis) if contact is None else contact
     has_a = k > 0
     ka = jnp.maximum(k - 1, 0)
     r_a = jnp.where(has_a, gather_node(r, ka, axis), system.anchor)
@@ -246,7 +252,9 @@ def _contact(system, r, vel, geometry, r_e, axis):
     return k, ka, has_a, r_a, v_a, gather_node(r, k, axis), gather_node(vel, k, axis)
 
 
-def climb_terms(t, system, geometry, climber, coupling, r, vel, f_spring, f, r_e, v_e, integral, axis):
+def climb_terms(
+    t, system, geometry, climber, coupling, r, vel, f_spring, f, r_e, v_e, integral, axis, contact=None
+):
     """Everything about one climber at time t: its contact, forces, drive and rates (a dict).
 
     ``r, vel``: the tether nodes' positions and velocities; ``f_spring``: each
@@ -254,9 +262,10 @@ def climb_terms(t, system, geometry, climber, coupling, r, vel, f_spring, f, r_e
     (springs, damping, gravity). The returned ``node_a``/``node_b`` are the
     changes of the node forces at nodes k-1 and k (the contact spring's own
     force replaced by the series spring, plus the shares of the normal force
-    and the drive's reaction).
+    and the drive's reaction). ``contact``: the contact spring, if it is held
+    fixed (else found from the state).
     """
-    k, ka, has_a, r_a, v_a, r_b, v_b = _contact(system, r, vel, geometry, r_e, axis)
+    k, ka, has_a, r_a, v_a, r_b, v_b = _contact(system, r, vel, geometry, r_e, axis, contact)
     stiffness, rest, damping = system.stiffness[k], system.rest_lengths[k], system.damping[k]
     c = r_b - r_a
     chord = forces.safe_norm(c)
@@ -325,11 +334,13 @@ def _loads(t, system, geometry, climbers, coupling, elevator, axis):
     r_e, v_e = _vec(elevator.positions, axis), _vec(elevator.velocities, axis)
 
     def load(r, vel, d, d_dot, f_spring, f):
-        terms = jax.vmap(
-            lambda climber, re, ve, i: climb_terms(
-                t, system, geometry, climber, coupling, r, vel, f_spring, f, re, ve, i, axis
-            )
-        )(climbers, r_e, v_e, elevator.integral)
+        one = lambda climber, re, ve, i, k=None: climb_terms(  # noqa: E731
+            t, system, geometry, climber, coupling, r, vel, f_spring, f, re, ve, i, axis, k
+        )
+        if geometry.contact is None:
+            terms = jax.vmap(one)(climbers, r_e, v_e, elevator.integral)
+        else:
+            terms = jax.vmap(one)(climbers, r_e, v_e, elevator.integral, geometry.contact)
         node = 1 if axis == 0 else 0
         n = r.shape[node]
         iota = jnp.arange(n)

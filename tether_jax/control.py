@@ -24,9 +24,11 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+import numpy as np
+
 from ._validate import check_nonnegative, check_positive, is_concrete
 
-__all__ = ["PIGains", "SpeedProfile", "drive_force"]
+__all__ = ["PIGains", "ShapedSpeedProfile", "SpeedProfile", "drive_force"]
 
 
 class SpeedProfile(eqx.Module):
@@ -113,6 +115,113 @@ class SpeedProfile(eqx.Module):
         s_down = 0.5 * vc * ta + vc * tc + 0.5 * vc * (u + td / jnp.pi * jnp.sin(jnp.pi * u / td))
         s = jnp.where(tau < ta, s_up, jnp.where(tau <= tac, s_cruise, s_down))
         return jnp.where(tau <= 0, 0.0, jnp.where(tau >= tac + td, self.distance, s))
+
+
+def _harmonics(u, sine, cosine):
+    """m(u) = sin^2(pi u) (sum_k s_k sin(2 pi k u) + sum_k c_k cos(2 pi (k + 1) u)), k = 1..K, and its integral from 0.
+
+    Every term has zero mean over [0, 1] (the sine terms are odd about u = 1/2;
+    sin^2(pi u) cos(2 pi j u) integrates to 0 for j >= 2), and m and m' vanish
+    at u = 0 and u = 1. Written as sums of plain harmonics,
+    sin^2(pi u) sin(2 pi k u) = sin(2 pi k u)/2 - (sin(2 pi (k+1) u) + sin(2 pi (k-1) u))/4,
+    and likewise for the cosines, so the integral is closed-form.
+    """
+    k = jnp.arange(1, jnp.shape(sine)[-1] + 1, dtype=jnp.float64)
+    j = k + 1.0
+    tau = 2.0 * jnp.pi
+    uu = jnp.asarray(u)[..., None]
+    value = jnp.sin(jnp.pi * uu) ** 2 * (
+        sine * jnp.sin(tau * k * uu) + cosine * jnp.cos(tau * j * uu)
+    )
+
+    def int_sin(m):  # integral of sin(2 pi m u) from 0 to u (m >= 0)
+        safe = jnp.where(m > 0, m, 1.0)
+        return jnp.where(m > 0, (1.0 - jnp.cos(tau * safe * uu)) / (tau * safe), 0.0)
+
+    def int_cos(m):  # integral of cos(2 pi m u) from 0 to u (m >= 1)
+        return jnp.sin(tau * m * uu) / (tau * m)
+
+    integral = sine * (0.5 * int_sin(k) - 0.25 * (int_sin(k + 1) + int_sin(k - 1))) + cosine * (
+        0.5 * int_cos(j) - 0.25 * (int_cos(j + 1) + int_cos(j - 1))
+    )
+    return jnp.sum(value, axis=-1), jnp.sum(integral, axis=-1)
+
+
+class ShapedSpeedProfile(eqx.Module):
+    """The half-sine profile (36)-(37) with its cruise shaped by smooth zero-mean harmonics (issue 12).
+
+    During the cruise, V(t) = v_c (1 + m(u)), u = (t - start - T_a) / T_c in
+    [0, 1], with m(u) = sin^2(pi u) (sum_k s_k sin(2 pi k u) + sum_k c_k
+    cos(2 pi (k + 1) u)), k = 1..K: the ramps, the distance H_f, the trip
+    time and the arrival are the base profile's exactly (every term has zero
+    mean over the cruise), and V is continuous with a continuous derivative
+    (m and m' vanish at both ends of the cruise). The coefficients are
+    dynamic leaves: the climb design study differentiates with respect to them.
+
+    Attributes:
+        base: the half-sine :class:`SpeedProfile` (its four parameters and start time).
+        sine: (K,) coefficients s_k.
+        cosine: (K,) coefficients c_k.
+    """
+
+    base: SpeedProfile
+    sine: Float[Array, " K"] = eqx.field(converter=lambda x: jnp.asarray(x, jnp.float64))
+    cosine: Float[Array, " K"] = eqx.field(converter=lambda x: jnp.asarray(x, jnp.float64))
+
+    def __check_init__(self):
+        if not isinstance(self.base, SpeedProfile):
+            raise ValueError(f"ShapedSpeedProfile.base must be a SpeedProfile, got {type(self.base).__name__}")
+        if jnp.ndim(self.sine) != 1 or jnp.shape(self.sine) != jnp.shape(self.cosine):
+            raise ValueError(
+                f"ShapedSpeedProfile.sine and .cosine must be 1-D of one length K, got shapes "
+                f"{jnp.shape(self.sine)} and {jnp.shape(self.cosine)}"
+            )
+        if is_concrete(self.sine) and is_concrete(self.cosine):
+            s, c = np.asarray(self.sine), np.asarray(self.cosine)
+            if not (np.all(np.isfinite(s)) and np.all(np.isfinite(c))):
+                raise ValueError("ShapedSpeedProfile.sine and .cosine must be finite")
+            low = float(np.min(np.asarray(self.modulation(np.linspace(0.0, 1.0, 2001)))))
+            if low <= -0.9:
+                raise ValueError(
+                    f"ShapedSpeedProfile coefficients sine = {s.tolist()}, cosine = {c.tolist()} are invalid: "
+                    f"the cruise speed factor 1 + m(u) falls to {1 + low:.3g}; it must stay above 0.1 "
+                    "(the climber must keep moving up)"
+                )
+
+    @classmethod
+    def flat(cls, base: SpeedProfile, k: int) -> ShapedSpeedProfile:
+        """The base profile itself, as a shaped one with K = ``k`` zero coefficients."""
+        return cls(base, jnp.zeros(k), jnp.zeros(k))
+
+    def modulation(self, u):
+        """m(u), the cruise's relative speed change at u in [0, 1]."""
+        return _harmonics(u, self.sine, self.cosine)[0]
+
+    distance = property(lambda self: self.base.distance)
+    cruise_speed = property(lambda self: self.base.cruise_speed)
+    accel_distance = property(lambda self: self.base.accel_distance)
+    decel_time = property(lambda self: self.base.decel_time)
+    start_time = property(lambda self: self.base.start_time)
+    accel_time = property(lambda self: self.base.accel_time)
+    cruise_time = property(lambda self: self.base.cruise_time)
+    travel_time = property(lambda self: self.base.travel_time)
+    end_time = property(lambda self: self.base.end_time)
+
+    def _u(self, t):
+        u = (t - self.base.start_time - self.base.accel_time) / self.base.cruise_time
+        return u, (u > 0) & (u < 1)
+
+    def speed(self, t) -> Float[Array, ""]:
+        """V(t) (m/s): the base profile's, times 1 + m(u) during the cruise."""
+        u, cruising = self._u(t)
+        m, _ = _harmonics(jnp.clip(u, 0.0, 1.0), self.sine, self.cosine)
+        return self.base.speed(t) * (1.0 + jnp.where(cruising, m, 0.0))
+
+    def travelled(self, t) -> Float[Array, ""]:
+        """The distance the profile has covered by time t (m): the base's plus v_c T_c times the integral of m."""
+        u, _ = self._u(t)
+        _, integral = _harmonics(jnp.clip(u, 0.0, 1.0), self.sine, self.cosine)
+        return self.base.travelled(t) + self.base.cruise_speed * self.base.cruise_time * integral
 
 
 class PIGains(eqx.Module):

@@ -1,0 +1,430 @@
+"""Differentiable climb outputs: one traced computation from the design to the numbers (issue 12).
+
+:func:`climb_outputs` maps a tether (:class:`TetherParams`), a climber
+(:class:`Climber`: its speed profile and mass) and a :class:`ClimbProblem`
+(latitude, solver, saves, which adjoint) to the climb's outputs
+(:class:`ClimbOutputs`): the trip time, the largest lateral deflection, and the
+counterweight's residual oscillation after arrival. Everything between, the
+equilibrium (implicit differentiation of its root find), the climber's start
+point, the tether-to-GEO distance and both diffrax solves, is traced, so
+``jax.jvp``/``jax.jacfwd`` (``adjoint="forward"``: ``diffrax.ForwardMode``) and
+``jax.grad`` (``adjoint="reverse"``: ``diffrax.RecursiveCheckpointAdjoint``
+with a fixed number of checkpoints, so memory does not grow with the steps)
+give its derivatives with respect to every float leaf of the three inputs.
+
+It is :func:`tether_jax.climb.climb`'s physics (the same vector field
+:func:`tether_jax.climb_dynamics.climb_field`, state, controller, error norm
+and solvers), without the chunk loop: two solves, the climb from the start to
+the arrival time T_arr and the parked phase from T_arr, so the force law's
+switch at arrival (drive to friction) is a solve boundary whose time is
+differentiable, not a jump inside a step. The climb solve ends one float below
+T_arr so that no stage of it sees the parked force law.
+
+Smoothness (the segment switches): the contact spring is an integer function
+of the state, but the forces are continuous across a node crossing (they are
+kinked there), so the state, and every output that is a smooth function of
+it, is continuously differentiable in the parameters even when a parameter
+moves a switch time (tested against central differences across such moves).
+Two outputs are maxima and are not smooth everywhere: ``max_lateral`` (over
+nodes and saves) and the half peak-to-peak ``residual_amplitude_*``. Their
+derivative is the derivative at the maximising save, valid while that save
+stays the maximum; ``max_lateral_margin`` is the relative gap between the
+largest and the next separate peak of the saved series: where it is small
+(below :data:`SMOOTH_MARGIN`), ``smooth_max_lateral`` is False and the
+derivative is a one-sided one, not to be trusted. For optimisation use the
+smooth ``residual_rms_*`` (sqrt(2) times the RMS of the counterweight's
+displacement about its mean over the parked window: the amplitude of a
+sinusoid).
+
+Units: SI (s, m, kg).
+"""
+
+from __future__ import annotations
+
+import math
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+from jaxtyping import Array, Bool, Float
+
+from . import forces
+from .climb import _controller
+from .constants import OMEGA_EARTH
+from .climb_dynamics import Climber, ClimbGeometry, ClimbState, ElevatorState, climb_field
+from .dynamics import make_reference
+from .elevator import Coupling, coupling_forces, node_tangents, static_offset
+from .equilibrium import Equilibrium, solve_equilibrium
+from .params import TetherParams
+from .state import TetherDeviation, component_major, flat_rows, pack
+
+__all__ = ["SMOOTH_MARGIN", "ClimbOutputs", "ClimbProblem", "climb_outputs", "traced_geometry"]
+
+#: Below this relative gap between the two largest separate peaks, a maximum is not smooth.
+SMOOTH_MARGIN = 1e-3
+
+
+class ClimbProblem(eqx.Module):
+    """The fixed settings of a differentiable climb (every field static except the latitude).
+
+    Attributes:
+        latitude_deg: anchor latitude (deg), a dynamic leaf (differentiable).
+        residual_time: the parked window after arrival (s); the paper's 140 h.
+        to_geo: the climber's distance is to where the tether reaches the GEO
+            radius (computed from the equilibrium, so it moves with the
+            tether's parameters; the profile's own ``distance`` is ignored).
+            False: the profile's ``distance``.
+        solver: a name of :data:`tether_jax.integrate.SOLVERS`.
+        rtol, atol: tolerances as :func:`tether_jax.climb.climb` (atol in m;
+            velocities get ``atol * omega_E``).
+        saves: save count of the climb and of the parked phase (each).
+        max_steps: step limit of each solve.
+        adjoint: "forward" (``diffrax.ForwardMode``: jvp, jacfwd) or "reverse"
+            (``diffrax.RecursiveCheckpointAdjoint``: grad, vjp).
+        checkpoints: the reverse adjoint's checkpoints per solve (its memory is
+            about this many states, whatever the number of steps).
+        coupling: the contact model.
+    """
+
+    latitude_deg: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=30.0)
+    residual_time: float = eqx.field(static=True, default=140 * 3600.0)
+    to_geo: bool = eqx.field(static=True, default=True)
+    solver: str = eqx.field(static=True, default="dopri8")
+    rtol: float = eqx.field(static=True, default=1e-8)
+    atol: float = eqx.field(static=True, default=1.0)
+    saves: int = eqx.field(static=True, default=300)
+    max_steps: int = eqx.field(static=True, default=500_000)
+    adjoint: str = eqx.field(static=True, default="forward")
+    checkpoints: int = eqx.field(static=True, default=256)
+    coupling: Coupling = Coupling()
+
+    def __check_init__(self):
+        from ._validate import check_range, is_concrete
+
+        from .integrate import SOLVERS
+
+        if is_concrete(self.latitude_deg):
+            check_range("ClimbProblem.latitude_deg", self.latitude_deg, -90.0, 90.0, "deg")
+        if not (math.isfinite(self.residual_time) and self.residual_time > 0):
+            raise ValueError(
+                f"ClimbProblem.residual_time = {self.residual_time} is invalid: valid range is (0, inf) s"
+            )
+        if self.solver not in SOLVERS or self.solver == "rk4_fixed":
+            raise ValueError(
+                f"ClimbProblem.solver = {self.solver!r} is invalid: valid choices are "
+                f"{', '.join(s for s in SOLVERS if s != 'rk4_fixed')} (adaptive)"
+            )
+        for name in ("rtol", "atol"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"ClimbProblem.{name} = {value} is invalid: valid range is (0, inf)")
+        for name, low in (("saves", 8), ("max_steps", 1), ("checkpoints", 1)):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= low):
+                raise ValueError(f"ClimbProblem.{name} = {value!r} is invalid: an integer >= {low}")
+        if self.adjoint not in ("forward", "reverse"):
+            raise ValueError(
+                f"ClimbProblem.adjoint = {self.adjoint!r} is invalid: valid values are 'forward', 'reverse'"
+            )
+        if self.coupling.parking != "friction":
+            raise ValueError(
+                "ClimbProblem.coupling.parking must be 'friction' (the parked phase is its own solve)"
+            )
+
+
+class ClimbOutputs(eqx.Module):
+    """The outputs of :func:`climb_outputs` (SI units), all differentiable except the flags.
+
+    Attributes:
+        trip_time: the climb's duration T_a + T_c + T_d (s).
+        max_lateral: the largest lateral (east, y) displacement of any tether
+            node or the counterweight at the saves of the whole run (m); a
+            maximum: see ``smooth_max_lateral``.
+        max_lateral_margin: (max_lateral - the largest separate peak of the
+            saved series) / max_lateral.
+        smooth_max_lateral: ``max_lateral_margin > SMOOTH_MARGIN``: the
+            derivative of ``max_lateral`` is that of one isolated peak.
+        residual_rms_lateral, residual_rms_vertical: sqrt(2) x the RMS of the
+            counterweight's lateral (vertical) displacement about its mean over
+            the parked window (m): smooth; the amplitude of a sinusoid.
+        residual_amplitude_lateral, residual_amplitude_vertical: half the
+            peak-to-peak over the parked window at the saves (m), as
+            :meth:`tether_jax.Climb.residual_amplitude` (not smooth).
+        counterweight_lateral, counterweight_vertical: the parked window's series (m).
+        parked_ts: its times (s).
+        steps: solver steps of all solves.
+        switches: the node crossings of the climb (one solve boundary each).
+        successful: both solves succeeded (a value; NaN outputs otherwise).
+    """
+
+    trip_time: Float[Array, ""]
+    max_lateral: Float[Array, ""]
+    max_lateral_margin: Float[Array, ""]
+    smooth_max_lateral: Bool[Array, ""]
+    residual_rms_lateral: Float[Array, ""]
+    residual_rms_vertical: Float[Array, ""]
+    residual_amplitude_lateral: Float[Array, ""]
+    residual_amplitude_vertical: Float[Array, ""]
+    counterweight_lateral: Float[Array, " S"]
+    counterweight_vertical: Float[Array, " S"]
+    parked_ts: Float[Array, " S"]
+    steps: Array
+    switches: Array
+    successful: Bool[Array, ""]
+
+    @property
+    def residual_rms(self) -> Float[Array, ""]:
+        """sqrt(rms_lateral^2 + rms_vertical^2) (m): the climb study's objective."""
+        return jnp.sqrt(self.residual_rms_lateral**2 + self.residual_rms_vertical**2)
+
+
+# ---------------------------------------------------------------- traced geometry
+def _points(eq: Equilibrium):
+    return jnp.concatenate([eq.anchor[None], eq.positions], axis=0)
+
+
+def traced_geometry(eq: Equilibrium) -> ClimbGeometry:
+    """:func:`tether_jax.climb_dynamics.climb_geometry` in JAX (traceable, differentiable)."""
+    pts = _points(eq)
+    arc = jnp.cumsum(forces.safe_norm(jnp.diff(pts, axis=0)))
+    u = (pts[-1] - pts[0]) / forces.safe_norm(pts[-1] - pts[0])
+    vertical = jnp.stack([-u[2], jnp.zeros_like(u[0]), u[0]])
+    vertical = jnp.where(eq.latitude_deg < 0, -vertical, vertical)
+    return ClimbGeometry(node_tangents(eq.anchor, eq.positions), arc, vertical / forces.safe_norm(vertical))
+
+
+def _distance_to_radius(eq: Equilibrium, radius):
+    """:func:`tether_jax.climb_dynamics.distance_to_radius` in JAX (the crossing spring by a mask)."""
+    pts = _points(eq)
+    above = forces.safe_norm(pts) >= radius
+    j = jnp.maximum(jnp.argmax(above), 1)
+    a, c = pts[j - 1], pts[j] - pts[j - 1]
+    qa, qb, qc = jnp.dot(c, c), 2 * jnp.dot(a, c), jnp.dot(a, a) - radius**2
+    lam = (-qb + jnp.sqrt(qb * qb - 4 * qa * qc)) / (2 * qa)
+    arc0 = jnp.concatenate([jnp.zeros(1), jnp.cumsum(forces.safe_norm(jnp.diff(pts, axis=0)))])
+    return arc0[j - 1] + lam * forces.safe_norm(c)
+
+
+def _start_state(eq: Equilibrium, system, climber: Climber, coupling: Coupling) -> ClimbState:
+    """:func:`tether_jax.climb.initial_climb_state` (settled, one climber) in JAX, and its contact spring."""
+    pts = _points(eq)
+    arc0 = jnp.concatenate([jnp.zeros(1), jnp.cumsum(forces.safe_norm(jnp.diff(pts, axis=0)))])
+    s0 = climber.start_distance
+    k = jnp.clip(jnp.searchsorted(arc0, s0, side="right") - 1, 0, arc0.shape[0] - 2)
+    ra, rb = pts[k], pts[k + 1]
+    r0 = ra + (s0 - arc0[k]) / (arc0[k + 1] - arc0[k]) * (rb - ra)
+    cf = coupling_forces(r0, ra, rb, system.stiffness[k], system.rest_lengths[k], coupling.r_min, 0.0)
+    load = climber.mass * forces.specific_force(r0, system.earth)
+    r0 = r0 + static_offset(r0, ra, rb, cf["tension"], coupling.r_min, load)
+    zeros = jnp.zeros_like(eq.positions)
+    elevator = ElevatorState(r0[None], jnp.zeros((1, 3)), jnp.zeros(1), jnp.zeros(1))
+    return ClimbState(TetherDeviation(zeros, zeros), elevator, jnp.zeros(())), k
+
+
+# ---------------------------------------------------------------- the outputs
+def _check_climber(climber: Climber) -> None:
+    from ._validate import is_concrete
+
+    if not isinstance(climber, Climber) or jnp.ndim(climber.mass) != 0:
+        raise ValueError("climb_outputs takes one Climber (scalar leaves), not a stack of several")
+    start = climber.profile.start_time
+    if is_concrete(start) and float(start) != 0.0:
+        raise ValueError(
+            f"the climber's profile has start_time = {float(start)} s: climb_outputs starts the climb at "
+            "t = 0 (start_time = 0)"
+        )
+
+
+def climb_outputs(params: TetherParams, climber: Climber, problem: ClimbProblem | None = None) -> ClimbOutputs:
+    """The climb's outputs as one traced (jit-able, differentiable) computation.
+
+    Args:
+        params: the tether; its equilibrium at ``problem.latitude_deg`` is
+            solved inside (implicit differentiation).
+        climber: one climber from rest at ``start_distance``, starting at t = 0;
+            its profile may be any profile module with ``speed(t)``,
+            ``travel_time`` and ``end_time`` (the half-sine
+            :class:`tether_jax.control.SpeedProfile` or
+            :class:`tether_jax.control.ShapedSpeedProfile`).
+        problem: the settings (:class:`ClimbProblem`); default: the paper's
+            30 deg climb to GEO, parked 140 h, Dopri8, forward mode.
+
+    Returns:
+        :class:`ClimbOutputs`. Differentiate with ``jax.jvp``/``jax.jacfwd``
+        when ``problem.adjoint == "forward"`` and ``jax.grad``/``jax.vjp``
+        when it is ``"reverse"``.
+    """
+    problem = ClimbProblem() if problem is None else problem
+    _check_climber(climber)
+    from .integrate import SOLVERS
+
+    return _outputs(params, climber, problem, SOLVERS[problem.solver]())
+
+
+def _outputs(params, climber, problem, solver):
+    coupling = problem.coupling
+    eq = solve_equilibrium(params, problem.latitude_deg, throw=False)
+    system = eq.system(params)
+    geometry = traced_geometry(eq)
+    if problem.to_geo:
+        distance = _distance_to_radius(eq, params.earth.geo_radius) - climber.start_distance
+        climber = eqx.tree_at(lambda c: c.profile.distance, climber, distance)
+    climbers = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], climber)
+    y0, k0 = _start_state(eq, system, climber, coupling)
+    n_nodes = eq.positions.shape[0]
+    reference = make_reference(system, eq.positions)
+    reference_cm = reference.component_major()
+    y0_flat, unpack = pack(y0)
+    controller = _controller(y0, n_nodes, problem.rtol, problem.atol, problem.atol * OMEGA_EARTH, 1.0, [])
+    if problem.adjoint == "forward":
+        adjoint = diffrax.ForwardMode()
+    else:
+        adjoint = diffrax.RecursiveCheckpointAdjoint(checkpoints=problem.checkpoints)
+    vertical = geometry.vertical
+    tangents = geometry.tangents  # node-major (N-1, 3)
+
+    def field(t, y_flat, a):
+        return flat_rows(climb_field(t, unpack(y_flat), a, axis=0)[0])
+
+    def lateral(t, y_flat, _):
+        dx = component_major(unpack(y_flat)).tether.displacements
+        return jnp.max(jnp.abs(dx[:, 1]))
+
+    def parked_save(t, y_flat, _):
+        dx = component_major(unpack(y_flat)).tether.displacements
+        return jnp.max(jnp.abs(dx[:, 1])), dx[-1, 1], jnp.dot(dx[-1], vertical)
+
+    def passed(y_flat, node):
+        """(r_e - r_node) . tau_node: positive once the climber has passed tether node ``node``."""
+        y = unpack(y_flat)
+        i = jnp.clip(node, 0, n_nodes - 2)
+        r_node = reference_cm.positions[:, i] + y.tether.displacements[:, i]
+        return jnp.dot(y.elevator.positions[:, 0] - r_node, tangents[i])
+
+    def solve(t0, t1, y, args, saveat, event=None):
+        return diffrax.diffeqsolve(
+            diffrax.ODETerm(field),
+            solver,
+            t0,
+            t1,
+            None,
+            y,
+            args=args,
+            saveat=saveat,
+            stepsize_controller=controller,
+            max_steps=problem.max_steps,
+            adjoint=adjoint,
+            event=event,
+            throw=False,
+        )
+
+    def args_for(k):
+        geo = ClimbGeometry(geometry.tangents, geometry.arc, geometry.vertical, jnp.reshape(k, (1,)))
+        return (system, reference_cm, geo.component_major(), climbers, coupling)
+
+    profile = climber.profile
+    t_arr = profile.end_time
+    sg = jax.lax.stop_gradient
+    # The climb ends one float below the arrival (its last stages still see the
+    # drive), with the derivative of t_arr itself.
+    below = t_arr - (sg(t_arr) - jnp.nextafter(sg(t_arr), 0.0))
+    t_start = jnp.asarray(jnp.nextafter(0.0, 1.0))
+    event = diffrax.Event(
+        (
+            lambda t, y, args, **kw: passed(y, args[2].contact[0]),
+            lambda t, y, args, **kw: passed(y, args[2].contact[0] - 1),
+        ),
+        root_finder=optx.Newton(rtol=0.0, atol=1e-9 * (1.0 + sg(t_arr))),
+        direction=(True, False),
+    )
+    climb_saveat = diffrax.SaveAt(subs=[diffrax.SubSaveAt(steps=True, fn=lateral), diffrax.SubSaveAt(t1=True)])
+
+    @jax.checkpoint
+    def segment(carry, _):
+        # One stretch on one contact spring, until the climber passes its upper node
+        # (an event: the time is differentiable) or arrives. After the arrival the
+        # stretches are empty (t0 = t1).
+        t, y, k, done, ok = carry
+        t1 = jnp.where(done, t, below)
+        sol = solve(t, t1, y, args_for(k), climb_saveat, event)
+        up, back = sol.event_mask if sol.event_mask is not None else (False, False)
+        steps_max = sol.ys[0]
+        top = jnp.max(jnp.where(jnp.isfinite(steps_max), steps_max, -jnp.inf))
+        fine = (sol.result == diffrax.RESULTS.successful) | (sol.result == diffrax.RESULTS.event_occurred)
+        t_next, y_next = sol.ts[1][0], sol.ys[1][0]
+        # A step back over the lower node (a retreat) is not a stretch of this path.
+        ok = ok & (done | (fine & ~back))
+        k_next = jnp.where(done | ~up, k, k + 1)
+        done_next = done | ~up
+        return (t_next, y_next, k_next, done_next, ok), (jnp.where(done, -jnp.inf, top), sol.stats["num_steps"])
+
+    carry0 = (t_start, y0_flat, k0, jnp.asarray(False), jnp.asarray(True))
+    (t_last, y_arr, k_last, done, ok_climb), (climb_max, climb_steps) = jax.lax.scan(
+        segment, carry0, None, length=n_nodes - 1
+    )
+    ok_climb = ok_climb & done  # the last stretch ended at the arrival, not at a node
+
+    t_end = t_arr + problem.residual_time
+    u = jnp.linspace(0.0, 1.0, problem.saves)
+    ts_park = t_arr + u * (t_end - t_arr)
+    parked_saveat = diffrax.SaveAt(
+        subs=[diffrax.SubSaveAt(ts=ts_park, fn=parked_save), diffrax.SubSaveAt(steps=True, fn=lateral)]
+    )
+    sol = solve(t_arr, t_end, y_arr, args_for(k_last), parked_saveat)
+    (park_lat, cw_lat, cw_vert), park_steps_max = sol.ys
+    ok_park = sol.result == diffrax.RESULTS.successful
+    park_top = jnp.max(jnp.where(jnp.isfinite(park_steps_max), park_steps_max, -jnp.inf))
+    top = jnp.maximum(jnp.max(climb_max), park_top)
+    series = jnp.concatenate([jnp.where(jnp.isfinite(climb_max), climb_max, 0.0), park_lat])
+    margin = _peak_margin(series, top)
+    ok = ok_climb & ok_park & eq.feasible
+    nan = jnp.asarray(jnp.nan)
+
+    def guard(x):
+        return jnp.where(ok, x, nan)
+
+    return ClimbOutputs(
+        trip_time=profile.travel_time,
+        max_lateral=guard(top),
+        max_lateral_margin=guard(margin),
+        smooth_max_lateral=ok & (margin > SMOOTH_MARGIN),
+        residual_rms_lateral=guard(_rms_amplitude(cw_lat, u)),
+        residual_rms_vertical=guard(_rms_amplitude(cw_vert, u)),
+        residual_amplitude_lateral=guard(0.5 * (jnp.max(cw_lat) - jnp.min(cw_lat))),
+        residual_amplitude_vertical=guard(0.5 * (jnp.max(cw_vert) - jnp.min(cw_vert))),
+        counterweight_lateral=cw_lat,
+        counterweight_vertical=cw_vert,
+        parked_ts=ts_park,
+        steps=jnp.sum(climb_steps) + sol.stats["num_steps"],
+        switches=k_last - k0,
+        successful=ok,
+    )
+
+
+def _trapezoid_mean(x, u):
+    w = jnp.diff(u)
+    return jnp.sum(0.5 * (x[1:] + x[:-1]) * w) / (u[-1] - u[0])
+
+
+def _rms_amplitude(x, u):
+    """sqrt(2) x the RMS of x about its (trapezoid) mean over the window: a sinusoid's amplitude."""
+    dev = x - _trapezoid_mean(x, u)
+    return jnp.sqrt(2.0 * _trapezoid_mean(dev * dev, u))
+
+
+def _peak_margin(series, top):
+    """Relative gap between ``top`` and the largest local peak of ``series`` that is not its own."""
+    i = jnp.argmax(series)
+    left = jnp.concatenate([jnp.full(1, -jnp.inf), series[:-1]])
+    right = jnp.concatenate([series[1:], jnp.full(1, -jnp.inf)])
+    peaks = (series >= left) & (series >= right)
+    idx = jnp.arange(series.shape[0])
+    # The maximum's own peak spans the saves down to the neighbouring minima: exclude them.
+    falling_right = jnp.cumprod(jnp.where(idx > i, series <= jnp.roll(series, 1), True))
+    falling_left = jnp.cumprod(jnp.where(idx < i, series <= jnp.roll(series, -1), True)[::-1])[::-1]
+    own = (falling_right > 0) & (falling_left > 0)
+    other = jnp.max(jnp.where(peaks & ~own, series, -jnp.inf))
+    other = jnp.where(jnp.isfinite(other), other, 0.0)
+    return jax.lax.stop_gradient((top - other) / top)
