@@ -51,7 +51,7 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float
 
 from . import forces
-from .climb import _controller
+from .climbing import _controller
 from .constants import OMEGA_EARTH
 from .climb_dynamics import Climber, ClimbGeometry, ClimbState, ElevatorState, climb_field
 from .dynamics import make_reference
