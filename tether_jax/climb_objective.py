@@ -51,9 +51,9 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float
 
 from . import forces
+from .climb_dynamics import Climber, ClimbGeometry, ClimbState, ElevatorState, climb_field
 from .climbing import _controller
 from .constants import OMEGA_EARTH
-from .climb_dynamics import Climber, ClimbGeometry, ClimbState, ElevatorState, climb_field
 from .dynamics import make_reference
 from .elevator import Coupling, coupling_forces, node_tangents, static_offset
 from .equilibrium import Equilibrium, solve_equilibrium
@@ -98,11 +98,11 @@ class ClimbProblem(eqx.Module):
     max_steps: int = eqx.field(static=True, default=500_000)
     adjoint: str = eqx.field(static=True, default="forward")
     checkpoints: int = eqx.field(static=True, default=256)
+    unrolled: bool = eqx.field(static=True, default=False)
     coupling: Coupling = Coupling()
 
     def __check_init__(self):
         from ._validate import check_range, is_concrete
-
         from .integrate import SOLVERS
 
         if is_concrete(self.latitude_deg):
@@ -207,7 +207,7 @@ def _distance_to_radius(eq: Equilibrium, radius):
     return arc0[j - 1] + lam * forces.safe_norm(c)
 
 
-def _start_state(eq: Equilibrium, system, climber: Climber, coupling: Coupling) -> ClimbState:
+def _start_state(eq: Equilibrium, system, climber: Climber, coupling: Coupling, tides: bool) -> ClimbState:
     """:func:`tether_jax.climb.initial_climb_state` (settled, one climber) in JAX, and its contact spring."""
     pts = _points(eq)
     arc0 = jnp.concatenate([jnp.zeros(1), jnp.cumsum(forces.safe_norm(jnp.diff(pts, axis=0)))])
@@ -220,7 +220,7 @@ def _start_state(eq: Equilibrium, system, climber: Climber, coupling: Coupling) 
     r0 = r0 + static_offset(r0, ra, rb, cf["tension"], coupling.r_min, load)
     zeros = jnp.zeros_like(eq.positions)
     elevator = ElevatorState(r0[None], jnp.zeros((1, 3)), jnp.zeros(1), jnp.zeros(1))
-    return ClimbState(TetherDeviation(zeros, zeros), elevator, jnp.zeros(())), k
+    return ClimbState(TetherDeviation(zeros, zeros), elevator, jnp.zeros(()), jnp.zeros(()) if tides else None), k
 
 
 # ---------------------------------------------------------------- the outputs
@@ -258,9 +258,16 @@ def climb_outputs(params: TetherParams, climber: Climber, problem: ClimbProblem 
     """
     problem = ClimbProblem() if problem is None else problem
     _check_climber(climber)
-    from .integrate import SOLVERS
+    from .integrate import METHODS, SOLVERS
 
-    return _outputs(params, climber, problem, SOLVERS[problem.solver]())
+    solver = (SOLVERS if problem.unrolled else METHODS)[problem.solver]()
+    return _outputs(params, climber, problem, solver)
+
+
+def _distance_leaf(climber: Climber):
+    """The profile's H_f leaf (a shaped profile keeps it in its base)."""
+    profile = climber.profile
+    return profile.base.distance if hasattr(profile, "base") else profile.distance
 
 
 def _outputs(params, climber, problem, solver):
@@ -270,9 +277,9 @@ def _outputs(params, climber, problem, solver):
     geometry = traced_geometry(eq)
     if problem.to_geo:
         distance = _distance_to_radius(eq, params.earth.geo_radius) - climber.start_distance
-        climber = eqx.tree_at(lambda c: c.profile.distance, climber, distance)
+        climber = eqx.tree_at(_distance_leaf, climber, distance)
     climbers = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], climber)
-    y0, k0 = _start_state(eq, system, climber, coupling)
+    y0, k0 = _start_state(eq, system, climber, coupling, params.tides is not None)
     n_nodes = eq.positions.shape[0]
     reference = make_reference(system, eq.positions)
     reference_cm = reference.component_major()
@@ -296,12 +303,21 @@ def _outputs(params, climber, problem, solver):
         dx = component_major(unpack(y_flat)).tether.displacements
         return jnp.max(jnp.abs(dx[:, 1])), dx[-1, 1], jnp.dot(dx[-1], vertical)
 
+    def node_at(y, node):
+        i = jnp.clip(node, 0, n_nodes - 2)
+        return reference_cm.positions[:, i] + y.tether.displacements[:, i], i
+
     def passed(y_flat, node):
         """(r_e - r_node) . tau_node: positive once the climber has passed tether node ``node``."""
         y = unpack(y_flat)
-        i = jnp.clip(node, 0, n_nodes - 2)
-        r_node = reference_cm.positions[:, i] + y.tether.displacements[:, i]
+        r_node, i = node_at(y, node)
         return jnp.dot(y.elevator.positions[:, 0] - r_node, tangents[i])
+
+    def gap(y_flat, node):
+        """|r_e - r_node| - R_min (node -1: the anchor): where the capped kink law (16) changes."""
+        y = unpack(y_flat)
+        r_node = jnp.where(node < 0, system.anchor, node_at(y, node)[0])
+        return forces.safe_norm(y.elevator.positions[:, 0] - r_node) - coupling.r_min
 
     def solve(t0, t1, y, args, saveat, event=None):
         return diffrax.diffeqsolve(
@@ -331,38 +347,56 @@ def _outputs(params, climber, problem, solver):
     # drive), with the derivative of t_arr itself.
     below = t_arr - (sg(t_arr) - jnp.nextafter(sg(t_arr), 0.0))
     t_start = jnp.asarray(jnp.nextafter(0.0, 1.0))
-    event = diffrax.Event(
-        (
-            lambda t, y, args, **kw: passed(y, args[2].contact[0]),
-            lambda t, y, args, **kw: passed(y, args[2].contact[0] - 1),
-        ),
-        root_finder=optx.Newton(rtol=0.0, atol=1e-9 * (1.0 + sg(t_arr))),
-        direction=(True, False),
-    )
+    root_finder = optx.Newton(rtol=0.0, atol=1e-9 * (1.0 + sg(t_arr)))
     climb_saveat = diffrax.SaveAt(subs=[diffrax.SubSaveAt(steps=True, fn=lateral), diffrax.SubSaveAt(t1=True)])
+
+    def stretch_event(k, phase):
+        # Phase 0: away from both nodes; 1: within R_min of the upper node k;
+        # 2: within R_min of the lower node k - 1. Inactive conditions are
+        # constants (they never change sign), so a stretch cannot end at once
+        # on the condition that started it.
+        on = lambda p, x, off: jnp.where(phase == p, x, off)  # noqa: E731
+        return diffrax.Event(
+            (
+                lambda t, y, args, **kw: on(1, passed(y, k), -1.0),  # passes node k: next spring
+                lambda t, y, args, **kw: passed(y, k - 1),  # back over node k - 1: a retreat
+                lambda t, y, args, **kw: on(0, gap(y, k), 1.0),  # comes within R_min of node k
+                lambda t, y, args, **kw: on(2, gap(y, k - 1), -1.0),  # leaves R_min of node k - 1
+            ),
+            root_finder=root_finder,
+            direction=(True, False, False, True),
+        )
 
     @jax.checkpoint
     def segment(carry, _):
-        # One stretch on one contact spring, until the climber passes its upper node
-        # (an event: the time is differentiable) or arrives. After the arrival the
-        # stretches are empty (t0 = t1).
-        t, y, k, done, ok = carry
+        # One stretch, on one contact spring and one branch of the kink law's
+        # cap, until the climber passes a node or an R_min sphere around one
+        # (an event: its time is differentiable) or arrives. The force law is
+        # smooth inside a stretch. After the arrival the stretches are empty.
+        t, y, k, phase, done, ok = carry
         t1 = jnp.where(done, t, below)
-        sol = solve(t, t1, y, args_for(k), climb_saveat, event)
-        up, back = sol.event_mask if sol.event_mask is not None else (False, False)
+        sol = solve(t, t1, y, args_for(k), climb_saveat, stretch_event(k, phase))
+        up, back, enter, leave = sol.event_mask if sol.event_mask is not None else (False,) * 4
         steps_max = sol.ys[0]
         top = jnp.max(jnp.where(jnp.isfinite(steps_max), steps_max, -jnp.inf))
         fine = (sol.result == diffrax.RESULTS.successful) | (sol.result == diffrax.RESULTS.event_occurred)
         t_next, y_next = sol.ts[1][0], sol.ys[1][0]
-        # A step back over the lower node (a retreat) is not a stretch of this path.
         ok = ok & (done | (fine & ~back))
+        fired = up | enter | leave
         k_next = jnp.where(done | ~up, k, k + 1)
-        done_next = done | ~up
-        return (t_next, y_next, k_next, done_next, ok), (jnp.where(done, -jnp.inf, top), sol.stats["num_steps"])
+        phase_next = jnp.where(up, 2, jnp.where(enter, 1, jnp.where(leave, 0, phase)))
+        done_next = done | ~fired
+        return (t_next, y_next, k_next, phase_next, done_next, ok), (
+            jnp.where(done, -jnp.inf, top),
+            sol.stats["num_steps"],
+        )
 
-    carry0 = (t_start, y0_flat, k0, jnp.asarray(False), jnp.asarray(True))
-    (t_last, y_arr, k_last, done, ok_climb), (climb_max, climb_steps) = jax.lax.scan(
-        segment, carry0, None, length=n_nodes - 1
+    y0_start = unpack(y0_flat)
+    phase0 = jnp.where(gap(y0_flat, k0 - 1) < 0, 2, jnp.where(gap(y0_flat, k0) < 0, 1, 0))
+    del y0_start
+    carry0 = (t_start, y0_flat, k0, phase0, jnp.asarray(False), jnp.asarray(True))
+    (t_last, y_arr, k_last, _, done, ok_climb), (climb_max, climb_steps) = jax.lax.scan(
+        segment, carry0, None, length=3 * (n_nodes - 1) + 1
     )
     ok_climb = ok_climb & done  # the last stretch ended at the arrival, not at a node
 
