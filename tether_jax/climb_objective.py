@@ -12,27 +12,34 @@ point, the tether-to-GEO distance and both diffrax solves, is traced, so
 with a fixed number of checkpoints, so memory does not grow with the steps)
 give its derivatives with respect to every float leaf of the three inputs.
 
-It is :func:`tether_jax.climb.climb`'s physics (the same vector field
-:func:`tether_jax.climb_dynamics.climb_field`, state, controller, error norm
-and solvers), without the chunk loop: two solves, the climb from the start to
-the arrival time T_arr and the parked phase from T_arr, so the force law's
-switch at arrival (drive to friction) is a solve boundary whose time is
-differentiable, not a jump inside a step. The climb solve ends one float below
-T_arr so that no stage of it sees the parked force law.
+It is :func:`tether_jax.climb`'s physics (the same vector field
+:func:`tether_jax.climb_dynamics.climb_field`, state, controller and error
+norm; the same tableaus), without the chunk loop, in stretches on which the
+force law is smooth: the climb from the start to the arrival time T_arr is cut
+at every node crossing (the contact spring changes: rule (22)) and wherever
+the climber enters or leaves the R_min sphere of a node (the kink law's cap
+|q|_R = max(|q|, R_min) changes branch), each cut a ``diffrax.Event`` whose time
+is differentiable; the parked phase from T_arr is one more solve (the force
+law switches from the drive to friction there). The climb ends one float
+below T_arr so that no stage of it sees the parked force law.
 
-Smoothness (the segment switches): the contact spring is an integer function
-of the state, but the forces are continuous across a node crossing (they are
-kinked there), so the state, and every output that is a smooth function of
-it, is continuously differentiable in the parameters even when a parameter
-moves a switch time (tested against central differences across such moves).
-Two outputs are maxima and are not smooth everywhere: ``max_lateral`` (over
-nodes and saves) and the half peak-to-peak ``residual_amplitude_*``. Their
-derivative is the derivative at the maximising save, valid while that save
-stays the maximum; ``max_lateral_margin`` is the relative gap between the
-largest and the next separate peak of the saved series: where it is small
-(below :data:`SMOOTH_MARGIN`), ``smooth_max_lateral`` is False and the
-derivative is a one-sided one, not to be trusted. For optimisation use the
-smooth ``residual_rms_*`` (sqrt(2) times the RMS of the counterweight's
+Smoothness (the segment switches): the vector field jumps or kinks at those
+cuts. Integrating through them (as :func:`tether_jax.climb` does) is accurate
+for the state, but the derivative of such a solve misses the jump's
+contribution (measured: 1-3 % errors in the derivatives with respect to the
+cruise speed across two crossings at n = 10); with the cuts as solve
+boundaries the derivatives match central differences to 1e-4 even where a
+parameter moves the switch times (tests/test_climb_grad.py). Two outputs are
+maxima and are not smooth everywhere: ``max_lateral`` (over nodes and solver
+steps) and the half peak-to-peak ``residual_amplitude_*``. Their derivative
+is that of the maximising sample, valid while that sample stays the maximum;
+``max_lateral_margin`` is the relative gap between the largest and the next
+separate peak of the series: where it is small (below
+:data:`SMOOTH_MARGIN`), ``smooth_max_lateral`` is False and the derivative is
+a one-sided one, not to be trusted. (The maximum is over fixed save times
+that move smoothly with the parameters, not over the solver's steps, whose
+grid moves discontinuously.) For optimisation
+use the smooth ``residual_rms_*`` (sqrt(2) times the RMS of the counterweight's
 displacement about its mean over the parked window: the amplitude of a
 sinusoid).
 
@@ -60,7 +67,15 @@ from .equilibrium import Equilibrium, solve_equilibrium
 from .params import TetherParams
 from .state import TetherDeviation, component_major, flat_rows, pack
 
-__all__ = ["SMOOTH_MARGIN", "ClimbOutputs", "ClimbProblem", "climb_outputs", "traced_geometry"]
+__all__ = [
+    "SMOOTH_MARGIN",
+    "ClimbOutputs",
+    "ClimbProblem",
+    "climb_jvp",
+    "climb_outputs",
+    "climb_value_and_grad",
+    "traced_geometry",
+]
 
 #: Below this relative gap between the two largest separate peaks, a maximum is not smooth.
 SMOOTH_MARGIN = 1e-3
@@ -140,8 +155,8 @@ class ClimbOutputs(eqx.Module):
     Attributes:
         trip_time: the climb's duration T_a + T_c + T_d (s).
         max_lateral: the largest lateral (east, y) displacement of any tether
-            node or the counterweight at the saves of the whole run (m); a
-            maximum: see ``smooth_max_lateral``.
+            node or the counterweight at the saves (``saves`` over the climb,
+            ``saves`` over the parked window) (m); a maximum: see ``smooth_max_lateral``.
         max_lateral_margin: (max_lateral - the largest separate peak of the
             saved series) / max_lateral.
         smooth_max_lateral: ``max_lateral_margin > SMOOTH_MARGIN``: the
@@ -348,7 +363,8 @@ def _outputs(params, climber, problem, solver):
     below = t_arr - (sg(t_arr) - jnp.nextafter(sg(t_arr), 0.0))
     t_start = jnp.asarray(jnp.nextafter(0.0, 1.0))
     root_finder = optx.Newton(rtol=0.0, atol=1e-9 * (1.0 + sg(t_arr)))
-    climb_saveat = diffrax.SaveAt(subs=[diffrax.SubSaveAt(steps=True, fn=lateral), diffrax.SubSaveAt(t1=True)])
+    u = jnp.linspace(0.0, 1.0, problem.saves)
+    climb_ts = u * below  # the climb's saves (each stretch saves those it holds)
 
     def stretch_event(k, phase):
         # Phase 0: away from both nodes; 1: within R_min of the upper node k;
@@ -375,10 +391,13 @@ def _outputs(params, climber, problem, solver):
         # smooth inside a stretch. After the arrival the stretches are empty.
         t, y, k, phase, done, ok = carry
         t1 = jnp.where(done, t, below)
-        sol = solve(t, t1, y, args_for(k), climb_saveat, stretch_event(k, phase))
+        # Saving at every climb time clipped into [t, t1] keeps the shapes fixed;
+        # the times outside the stretch are masked out below.
+        saveat = diffrax.SaveAt(
+            subs=[diffrax.SubSaveAt(ts=jnp.clip(climb_ts, t, t1), fn=lateral), diffrax.SubSaveAt(t1=True)]
+        )
+        sol = solve(t, t1, y, args_for(k), saveat, stretch_event(k, phase))
         up, back, enter, leave = sol.event_mask if sol.event_mask is not None else (False,) * 4
-        steps_max = sol.ys[0]
-        top = jnp.max(jnp.where(jnp.isfinite(steps_max), steps_max, -jnp.inf))
         fine = (sol.result == diffrax.RESULTS.successful) | (sol.result == diffrax.RESULTS.event_occurred)
         t_next, y_next = sol.ts[1][0], sol.ys[1][0]
         ok = ok & (done | (fine & ~back))
@@ -386,14 +405,13 @@ def _outputs(params, climber, problem, solver):
         k_next = jnp.where(done | ~up, k, k + 1)
         phase_next = jnp.where(up, 2, jnp.where(enter, 1, jnp.where(leave, 0, phase)))
         done_next = done | ~fired
+        held = (climb_ts >= t) & (climb_ts <= t_next) & ~done
         return (t_next, y_next, k_next, phase_next, done_next, ok), (
-            jnp.where(done, -jnp.inf, top),
+            jnp.where(held, sol.ys[0], -jnp.inf),
             sol.stats["num_steps"],
         )
 
-    y0_start = unpack(y0_flat)
     phase0 = jnp.where(gap(y0_flat, k0 - 1) < 0, 2, jnp.where(gap(y0_flat, k0) < 0, 1, 0))
-    del y0_start
     carry0 = (t_start, y0_flat, k0, phase0, jnp.asarray(False), jnp.asarray(True))
     (t_last, y_arr, k_last, _, done, ok_climb), (climb_max, climb_steps) = jax.lax.scan(
         segment, carry0, None, length=3 * (n_nodes - 1) + 1
@@ -401,19 +419,17 @@ def _outputs(params, climber, problem, solver):
     ok_climb = ok_climb & done  # the last stretch ended at the arrival, not at a node
 
     t_end = t_arr + problem.residual_time
-    u = jnp.linspace(0.0, 1.0, problem.saves)
     ts_park = t_arr + u * (t_end - t_arr)
-    parked_saveat = diffrax.SaveAt(
-        subs=[diffrax.SubSaveAt(ts=ts_park, fn=parked_save), diffrax.SubSaveAt(steps=True, fn=lateral)]
-    )
-    sol = solve(t_arr, t_end, y_arr, args_for(k_last), parked_saveat)
-    (park_lat, cw_lat, cw_vert), park_steps_max = sol.ys
+    sol = solve(t_arr, t_end, y_arr, args_for(k_last), diffrax.SaveAt(ts=ts_park, fn=parked_save))
+    park_lat, cw_lat, cw_vert = sol.ys
     ok_park = sol.result == diffrax.RESULTS.successful
-    park_top = jnp.max(jnp.where(jnp.isfinite(park_steps_max), park_steps_max, -jnp.inf))
-    top = jnp.maximum(jnp.max(climb_max), park_top)
-    series = jnp.concatenate([jnp.where(jnp.isfinite(climb_max), climb_max, 0.0), park_lat])
+    # Each climb save from the stretch that holds it (a boundary save from
+    # either: the same state).
+    climb_lat = jnp.max(climb_max, axis=0)
+    series = jnp.concatenate([climb_lat, park_lat])
+    top = jnp.max(series)
     margin = _peak_margin(series, top)
-    ok = ok_climb & ok_park & eq.feasible
+    ok = ok_climb & ok_park & eq.feasible & jnp.all(jnp.isfinite(series))
     nan = jnp.asarray(jnp.nan)
 
     def guard(x):
@@ -462,3 +478,51 @@ def _peak_margin(series, top):
     other = jnp.max(jnp.where(peaks & ~own, series, -jnp.inf))
     other = jnp.where(jnp.isfinite(other), other, 0.0)
     return jax.lax.stop_gradient((top - other) / top)
+
+
+# ---------------------------------------------------------------- compiled derivatives
+_SMOOTH = ("trip_time", "max_lateral", "residual_rms_lateral", "residual_rms_vertical")
+
+
+@eqx.filter_jit
+def climb_jvp(params: TetherParams, climber: Climber, problem: ClimbProblem, d_params, d_climber):
+    """(outputs, tangents): :func:`climb_outputs` and its forward-mode derivative in one direction.
+
+    ``d_params``, ``d_climber``: tangents shaped as ``params`` and ``climber``
+    (``jax.tree_util.tree_map(jnp.zeros_like, ...)`` with the direction set).
+    ``problem.adjoint`` must be "forward". The tangents are a dict of the
+    float outputs (``trip_time``, ``max_lateral``, ``residual_rms_*``,
+    ``residual_rms``, ``counterweight_lateral``, ``counterweight_vertical``).
+    One compilation serves every direction (and every design of the same shapes).
+    """
+
+    def f(p, c):
+        o = climb_outputs(p, c, problem)
+        floats = {k: getattr(o, k) for k in _SMOOTH}
+        floats.update(
+            residual_rms=o.residual_rms,
+            counterweight_lateral=o.counterweight_lateral,
+            counterweight_vertical=o.counterweight_vertical,
+        )
+        return floats, o
+
+    _, tangents, outputs = jax.jvp(f, (params, climber), (d_params, d_climber), has_aux=True)
+    return outputs, tangents
+
+
+@eqx.filter_jit
+def climb_value_and_grad(params: TetherParams, climber: Climber, problem: ClimbProblem):
+    """(outputs, (d residual_rms / d params, d residual_rms / d climber)) by the reverse adjoint.
+
+    ``problem.adjoint`` must be "reverse" (``diffrax.RecursiveCheckpointAdjoint``
+    with ``problem.checkpoints`` checkpoints per solve, and one stored state per
+    stretch: memory bounded whatever the number of steps). The gradients are
+    pytrees shaped as ``params`` and ``climber``.
+    """
+
+    def f(p, c):
+        o = climb_outputs(p, c, problem)
+        return o.residual_rms, o
+
+    (_, outputs), grads = jax.value_and_grad(f, argnums=(0, 1), has_aux=True)(params, climber)
+    return outputs, grads

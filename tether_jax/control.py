@@ -22,9 +22,8 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Float
-
 import numpy as np
+from jaxtyping import Array, Float
 
 from ._validate import check_nonnegative, check_positive, is_concrete
 
