@@ -151,16 +151,22 @@ def resimulate_climb(params: TetherParams, climber: Climber, problem: ClimbProbl
     if flat:  # the paper's profile itself: the native kernel may step it
         profile = profile.base
     # Saves at least as dense as the objective's (the trapezoid means then agree).
-    spacing = min(120.0, problem.residual_time / (problem.saves - 1))
+    spacing = min(120.0, problem.residual_time / (problem.saves - 1))  # and the Hermite steps short
     kw = dict(solver=problem.solver, rtol=problem.rtol, atol=problem.atol, progress=False, save_interval=spacing)
     kw.update(climb_kwargs)
     t0 = time.perf_counter()
     c = climb(params, eq, Climber(profile, mass=climber.mass), residual_time=problem.residual_time, **kw)
     wall = time.perf_counter() - t0
-    parked = c.ts >= float(profile.end_time)
+    t_arr = float(profile.end_time)
+    parked = c.ts >= t_arr
     ts = c.ts[parked]
     lat, vert = c.counterweight_lateral[parked], c.counterweight_vertical[parked]
-    rms = [_rms_amplitude(ts, x) for x in (lat, vert)]
+    # The objective's own times (the window from the arrival exactly), by cubic
+    # Hermite interpolation of the track's counterweight displacement and velocity.
+    t_obj = t_arr + np.linspace(0.0, 1.0, problem.saves) * problem.residual_time
+    axes = np.stack([np.array([0.0, 1.0, 0.0]), np.asarray(c.vertical)])
+    x = _hermite(c.ts, c.track["counterweight_displacement"] @ axes.T, c.track["counterweight_velocity"] @ axes.T, t_obj)
+    rms = [_rms_amplitude(t_obj, x[:, i]) for i in range(2)]
     return {
         "residual_rms": math.hypot(*rms),
         "residual_rms_lateral": rms[0],
@@ -173,6 +179,15 @@ def resimulate_climb(params: TetherParams, climber: Climber, problem: ClimbProbl
         "wall_s": wall,
         "series": {"t_h": ((ts - ts[0]) / HOUR).tolist(), "lateral_m": lat.tolist(), "vertical_m": vert.tolist()},
     }
+
+
+def _hermite(ts, x, v, t):
+    """Cubic Hermite interpolation of samples x (T, m) with derivatives v at times ts, at times t."""
+    i = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, ts.size - 2)
+    h = (ts[i + 1] - ts[i])[:, None]
+    s = ((t - ts[i])[:, None]) / h
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    return h00 * x[i] + h10 * h * v[i] + h01 * x[i + 1] + h11 * h * v[i + 1]
 
 
 def _rms_amplitude(t, x) -> float:
