@@ -35,7 +35,10 @@ SETUP = dict(n_segments=10, latitude=30.0, speed=1000.0, harmonics=2)
 LEAVES = {
     "mass": (lambda p, c: c.mass, 0.1),
     "cruise_speed": (lambda p, c: c.profile.base.cruise_speed, 0.1),
-    "accel_distance": (lambda p, c: c.profile.base.accel_distance, 2000.0),  # a weak dependence: a larger step
+    "accel_distance": (
+        lambda p, c: c.profile.base.accel_distance,
+        2000.0,
+    ),  # a weak dependence: a larger step
     "decel_time": (lambda p, c: c.profile.base.decel_time, 0.1),
     "sine_1": (lambda p, c: c.profile.sine, 1e-4),
     "cosine_2": (lambda p, c: c.profile.cosine, 1e-4),

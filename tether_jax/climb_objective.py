@@ -235,7 +235,9 @@ def _start_state(eq: Equilibrium, system, climber: Climber, coupling: Coupling, 
     r0 = r0 + static_offset(r0, ra, rb, cf["tension"], coupling.r_min, load)
     zeros = jnp.zeros_like(eq.positions)
     elevator = ElevatorState(r0[None], jnp.zeros((1, 3)), jnp.zeros(1), jnp.zeros(1))
-    return ClimbState(TetherDeviation(zeros, zeros), elevator, jnp.zeros(()), jnp.zeros(()) if tides else None), k
+    return ClimbState(
+        TetherDeviation(zeros, zeros), elevator, jnp.zeros(()), jnp.zeros(()) if tides else None
+    ), k
 
 
 # ---------------------------------------------------------------- the outputs
@@ -252,7 +254,9 @@ def _check_climber(climber: Climber) -> None:
         )
 
 
-def climb_outputs(params: TetherParams, climber: Climber, problem: ClimbProblem | None = None) -> ClimbOutputs:
+def climb_outputs(
+    params: TetherParams, climber: Climber, problem: ClimbProblem | None = None
+) -> ClimbOutputs:
     """The climb's outputs as one traced (jit-able, differentiable) computation.
 
     Args:

@@ -152,7 +152,9 @@ def resimulate_climb(params: TetherParams, climber: Climber, problem: ClimbProbl
         profile = profile.base
     # Saves at least as dense as the objective's (the trapezoid means then agree).
     spacing = min(120.0, problem.residual_time / (problem.saves - 1))  # and the Hermite steps short
-    kw = dict(solver=problem.solver, rtol=problem.rtol, atol=problem.atol, progress=False, save_interval=spacing)
+    kw = dict(
+        solver=problem.solver, rtol=problem.rtol, atol=problem.atol, progress=False, save_interval=spacing
+    )
     kw.update(climb_kwargs)
     t0 = time.perf_counter()
     c = climb(params, eq, Climber(profile, mass=climber.mass), residual_time=problem.residual_time, **kw)
@@ -165,7 +167,12 @@ def resimulate_climb(params: TetherParams, climber: Climber, problem: ClimbProbl
     # Hermite interpolation of the track's counterweight displacement and velocity.
     t_obj = t_arr + np.linspace(0.0, 1.0, problem.saves) * problem.residual_time
     axes = np.stack([np.array([0.0, 1.0, 0.0]), np.asarray(c.vertical)])
-    x = _hermite(c.ts, c.track["counterweight_displacement"] @ axes.T, c.track["counterweight_velocity"] @ axes.T, t_obj)
+    x = _hermite(
+        c.ts,
+        c.track["counterweight_displacement"] @ axes.T,
+        c.track["counterweight_velocity"] @ axes.T,
+        t_obj,
+    )
     rms = [_rms_amplitude(t_obj, x[:, i]) for i in range(2)]
     return {
         "residual_rms": math.hypot(*rms),
@@ -177,7 +184,11 @@ def resimulate_climb(params: TetherParams, climber: Climber, problem: ClimbProbl
         "steps": int(c.stats["steps"]),
         "native": bool(c.stats["native"]),
         "wall_s": wall,
-        "series": {"t_h": ((ts - ts[0]) / HOUR).tolist(), "lateral_m": lat.tolist(), "vertical_m": vert.tolist()},
+        "series": {
+            "t_h": ((ts - ts[0]) / HOUR).tolist(),
+            "lateral_m": lat.tolist(),
+            "vertical_m": vert.tolist(),
+        },
     }
 
 
@@ -255,7 +266,9 @@ def design_climb(
         key = np.asarray(x, float).tobytes()
         if key not in cache:
             j, g, out = _objective_and_gradient(params, climber, problem, np.asarray(x, float))
-            history.append({"x": np.asarray(x).tolist(), "objective": j, "gradient_norm": float(np.linalg.norm(g))})
+            history.append(
+                {"x": np.asarray(x).tolist(), "objective": j, "gradient_norm": float(np.linalg.norm(g))}
+            )
             cache[key] = (j, g, out)
         return cache[key]
 
@@ -267,7 +280,12 @@ def design_climb(
         return j / j0, g / j0
 
     result = minimize(
-        fun, x0, jac=True, method="L-BFGS-B", bounds=[(-bound, bound)] * x0.size, options={"maxiter": int(maxiter)}
+        fun,
+        x0,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=[(-bound, bound)] * x0.size,
+        options={"maxiter": int(maxiter)},
     )
     x = np.asarray(result.x)
     j_final, _, out = evaluate(x)
@@ -341,7 +359,9 @@ def _figure(report: dict, path) -> str:
     )
     u = np.linspace(0.0, 1.0, 801)
     a.plot(u, np.ones_like(u), color=PAPER_COLOR, label="paper (half-sine, flat cruise)")
-    a.plot(u, 1.0 + np.asarray(shaped.modulation(u)), color=OURS_COLOR, label=f"optimum ({2 * k} coefficients)")
+    a.plot(
+        u, 1.0 + np.asarray(shaped.modulation(u)), color=OURS_COLOR, label=f"optimum ({2 * k} coefficients)"
+    )
     a.set(xlabel="fraction of the cruise", ylabel="V / v_c", title="cruise speed")
     a.legend()
     sim = report.get("resimulated")
@@ -350,7 +370,9 @@ def _figure(report: dict, path) -> str:
         for run, color, name in ((runs[0], PAPER_COLOR, "paper"), (runs[1], OURS_COLOR, "optimum")):
             s = run["series"]
             b.plot(s["t_h"], np.asarray(s["lateral_m"]) / 1e3, color=color, label=f"{name}: lateral")
-            b.plot(s["t_h"], np.asarray(s["vertical_m"]) / 1e3, color=color, ls="--", label=f"{name}: vertical")
+            b.plot(
+                s["t_h"], np.asarray(s["vertical_m"]) / 1e3, color=color, ls="--", label=f"{name}: vertical"
+            )
         b.set(
             xlabel="hours after arrival",
             ylabel="counterweight displacement (km)",
