@@ -18,7 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tether_jax.climb_objective import SMOOTH_MARGIN, _peak_margin, climb_jvp, climb_value_and_grad
+from tether_jax.climb_objective import SMOOTH_MARGIN, climb_jvp, climb_value_and_grad
+from tether_jax.climb_traced import peak_margin
 from tether_jax.design_climb import climb_case, design_climb, resimulate_climb
 
 CASE = dict(
@@ -169,8 +170,8 @@ def test_a_maximum_with_two_equal_peaks_is_flagged():
     u = np.linspace(0.0, 1.0, 201)
     one = jnp.asarray(np.sin(np.pi * u) * (1 + 0.3 * u))
     two = jnp.asarray(np.abs(np.sin(2 * np.pi * u)))
-    assert float(_peak_margin(one, jnp.max(one))) == pytest.approx(1.0)
-    assert float(_peak_margin(two, jnp.max(two))) < SMOOTH_MARGIN
+    assert float(peak_margin(one, jnp.max(one))) == pytest.approx(1.0)
+    assert float(peak_margin(two, jnp.max(two))) < SMOOTH_MARGIN
 
 
 def test_design_climb_lowers_the_residual_and_the_simulator_confirms_it(tangents):

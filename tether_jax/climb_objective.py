@@ -58,14 +58,15 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float
 
 from . import forces
-from .climb_dynamics import Climber, ClimbGeometry, ClimbState, ElevatorState, climb_field
+from .climb_dynamics import Climber, ClimbGeometry, climb_field
+from .climb_traced import distance_to_radius, peak_margin, rms_amplitude, start_state, traced_geometry
 from .climbing import _controller
 from .constants import OMEGA_EARTH
 from .dynamics import make_reference
-from .elevator import Coupling, coupling_forces, node_tangents, static_offset
-from .equilibrium import Equilibrium, solve_equilibrium
+from .elevator import Coupling
+from .equilibrium import solve_equilibrium
 from .params import TetherParams
-from .state import TetherDeviation, component_major, flat_rows, pack
+from .state import component_major, flat_rows, pack
 
 __all__ = [
     "SMOOTH_MARGIN",
@@ -195,51 +196,6 @@ class ClimbOutputs(eqx.Module):
         return jnp.sqrt(self.residual_rms_lateral**2 + self.residual_rms_vertical**2)
 
 
-# ---------------------------------------------------------------- traced geometry
-def _points(eq: Equilibrium):
-    return jnp.concatenate([eq.anchor[None], eq.positions], axis=0)
-
-
-def traced_geometry(eq: Equilibrium) -> ClimbGeometry:
-    """:func:`tether_jax.climb_dynamics.climb_geometry` in JAX (traceable, differentiable)."""
-    pts = _points(eq)
-    arc = jnp.cumsum(forces.safe_norm(jnp.diff(pts, axis=0)))
-    u = (pts[-1] - pts[0]) / forces.safe_norm(pts[-1] - pts[0])
-    vertical = jnp.stack([-u[2], jnp.zeros_like(u[0]), u[0]])
-    vertical = jnp.where(eq.latitude_deg < 0, -vertical, vertical)
-    return ClimbGeometry(node_tangents(eq.anchor, eq.positions), arc, vertical / forces.safe_norm(vertical))
-
-
-def _distance_to_radius(eq: Equilibrium, radius):
-    """:func:`tether_jax.climb_dynamics.distance_to_radius` in JAX (the crossing spring by a mask)."""
-    pts = _points(eq)
-    above = forces.safe_norm(pts) >= radius
-    j = jnp.maximum(jnp.argmax(above), 1)
-    a, c = pts[j - 1], pts[j] - pts[j - 1]
-    qa, qb, qc = jnp.dot(c, c), 2 * jnp.dot(a, c), jnp.dot(a, a) - radius**2
-    lam = (-qb + jnp.sqrt(qb * qb - 4 * qa * qc)) / (2 * qa)
-    arc0 = jnp.concatenate([jnp.zeros(1), jnp.cumsum(forces.safe_norm(jnp.diff(pts, axis=0)))])
-    return arc0[j - 1] + lam * forces.safe_norm(c)
-
-
-def _start_state(eq: Equilibrium, system, climber: Climber, coupling: Coupling, tides: bool) -> ClimbState:
-    """:func:`tether_jax.climb.initial_climb_state` (settled, one climber) in JAX, and its contact spring."""
-    pts = _points(eq)
-    arc0 = jnp.concatenate([jnp.zeros(1), jnp.cumsum(forces.safe_norm(jnp.diff(pts, axis=0)))])
-    s0 = climber.start_distance
-    k = jnp.clip(jnp.searchsorted(arc0, s0, side="right") - 1, 0, arc0.shape[0] - 2)
-    ra, rb = pts[k], pts[k + 1]
-    r0 = ra + (s0 - arc0[k]) / (arc0[k + 1] - arc0[k]) * (rb - ra)
-    cf = coupling_forces(r0, ra, rb, system.stiffness[k], system.rest_lengths[k], coupling.r_min, 0.0)
-    load = climber.mass * forces.specific_force(r0, system.earth)
-    r0 = r0 + static_offset(r0, ra, rb, cf["tension"], coupling.r_min, load)
-    zeros = jnp.zeros_like(eq.positions)
-    elevator = ElevatorState(r0[None], jnp.zeros((1, 3)), jnp.zeros(1), jnp.zeros(1))
-    return ClimbState(
-        TetherDeviation(zeros, zeros), elevator, jnp.zeros(()), jnp.zeros(()) if tides else None
-    ), k
-
-
 # ---------------------------------------------------------------- the outputs
 def _check_climber(climber: Climber) -> None:
     from ._validate import is_concrete
@@ -295,10 +251,10 @@ def _outputs(params, climber, problem, solver):
     system = eq.system(params)
     geometry = traced_geometry(eq)
     if problem.to_geo:
-        distance = _distance_to_radius(eq, params.earth.geo_radius) - climber.start_distance
+        distance = distance_to_radius(eq, params.earth.geo_radius) - climber.start_distance
         climber = eqx.tree_at(_distance_leaf, climber, distance)
     climbers = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], climber)
-    y0, k0 = _start_state(eq, system, climber, coupling, params.tides is not None)
+    y0, k0 = start_state(eq, system, climber, coupling, params.tides is not None)
     n_nodes = eq.positions.shape[0]
     reference = make_reference(system, eq.positions)
     reference_cm = reference.component_major()
@@ -432,7 +388,7 @@ def _outputs(params, climber, problem, solver):
     climb_lat = jnp.max(climb_max, axis=0)
     series = jnp.concatenate([climb_lat, park_lat])
     top = jnp.max(series)
-    margin = _peak_margin(series, top)
+    margin = peak_margin(series, top)
     ok = ok_climb & ok_park & eq.feasible & jnp.all(jnp.isfinite(series))
     nan = jnp.asarray(jnp.nan)
 
@@ -444,8 +400,8 @@ def _outputs(params, climber, problem, solver):
         max_lateral=guard(top),
         max_lateral_margin=guard(margin),
         smooth_max_lateral=ok & (margin > SMOOTH_MARGIN),
-        residual_rms_lateral=guard(_rms_amplitude(cw_lat, u)),
-        residual_rms_vertical=guard(_rms_amplitude(cw_vert, u)),
+        residual_rms_lateral=guard(rms_amplitude(cw_lat, u)),
+        residual_rms_vertical=guard(rms_amplitude(cw_vert, u)),
         residual_amplitude_lateral=guard(0.5 * (jnp.max(cw_lat) - jnp.min(cw_lat))),
         residual_amplitude_vertical=guard(0.5 * (jnp.max(cw_vert) - jnp.min(cw_vert))),
         counterweight_lateral=cw_lat,
@@ -455,33 +411,6 @@ def _outputs(params, climber, problem, solver):
         switches=k_last - k0,
         successful=ok,
     )
-
-
-def _trapezoid_mean(x, u):
-    w = jnp.diff(u)
-    return jnp.sum(0.5 * (x[1:] + x[:-1]) * w) / (u[-1] - u[0])
-
-
-def _rms_amplitude(x, u):
-    """sqrt(2) x the RMS of x about its (trapezoid) mean over the window: a sinusoid's amplitude."""
-    dev = x - _trapezoid_mean(x, u)
-    return jnp.sqrt(2.0 * _trapezoid_mean(dev * dev, u))
-
-
-def _peak_margin(series, top):
-    """Relative gap between ``top`` and the largest local peak of ``series`` that is not its own."""
-    i = jnp.argmax(series)
-    left = jnp.concatenate([jnp.full(1, -jnp.inf), series[:-1]])
-    right = jnp.concatenate([series[1:], jnp.full(1, -jnp.inf)])
-    peaks = (series >= left) & (series >= right)
-    idx = jnp.arange(series.shape[0])
-    # The maximum's own peak spans the saves down to the neighbouring minima: exclude them.
-    falling_right = jnp.cumprod(jnp.where(idx > i, series <= jnp.roll(series, 1), True))
-    falling_left = jnp.cumprod(jnp.where(idx < i, series <= jnp.roll(series, -1), True)[::-1])[::-1]
-    own = (falling_right > 0) & (falling_left > 0)
-    other = jnp.max(jnp.where(peaks & ~own, series, -jnp.inf))
-    other = jnp.where(jnp.isfinite(other), other, 0.0)
-    return jax.lax.stop_gradient((top - other) / top)
 
 
 # ---------------------------------------------------------------- compiled derivatives
