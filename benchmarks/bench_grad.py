@@ -64,9 +64,12 @@ def _statics():
     def periods(p, lat):
         return tj.mode_periods(p, lat, 7)
 
-    mjvp = lambda: jax.jvp(lambda s: periods(eqxset(p, s), lat), (p.design_stress,), (jnp.asarray(1.0),))  # noqa: E731
-    mgrad = jax.grad(lambda p, lat: periods(p, lat)[0], argnums=(0, 1))
-    m = [_best(f, 2) for f in (lambda: periods(p, lat), mjvp, lambda: mgrad(p, lat))]
+    mfwd = jax.jit(periods)
+    mjvp = jax.jit(
+        lambda p, lat: jax.jvp(lambda s: periods(eqxset(p, s), lat), (p.design_stress,), (jnp.asarray(1.0),))
+    )
+    mgrad = jax.jit(jax.grad(lambda p, lat: periods(p, lat)[0], argnums=(0, 1)))
+    m = [_best(lambda f=f: f(p, lat), 3) for f in (mfwd, mjvp, mgrad)]
     return t, m
 
 
