@@ -68,3 +68,23 @@ def test_pi_pushes_toward_the_target():
     assert float(drive_force(gains, 50.0, 49.0, 0.0, 123.0)) == pytest.approx(123.0 + 0.1)
     assert float(drive_force(gains, 50.0, 50.0, 2.0, 123.0)) == pytest.approx(123.0 + 10.0)
     assert jnp.asarray(drive_force(gains, 50.0, 51.0, 0.0, 0.0)) < 0
+
+
+def test_shaped_profile_keeps_the_distance_the_trip_time_and_a_smooth_speed():
+    """ShapedSpeedProfile: zero-mean harmonics leave H_f and T unchanged; V is C1; travelled is V's integral."""
+    from tether_jax.control import ShapedSpeedProfile
+
+    base = SpeedProfile(distance=2e6, cruise_speed=100.0, accel_distance=5e4, decel_time=500.0)
+    shaped = ShapedSpeedProfile(base, [0.1, -0.05], [0.07, 0.03])
+    assert float(shaped.travel_time) == float(base.travel_time)
+    t_end = float(shaped.end_time)
+    assert float(shaped.travelled(t_end)) == pytest.approx(2e6, rel=1e-12)
+    for t in (300.0, 0.3 * t_end, 0.7 * t_end, t_end - 100.0):
+        integral, _ = quad(lambda s: float(shaped.speed(s)), 0.0, t, limit=200, epsabs=1e-6)
+        assert float(shaped.travelled(t)) == pytest.approx(integral, rel=1e-9)
+    # Continuity of V and V' at the cruise's ends (the modulation and its slope vanish there).
+    for edge in (float(base.accel_time), float(base.accel_time + base.cruise_time)):
+        for h in (1e-3, -1e-3):
+            assert float(shaped.speed(edge + h)) == pytest.approx(float(base.speed(edge + h)), rel=1e-8)
+    with pytest.raises(ValueError, match="speed factor"):
+        ShapedSpeedProfile(base, [2.0, 0.0], [0.0, 0.0])  # 1 + m(3/4) = 0
