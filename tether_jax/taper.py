@@ -115,6 +115,7 @@ class TaperEquilibrium(eqx.Module):
             rest_lengths=self.rest_lengths,
             damping=params.damping_time * self.stiffness,
             earth=params.earth,
+            tides=params.tides,
         )
 
 
