@@ -270,5 +270,5 @@ def reproduce(
     lines += [f"Total: {time.perf_counter() - t_start:.0f} s on this machine.", ""]
     report = out / "report.md"
     report.write_text("\n".join(lines))
-    log(f"[reproduce] wrote {report}")
+    log(f"[reproduce] wrote {report.name}")  # (the CLI writes in a temporary folder, then moves it)
     return report
