@@ -25,6 +25,20 @@ __all__ = ["Climb", "dominant_period"]
 HOUR = 3600.0
 
 
+#: The array fields :meth:`Climb.save` writes beside the track (and :meth:`Climb.load` reads).
+_ARRAY_FIELDS = (
+    "ts",
+    "snapshot_ts",
+    "snapshot_nodes",
+    "snapshot_reference",
+    "snapshots",
+    "anchor",
+    "vertical",
+    "start_times",
+    "arrival_times",
+)
+
+
 class Climb(eqx.Module):
     """A simulated climb (SI units; numpy arrays).
 
@@ -108,17 +122,7 @@ class Climb(eqx.Module):
         from .checkpoints import atomic_write
 
         arrays = {f"track_{k}": v for k, v in self.track.items()}
-        for name in (
-            "ts",
-            "snapshot_ts",
-            "snapshot_nodes",
-            "snapshot_reference",
-            "snapshots",
-            "anchor",
-            "vertical",
-            "start_times",
-            "arrival_times",
-        ):
+        for name in _ARRAY_FIELDS:
             arrays[name] = np.asarray(getattr(self, name))
         meta = {
             "latitude_deg": self.latitude_deg,
@@ -143,20 +147,7 @@ class Climb(eqx.Module):
         with np.load(path) as z:
             meta = json.loads(str(z["meta"]))
             track = {k[len("track_") :]: np.array(z[k]) for k in z.files if k.startswith("track_")}
-            fields = {
-                name: np.array(z[name])
-                for name in (
-                    "ts",
-                    "snapshot_ts",
-                    "snapshot_nodes",
-                    "snapshot_reference",
-                    "snapshots",
-                    "anchor",
-                    "vertical",
-                    "start_times",
-                    "arrival_times",
-                )
-            }
+            fields = {name: np.array(z[name]) for name in _ARRAY_FIELDS}
         return cls(
             track=track,
             latitude_deg=meta["latitude_deg"],

@@ -111,6 +111,20 @@ class EquilibriumStatus(eqx.Enumeration):
     no_tangency = "max_latitude: the tangency condition has no root in [0.01, 89.99] deg"
 
 
+def tether_system(eq, params: TetherParams) -> TetherSystem:
+    """The vector-field parameters of an equilibrium (uniform-stress or any taper): its anchor,
+    masses, stiffnesses and rest lengths; damping C_j = eta K_j, the Earth and the tides of ``params``."""
+    return TetherSystem(
+        anchor=eq.anchor,
+        masses=eq.masses,
+        stiffness=eq.stiffness,
+        rest_lengths=eq.rest_lengths,
+        damping=params.damping_time * eq.stiffness,
+        earth=params.earth,
+        tides=params.tides,
+    )
+
+
 class Equilibrium(eqx.Module):
     """A uniform-stress equilibrium in the rotating frame (SI units).
 
@@ -174,15 +188,7 @@ class Equilibrium(eqx.Module):
 
     def system(self, params: TetherParams) -> TetherSystem:
         """The vector-field parameters at this equilibrium (damping C_j = eta K_j; the tides of ``params``)."""
-        return TetherSystem(
-            anchor=self.anchor,
-            masses=self.masses,
-            stiffness=self.stiffness,
-            rest_lengths=self.rest_lengths,
-            damping=params.damping_time * self.stiffness,
-            earth=params.earth,
-            tides=params.tides,
-        )
+        return tether_system(self, params)
 
 
 def _anchor(params: TetherParams, latitude_rad):

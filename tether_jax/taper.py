@@ -40,7 +40,14 @@ from jaxtyping import Array, Bool, Float, Int
 from . import forces
 from ._validate import check_nonnegative, check_positive, check_range, is_concrete
 from .dynamics import TetherSystem, static_residual
-from .equilibrium import RESIDUAL_TOL, EquilibriumError, _anchor, _direction_mismatch, _hemisphere
+from .equilibrium import (
+    RESIDUAL_TOL,
+    EquilibriumError,
+    _anchor,
+    _direction_mismatch,
+    _hemisphere,
+    tether_system,
+)
 from .params import TetherParams
 
 __all__ = ["TaperEquilibrium", "climber_weights", "solve_taper"]
@@ -108,15 +115,7 @@ class TaperEquilibrium(eqx.Module):
 
     def system(self, params: TetherParams) -> TetherSystem:
         """The vector-field parameters at this equilibrium (the parked climber as node mass)."""
-        return TetherSystem(
-            anchor=self.anchor,
-            masses=self.masses,
-            stiffness=self.stiffness,
-            rest_lengths=self.rest_lengths,
-            damping=params.damping_time * self.stiffness,
-            earth=params.earth,
-            tides=params.tides,
-        )
+        return tether_system(self, params)
 
 
 def climber_weights(params: TetherParams, height) -> Float[Array, " N"]:
