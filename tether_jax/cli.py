@@ -525,7 +525,29 @@ def eqx_replace(params, **fields):
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="tether-jax", description="Nonequatorial space-elevator tether (Wang et al. 2018)")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for register in (
+        _register_statics,
+        _register_reproduce,
+        _register_simulate,
+        _register_modal,
+        _register_study,
+    ):
+        register(sub)
+    for register in _EXTRA_COMMANDS:  # the commands with modules of their own
+        register(sub)
+    for command in sub.choices.values():  # every subcommand, registered ones included
+        command.add_argument("--debug", action="store_true", help="show the traceback of a failure")
+        command.add_argument(
+            "--no-compile-cache",
+            action="store_true",
+            help="do not use JAX's persistent compilation cache (default: on, in ~/.cache/tether_jax/xla; "
+            "also off with TETHER_JAX_COMPILE_CACHE=0)",
+        )
+    return parser
 
+
+def _register_statics(sub) -> None:
+    """equilibrium and max-latitude."""
     p = sub.add_parser("equilibrium", help="uniform-stress equilibrium at a latitude")
     p.add_argument("--latitude", type=float, required=True, help="anchor latitude (deg)")
     _add_params(p)
@@ -535,6 +557,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_params(p)
     p.set_defaults(func=cmd_max_latitude)
 
+
+def _register_reproduce(sub) -> None:
+    """reproduce: the paper's figures and tables."""
     p = sub.add_parser("reproduce", help="write the paper's figures and tables with ours beside them")
     add_output_options(p, "reproduce_out", "the figures and report.md")
     p.add_argument("--segments", type=int, default=None, help="number of segments n, default 1000")
@@ -554,6 +579,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma-separated subset of parts (default: all); see tether_jax.reproduce",
     )
     p.set_defaults(func=cmd_reproduce)
+
+
+def _register_simulate(sub) -> None:
+    """simulate: the free tether's nonlinear time simulation."""
     p = sub.add_parser(
         "simulate",
         help="nonlinear time simulation from the equilibrium",
@@ -611,12 +640,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_params(p)
     p.set_defaults(func=cmd_simulate)
+
+
+def _register_modal(sub) -> None:
+    """modal: the modal analysis."""
     p = sub.add_parser("modal", help="modal analysis at the equilibrium (periods, kinds, stability)")
     p.add_argument("--latitude", type=float, required=True, help="anchor latitude (deg)")
     p.add_argument("--modes", default="7", help="number of oscillatory modes, 1..50 (default 7)")
     _add_params(p)
     p.set_defaults(func=cmd_modal)
 
+
+def _register_study(sub) -> None:
+    """study j2|tides: the perturbation studies."""
     p = sub.add_parser(
         "study",
         help="perturbation studies: j2 (equilibrium and modes with J2) or tides (a month of tidal forcing)",
@@ -627,19 +663,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--latitudes", default="0,30", help="tides: anchor latitudes (deg), default 0,30")
     _add_params(p)
     p.set_defaults(func=cmd_study)
-
-    # Further subcommands register here (modal, simulate, reproduce).
-    for register in _EXTRA_COMMANDS:
-        register(sub)
-    for command in sub.choices.values():  # every subcommand, registered ones included
-        command.add_argument("--debug", action="store_true", help="show the traceback of a failure")
-        command.add_argument(
-            "--no-compile-cache",
-            action="store_true",
-            help="do not use JAX's persistent compilation cache (default: on, in ~/.cache/tether_jax/xla; "
-            "also off with TETHER_JAX_COMPILE_CACHE=0)",
-        )
-    return parser
 
 
 def _register_climb(sub) -> None:
