@@ -238,19 +238,19 @@ def _kernel_inputs(args):
     )
 
 
+def _step_outputs(y0, stages: int):
+    """The kernels' outputs: y1, y_err, the stages (s, M), f at y1, and the finite flag."""
+    f64 = jnp.float64
+    vec = jax.ShapeDtypeStruct(y0.shape, f64)
+    return vec, vec, jax.ShapeDtypeStruct((stages, y0.shape[0]), f64), vec, jax.ShapeDtypeStruct((), f64)
+
+
 def _stages_native(tab, t0, y0, f0, h, have_f0, args):
     a, b_sol, b_err = _tableau_arrays(tab)
     bodies, mu_bodies, n_bodies = _bodies(tab, args[0], t0, h)
     s = a.shape[0]
     f64 = jnp.float64
-    out = (
-        jax.ShapeDtypeStruct(y0.shape, f64),
-        jax.ShapeDtypeStruct(y0.shape, f64),
-        jax.ShapeDtypeStruct((s, y0.shape[0]), f64),
-        jax.ShapeDtypeStruct(y0.shape, f64),
-        jax.ShapeDtypeStruct((), f64),
-    )
-    call = jax.ffi.ffi_call(TARGET, out, vmap_method="sequential")
+    call = jax.ffi.ffi_call(TARGET, _step_outputs(y0, s), vmap_method="sequential")
     return call(
         y0,
         f0,
@@ -302,14 +302,7 @@ def _stages_native_climb(tab, t0, y0, f0, h, have_f0, args):
     s = a.shape[0]
     f64 = jnp.float64
     times = t0 + jnp.asarray(np.concatenate([[0.0], np.asarray(tab.c, np.float64)])) * h
-    out = (
-        jax.ShapeDtypeStruct(y0.shape, f64),
-        jax.ShapeDtypeStruct(y0.shape, f64),
-        jax.ShapeDtypeStruct((s, y0.shape[0]), f64),
-        jax.ShapeDtypeStruct(y0.shape, f64),
-        jax.ShapeDtypeStruct((), f64),
-    )
-    call = jax.ffi.ffi_call(CLIMB_TARGET, out, vmap_method="sequential")
+    call = jax.ffi.ffi_call(CLIMB_TARGET, _step_outputs(y0, s), vmap_method="sequential")
     return call(
         y0,
         f0,
