@@ -348,7 +348,7 @@ def rewrite_imports(text: str, path: Path, old_where: str | None, mods: set[str]
         if node.level and not inside:
             continue
         mod = _absolute(node, was, was_pkg) if inside else _absolute(node, "", True)
-        if mod is None:
+        if mod is None or (not inside and mod in TEXT_KEEP):
             continue
         groups: dict[str, list[str]] = {}
         has_modules = False
@@ -424,6 +424,16 @@ def main() -> int:
         if new != text:
             p.write_text(new)
     rewrite_pyproject()
+    # the rewritten imports sorted as ruff's isort wants them (only rule I, only the changed files)
+    changed = subprocess.run(
+        ["git", "diff", "--name-only", "--diff-filter=AMR", "HEAD", "--", "*.py"],
+        cwd=ROOT, capture_output=True, text=True, check=True,
+    ).stdout.split()
+    if changed:
+        subprocess.run(
+            [sys.executable, "-m", "ruff", "check", "--quiet", "--select", "I", "--fix", *changed],
+            cwd=ROOT, check=False,
+        )
     print(f"moved {len(moved)} modules", file=sys.stderr)
     return 0
 
