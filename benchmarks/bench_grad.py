@@ -2,7 +2,7 @@
 
 (a) the equilibrium's outputs (counterweight mass, tether mass, droop angle),
 (b) the modal periods (7 slowest modes), (c) the climb over its first 24 h
-(:func:`tether_jax.climb_objective.climb_outputs`, 30 deg, 50 m/s, a 24 h trip
+(:func:`tether_jax.simulation.objective.climb_outputs`, 30 deg, 50 m/s, a 24 h trip
 and a 10 min parked window; Tsit5, rtol 1e-8, atol 1 m). For each: the
 compiled forward time, one forward-mode direction (``jax.jvp``) and the full
 reverse-mode gradient (``jax.grad`` with respect to every float leaf of the
@@ -81,9 +81,9 @@ def eqxset(p, stress):
 
 def _climb_case(hours):
     import tether_jax as tj
-    from tether_jax.climb_dynamics import Climber
-    from tether_jax.climb_objective import ClimbProblem
-    from tether_jax.control import SpeedProfile
+    from tether_jax.physics.climber import Climber
+    from tether_jax.physics.control import SpeedProfile
+    from tether_jax.simulation.objective import ClimbProblem
 
     p = tj.TetherParams(n_segments=N)
     ha = 25e3
@@ -99,7 +99,7 @@ def _climb():
     import jax
     import jax.numpy as jnp
 
-    from tether_jax.climb_objective import climb_jvp, climb_outputs, climb_value_and_grad
+    from tether_jax.simulation.objective import climb_jvp, climb_outputs, climb_value_and_grad
 
     p, c, fwd_problem, rev_problem = _climb_case(24.0)
     fwd = jax.jit(lambda p, c: climb_outputs(p, c, fwd_problem).residual_rms)
@@ -120,7 +120,7 @@ def _memory_child(hours):
 
     import jax
 
-    from tether_jax.climb_objective import climb_value_and_grad
+    from tether_jax.simulation.objective import climb_value_and_grad
 
     jax.config.update("jax_enable_x64", True)
     p, c, _, rev_problem = _climb_case(hours)

@@ -83,7 +83,7 @@ def _bench_one(n: int) -> dict:
     import scipy.linalg
 
     import tether_jax as tj
-    from tether_jax import modal
+    from tether_jax.modal import analysis as modal
 
     params = tj.TetherParams(n_segments=n)
     eq = tj.solve_equilibrium(params, 30.0)

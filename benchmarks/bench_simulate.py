@@ -85,7 +85,7 @@ def rhs_costs(system, reference, n: int, repeats: int = 1000) -> tuple[float, fl
     import jax
     import jax.numpy as jnp
 
-    from tether_jax import state as sim
+    from tether_jax.integrate import state as sim
 
     # The vector field exactly as the solver sees it: the flat component-major vector.
     big = n + 1
@@ -122,7 +122,7 @@ def run_size(n: int) -> dict:
 
     import tether_jax as tj
     from tether_jax import simulate
-    from tether_jax.dynamics import make_reference
+    from tether_jax.physics.dynamics import make_reference
 
     p = tj.TetherParams(n_segments=n)
     eq = tj.solve_equilibrium(p, LATITUDE)

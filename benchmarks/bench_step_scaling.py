@@ -41,9 +41,9 @@ def run_size(n: int) -> dict:
     from scipy.integrate import solve_ivp
 
     import tether_jax as tj
-    from tether_jax import integrate as sim
     from tether_jax import simulate
-    from tether_jax.dynamics import make_reference
+    from tether_jax.integrate import methods as sim
+    from tether_jax.physics.dynamics import make_reference
 
     scipy_problem, offset, rtol, atol, latitude = _bench_simulate()
     p = tj.TetherParams(n_segments=n)
@@ -96,7 +96,7 @@ def main() -> str:
         "",
         f"Free tether at 20 deg, 1 km counterweight offset, rtol 1e-8, atol 1e-6 m, {SPAN:g} s spans, "
         f"best of {REPEATS}, back to back in one process. 'unrolled' is simulate's default "
-        "(tether_jax.solvers.UnrolledDopri8), 'diffrax loop' the same call with diffrax.Dopri8; "
+        "(tether_jax.integrate.solvers.UnrolledDopri8), 'diffrax loop' the same call with diffrax.Dopri8; "
         "SciPy: solve_ivp DOP853 on the NumPy right-hand side of bench_simulate, time / (nfev / 12). "
         "Working set: the state and the 14 stage vectors of one step.",
         "",

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import tether_jax as tj
-from tether_jax import climb_plots
+from tether_jax.studies import climb_plots
 
 SMOKE = os.environ.get("SMOKE_TEST") == "1"
 n = 10 if SMOKE else 1000
@@ -104,7 +104,7 @@ plt.show()
 # balance closes to within the climber's kink energy, not to round-off.
 
 # %%
-from tether_jax.climb_dynamics import kink_energy  # noqa: E402
+from tether_jax.physics.climber import kink_energy  # noqa: E402
 
 balance = np.max(np.abs(c.energy_balance))
 work = c.track["drive_work"][-1, 0]

@@ -5,7 +5,7 @@
 # them) are free; SciPy's SLSQP minimises tether plus counterweight mass at a
 # fixed anchor tension with every stress at most sigma_max, fed with the
 # reverse-mode gradient of the mass and the forward-mode Jacobian of the
-# stresses, both through the implicit root find of `tether_jax.taper.solve_taper`.
+# stresses, both through the implicit root find of `tether_jax.equilibrium.taper.solve_taper`.
 # Then the same with a parked climber, a point load the classical
 # uniform-stress formula has no place for. `SMOKE_TEST=1` shrinks it for CI.
 # See docs/design.md for the method and the numbers.
@@ -21,8 +21,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import tether_jax as tj
-from tether_jax import design_plots
-from tether_jax.taper_design import uniform_stress_vertex
+from tether_jax.design.taper import uniform_stress_vertex
+from tether_jax.studies import design_plots
 
 SMOKE = os.environ.get("SMOKE_TEST") == "1"
 n = 12 if SMOKE else 1000

@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import tether_jax as tj
-from tether_jax import design_plots
+from tether_jax.studies import design_plots
 
 SMOKE = os.environ.get("SMOKE_TEST") == "1"
 n = 20 if SMOKE else 1000

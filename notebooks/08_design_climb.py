@@ -23,7 +23,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import tether_jax as tj
-from tether_jax.design_climb import climb_case, design_climb
+from tether_jax.design.climb import climb_case, design_climb
 
 SMOKE = os.environ.get("SMOKE_TEST") == "1"
 HERE = pathlib.Path(__file__).resolve().parent if "__file__" in globals() else pathlib.Path.cwd()

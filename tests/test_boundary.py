@@ -21,10 +21,10 @@ import numpy as np
 import pytest
 
 import tether_jax as tj
-from tether_jax import checkpoints as ck
-from tether_jax._outputs import strict_json
+from tether_jax._base.outputs import strict_json
 from tether_jax.cli import main
-from tether_jax.modal import ModalWarning, modal_analysis
+from tether_jax.integrate import checkpoints as ck
+from tether_jax.modal.analysis import ModalWarning, modal_analysis
 
 
 def run_main(capsys, *argv):
@@ -271,7 +271,7 @@ def test_corrupt_chunk_resume_gives_the_same_result(tmp_path):
 
 def test_native_choice_is_in_the_fingerprint(tmp_path, monkeypatch):
     """Resuming with the other step implementation (equal only to round-off) is refused."""
-    from tether_jax import chunks
+    from tether_jax.integrate import chunks
 
     class Stop(Exception):
         pass
@@ -282,7 +282,7 @@ def test_native_choice_is_in_the_fingerprint(tmp_path, monkeypatch):
     monkeypatch.setattr(chunks, "run_chunks", stop)
     p = tj.TetherParams(n_segments=10)
     eq = tj.solve_equilibrium(p, 20.0)
-    monkeypatch.setattr(tj.native, "available", lambda: True)
+    monkeypatch.setattr(tj.native.kernel, "available", lambda: True)
     with pytest.raises(Stop):
         tj.simulate(p, eq, 600.0, checkpoint_dir=tmp_path / "c", native=False)
     with pytest.raises(tj.CheckpointError, match="different inputs"):
@@ -334,7 +334,7 @@ def test_interrupt_is_one_line_and_resumable(tmp_path):
 
 
 def test_sigterm_is_an_interrupt_so_cleanup_runs(tmp_path):
-    from tether_jax._outputs import OutputDir, Terminated, signals_as_interrupts
+    from tether_jax._base.outputs import OutputDir, Terminated, signals_as_interrupts
 
     with pytest.raises(Terminated):
         with signals_as_interrupts(), OutputDir(tmp_path / "out") as out:
@@ -342,7 +342,7 @@ def test_sigterm_is_an_interrupt_so_cleanup_runs(tmp_path):
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(5)  # the handler raises before this ends
     assert os.listdir(tmp_path) == []
-    rc_line = __import__("tether_jax._outputs", fromlist=["exit_status"]).exit_status(
+    rc_line = __import__("tether_jax._base.outputs", fromlist=["exit_status"]).exit_status(
         Terminated("terminated")
     )
     assert rc_line == (1, "tether-jax: interrupted: terminated")

@@ -9,7 +9,7 @@ import pytest
 
 import tether_jax as tj
 from tether_jax.cli import main
-from tether_jax.constants import J2_EARTH
+from tether_jax.physics.constants import J2_EARTH
 
 
 def _json(capsys, argv):

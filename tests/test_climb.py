@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import tether_jax as tj
-from tether_jax.climb_dynamics import Climber, kink_energy
-from tether_jax.climbing import climb, paper_climber
-from tether_jax.control import SpeedProfile
-from tether_jax.elevator import Coupling
+from tether_jax.physics.climber import Climber, kink_energy
+from tether_jax.physics.control import SpeedProfile
+from tether_jax.physics.elevator import Coupling
+from tether_jax.simulation.climbing import climb, paper_climber
 
 N = 10
 HOUR = 3600.0
@@ -273,7 +273,7 @@ def test_cli_climb_json_and_files(tmp_path, capsys):
     import json
 
     from tether_jax.cli import main
-    from tether_jax.climb_result import Climb
+    from tether_jax.simulation.climb_result import Climb
 
     out = tmp_path / "run"
     args = [
@@ -326,7 +326,7 @@ def test_cli_climb_refuses_bad_input_in_one_line(tmp_path, capsys, extra, match)
 
 def test_tides_do_work_on_a_parked_climber_and_the_tether():
     """With lunisolar tides the energy balance includes their work (tether and climber), integrated alongside."""
-    from tether_jax.tides import Tides
+    from tether_jax.physics.tides import Tides
 
     p = tj.TetherParams(n_segments=N, tides=Tides.at("2026-03-20T00:00"))
     eq = tj.solve_equilibrium(p, 0.0)

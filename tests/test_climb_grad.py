@@ -18,9 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tether_jax.climb_objective import SMOOTH_MARGIN, climb_jvp, climb_value_and_grad
-from tether_jax.climb_traced import peak_margin
-from tether_jax.design_climb import climb_case, design_climb, resimulate_climb
+from tether_jax.design.climb import climb_case, design_climb, resimulate_climb
+from tether_jax.simulation.objective import SMOOTH_MARGIN, climb_jvp, climb_value_and_grad
+from tether_jax.simulation.traced import peak_margin
 
 CASE = dict(
     distance=1.5e7,

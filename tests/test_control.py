@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from tether_jax.control import PIGains, SpeedProfile, drive_force
+from tether_jax.physics.control import PIGains, SpeedProfile, drive_force
 
 
 @pytest.fixture
@@ -72,7 +72,7 @@ def test_pi_pushes_toward_the_target():
 
 def test_shaped_profile_keeps_the_distance_the_trip_time_and_a_smooth_speed():
     """ShapedSpeedProfile: zero-mean harmonics leave H_f and T unchanged; V is C1; travelled is V's integral."""
-    from tether_jax.control import ShapedSpeedProfile
+    from tether_jax.physics.control import ShapedSpeedProfile
 
     base = SpeedProfile(distance=2e6, cruise_speed=100.0, accel_distance=5e4, decel_time=500.0)
     shaped = ShapedSpeedProfile(base, [0.1, -0.05], [0.07, 0.03])

@@ -36,7 +36,7 @@ def test_facade_exposes_the_three_studies():
     for name in ("design_taper", "design_period", "design_climb"):
         assert callable(getattr(tj.design, name))
     try:
-        import tether_jax.design_climb  # noqa: F401
+        import tether_jax.design.climb  # noqa: F401
     except ModuleNotFoundError:
         with pytest.raises(NotImplementedError, match="design_climb.py"):
             tj.design.design_climb(n_segments=10, latitude=30.0)
@@ -208,9 +208,9 @@ def test_cli_bad_input_is_one_line(argv, needle, capsys, tmp_path):
 
 def test_cli_design_climb_without_part_a(capsys, tmp_path):
     try:
-        import tether_jax.design_climb  # noqa: F401
+        import tether_jax.design.climb  # noqa: F401
 
-        pytest.skip("tether_jax.design_climb is present: its own tests cover the command")
+        pytest.skip("tether_jax.design.climb is present: its own tests cover the command")
     except ModuleNotFoundError:
         pass
     assert main(["design", "climb", "--segments", "10", "--out", str(tmp_path / "c")]) == 1

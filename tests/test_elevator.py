@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 import tether_jax as tj
-from tether_jax import elevator as el
-from tether_jax.climb_dynamics import climb_field, climb_geometry, point_at_distance, stack_climbers
-from tether_jax.climbing import initial_climb_state, paper_climber
-from tether_jax.dynamics import make_reference
+from tether_jax.physics import elevator as el
+from tether_jax.physics.climber import climb_field, climb_geometry, point_at_distance, stack_climbers
+from tether_jax.physics.dynamics import make_reference
+from tether_jax.simulation.climbing import initial_climb_state, paper_climber
 
 RNG = np.random.default_rng(7)
 

@@ -1,4 +1,4 @@
-"""The analytic Moon and Sun of tether_jax.ephemeris against Meeus's worked examples and astropy.
+"""The analytic Moon and Sun of tether_jax.physics.ephemeris against Meeus's worked examples and astropy.
 
 Stated accuracy (docs/perturbations.md), held here at 1990-2035:
 - Moon against astropy's get_body (built-in ephemeris, the apparent position
@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tether_jax import ephemeris as ep
+from tether_jax.physics import ephemeris as ep
 
 DATES = (
     "1990-06-01T00:00",

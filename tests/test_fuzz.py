@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, event, given, note, settings
 from hypothesis import strategies as st
 
 import tether_jax as tj
-from tether_jax.diagnosis import SimulationError
+from tether_jax.integrate.diagnosis import SimulationError
 
 MU, OMEGA, RE = 3.986004418e14, 7.2921150e-5, 6378.137e3
 R_GEO = (MU / OMEGA**2) ** (1 / 3)

@@ -15,8 +15,8 @@ import pytest
 from helpers import central_difference
 
 import tether_jax as tj
-from tether_jax import forces
-from tether_jax.constants import J2_EARTH, MU_EARTH, OMEGA_EARTH, RADIUS_EARTH
+from tether_jax.physics import forces
+from tether_jax.physics.constants import J2_EARTH, MU_EARTH, OMEGA_EARTH, RADIUS_EARTH
 
 EARTH_J2 = tj.Earth(j2=J2_EARTH)
 
@@ -163,13 +163,13 @@ def _with_j2(params, j2):
     return eqx.tree_at(lambda p: p.earth, params, tj.Earth(j2=j2))
 
 
-# The study's derivatives (tether_jax.study_j2) against central differences of the library; the
+# The study's derivatives (tether_jax.studies.j2) against central differences of the library; the
 # same n and cases as tests/test_studies.py, so that the compiled derivatives serve both.
 
 
 def test_j2_derivatives_of_the_equilibrium_match_finite_differences():
     """d/dJ2 at 0 of droop, counterweight, tether mass (implicit differentiation) and of the maximum latitude."""
-    from tether_jax.study_j2 import equilibrium_rows, max_latitude_rows
+    from tether_jax.studies.j2 import equilibrium_rows, max_latitude_rows
 
     base = tj.TetherParams(n_segments=STUDY_N)
     h = 2e-5
@@ -193,7 +193,7 @@ def test_j2_derivatives_of_the_equilibrium_match_finite_differences():
 
 def test_j2_derivatives_of_the_mode_periods_match_finite_differences():
     """d(period)/dJ2 at 0 by eigenvalue perturbation through the equilibrium, against central differences."""
-    from tether_jax.study_j2 import mode_rows
+    from tether_jax.studies.j2 import mode_rows
 
     base = tj.TetherParams(n_segments=STUDY_N)
     rows = mode_rows(base, latitudes=(STUDY_LAT,), n_modes=3)

@@ -18,8 +18,9 @@ import scipy.integrate
 import scipy.linalg
 import scipy.optimize
 
-from tether_jax import TetherParams, modal, solve_equilibrium
+from tether_jax import TetherParams, solve_equilibrium
 from tether_jax.cli import main
+from tether_jax.modal import analysis as modal
 
 # ---------------------------------------------------------------- fixtures
 
@@ -415,7 +416,7 @@ def test_cli_modal_bad_input(argv, capsys):
 
 
 def test_observed_order_of_a_second_order_sequence():
-    from tether_jax.modal_report import observed_order
+    from tether_jax.studies.modal_report import observed_order
 
     n = np.array([125, 250, 500, 1000])[:, None]
     periods = 7.0 + np.array([3.0, -1.0]) / n**2
@@ -423,7 +424,7 @@ def test_observed_order_of_a_second_order_sequence():
 
 
 def test_modal_report_writes_table_and_figures(tmp_path):
-    from tether_jax.modal_report import main as report_main
+    from tether_jax.studies.modal_report import main as report_main
 
     assert report_main([str(tmp_path), "--segments", "20"]) == 0
     table = (tmp_path / "modal_table.md").read_text()

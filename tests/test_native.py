@@ -15,12 +15,13 @@ import numpy as np
 import pytest
 
 import tether_jax as tj
-from tether_jax import integrate, native
-from tether_jax import simulation as sim
-from tether_jax import state as st
-from tether_jax.constants import J2_EARTH
-from tether_jax.dynamics import make_reference
-from tether_jax.tides import Tides
+from tether_jax.integrate import methods as integrate
+from tether_jax.integrate import state as st
+from tether_jax.native import kernel as native
+from tether_jax.physics.constants import J2_EARTH
+from tether_jax.physics.dynamics import make_reference
+from tether_jax.physics.tides import Tides
+from tether_jax.simulation import free as sim
 
 HAVE_COMPILER = native._compiler() is not None
 needs_native = pytest.mark.skipif(

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 import tether_jax as tj
-from tether_jax import integrate, native
-from tether_jax import state as st
-from tether_jax.dynamics import make_reference
+from tether_jax.integrate import methods as integrate
+from tether_jax.integrate import state as st
+from tether_jax.native import kernel as native
+from tether_jax.physics.dynamics import make_reference
 
 needs_native = pytest.mark.skipif(
     not native.available(), reason=f"native kernel: {native.unavailable_reason()}"
@@ -26,10 +27,10 @@ def _climb_problem(parking="friction", reaction=True, damping_time=0.0, n_climbe
     """A perturbed climb state at n = 12 and the solver's (component-major) args."""
     import equinox as eqx
 
-    from tether_jax.climb_dynamics import Climber, climb_geometry, stack_climbers
-    from tether_jax.climbing import initial_climb_state
-    from tether_jax.control import SpeedProfile
-    from tether_jax.elevator import Coupling
+    from tether_jax.physics.climber import Climber, climb_geometry, stack_climbers
+    from tether_jax.physics.control import SpeedProfile
+    from tether_jax.physics.elevator import Coupling
+    from tether_jax.simulation.climbing import initial_climb_state
 
     earth = tj.Earth() if j2 is None else tj.Earth(j2=j2)
     p = tj.TetherParams(n_segments=12, damping_time=damping_time, earth=earth)
@@ -89,7 +90,7 @@ def _climb_problem(parking="friction", reaction=True, damping_time=0.0, n_climbe
 )
 def test_climb_kernel_step_matches_pure_jax(case):
     """Every stage of the climb kernel equals the pure-JAX climb step: before the start, moving, parked."""
-    from tether_jax.climb_dynamics import climb_field
+    from tether_jax.physics.climber import climb_field
 
     flat, unpack, args = _climb_problem(**case)
     vf = lambda t, y, a: st.flat_rows(climb_field(t, unpack(y), a, axis=0)[0])  # noqa: E731

@@ -14,9 +14,9 @@ import scipy.linalg
 
 import tether_jax as tj
 from tether_jax import CheckpointError, MaxStepsError, NonFiniteError, SimState, TetherDeviation, simulate
-from tether_jax import dynamics as dy
-from tether_jax.integrate import rhs_evaluations
-from tether_jax.state import state_field
+from tether_jax.integrate.methods import rhs_evaluations
+from tether_jax.integrate.state import state_field
+from tether_jax.physics import dynamics as dy
 
 LAT = 20.0
 HOUR = 3600.0
@@ -426,7 +426,7 @@ def test_cli_simulate_bad_input_exits_2(argv, capsys, tmp_path):
 
 def test_cli_perturb_mode_uses_the_modal_shape(capsys, tmp_path):
     from tether_jax.cli import main
-    from tether_jax.modal import modal_analysis
+    from tether_jax.modal.analysis import modal_analysis
 
     out = tmp_path / "m"
     argv = ["simulate", "--latitude", "10", "--hours", "0.1", "--perturb-mode", "2", "--amplitude", "50"]
@@ -486,7 +486,7 @@ simulate(p, eq, 7200.0, counterweight_offset=300.0, chunk_duration=900.0, saves_
 
 def test_slow_mode_energy_needs_the_velocity_tolerance():
     """A 100 m pendular swing holds ~30 J; equal m and m/s tolerances let it drift far more."""
-    from tether_jax.modal import modal_analysis
+    from tether_jax.modal.analysis import modal_analysis
 
     p = tj.TetherParams(n_segments=20)
     eq = tj.solve_equilibrium(p, 30.0)

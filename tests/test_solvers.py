@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 
 import tether_jax as tj
-from tether_jax import dynamics as dy
-from tether_jax import forces, integrate
-from tether_jax import state as sim
-from tether_jax.solvers import UnrolledDopri5, UnrolledDopri8, UnrolledTsit5
+from tether_jax.integrate import methods as integrate
+from tether_jax.integrate import state as sim
+from tether_jax.integrate.solvers import UnrolledDopri5, UnrolledDopri8, UnrolledTsit5
+from tether_jax.physics import dynamics as dy
+from tether_jax.physics import forces
 
 
 def _kepler(t, y, args):

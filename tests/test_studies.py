@@ -9,9 +9,9 @@ import pytest
 
 import tether_jax as tj
 from tether_jax.cli import main
-from tether_jax.constants import J2_EARTH
-from tether_jax.study_j2 import j2_study
-from tether_jax.study_tides import components, harmonic_fit, spectrum
+from tether_jax.physics.constants import J2_EARTH
+from tether_jax.studies.j2 import j2_study
+from tether_jax.studies.tides import components, harmonic_fit, spectrum
 
 
 def test_harmonic_fit_and_spectrum_recover_known_lines():

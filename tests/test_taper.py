@@ -1,4 +1,4 @@
-"""The equilibrium of a given taper (tether_jax/taper.py): against the uniform-stress solver, an
+"""The equilibrium of a given taper (tether_jax/equilibrium/taper.py): against the uniform-stress solver, an
 independent NumPy force balance, finite differences, and a parked climber's load."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import tether_jax as tj
-from tether_jax.taper import climber_weights, solve_taper
-from tether_jax.taper_design import _evaluate
+from tether_jax.design.taper import _evaluate
+from tether_jax.equilibrium.taper import climber_weights, solve_taper
 
 MU, OMEGA = 3.986004418e14, 7.2921150e-5
 N = 12

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 import tether_jax as tj
-from tether_jax import ephemeris, forces
-from tether_jax.dynamics import make_reference
-from tether_jax.state import SimState, TetherDeviation, initial_state, state_field
-from tether_jax.tides import Tides
+from tether_jax.integrate.state import SimState, TetherDeviation, initial_state, state_field
+from tether_jax.physics import ephemeris, forces
+from tether_jax.physics.dynamics import make_reference
+from tether_jax.physics.tides import Tides
 
 TIDES = Tides.at("2026-03-20T00:00")
 # One solver, chunk length and save count for every simulation here: one compilation serves them all.

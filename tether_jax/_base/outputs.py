@@ -1,0 +1,258 @@
+"""What the command line writes, and how it fails: strict JSON, atomic output folders, one-line errors.
+
+Shared by every subcommand (a later ``climb`` uses the same helpers):
+
+* :func:`strict_json`: JSON without NaN or Infinity (non-finite numbers become null).
+* :class:`OutputDir`: a results folder written to a temporary folder beside
+  it and renamed into place only when complete; an existing non-empty folder
+  is refused unless ``overwrite``; a failed run leaves nothing behind (its
+  checkpoints, which live elsewhere, stay).
+* :func:`exit_status`: the exit code and one-line message of any exception
+  (2 bad input, 1 a solve that failed or an interrupt).
+* :func:`one_line_warnings`, :func:`signals_as_interrupts`: warnings as one
+  line each on stderr; SIGTERM handled like Ctrl-C, so cleanup runs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import shutil
+import signal
+import sys
+import tempfile
+import warnings
+
+import numpy as np
+
+__all__ = [
+    "OutputDir",
+    "exit_status",
+    "finite_or_none",
+    "one_line",
+    "one_line_warnings",
+    "signals_as_interrupts",
+    "strict_json",
+]
+
+PROG = "tether-jax"
+
+
+def one_line(exc: BaseException | str) -> str:
+    """The text of ``exc`` on one line (whitespace runs, newlines included, become one space)."""
+    return " ".join(str(exc).split())
+
+
+# ---------------------------------------------------------------- JSON
+def finite_or_none(obj):
+    """``obj`` with NumPy scalars and arrays as Python values and every non-finite float as None."""
+    if isinstance(obj, dict):
+        return {str(k): finite_or_none(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_or_none(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return finite_or_none(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+def strict_json(obj, **kwargs) -> str:
+    """``json.dumps`` that never writes NaN or Infinity (they become null)."""
+    return json.dumps(finite_or_none(obj), allow_nan=False, **kwargs)
+
+
+# ---------------------------------------------------------------- output folders
+def _inside(child: str, parent: str) -> bool:
+    child, parent = os.path.realpath(child), os.path.realpath(parent)
+    return child == parent or child.startswith(parent.rstrip(os.sep) + os.sep)
+
+
+class OutputDir:
+    """A results folder written atomically.
+
+    Files go to ``tmp`` (a hidden temporary folder beside ``path``);
+    :meth:`commit` renames it to ``path``, :meth:`abort` removes it and any
+    parent folders this object created. As a context manager it commits on
+    success and aborts on any exception (interrupts included). A SIGKILL can
+    leave a hidden ``.NAME.tmp-*`` folder beside ``path``, never a partial ``path``.
+
+    Args:
+        path: the results folder.
+        overwrite: replace an existing non-empty folder (else it is refused).
+        option: the option that named ``path``, for messages.
+        apart: other paths (a checkpoint folder) that must not lie inside ``path``,
+            since ``path`` is replaced as a whole; as ``{option: path}``.
+
+    Raises:
+        ValueError: ``path`` is a file, or a non-empty folder without
+            ``overwrite``, or contains one of ``apart``.
+        OSError: the folder beside ``path`` cannot be written (the path named).
+    """
+
+    def __init__(self, path, *, overwrite: bool = False, option: str = "--out", apart: dict | None = None):
+        self.path = os.path.abspath(os.fspath(path))
+        self.option = option
+        self.overwrite = overwrite
+        shown = os.fspath(path)
+        if os.path.lexists(self.path) and not os.path.isdir(self.path):
+            raise ValueError(f"{option} {shown!r} is an existing file, not a folder: choose another path")
+        if os.path.isdir(self.path) and os.listdir(self.path) and not overwrite:
+            raise ValueError(
+                f"{option} {shown!r} exists and is not empty: choose another folder, or pass --overwrite "
+                "to replace it"
+            )
+        for name, other in (apart or {}).items():
+            if other is not None and (
+                _inside(os.fspath(other), self.path) or _inside(self.path, os.fspath(other))
+            ):
+                raise ValueError(
+                    f"{name} {os.fspath(other)!r} and {option} {shown!r} overlap: {option} is replaced as a "
+                    f"whole when the run completes, so keep {name} beside it (for example "
+                    f"{shown.rstrip(os.sep)}.ckpt)"
+                )
+        parent = os.path.dirname(self.path)
+        self._created: list[str] = []
+        probe = parent
+        while not os.path.isdir(probe):
+            self._created.append(probe)
+            probe = os.path.dirname(probe)
+        try:
+            os.makedirs(parent, exist_ok=True)
+            self.tmp = tempfile.mkdtemp(dir=parent, prefix=f".{os.path.basename(self.path)}.tmp-")
+        except OSError as err:
+            self._remove_created()
+            raise OSError(err.errno, err.strerror, shown) from None
+        os.chmod(self.tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; give ordinary permissions
+        self.done = False
+
+    def file(self, name: str) -> str:
+        """The path of ``name`` inside the temporary folder (to write to)."""
+        return os.path.join(self.tmp, name)
+
+    def commit(self) -> None:
+        """Rename the temporary folder to ``path`` (replacing an old one only with ``overwrite``)."""
+        old = None
+        if os.path.isdir(self.path):
+            if os.listdir(self.path):
+                if not self.overwrite:  # appeared while running
+                    raise ValueError(f"{self.option} {self.path!r} was filled by someone else while this ran")
+                old = tempfile.mkdtemp(
+                    dir=os.path.dirname(self.path), prefix=f".{os.path.basename(self.path)}.old-"
+                )
+                os.rename(self.path, os.path.join(old, "previous"))
+            else:
+                os.rmdir(self.path)
+        os.rename(self.tmp, self.path)
+        self.done = True
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+
+    def abort(self) -> None:
+        """Remove the temporary folder (and parents this object created): a failed run leaves nothing."""
+        if not self.done:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            self._remove_created()
+            self.done = True
+
+    def _remove_created(self) -> None:
+        for d in self._created:  # innermost first
+            try:
+                os.rmdir(d)
+            except OSError:
+                break
+
+    def __enter__(self) -> OutputDir:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            try:
+                self.commit()
+            except BaseException:
+                self.abort()
+                raise
+        else:
+            self.abort()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+# ---------------------------------------------------------------- failures
+def exit_status(exc: BaseException) -> tuple[int, str]:
+    """(exit code, one-line message) for an exception that ends a command.
+
+    2: bad input (ValueError, which includes NoEquilibriumError, LatitudeError
+    and CheckpointError; an OSError on an output path). 1: a solve that failed
+    (EquilibriumError, SimulationError, ModalError), an interrupt, or anything
+    unexpected (then with a hint to rerun with --debug).
+    """
+    from ..equilibrium.uniform import EquilibriumError
+    from ..integrate.diagnosis import SimulationError
+    from ..modal.analysis import ModalError
+
+    if isinstance(exc, KeyboardInterrupt):
+        text = one_line(exc)
+        if not text.startswith("interrupted"):
+            text = "interrupted" + (f": {text}" if text else "")
+        return 1, f"{PROG}: {text}"
+    if isinstance(exc, ValueError):
+        return 2, f"{PROG}: error: {one_line(exc)}"
+    if isinstance(exc, SimulationError):
+        return 1, f"{PROG}: simulation failed: {one_line(exc)}"
+    if isinstance(exc, (EquilibriumError, ModalError)):
+        return 1, f"{PROG}: solver failed: {one_line(exc)}"
+    if isinstance(exc, OSError):
+        where = f" {exc.filename}" if exc.filename else ""
+        return 2, f"{PROG}: error: cannot write{where}: {one_line(exc.strerror or exc)}"
+    return (
+        1,
+        f"{PROG}: internal error: {type(exc).__name__}: {one_line(exc)} (rerun with --debug for the traceback)",
+    )
+
+
+@contextlib.contextmanager
+def one_line_warnings(stream=None):
+    """Show every warning as one line, ``tether-jax: warning: ...``, on stderr."""
+    previous = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"{PROG}: warning: {one_line(message)}", file=stream or sys.stderr)
+
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = previous
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that cleanup (output folders) runs."""
+
+
+@contextlib.contextmanager
+def signals_as_interrupts():
+    """Turn SIGTERM into :class:`Terminated` (a KeyboardInterrupt) while the block runs."""
+
+    def handler(signum, frame):
+        raise Terminated("terminated (SIGTERM)")
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -1,0 +1,171 @@
+"""``tether-jax climb``: the paper's climber (or one like it) on the tether. No physics here.
+
+Registered into :mod:`tether_jax.cli`, which gives it the one-line failures,
+strict JSON and the atomic ``--out`` of every subcommand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import numpy as np
+
+CLIMB_FILES = """Output of `tether-jax climb` (in --out DIR):
+  climb.npz    the Climb (tether_jax.Climb.load reads it), SI units: ts (T,) track times;
+               track_positions (T, K, 3) and track_velocities of the climbers, track_distance (T, K) along
+               the equilibrium tether, track_relative_speed / track_target_speed (T, K), track_drive (T, K) N,
+               track_counterweight_displacement (T, 3), track_max_lateral / track_max_vertical (T,) the
+               largest node deflections, track_energy (T,) J; snapshot_ts (S,), snapshot_nodes (M,),
+               snapshot_reference (M, 3) equilibrium positions, snapshots (S, M, 3) displacements
+  climb.json   inputs and the summary (the JSON printed with --json)
+  response.png     the counterweight's lateral and vertical motion and the climber's progress
+  residual.png     the counterweight's motion after arrival
+  lateral.png, vertical.png   the tether's deflection from equilibrium every hour of the climb"""
+
+
+def register(sub) -> None:
+    """Add the ``climb`` subcommand to the parser's subcommands."""
+    from .commands import _add_params, add_output_options
+
+    p = sub.add_parser(
+        "climb",
+        help="a climbing elevator from 0.1 km to the GEO radius, then parked",
+        epilog=CLIMB_FILES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--latitude", type=float, required=True, help="anchor latitude (deg)")
+    p.add_argument("--speed", type=float, default=50.0, help="cruise speed v_c (m/s), default 50")
+    p.add_argument("--mass", type=float, default=1000.0, help="climber mass (kg), default 1000")
+    p.add_argument("--start-km", type=float, default=0.1, help="start, along the tether (km), default 0.1")
+    p.add_argument(
+        "--distance-km", type=float, default=None, help="distance to climb (km), default: to the GEO radius"
+    )
+    p.add_argument(
+        "--accel-km", type=float, default=25.0, help="H_a, covered while accelerating (km), default 25"
+    )
+    p.add_argument("--decel-s", type=float, default=1000.0, help="T_d, the ramp down (s), default 1000")
+    p.add_argument(
+        "--residual-hours", type=float, default=140.0, help="parked after arrival (h), default 140"
+    )
+    p.add_argument(
+        "--no-reaction", action="store_true", help="the drive's reaction does not act on the tether"
+    )
+    p.add_argument(
+        "--parking",
+        choices=("friction", "controller"),
+        default="friction",
+        help="how a parked climber is held (default: the paper's static friction)",
+    )
+    p.add_argument("--r-min", type=float, default=2000.0, help="proximity tolerance R_min (m), default 2000")
+    p.add_argument("--solver", choices=("dopri8", "tsit5", "dopri5", "rk4_fixed"), default="dopri8")
+    p.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance, default 1e-8")
+    p.add_argument("--atol", type=float, default=1.0, help="absolute tolerance (m), default 1")
+    p.add_argument("--fixed-dt", type=float, default=0.05, help="step of rk4_fixed (s), default 0.05")
+    p.add_argument("--chunk-hours", type=float, default=4.0, help="checkpoint/progress chunk (h), default 4")
+    p.add_argument(
+        "--max-steps", type=int, default=None, help="step limit per chunk (default: from the chunk)"
+    )
+    p.add_argument("--checkpoint", default=None, help="checkpoint folder (beside --out): resume there")
+    add_output_options(p, "tether-climb", "the climb")
+    _add_params(p)
+    p.set_defaults(func=cmd_climb)
+
+
+def cmd_climb(args) -> int:
+    from .._base.outputs import OutputDir, strict_json
+    from ..equilibrium.uniform import solve_equilibrium
+    from ..physics.control import SpeedProfile
+    from ..physics.elevator import Coupling
+    from ..simulation.climbing import climb, paper_climber
+    from ..studies import climb_plots
+    from .commands import _emit, _fmt_table, _params, _perturbations, _positive, _tolerance
+
+    for name, value in (
+        ("--speed", args.speed),
+        ("--mass", args.mass),
+        ("--start-km", args.start_km),
+        ("--accel-km", args.accel_km),
+        ("--decel-s", args.decel_s),
+        ("--r-min", args.r_min),
+        ("--rtol", args.rtol),
+        ("--atol", args.atol),
+        ("--fixed-dt", args.fixed_dt),
+        ("--chunk-hours", args.chunk_hours),
+        ("--distance-km", args.distance_km),
+    ):
+        _positive(name, value)
+    if not (np.isfinite(args.residual_hours) and args.residual_hours >= 0):
+        raise ValueError(f"--residual-hours = {args.residual_hours} is invalid: valid range is [0, inf)")
+    params = _params(args)
+    coupling = Coupling(r_min=args.r_min, reaction=not args.no_reaction, parking=args.parking)
+    with OutputDir(args.out, overwrite=args.overwrite, apart={"--checkpoint": args.checkpoint}) as out:
+        eq = solve_equilibrium(params, args.latitude, **_tolerance(args))
+        climber = (
+            paper_climber(
+                eq,
+                params,
+                speed=args.speed,
+                mass=args.mass,
+                start_distance=args.start_km * 1e3,
+                accel_distance=args.accel_km * 1e3,
+                decel_time=args.decel_s,
+            )
+            if args.distance_km is None
+            else None
+        )
+        if climber is None:
+            from ..physics.climber import Climber
+
+            profile = SpeedProfile(
+                distance=args.distance_km * 1e3,
+                cruise_speed=args.speed,
+                accel_distance=args.accel_km * 1e3,
+                decel_time=args.decel_s,
+            )
+            climber = Climber(profile, mass=args.mass, start_distance=args.start_km * 1e3)
+        c = climb(
+            params,
+            eq,
+            climber,
+            coupling=coupling,
+            residual_time=args.residual_hours * 3600.0,
+            solver=args.solver,
+            rtol=args.rtol,
+            atol=args.atol,
+            fixed_dt=args.fixed_dt,
+            chunk_duration=args.chunk_hours * 3600.0,
+            max_steps=args.max_steps,
+            checkpoint_dir=args.checkpoint,
+            progress=None if not args.json else False,
+        )
+        record = c.summary()
+        record.update(
+            out=os.path.abspath(args.out),
+            compile_s=float(c.stats["compile_time_s"]),
+            native=bool(c.stats["native"]),
+            perturbations=_perturbations(params, static=False),
+        )
+        c.save(out.file("climb.npz"))
+        inputs = {
+            k: v for k, v in vars(args).items() if k not in ("func", "json", "debug", "overwrite", "out")
+        }
+        with open(out.file("climb.json"), "w") as f:
+            f.write(
+                strict_json(
+                    {
+                        "format": "tether_jax climb/1",
+                        "files": CLIMB_FILES,
+                        "inputs": inputs,
+                        "summary": record,
+                    },
+                    indent=1,
+                )
+            )
+        label = f"{args.latitude:g} deg, {args.speed:g} m/s"
+        climb_plots.plot_response({label: c}, out.file("response.png"))
+        climb_plots.plot_residual({label: c}, out.file("residual.png"))
+        climb_plots.plot_projections({label: c}, out.file("lateral.png"), which="lateral")
+        climb_plots.plot_projections({label: c}, out.file("vertical.png"), which="vertical")
+    _emit(args, record, _fmt_table(record))
+    return 0

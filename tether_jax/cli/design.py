@@ -1,0 +1,168 @@
+"""``tether-jax design taper|period|climb``: the gradient-based design studies. No physics here.
+
+Registered into :mod:`tether_jax.cli`, which gives it the one-line failures,
+strict JSON and the compilation cache of every subcommand. ``--out`` is
+written atomically (:class:`tether_jax._base.outputs.OutputDir`): design.json and
+one figure. ``climb`` is provided by :mod:`tether_jax.design.climb`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+import numpy as np
+
+DESIGN_FILES = """Output of `tether-jax design taper|period` (in --out DIR):
+  design.json  the study's result: objective_initial, objective_final, objective_resolved (recomputed from
+               scratch at the optimum), constraints, iterations, wall_s, the design and the comparisons
+  taper.png    areas (start, optimum, uniform stress) and the optimum's stress along the tether
+  period.png   the first modes' periods (start, design, range over the box) and the forcing lines"""
+
+
+def register(sub) -> None:
+    """Add the ``design`` subcommand to the parser's subcommands."""
+    from .commands import add_output_options
+
+    p = sub.add_parser(
+        "design",
+        help="gradient-based design studies: taper, period, climb",
+        epilog=DESIGN_FILES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("study", choices=("taper", "period", "climb"), help="which design study")
+    p.add_argument(
+        "--segments", type=int, default=None, help="number of segments n (default 200; climb: its own)"
+    )
+    p.add_argument("--latitude", type=float, default=None, help="anchor latitude (deg): taper 30, period 0")
+    p.add_argument("--max-iterations", type=int, default=None, help="optimiser iterations per stage")
+    g = p.add_argument_group("taper")
+    g.add_argument("--climber-mass", type=float, default=0.0, help="a parked climber (kg), default none")
+    g.add_argument(
+        "--climber-height-km",
+        type=float,
+        default=10_000.0,
+        help="its distance along the tether from the anchor (km), default 10000",
+    )
+    g = p.add_argument_group("period")
+    g.add_argument(
+        "--target-hours", type=float, default=100.0, help="fundamental period wanted (h), default 100"
+    )
+    g.add_argument(
+        "--length-km",
+        type=float,
+        nargs=2,
+        default=(50_000.0, 150_000.0),
+        metavar=("MIN", "MAX"),
+        help="tether length bounds (km), default 50000 150000",
+    )
+    g.add_argument(
+        "--stress-gpa",
+        type=float,
+        nargs=2,
+        default=(30.0, 70.0),
+        metavar=("MIN", "MAX"),
+        help="design stress bounds (GPa), default 30 70",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    add_output_options(p, "tether-design", "the design")
+    p.set_defaults(func=cmd_design)
+
+
+def _validate(args) -> None:
+    """Every input checked before anything is compiled."""
+    from .._base.validate import check_range, count, positive_float
+
+    if args.segments is not None:
+        count("--segments", args.segments, 10, 5000)
+    if args.max_iterations is not None:
+        count("--max-iterations", args.max_iterations, 1, 10_000)
+    if args.latitude is not None:
+        check_range("--latitude", args.latitude, -60.0, 60.0, "deg")
+    if not (np.isfinite(args.climber_mass) and args.climber_mass >= 0):
+        raise ValueError(f"--climber-mass = {args.climber_mass} is invalid: valid range is [0, inf) (kg)")
+    positive_float("--target-hours", args.target_hours, "h")
+    for name, (lo, hi) in (("--length-km", args.length_km), ("--stress-gpa", args.stress_gpa)):
+        positive_float(f"{name} MIN", lo)
+        if not (np.isfinite(hi) and hi > lo):
+            raise ValueError(f"{name} = {lo} {hi} is invalid: MAX must be a finite number above MIN")
+    if args.study == "taper":
+        check_range("--climber-height-km", args.climber_height_km, 0.0, 100_000.0, "km")
+
+
+def _climb(args) -> int:
+    try:
+        module = importlib.import_module("tether_jax.design.climb")
+    except ModuleNotFoundError as exc:
+        if exc.name != "tether_jax.design.climb":
+            raise
+        print(
+            "tether-jax: error: design climb is not available in this installation "
+            "(tether_jax/design/climb.py, issue 12 part A, is missing)",
+            file=sys.stderr,
+        )
+        return 1
+    module.design_climb_cli(args.segments, args.out, args.json)
+    return 0
+
+
+def cmd_design(args) -> int:
+    _validate(args)
+    if args.study == "climb":
+        return _climb(args)
+    from .. import design
+    from .._base.outputs import OutputDir, strict_json
+    from ..studies import design_plots
+    from .commands import _emit
+
+    n = 200 if args.segments is None else args.segments
+    iters = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
+    with OutputDir(args.out, overwrite=args.overwrite) as out:
+        if args.study == "taper":
+            result = design.design_taper(
+                n,
+                30.0 if args.latitude is None else args.latitude,
+                climber_mass=args.climber_mass,
+                climber_height=args.climber_height_km * 1e3,
+                **iters,
+            )
+            design_plots.plot_taper(result, out.file("taper.png"))
+        else:
+            result = design.design_period(
+                n,
+                0.0 if args.latitude is None else args.latitude,
+                args.target_hours,
+                length_bounds=tuple(1e3 * v for v in args.length_km),
+                stress_bounds=tuple(1e9 * v for v in args.stress_gpa),
+                **iters,
+            )
+            design_plots.plot_period(result, out.file("period.png"))
+        result["out"] = os.path.abspath(args.out)
+        with open(out.file("design.json"), "w") as f:
+            f.write(strict_json(result, indent=1))
+    _emit(args, result, _summary(result))
+    return 0
+
+
+def _summary(r: dict) -> list[str]:
+    """The human-readable lines: the contract's keys and the constraints (the design is in design.json)."""
+    lines = [
+        f"study               {r['study']} (n = {r['n_segments']}, latitude {r['latitude_deg']:g} deg)",
+        f"objective           {r['objective']}",
+    ]
+    for key in ("objective_initial", "objective_final", "objective_resolved", "iterations", "wall_s"):
+        v = r[key]
+        lines.append(f"{key:<20}{v:.10g}" if isinstance(v, float) else f"{key:<20}{v}")
+    for key, v in r["constraints"].items():
+        lines.append(f"  {key:<30}{v:.10g}" if isinstance(v, float) else f"  {key:<30}{v}")
+    if r["study"] == "period":
+        for m in r["modes"]:
+            lines.append(
+                f"  mode {m['mode']}: {m['period_h']:8.3f} h, dP/dL {m['dperiod_dlength_h_per_1000km']:+.4f} h/1000 km, "
+                f"dP/dsigma {m['dperiod_dstress_h_per_gpa']:+.4f} h/GPa, box {m['box_min_h']:.3f}-{m['box_max_h']:.3f} h"
+                f"{' (pinned)' if m['pinned'] else ''}"
+            )
+    lines.append(f"out                 {r['out']}")
+    return lines

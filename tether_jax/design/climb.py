@@ -1,0 +1,432 @@
+"""Climb design (issue 12, study 3): a speed profile that leaves the counterweight quieter after arrival.
+
+The paper's half-sine profile (36)-(37) is shaped during its cruise by smooth
+zero-mean harmonics (:class:`tether_jax.physics.control.ShapedSpeedProfile`: 2K
+coefficients; the ramps, the distance to GEO and so the trip time are the
+paper's exactly). The objective is the counterweight's residual oscillation
+after arrival, ``residual_rms`` of :func:`tether_jax.simulation.objective.climb_outputs`
+(sqrt(2) x the RMS of its lateral and vertical displacement about their means
+over the parked window, combined in quadrature: smooth, unlike a peak-to-peak).
+SciPy's L-BFGS-B minimises it with the gradient from JAX (forward mode: one
+``jax.jvp`` per coefficient; or the checkpointed reverse adjoint: one
+``jax.grad``), within bounds |s_k|, |c_k| <= ``bound`` that keep the cruise
+speed factor 1 + m(u) >= 1 - 2 K ``bound`` > 0.
+
+The optimum is then re-simulated from scratch with :func:`tether_jax.climb`
+(the chunked simulator, its own start state and contact search, no events), at
+the design's n (``objective_resolved``) and, if asked, at a larger n (the
+paper's n = 1000) for both the paper's profile and the optimum.
+
+Units: SI inside (s, m, m/s); the report gives km and h where named so.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..physics.climber import Climber
+from ..physics.control import ShapedSpeedProfile, SpeedProfile
+from ..physics.params import TetherParams
+from ..simulation.objective import ClimbProblem, climb_jvp, climb_value_and_grad
+
+__all__ = ["climb_case", "design_climb", "design_climb_cli", "resimulate_climb"]
+
+HOUR = 3600.0
+
+
+def climb_case(
+    n_segments: int = 20,
+    latitude: float = 30.0,
+    *,
+    speed: float = 50.0,
+    mass: float = 1000.0,
+    harmonics: int = 2,
+    distance: float | None = None,
+    accel_distance: float | None = None,
+    residual_time: float = 140 * HOUR,
+    saves: int = 300,
+    solver: str = "tsit5",
+    rtol: float = 1e-8,
+    atol: float = 1.0,
+    adjoint: str = "forward",
+    checkpoints: int = 64,
+    max_steps: int = 500_000,
+):
+    """(params, climber, problem) of a climb design: the paper's climber with a flat shaped profile.
+
+    ``distance`` None: to the GEO radius (the paper's case; the distance is then
+    recomputed from the equilibrium inside the objective); else this many m
+    along the tether. ``accel_distance`` None: the paper's 25 km scaled by
+    speed / 50 m/s (so T_a = 1000 s).
+    """
+    from ..equilibrium.uniform import solve_equilibrium
+    from ..simulation.climbing import PAPER_START, paper_climber
+
+    n_segments = int(n_segments)
+    if n_segments < 2:
+        raise ValueError(f"n_segments = {n_segments} is invalid: valid range is [2, inf)")
+    if int(harmonics) != harmonics or harmonics < 1:
+        raise ValueError(f"harmonics = {harmonics!r} is invalid: an integer >= 1")
+    params = TetherParams(n_segments=n_segments)
+    ha = 25e3 * speed / 50.0 if accel_distance is None else accel_distance
+    if distance is None:
+        eq = solve_equilibrium(params, latitude)
+        base = paper_climber(eq, params, speed=speed, mass=mass, accel_distance=ha).profile
+    else:
+        base = SpeedProfile(distance=distance, cruise_speed=speed, accel_distance=ha)
+    climber = Climber(ShapedSpeedProfile.flat(base, int(harmonics)), mass=mass, start_distance=PAPER_START)
+    problem = ClimbProblem(
+        latitude_deg=latitude,
+        residual_time=float(residual_time),
+        to_geo=distance is None,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        saves=saves,
+        max_steps=max_steps,
+        adjoint=adjoint,
+        checkpoints=checkpoints,
+    )
+    return params, climber, problem
+
+
+def _with_coefficients(climber: Climber, x) -> Climber:
+    k = climber.profile.sine.shape[0]
+    x = jnp.asarray(x, jnp.float64)
+    return eqx.tree_at(lambda c: (c.profile.sine, c.profile.cosine), climber, (x[:k], x[k:]))
+
+
+def _objective_and_gradient(params, climber, problem, x):
+    """(residual_rms (m), its gradient in the 2K coefficients, outputs) at coefficients x."""
+    climber = _with_coefficients(climber, x)
+    if problem.adjoint == "reverse":
+        out, (_, g) = climb_value_and_grad(params, climber, problem)
+        grad = np.concatenate([np.asarray(g.profile.sine), np.asarray(g.profile.cosine)])
+    else:
+        zero_p = jax.tree_util.tree_map(jnp.zeros_like, params)
+        grad = np.zeros(x.shape[0])
+        for i in range(x.shape[0]):
+            d = _with_coefficients(jax.tree_util.tree_map(jnp.zeros_like, climber), np.eye(x.shape[0])[i])
+            out, tangents = climb_jvp(params, climber, problem, zero_p, d)
+            grad[i] = float(tangents["residual_rms"])
+    if not bool(out.successful):
+        raise RuntimeError(
+            f"the climb failed at coefficients {np.asarray(x).tolist()} (diffrax result not successful, "
+            "or the equilibrium infeasible): raise max_steps or loosen the bound"
+        )
+    return float(out.residual_rms), grad, out
+
+
+def resimulate_climb(params: TetherParams, climber: Climber, problem: ClimbProblem, **climb_kwargs) -> dict:
+    """Re-simulate a climb design from scratch with :func:`tether_jax.climb` and compute its objective.
+
+    The distance to GEO is recomputed at ``params``' n (as the paper's climber);
+    the objective is ``residual_rms`` from the simulator's own track (every
+    track save in the parked window, trapezoid means). ``climb_kwargs`` go to
+    :func:`tether_jax.climb` (default: the problem's solver and tolerances).
+    Returns a dict (residual_rms, its lateral and vertical parts, max_lateral
+    (m), steps, wall_s, and the parked series for figures).
+    """
+    from ..equilibrium.uniform import solve_equilibrium
+    from ..simulation.climbing import climb, paper_climber
+
+    eq = solve_equilibrium(params, float(problem.latitude_deg))
+    profile = climber.profile
+    if problem.to_geo:
+        base = paper_climber(
+            eq,
+            params,
+            speed=float(profile.cruise_speed),
+            accel_distance=float(profile.accel_distance),
+            decel_time=float(profile.decel_time),
+        ).profile
+        profile = ShapedSpeedProfile(base, profile.sine, profile.cosine)
+    flat = not (np.any(np.asarray(profile.sine)) or np.any(np.asarray(profile.cosine)))
+    if flat:  # the paper's profile itself: the native kernel may step it
+        profile = profile.base
+    # Saves at least as dense as the objective's (the trapezoid means then agree).
+    spacing = min(120.0, problem.residual_time / (problem.saves - 1))  # and the Hermite steps short
+    kw = dict(
+        solver=problem.solver, rtol=problem.rtol, atol=problem.atol, progress=False, save_interval=spacing
+    )
+    kw.update(climb_kwargs)
+    t0 = time.perf_counter()
+    c = climb(params, eq, Climber(profile, mass=climber.mass), residual_time=problem.residual_time, **kw)
+    wall = time.perf_counter() - t0
+    t_arr = float(profile.end_time)
+    parked = c.ts >= t_arr
+    ts = c.ts[parked]
+    lat, vert = c.counterweight_lateral[parked], c.counterweight_vertical[parked]
+    # The objective's own times (the window from the arrival exactly), by cubic
+    # Hermite interpolation of the track's counterweight displacement and velocity.
+    t_obj = t_arr + np.linspace(0.0, 1.0, problem.saves) * problem.residual_time
+    axes = np.stack([np.array([0.0, 1.0, 0.0]), np.asarray(c.vertical)])
+    x = _hermite(
+        c.ts,
+        c.track["counterweight_displacement"] @ axes.T,
+        c.track["counterweight_velocity"] @ axes.T,
+        t_obj,
+    )
+    rms = [_rms_amplitude(t_obj, x[:, i]) for i in range(2)]
+    return {
+        "residual_rms": math.hypot(*rms),
+        "residual_rms_lateral": rms[0],
+        "residual_rms_vertical": rms[1],
+        "residual_amplitude_lateral": float(c.residual_amplitude("lateral")),
+        "residual_amplitude_vertical": float(c.residual_amplitude("vertical")),
+        "max_lateral": float(np.max(c.track["max_lateral"])),
+        "steps": int(c.stats["steps"]),
+        "native": bool(c.stats["native"]),
+        "wall_s": wall,
+        "series": {
+            "t_h": ((ts - ts[0]) / HOUR).tolist(),
+            "lateral_m": lat.tolist(),
+            "vertical_m": vert.tolist(),
+        },
+    }
+
+
+def _hermite(ts, x, v, t):
+    """Cubic Hermite interpolation of samples x (T, m) with derivatives v at times ts, at times t."""
+    i = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, ts.size - 2)
+    h = (ts[i + 1] - ts[i])[:, None]
+    s = ((t - ts[i])[:, None]) / h
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    return h00 * x[i] + h10 * h * v[i] + h01 * x[i + 1] + h11 * h * v[i + 1]
+
+
+def _rms_amplitude(t, x) -> float:
+    """sqrt(2) x the RMS of x about its trapezoid mean over t (as climb_objective's, for any sampling)."""
+    span = t[-1] - t[0]
+    mean = np.trapezoid(x, t) / span
+    return float(np.sqrt(2.0 * np.trapezoid((x - mean) ** 2, t) / span))
+
+
+def design_climb(
+    n_segments: int = 20,
+    latitude: float = 30.0,
+    *,
+    speed: float = 50.0,
+    mass: float = 1000.0,
+    harmonics: int = 2,
+    bound: float = 0.15,
+    maxiter: int = 25,
+    mode: str = "forward",
+    resimulate_segments: int | None = 1000,
+    case: dict | None = None,
+) -> dict:
+    """Optimise the cruise's shape for the least residual oscillation after arrival (JSON-able dict).
+
+    Args:
+        n_segments: n of the design (the optimisation).
+        latitude: anchor latitude (deg).
+        speed, mass: the climber's cruise speed (m/s) and mass (kg); the trip
+            time is the paper's profile's at this speed, to the GEO radius.
+        harmonics: K (2K coefficients).
+        bound: |s_k|, |c_k| <= bound (requires 2 K bound < 0.9: the climber keeps climbing).
+        maxiter: L-BFGS-B's iteration limit.
+        mode: "forward" (one jvp per coefficient) or "reverse" (one checkpointed grad).
+        resimulate_segments: also re-simulate the paper's profile and the
+            optimum from scratch at this n with :func:`tether_jax.climb`
+            (defaults: Dopri8, rtol 1e-8, atol 1 m); None: skip.
+        case: more keyword arguments of :func:`climb_case` (distance,
+            residual_time, saves, solver, rtol, atol, ...).
+
+    Returns:
+        objective_initial, objective_final, objective_resolved (m: the paper's
+        profile, the optimum, the optimum re-simulated by tj.climb at
+        ``n_segments``), constraints, iterations, evaluations, wall_s, the
+        coefficients, the history, and ``resimulated`` (at ``resimulate_segments``).
+    """
+    from scipy.optimize import minimize
+
+    if mode not in ("forward", "reverse"):
+        raise ValueError(f"mode = {mode!r} is invalid: valid values are 'forward', 'reverse'")
+    if not (bound > 0 and 2 * harmonics * bound < 0.9):
+        raise ValueError(
+            f"bound = {bound} is invalid for harmonics = {harmonics}: valid range is (0, {0.9 / (2 * harmonics):.4g}) "
+            "(so that the cruise speed factor 1 + m(u) stays above 0.1)"
+        )
+    if int(maxiter) != maxiter or maxiter < 1:
+        raise ValueError(f"maxiter = {maxiter!r} is invalid: an integer >= 1")
+    start = time.perf_counter()
+    params, climber, problem = climb_case(
+        n_segments, latitude, speed=speed, mass=mass, harmonics=harmonics, adjoint=mode, **(case or {})
+    )
+    history: list[dict] = []
+    cache: dict = {}
+
+    def evaluate(x):
+        key = np.asarray(x, float).tobytes()
+        if key not in cache:
+            j, g, out = _objective_and_gradient(params, climber, problem, np.asarray(x, float))
+            history.append(
+                {"x": np.asarray(x).tolist(), "objective": j, "gradient_norm": float(np.linalg.norm(g))}
+            )
+            cache[key] = (j, g, out)
+        return cache[key]
+
+    x0 = np.zeros(2 * harmonics)
+    j0, _, out0 = evaluate(x0)
+
+    def fun(x):
+        j, g, _ = evaluate(x)
+        return j / j0, g / j0
+
+    result = minimize(
+        fun,
+        x0,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=[(-bound, bound)] * x0.size,
+        options={"maxiter": int(maxiter)},
+    )
+    x = np.asarray(result.x)
+    j_final, _, out = evaluate(x)
+    best = _with_coefficients(climber, x)
+    resolved = resimulate_climb(params, best, problem)
+    u = np.linspace(0.0, 1.0, 2001)
+    factor = 1.0 + np.asarray(best.profile.modulation(u))
+    report = {
+        "study": "climb",
+        "n_segments": int(n_segments),
+        "latitude_deg": float(latitude),
+        "speed_m_s": float(speed),
+        "mass_kg": float(mass),
+        "harmonics": int(harmonics),
+        "mode": mode,
+        "objective": "residual_rms (m): sqrt(2) x RMS of the counterweight's lateral and vertical displacement "
+        "about their means over the parked window, in quadrature",
+        "objective_initial": j0,
+        "objective_final": j_final,
+        "objective_resolved": resolved["residual_rms"],
+        "improvement": 1.0 - j_final / j0,
+        "sine": x[:harmonics].tolist(),
+        "cosine": x[harmonics:].tolist(),
+        "constraints": {
+            "trip_time_h": float(out.trip_time) / HOUR,
+            "trip_time_paper_h": float(out0.trip_time) / HOUR,
+            "min_speed_factor": float(np.min(factor)),
+            "max_speed_factor": float(np.max(factor)),
+            "coefficient_bound": float(bound),
+            "max_abs_coefficient": float(np.max(np.abs(x))),
+            "max_lateral_m": float(out.max_lateral),
+            "max_lateral_paper_m": float(out0.max_lateral),
+        },
+        "iterations": int(result.nit),
+        "evaluations": int(result.nfev),
+        "optimizer": f"scipy L-BFGS-B: {result.message}",
+        "history": history,
+        "settings": {
+            "solver": problem.solver,
+            "rtol": problem.rtol,
+            "atol_m": problem.atol,
+            "residual_time_h": problem.residual_time / HOUR,
+            "saves": problem.saves,
+        },
+        "resolved": {k: v for k, v in resolved.items() if k != "series"},
+    }
+    if resimulate_segments is not None:
+        big = TetherParams(n_segments=int(resimulate_segments))
+        flat = _with_coefficients(climber, np.zeros_like(x))
+        report["resimulated"] = {
+            "n_segments": int(resimulate_segments),
+            "paper": resimulate_climb(big, flat, problem, solver="dopri8", rtol=1e-8, atol=1.0),
+            "optimum": resimulate_climb(big, best, problem, solver="dopri8", rtol=1e-8, atol=1.0),
+        }
+        sim = report["resimulated"]
+        sim["improvement"] = 1.0 - sim["optimum"]["residual_rms"] / sim["paper"]["residual_rms"]
+    report["wall_s"] = time.perf_counter() - start
+    return report
+
+
+def _figure(report: dict, path) -> str:
+    """Speed profiles (paper, optimum) and the counterweight's parked oscillation (at the largest n run)."""
+    from ..studies.plots import OURS_COLOR, PAPER_COLOR, new_figure, save
+
+    fig, (a, b) = new_figure(1, 2, figsize=(9.5, 3.4))
+    k = report["harmonics"]
+    shaped = ShapedSpeedProfile(
+        SpeedProfile(distance=1.0, cruise_speed=1.0, accel_distance=1e-3, decel_time=1e-3),
+        np.asarray(report["sine"]),
+        np.asarray(report["cosine"]),
+    )
+    u = np.linspace(0.0, 1.0, 801)
+    a.plot(u, np.ones_like(u), color=PAPER_COLOR, label="paper (half-sine, flat cruise)")
+    a.plot(
+        u, 1.0 + np.asarray(shaped.modulation(u)), color=OURS_COLOR, label=f"optimum ({2 * k} coefficients)"
+    )
+    a.set(xlabel="fraction of the cruise", ylabel="V / v_c", title="cruise speed")
+    a.legend()
+    sim = report.get("resimulated")
+    runs = (sim["paper"], sim["optimum"], sim["n_segments"]) if sim else None
+    if runs:
+        for run, color, name in ((runs[0], PAPER_COLOR, "paper"), (runs[1], OURS_COLOR, "optimum")):
+            s = run["series"]
+            b.plot(s["t_h"], np.asarray(s["lateral_m"]) / 1e3, color=color, label=f"{name}: lateral")
+            b.plot(
+                s["t_h"], np.asarray(s["vertical_m"]) / 1e3, color=color, ls="--", label=f"{name}: vertical"
+            )
+        b.set(
+            xlabel="hours after arrival",
+            ylabel="counterweight displacement (km)",
+            title=f"re-simulated by tj.climb, n = {runs[2]}",
+        )
+        b.legend(ncol=2)
+    fig.suptitle(
+        f"climb design at {report['latitude_deg']:g} deg: residual {report['objective_initial'] / 1e3:.3g} -> "
+        f"{report['objective_final'] / 1e3:.3g} km (n = {report['n_segments']})"
+    )
+    return save(fig, path)
+
+
+def design_climb_cli(segments: int | None, out: str | None, as_json: bool) -> dict:
+    """The CLI's ``tether-jax design climb [--segments N] [--json] [--out DIR]``.
+
+    Runs :func:`design_climb` at n = ``segments`` (default 20) with the
+    re-simulation at n = 1000; with ``out`` writes ``design_climb.json`` and
+    ``design_climb.png`` there (atomically: :class:`tether_jax._base.outputs.OutputDir`);
+    prints the JSON (``as_json``) or a summary; returns the dict.
+    """
+    from .._base.outputs import OutputDir, strict_json
+
+    folder = OutputDir(out) if out is not None else None  # refuse a bad folder before the long run
+    try:
+        report = design_climb(n_segments=20 if segments is None else int(segments))
+        if folder is not None:
+            _figure(report, folder.file("design_climb.png"))
+            with open(folder.file("design_climb.json"), "w") as fh:
+                fh.write(strict_json(report, indent=1))
+            folder.commit()
+    except BaseException:
+        if folder is not None:
+            folder.abort()
+        raise
+    if as_json:
+        print(strict_json({k: v for k, v in report.items() if k != "history"}, indent=1))
+    else:
+        print(_summary(report))
+    return report
+
+
+def _summary(report: dict) -> str:
+    lines = [
+        f"climb design, n = {report['n_segments']}, {report['latitude_deg']:g} deg, {report['speed_m_s']:g} m/s, "
+        f"{2 * report['harmonics']} coefficients ({report['mode']} mode, {report['iterations']} iterations, "
+        f"{report['wall_s']:.0f} s)",
+        f"  residual (km): paper {report['objective_initial'] / 1e3:.4g}, optimum {report['objective_final'] / 1e3:.4g}, "
+        f"re-simulated {report['objective_resolved'] / 1e3:.4g}",
+    ]
+    sim = report.get("resimulated")
+    if sim:
+        lines.append(
+            f"  at n = {sim['n_segments']} (tj.climb): paper {sim['paper']['residual_rms'] / 1e3:.4g} km, optimum "
+            f"{sim['optimum']['residual_rms'] / 1e3:.4g} km ({100 * sim['improvement']:.1f} % less)"
+        )
+    return "\n".join(lines)

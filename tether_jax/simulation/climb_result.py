@@ -1,0 +1,271 @@
+"""The result of a climb and the quantities of the paper's climb studies (MODEL.md 8; issue 10).
+
+Definitions (displacements are from the equilibrium):
+
+* *lateral*: east-west, the y axis of the rotating frame (out of the anchor's
+  meridian plane);
+* *vertical*: in the meridian plane, normal to the equilibrium
+  anchor-to-counterweight line (:attr:`ClimbGeometry.vertical`);
+* *max lateral (vertical) deflection*: the largest lateral (vertical)
+  displacement of any node (the counterweight included) at the track saves
+  over the whole run;
+* *residual amplitude*: half the peak-to-peak of the counterweight's lateral
+  (vertical) displacement over the parked phase after the last arrival;
+* *residual period*: the period of the sinusoid (plus mean) that fits that
+  displacement best in the least-squares sense.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import numpy as np
+
+__all__ = ["Climb", "dominant_period"]
+
+HOUR = 3600.0
+
+
+#: The array fields :meth:`Climb.save` writes beside the track (and :meth:`Climb.load` reads).
+_ARRAY_FIELDS = (
+    "ts",
+    "snapshot_ts",
+    "snapshot_nodes",
+    "snapshot_reference",
+    "snapshots",
+    "anchor",
+    "vertical",
+    "start_times",
+    "arrival_times",
+)
+
+
+class Climb(eqx.Module):
+    """A simulated climb (SI units; numpy arrays).
+
+    Attributes:
+        ts: (T,) track save times, t = 0 first (s).
+        track: the saved series, each (T, ...): ``positions`` (T, K, 3) and
+            ``velocities`` of the elevators, ``distance`` (T, K) along the
+            equilibrium tether from the anchor (m), ``relative_speed`` V_e and
+            ``target_speed`` V (T, K), ``drive`` F_p (N), ``tension`` T_e (N),
+            ``contact`` (T, K) the contact spring, ``xi``, ``integral`` (m),
+            ``drive_work`` (T, K) (J), ``counterweight_displacement`` (T, 3),
+            ``counterweight_velocity`` (T, 3), ``max_lateral``/``max_vertical``
+            (T,) the largest node deflections and the nodes where they occur,
+            ``energy`` (T,) the Jacobi integral of tether plus elevators less the
+            tether's at equilibrium (J), ``damping_work`` (T,) (J).
+        snapshot_ts: (S,) snapshot times (s).
+        snapshot_nodes: (M,) indices of the snapshot nodes (counterweight last).
+        snapshot_reference: (M, 3) their equilibrium positions (m).
+        snapshots: (S, M, 3) their displacements from equilibrium (m).
+        anchor: (3,) the anchor (m).
+        vertical: (3,) the vertical unit vector.
+        start_times, arrival_times: (K,) (s).
+        latitude_deg: the anchor's latitude.
+        final_state: the state at the end (a ClimbState).
+        stats: steps, rejected_steps, chunks, wall/compile/solve time (s), solver, tolerances.
+        result: "successful", or the failure's message (with throw=False).
+    """
+
+    ts: np.ndarray
+    track: dict
+    snapshot_ts: np.ndarray
+    snapshot_nodes: np.ndarray
+    snapshot_reference: np.ndarray
+    snapshots: np.ndarray
+    anchor: np.ndarray
+    vertical: np.ndarray
+    start_times: np.ndarray
+    arrival_times: np.ndarray
+    latitude_deg: float
+    final_state: object
+    stats: dict = eqx.field(static=True)
+    result: str = eqx.field(static=True)
+
+    @classmethod
+    def from_records(cls, records, y0, args, snap_nodes, equilibrium, climbers, coupling, stats, result):
+        """Assemble the chunk records of :func:`tether_jax.simulation.climbing.climb` (the initial state first)."""
+        from .climbing import _TRACK, _first_track, _state_from_record
+
+        first = _first_track(y0, args)
+        track = {}
+        for key in _TRACK:
+            parts = [np.asarray(first[key])[None]] + [r[key] for r in records]
+            track[key] = np.concatenate(parts)
+        ts = np.concatenate([[0.0]] + [r["ts"] for r in records])
+        dx0 = np.asarray(y0.tether.displacements)[snap_nodes][None]
+        snapshot_ts = np.concatenate([[0.0]] + [r["snapshot_ts"] for r in records])
+        snapshots = np.concatenate([dx0] + [r["snapshots"] for r in records])
+        final = _state_from_record(records[-1], y0.tidal_work is not None) if records else y0
+        return cls(
+            ts=ts,
+            track=track,
+            snapshot_ts=snapshot_ts,
+            snapshot_nodes=np.asarray(snap_nodes),
+            snapshot_reference=np.asarray(equilibrium.positions)[snap_nodes],
+            snapshots=snapshots,
+            anchor=np.asarray(equilibrium.anchor),
+            vertical=np.asarray(args[2].vertical),
+            start_times=np.atleast_1d(np.asarray(climbers.profile.start_time, dtype=float)),
+            arrival_times=np.atleast_1d(np.asarray(climbers.profile.end_time, dtype=float)),
+            latitude_deg=float(equilibrium.latitude_deg),
+            final_state=final,
+            stats=stats,
+            result=result,
+        )
+
+    # ------------------------------------------------------------ files
+    def save(self, path) -> None:
+        """Write the climb to an ``.npz`` file (atomically; :meth:`load` reads it back)."""
+        import json
+
+        from ..integrate.checkpoints import atomic_write
+
+        arrays = {f"track_{k}": v for k, v in self.track.items()}
+        for name in _ARRAY_FIELDS:
+            arrays[name] = np.asarray(getattr(self, name))
+        meta = {
+            "latitude_deg": self.latitude_deg,
+            "stats": self.stats,
+            "result": self.result,
+            "format": "tether_jax climb/1",
+            "units": "SI (s, m, m/s, N, J)",
+        }
+        arrays["meta"] = np.asarray(json.dumps(meta, default=float))
+
+        def write(tmp):
+            with open(tmp, "wb") as f:
+                np.savez_compressed(f, **arrays)
+
+        atomic_write(str(path), write)
+
+    @classmethod
+    def load(cls, path) -> Climb:
+        """Read a climb written by :meth:`save` (its ``final_state`` is not stored: None)."""
+        import json
+
+        with np.load(path) as z:
+            meta = json.loads(str(z["meta"]))
+            track = {k[len("track_") :]: np.array(z[k]) for k in z.files if k.startswith("track_")}
+            fields = {name: np.array(z[name]) for name in _ARRAY_FIELDS}
+        return cls(
+            track=track,
+            latitude_deg=meta["latitude_deg"],
+            final_state=None,
+            stats=meta["stats"],
+            result=meta["result"],
+            **fields,
+        )
+
+    # ------------------------------------------------------------ series
+    @property
+    def counterweight_lateral(self) -> np.ndarray:
+        """(T,) the counterweight's lateral (east, y) displacement (m)."""
+        return self.track["counterweight_displacement"][:, 1]
+
+    @property
+    def counterweight_vertical(self) -> np.ndarray:
+        """(T,) the counterweight's vertical displacement (m)."""
+        return self.track["counterweight_displacement"] @ self.vertical
+
+    @property
+    def climb_times(self) -> np.ndarray:
+        """(K,) arrival minus start time of each climber (s)."""
+        return self.arrival_times - self.start_times
+
+    @property
+    def parked(self) -> np.ndarray:
+        """(T,) mask of the track saves after the last arrival."""
+        return self.ts >= float(np.max(self.arrival_times))
+
+    @property
+    def energy_balance(self) -> np.ndarray:
+        """(T,) E(t) - E(0) - (drive + damping + tidal work): zero for an exactly conservative coupling (J)."""
+        e = self.track["energy"]
+        work = np.sum(self.track["drive_work"], axis=-1) + self.track["damping_work"]
+        work = work + self.track.get("tidal_work", 0.0)
+        return (e - e[0]) - (work - work[0])
+
+    # ------------------------------------------------------------ the studies' numbers
+    def max_lateral_deflection(self) -> float:
+        return float(np.max(self.track["max_lateral"]))
+
+    def max_vertical_deflection(self) -> float:
+        return float(np.max(self.track["max_vertical"]))
+
+    def residual_amplitude(self, which: str = "lateral") -> float:
+        """Half peak-to-peak of the counterweight's displacement after the last arrival (m)."""
+        x = self._series(which)[self.parked]
+        return float(0.5 * (np.max(x) - np.min(x))) if x.size else float("nan")
+
+    def residual_period(self, which: str = "lateral") -> float:
+        """The best-fitting sinusoid's period over the parked phase (s); NaN if too short."""
+        mask = self.parked
+        return dominant_period(self.ts[mask], self._series(which)[mask])
+
+    def _series(self, which):
+        if which == "lateral":
+            return self.counterweight_lateral
+        if which == "vertical":
+            return self.counterweight_vertical
+        raise ValueError(f"which = {which!r} is invalid: valid values are 'lateral', 'vertical'")
+
+    def speed_error(self) -> float:
+        """Largest |V_e - V| while the climbers move (m/s)."""
+        moving = (self.ts[:, None] > self.start_times[None]) & (self.ts[:, None] < self.arrival_times[None])
+        err = np.abs(self.track["relative_speed"] - self.track["target_speed"])
+        return float(np.max(np.where(moving, err, 0.0)))
+
+    def summary(self) -> dict:
+        """The numbers of the paper's climb studies (issue 10's JSON fields), SI converted to km and h."""
+        return {
+            "latitude_deg": self.latitude_deg,
+            "climb_time_h": float(np.max(self.climb_times) / HOUR),
+            "max_lateral_deflection_km": self.max_lateral_deflection() / 1e3,
+            "max_vertical_deflection_km": self.max_vertical_deflection() / 1e3,
+            "residual_lateral_amplitude_km": self.residual_amplitude("lateral") / 1e3,
+            "residual_vertical_amplitude_km": self.residual_amplitude("vertical") / 1e3,
+            "residual_lateral_period_h": self.residual_period("lateral") / HOUR,
+            "residual_vertical_period_h": self.residual_period("vertical") / HOUR,
+            "max_speed_error_m_s": self.speed_error(),
+            "steps": int(self.stats["steps"]),
+            "wall_s": float(self.stats["wall_time_s"]),
+        }
+
+
+def dominant_period(
+    t: np.ndarray, x: np.ndarray, min_period: float = 2 * HOUR, max_period: float = 400 * HOUR
+):
+    """The period (s) of the sinusoid a + b cos(w t) + c sin(w t) that fits (t, x) best.
+
+    A scan of periods between ``min_period`` and ``max_period`` (capped at four
+    times the span), then a golden-section refinement. NaN for fewer than 8
+    samples or a span shorter than ``min_period``.
+    """
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    if t.size < 8 or t[-1] - t[0] < min_period:
+        return float("nan")
+    span = t[-1] - t[0]
+    tt = t - t[0]
+
+    def misfit(period):
+        w = 2 * np.pi / period
+        basis = np.stack([np.ones_like(tt), np.cos(w * tt), np.sin(w * tt)], axis=1)
+        coef, *_ = np.linalg.lstsq(basis, x, rcond=None)
+        return float(np.sum((basis @ coef - x) ** 2))
+
+    hi = min(max_period, 4 * span)
+    grid = np.geomspace(min_period, hi, 400)
+    costs = np.array([misfit(p) for p in grid])
+    i = int(np.argmin(costs))
+    a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    g = (np.sqrt(5) - 1) / 2
+    c, d = b - g * (b - a), a + g * (b - a)
+    for _ in range(60):
+        if misfit(c) < misfit(d):
+            b = d
+        else:
+            a = c
+        c, d = b - g * (b - a), a + g * (b - a)
+    return float(0.5 * (a + b))
