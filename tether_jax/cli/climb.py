@@ -26,7 +26,7 @@ CLIMB_FILES = """Output of `tether-jax climb` (in --out DIR):
 
 def register(sub) -> None:
     """Add the ``climb`` subcommand to the parser's subcommands."""
-    from .commands import _add_params, add_output_options
+    from .commands import add_output_options, add_params
 
     p = sub.add_parser(
         "climb",
@@ -68,7 +68,7 @@ def register(sub) -> None:
     )
     p.add_argument("--checkpoint", default=None, help="checkpoint folder (beside --out): resume there")
     add_output_options(p, "tether-climb", "the climb")
-    _add_params(p)
+    add_params(p)
     p.set_defaults(func=cmd_climb)
 
 
@@ -79,7 +79,7 @@ def cmd_climb(args) -> int:
     from ..physics.elevator import Coupling
     from ..simulation.climbing import climb, paper_climber
     from ..studies import climb_plots
-    from .commands import _emit, _fmt_table, _params, _perturbations, _positive, _tolerance
+    from .commands import emit, fmt_table, params_from_args, perturbations_from_args, positive, tolerance_arg
 
     for name, value in (
         ("--speed", args.speed),
@@ -94,13 +94,13 @@ def cmd_climb(args) -> int:
         ("--chunk-hours", args.chunk_hours),
         ("--distance-km", args.distance_km),
     ):
-        _positive(name, value)
+        positive(name, value)
     if not (np.isfinite(args.residual_hours) and args.residual_hours >= 0):
         raise ValueError(f"--residual-hours = {args.residual_hours} is invalid: valid range is [0, inf)")
-    params = _params(args)
+    params = params_from_args(args)
     coupling = Coupling(r_min=args.r_min, reaction=not args.no_reaction, parking=args.parking)
     with OutputDir(args.out, overwrite=args.overwrite, apart={"--checkpoint": args.checkpoint}) as out:
-        eq = solve_equilibrium(params, args.latitude, **_tolerance(args))
+        eq = solve_equilibrium(params, args.latitude, **tolerance_arg(args))
         climber = (
             paper_climber(
                 eq,
@@ -144,7 +144,7 @@ def cmd_climb(args) -> int:
             out=os.path.abspath(args.out),
             compile_s=float(c.stats["compile_time_s"]),
             native=bool(c.stats["native"]),
-            perturbations=_perturbations(params, static=False),
+            perturbations=perturbations_from_args(params, static=False),
         )
         c.save(out.file("climb.npz"))
         inputs = {
@@ -167,5 +167,5 @@ def cmd_climb(args) -> int:
         climb_plots.plot_residual({label: c}, out.file("residual.png"))
         climb_plots.plot_projections({label: c}, out.file("lateral.png"), which="lateral")
         climb_plots.plot_projections({label: c}, out.file("vertical.png"), which="vertical")
-    _emit(args, record, _fmt_table(record))
+    emit(args, record, fmt_table(record))
     return 0

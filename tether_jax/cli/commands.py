@@ -37,7 +37,7 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"tether-jax: error: {message}\n")
 
 
-def _add_params(p: argparse.ArgumentParser) -> None:
+def add_params(p: argparse.ArgumentParser) -> None:
     for flag, field, typ, help_ in PARAM_OPTIONS:
         p.add_argument(flag, dest=field, type=typ, default=None, help=help_)
     p.add_argument(
@@ -51,7 +51,7 @@ def _add_params(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
-def _tolerance(args) -> dict:
+def tolerance_arg(args) -> dict:
     """The equilibrium's residual_tol from --residual-tol (validated by the library)."""
     return {} if args.residual_tol is None else {"residual_tol": args.residual_tol}
 
@@ -88,7 +88,7 @@ def _add_perturbations(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _params(args):
+def params_from_args(args):
     from ..physics.constants import Earth
     from ..physics.params import TetherParams
     from ..physics.tides import Tides
@@ -106,7 +106,7 @@ def _params(args):
     return TetherParams(**kwargs)
 
 
-def _perturbations(params, static: bool = True) -> dict:
+def perturbations_from_args(params, static: bool = True) -> dict:
     """The perturbations of ``params`` for output metadata (MODEL.md 9); ``static``: a tide-free result."""
     j2 = params.earth.j2
     out = {
@@ -120,7 +120,7 @@ def _perturbations(params, static: bool = True) -> dict:
     return out
 
 
-def _emit(args, record: dict, lines: list[str]) -> None:
+def emit(args, record: dict, lines: list[str]) -> None:
     if args.json:
         print(strict_json(record))
     else:
@@ -135,7 +135,7 @@ def add_output_options(p: argparse.ArgumentParser, default: str, what: str) -> N
     )
 
 
-def _positive(name: str, value, integer: bool = False):
+def positive(name: str, value, integer: bool = False):
     if value is None:
         return None
     ok = math.isfinite(value) and value > 0 if not integer else value >= 1
@@ -146,7 +146,7 @@ def _positive(name: str, value, integer: bool = False):
     return value
 
 
-def _fmt_table(record: dict) -> list[str]:
+def fmt_table(record: dict) -> list[str]:
     width = max(len(k) for k in record)
     out = []
     for k, v in record.items():
@@ -160,8 +160,8 @@ def _fmt_table(record: dict) -> list[str]:
 def cmd_equilibrium(args) -> int:
     from ..equilibrium.uniform import solve_equilibrium
 
-    params = _params(args)
-    eq = solve_equilibrium(params, args.latitude, **_tolerance(args))
+    params = params_from_args(args)
+    eq = solve_equilibrium(params, args.latitude, **tolerance_arg(args))
     top = np.asarray(eq.positions[-1])
     record = {
         "latitude_deg": float(eq.latitude_deg),
@@ -174,21 +174,21 @@ def cmd_equilibrium(args) -> int:
         "max_area_ratio": float(np.max(eq.areas) / eq.areas[0]),
         "max_force_residual_N": float(eq.max_force_residual * params.design_stress * params.anchor_area),
         "newton_steps": int(eq.iterations),
-        "perturbations": _perturbations(params),
+        "perturbations": perturbations_from_args(params),
     }
-    _emit(args, record, _fmt_table(record))
+    emit(args, record, fmt_table(record))
     return 0
 
 
 def cmd_max_latitude(args) -> int:
     from ..equilibrium.uniform import max_latitude
 
-    params = _params(args)
+    params = params_from_args(args)
     record = {
-        "max_latitude_deg": float(max_latitude(params, **_tolerance(args))),
-        "perturbations": _perturbations(params),
+        "max_latitude_deg": float(max_latitude(params, **tolerance_arg(args))),
+        "perturbations": perturbations_from_args(params),
     }
-    _emit(args, record, _fmt_table(record))
+    emit(args, record, fmt_table(record))
     return 0
 
 
@@ -272,13 +272,13 @@ def cmd_simulate(args) -> int:
         ("--max-displacement", args.max_displacement),
         ("--max-memory-gb", args.max_memory_gb),
     ):
-        _positive(name, value)
+        positive(name, value)
     for name, value in (
         ("--max-steps", args.max_steps),
         ("--max-chunks", args.max_chunks),
         ("--saves-per-chunk", args.saves_per_chunk),
     ):
-        _positive(name, value, integer=True)
+        positive(name, value, integer=True)
     if args.perturb_mode is not None and args.perturb_mode < 1:
         raise ValueError(f"--perturb-mode = {args.perturb_mode} is invalid: modes are numbered from 1")
     if args.amplitude is not None and args.perturb_mode is None:
@@ -287,7 +287,7 @@ def cmd_simulate(args) -> int:
         raise ValueError(
             f"--counterweight-offset = {args.counterweight_offset} is invalid: it must be finite"
         )
-    params = _params(args)
+    params = params_from_args(args)
     max_disp = args.max_displacement if args.max_displacement is not None else 0.1 * float(params.length)
     amplitude = 100.0 if args.amplitude is None else args.amplitude
     for name, value in (
@@ -300,7 +300,7 @@ def cmd_simulate(args) -> int:
                 "0.1 L), the largest motion the run accepts; raise --max-displacement if that is meant"
             )
     with OutputDir(args.out, overwrite=args.overwrite, apart={"--checkpoint": args.checkpoint}) as out:
-        eq = solve_equilibrium(params, args.latitude, **_tolerance(args))
+        eq = solve_equilibrium(params, args.latitude, **tolerance_arg(args))
         displacement, mode_period_h = None, None
         if args.perturb_mode is not None:
             displacement, mode_period_h = _perturbation_mode(params, eq, args.perturb_mode, amplitude)
@@ -344,7 +344,7 @@ def cmd_simulate(args) -> int:
             "jacobi_drift": sim.jacobi_drift if (energy[0] != 0 or sim.tidal_work is not None) else None,
             "jacobi_drift_J": drift_j,
             "max_counterweight_displacement_m": float(np.max(np.linalg.norm(cw, axis=-1))),
-            "perturbations": _perturbations(params, static=False),
+            "perturbations": perturbations_from_args(params, static=False),
             "out": os.path.abspath(args.out),
         }
         if sim.tidal_work is not None:
@@ -352,7 +352,7 @@ def cmd_simulate(args) -> int:
         if mode_period_h is not None:
             record["mode_period_h"] = mode_period_h
         _write_simulation(out, args, params, sim, record, max_disp)
-    _emit(args, record, _fmt_table(record))
+    emit(args, record, fmt_table(record))
     return 0
 
 
@@ -392,7 +392,7 @@ def _write_simulation(out: OutputDir, args, params, sim, record, max_disp) -> No
         "energy_check": None if args.no_energy_check else "auto",
         "energy_tolerance": args.energy_tolerance,
         "max_displacement_m": max_disp,
-        "perturbations": _perturbations(params, static=False),
+        "perturbations": perturbations_from_args(params, static=False),
     }
     sidecar = {
         "format": "tether_jax simulation/1",
@@ -415,7 +415,7 @@ def _write_simulation(out: OutputDir, args, params, sim, record, max_disp) -> No
 
 
 # ---------------------------------------------------------------- modal
-def _modes_arg(value: str) -> int:
+def modes_arg(value: str) -> int:
     from ..modal.analysis import MAX_MODES
 
     try:
@@ -433,14 +433,14 @@ def cmd_modal(args) -> int:
     from ..equilibrium.uniform import solve_equilibrium
     from ..modal.analysis import modal_analysis
 
-    n_modes = _modes_arg(args.modes)
-    params = _params(args)
+    n_modes = modes_arg(args.modes)
+    params = params_from_args(args)
     if n_modes > 3 * (params.n_segments + 1) - 1:
         raise ValueError(
             f"--modes = {n_modes} is invalid: at most {3 * (params.n_segments + 1) - 1} modes "
             f"exist for --segments {params.n_segments}"
         )
-    eq = solve_equilibrium(params, args.latitude, **_tolerance(args))
+    eq = solve_equilibrium(params, args.latitude, **tolerance_arg(args))
     res = modal_analysis(params, eq, n_modes)
     modes = [
         {
@@ -460,7 +460,7 @@ def cmd_modal(args) -> int:
         "modes_requested": n_modes,
         "modes_found": res.n_found,
         "modes": modes,
-        "perturbations": _perturbations(params),
+        "perturbations": perturbations_from_args(params),
     }
     lines = [f"latitude {record['latitude_deg']:g} deg, n = {params.n_segments}, stable: {res.stable}"]
     if res.n_found < n_modes:
@@ -468,13 +468,13 @@ def cmd_modal(args) -> int:
     lines.append(f"{'mode':>4}  {'period_h':>12}  {'real_part_1/s':>14}  kind")
     for m in modes:
         lines.append(f"{m['mode']:>4}  {m['period_h']:>12.6f}  {m['real_part']:>14.3e}  {m['kind']}")
-    _emit(args, record, lines)
+    emit(args, record, lines)
     return 0
 
 
 # ---------------------------------------------------------------- studies
 def cmd_study(args) -> int:
-    params = _params(args)
+    params = params_from_args(args)
     log = lambda m: print(m, file=sys.stderr, flush=True)
     out = args.out or f"study_{args.study}"
     if args.study == "j2":
@@ -550,11 +550,11 @@ def _register_statics(sub) -> None:
     """equilibrium and max-latitude."""
     p = sub.add_parser("equilibrium", help="uniform-stress equilibrium at a latitude")
     p.add_argument("--latitude", type=float, required=True, help="anchor latitude (deg)")
-    _add_params(p)
+    add_params(p)
     p.set_defaults(func=cmd_equilibrium)
 
     p = sub.add_parser("max-latitude", help="maximum reachable anchor latitude")
-    _add_params(p)
+    add_params(p)
     p.set_defaults(func=cmd_max_latitude)
 
 
@@ -638,7 +638,7 @@ def _register_simulate(sub) -> None:
         default=2 * 2**30 / 1e9,
         help="most memory the saved output may take, default 2.1",
     )
-    _add_params(p)
+    add_params(p)
     p.set_defaults(func=cmd_simulate)
 
 
@@ -647,7 +647,7 @@ def _register_modal(sub) -> None:
     p = sub.add_parser("modal", help="modal analysis at the equilibrium (periods, kinds, stability)")
     p.add_argument("--latitude", type=float, required=True, help="anchor latitude (deg)")
     p.add_argument("--modes", default="7", help="number of oscillatory modes, 1..50 (default 7)")
-    _add_params(p)
+    add_params(p)
     p.set_defaults(func=cmd_modal)
 
 
@@ -661,7 +661,7 @@ def _register_study(sub) -> None:
     p.add_argument("--out", default=None, help="output folder (default: study_j2 or study_tides)")
     p.add_argument("--days", type=float, default=30.0, help="tides: simulated days, default 30")
     p.add_argument("--latitudes", default="0,30", help="tides: anchor latitudes (deg), default 0,30")
-    _add_params(p)
+    add_params(p)
     p.set_defaults(func=cmd_study)
 
 

@@ -115,7 +115,7 @@ def cmd_design(args) -> int:
     from .. import design
     from .._base.outputs import OutputDir, strict_json
     from ..studies import design_plots
-    from .commands import _emit
+    from .commands import emit
 
     n = 200 if args.segments is None else args.segments
     iters = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
@@ -142,7 +142,7 @@ def cmd_design(args) -> int:
         result["out"] = os.path.abspath(args.out)
         with open(out.file("design.json"), "w") as f:
             f.write(strict_json(result, indent=1))
-    _emit(args, result, _summary(result))
+    emit(args, result, _summary(result))
     return 0
 
 

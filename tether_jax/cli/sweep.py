@@ -44,7 +44,7 @@ ROWS = {
 
 def register(sub) -> None:
     """Add the ``sweep`` subcommand to the parser's subcommands."""
-    from .commands import _add_params, add_output_options
+    from .commands import add_output_options, add_params
 
     p = sub.add_parser(
         "sweep",
@@ -81,7 +81,7 @@ def register(sub) -> None:
     g.add_argument("--chunk-hours", type=float, default=4.0, help="checkpoint/progress chunk (h), default 4")
     g.add_argument("--checkpoint", default=None, help="checkpoint folder (beside --out): resume there")
     add_output_options(p, "tether-sweep", "the sweep")
-    _add_params(p)
+    add_params(p)
     p.set_defaults(func=cmd_sweep)
 
 
@@ -122,11 +122,11 @@ def _grid(args):
 
 
 def _options(args, params) -> dict:
-    from .commands import _modes_arg, _positive, _tolerance
+    from .commands import modes_arg, positive, tolerance_arg
 
-    options = dict(_tolerance(args))
+    options = dict(tolerance_arg(args))
     if args.what == "modal":
-        n_modes = _modes_arg(args.modes)
+        n_modes = modes_arg(args.modes)
         if n_modes > 3 * (params.n_segments + 1) - 1:
             raise ValueError(
                 f"--modes = {n_modes} is invalid: at most {3 * (params.n_segments + 1) - 1} modes "
@@ -136,7 +136,7 @@ def _options(args, params) -> dict:
     if args.what != "climb":
         return options
     for flag in ("mass", "accel_km", "decel_s", "r_min", "rtol", "atol", "chunk_hours", "hours"):
-        _positive("--" + flag.replace("_", "-"), getattr(args, flag))
+        positive("--" + flag.replace("_", "-"), getattr(args, flag))
     if not (np.isfinite(args.residual_hours) and args.residual_hours >= 0):
         raise ValueError(f"--residual-hours = {args.residual_hours} is invalid: valid range is [0, inf)")
     from ..physics.elevator import Coupling
@@ -220,11 +220,11 @@ def cmd_sweep(args) -> int:
     from .._base.outputs import OutputDir, strict_json
     from ..sweeps import save_sweep, sweep
     from ..sweeps.cases import check_uses
-    from .commands import _emit, _params
+    from .commands import emit, params_from_args
 
     grid = _grid(args)
     check_uses(args.what, grid)
-    params = _params(args)
+    params = params_from_args(args)
     options = _options(args, params)
     apart = {"--checkpoint": args.checkpoint} if args.what == "climb" else {}
     with OutputDir(args.out, overwrite=args.overwrite, apart=apart) as out:
@@ -247,7 +247,7 @@ def cmd_sweep(args) -> int:
         }
         with open(out.file("sweep.json"), "w") as f:
             f.write(strict_json({**record, "inputs": inputs, "help": SWEEP_FILES}, indent=1))
-    _emit(args, record, _table(record))
+    emit(args, record, _table(record))
     return 0
 
 

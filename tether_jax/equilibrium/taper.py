@@ -44,9 +44,9 @@ from ..physics.params import TetherParams
 from .uniform import (
     RESIDUAL_TOL,
     EquilibriumError,
-    _anchor,
-    _direction_mismatch,
-    _hemisphere,
+    anchor_point,
+    direction_mismatch,
+    hemisphere_of,
     tether_system,
 )
 
@@ -141,7 +141,7 @@ def _march(params: TetherParams, areas, loads, latitude_rad, launch_angle, ancho
     seg = params.segment_lengths
     rest = params.spring_rest_lengths
     masses = 0.5 * params.density * seg * (areas[:-1] + areas[1:])
-    r0 = _anchor(params, latitude_rad)
+    r0 = anchor_point(params, latitude_rad)
     e1 = jnp.stack([jnp.cos(launch_angle), jnp.zeros_like(launch_angle), jnp.sin(launch_angle)])
     r1 = r0 + rest[0] * (1.0 + anchor_tension / (modulus * areas[0])) * e1
 
@@ -163,7 +163,7 @@ def _march(params: TetherParams, areas, loads, latitude_rad, launch_angle, ancho
 
 def _closure(params, areas, loads, lat, launch_angle, anchor_tension):
     _, positions, _, _, t_top = _march(params, areas, loads, lat, launch_angle, anchor_tension)
-    return _direction_mismatch(t_top, forces.specific_force(positions[-1], params.earth))
+    return direction_mismatch(t_top, forces.specific_force(positions[-1], params.earth))
 
 
 @eqx.filter_jit
@@ -172,7 +172,7 @@ def _solve(params, areas, loads, latitude_deg, anchor_tension, rtol, atol, max_s
 
     def fn(droop, args):
         p, a, w, la, t1 = args
-        return -_hemisphere(la) * _closure(p, a, w, la, -_hemisphere(la) * droop, t1)
+        return -hemisphere_of(la) * _closure(p, a, w, la, -hemisphere_of(la) * droop, t1)
 
     # As in equilibrium._solve: a coarse bisection over the physical droop range
     # finds the basin, Newton converges, and only Newton is differentiated.
@@ -195,7 +195,7 @@ def _solve(params, areas, loads, latitude_deg, anchor_tension, rtol, atol, max_s
         max_steps=max_steps,
         throw=False,
     )
-    phi = -_hemisphere(lat) * sol.value
+    phi = -hemisphere_of(lat) * sol.value
     r0, positions, tensions, masses, t_top = _march(params, areas, loads, lat, phi, anchor_tension)
     g_top = forces.specific_force(positions[-1], params.earth)
     m_c = forces.safe_norm(t_top) / forces.safe_norm(g_top) - loads[-1]
@@ -225,10 +225,10 @@ def _solve(params, areas, loads, latitude_deg, anchor_tension, rtol, atol, max_s
         counterweight_mass=m_c,
         stiffness=stiffness,
         rest_lengths=rest,
-        droop_angle_deg=jnp.rad2deg(-_hemisphere(lat) * phi),
+        droop_angle_deg=jnp.rad2deg(-hemisphere_of(lat) * phi),
         launch_angle=phi,
         max_force_residual=max_resid,
-        closure_residual=sg(_direction_mismatch(t_top, g_top)),
+        closure_residual=sg(direction_mismatch(t_top, g_top)),
         iterations=sol.stats["num_steps"],
         result=sol.result,
         feasible=feasible,

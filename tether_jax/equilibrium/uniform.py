@@ -191,7 +191,7 @@ class Equilibrium(eqx.Module):
         return tether_system(self, params)
 
 
-def _anchor(params: TetherParams, latitude_rad):
+def anchor_point(params: TetherParams, latitude_rad):
     R = params.earth.radius
     return R * jnp.stack([jnp.cos(latitude_rad), jnp.zeros_like(latitude_rad), jnp.sin(latitude_rad)])
 
@@ -208,7 +208,7 @@ def _march(params: TetherParams, latitude_rad, launch_angle):
     rho = params.density
     earth = params.earth
 
-    r0 = _anchor(params, latitude_rad)
+    r0 = anchor_point(params, latitude_rad)
     e1 = jnp.stack([jnp.cos(launch_angle), jnp.zeros_like(launch_angle), jnp.sin(launch_angle)])
     a1 = params.anchor_area
     t1 = sigma * a1 * e1
@@ -239,7 +239,7 @@ def _march(params: TetherParams, latitude_rad, launch_angle):
     return r0, positions, areas, masses, t_top
 
 
-def _direction_mismatch(t_top, g_top):
+def direction_mismatch(t_top, g_top):
     """In-plane (y) component of t x g for the unit last-spring and specific-force directions."""
     t = t_top / forces.safe_norm(t_top)
     g = g_top / forces.safe_norm(g_top)
@@ -250,7 +250,7 @@ def _closure(params, latitude_rad, launch_angle):
     """Signed angle between the last spring and the counterweight's specific force."""
     _, positions, _, _, t_top = _march(params, latitude_rad, launch_angle)
     # Zero when the counterweight is balanced (or, unphysically, pushed: see _status).
-    return _direction_mismatch(t_top, forces.specific_force(positions[-1], params.earth))
+    return direction_mismatch(t_top, forces.specific_force(positions[-1], params.earth))
 
 
 def closure_residual(params: TetherParams, latitude_deg, launch_angle) -> Float[Array, ""]:
@@ -258,12 +258,12 @@ def closure_residual(params: TetherParams, latitude_deg, launch_angle) -> Float[
     return _closure(params, jnp.deg2rad(latitude_deg), launch_angle)
 
 
-def _hemisphere(latitude_rad):
+def hemisphere_of(latitude_rad):
     return jnp.where(latitude_rad < 0, -1.0, 1.0)
 
 
 def _droop_deg(latitude_rad, launch_angle):
-    return jnp.rad2deg(-_hemisphere(latitude_rad) * launch_angle)
+    return jnp.rad2deg(-hemisphere_of(latitude_rad) * launch_angle)
 
 
 def _params_checks(params: TetherParams, latitude_rad):
@@ -277,7 +277,7 @@ def _params_checks(params: TetherParams, latitude_rad):
     """
     earth = params.earth
     reach = earth.radius + params.length * (1.0 + params.strain)
-    g0 = forces.safe_norm(forces.specific_force(_anchor(params, latitude_rad), earth))
+    g0 = forces.safe_norm(forces.specific_force(anchor_point(params, latitude_rad), earth))
     half_weight = 0.5 * params.density * (params.length / params.n_segments) * g0
     return reach <= earth.geo_radius, half_weight >= params.design_stress
 
@@ -333,7 +333,7 @@ def _build(
         launch_angle=phi,
         feasible=status == EquilibriumStatus.feasible,
         max_force_residual=max_resid,
-        closure_residual=sg(_direction_mismatch(t_top, g_top)),
+        closure_residual=sg(direction_mismatch(t_top, g_top)),
         iterations=iterations,
         result=result,
         status=status,
@@ -371,13 +371,13 @@ def _status(params, lat, config, max_resid, *, beyond, solved, unsolved, residua
 @eqx.filter_jit
 def _solve(params: TetherParams, latitude_deg, rtol, atol, max_steps, residual_tol):
     lat = jnp.deg2rad(latitude_deg)
-    hemi = _hemisphere(lat)
+    hemi = hemisphere_of(lat)
 
     def fn(droop, args):
         p, la = args
         # In terms of the droop angle (rad), mirrored so that the residual
         # increases with the droop in either hemisphere.
-        return -_hemisphere(la) * _closure(p, la, -_hemisphere(la) * droop)
+        return -hemisphere_of(la) * _closure(p, la, -hemisphere_of(la) * droop)
 
     # The closure residual is smooth and monotone in the droop angle (Fig. 6).
     # A coarse bisection over [-margin, tangent + margin] finds the basin for
@@ -561,7 +561,7 @@ def infeasibility_error(
         )
     if is_(st.too_few_segments):
         g0 = float(
-            forces.safe_norm(forces.specific_force(_anchor(params, jnp.deg2rad(jnp.asarray(lat))), earth))
+            forces.safe_norm(forces.specific_force(anchor_point(params, jnp.deg2rad(jnp.asarray(lat))), earth))
         )
         half_weight = 0.5 * float(params.density) * (length / n) * g0
         n_min = int(np.floor(0.5 * float(params.density) * length * g0 / sigma)) + 1

@@ -161,7 +161,7 @@ def equilibrium_sweep(params: TetherParams, latitudes_deg, *, devices=None):
     form, over any parameter, is :func:`tether_jax.sweep` ("equilibrium").
     """
     from .._base.validate import check_range
-    from ..sweeps.runs import _equilibria
+    from ..sweeps.runs import solve_equilibria
 
     lats = np.asarray(latitudes_deg, dtype=np.float64)
     if lats.ndim != 1:
@@ -169,4 +169,4 @@ def equilibrium_sweep(params: TetherParams, latitudes_deg, *, devices=None):
     check_range("latitudes_deg", lats, -90.0, 90.0, "deg")
     if not isinstance(params, TetherParams):
         raise ValueError(f"params must be a TetherParams, got {type(params).__name__}")
-    return _equilibria([params] * lats.size, lats, None, devices)
+    return solve_equilibria([params] * lats.size, lats, None, devices)

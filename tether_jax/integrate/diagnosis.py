@@ -251,7 +251,7 @@ def _field_np(system, reference, y: SimState):
     return np.asarray(state_field(0.0, y, (system, reference)).tether.velocities)
 
 
-def _state_from_record(record) -> SimState:
+def state_from_record(record) -> SimState:
     work = record.get("final_tidal_work")
     return SimState(
         TetherDeviation(jnp.asarray(record["final_displacements"]), jnp.asarray(record["final_velocities"])),
@@ -307,7 +307,7 @@ def diagnose(record, hit_max, system, reference, solver, max_steps, t_goal, fixe
             f"the state became non-finite (NaN/inf) by t = {t_stop:.6g} s {where_chunk}, at "
             f"{_nodes_text(final_bad, n_nodes)}; {tail}"
         )
-    y = _state_from_record(record)
+    y = state_from_record(record)
     nodes = bad_nodes(_field_np(system, reference, y))
     if nodes.size:
         return NonFiniteError(

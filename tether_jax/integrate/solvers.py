@@ -140,7 +140,7 @@ def rk_stages(tab: diffrax.ButcherTableau, vf, t0, y0, f0, h, args):
     return y1, y_error, ks, fi
 
 
-class _UnrolledERK(diffrax.AbstractERK):
+class UnrolledERK(diffrax.AbstractERK):
     """An explicit RK step written stage by stage (ODE term, array state)."""
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
@@ -184,7 +184,7 @@ def solver_class(
 def unrolled(solver_cls: type[diffrax.AbstractERK], name: str | None = None) -> type[diffrax.AbstractERK]:
     """The unrolled version of an explicit diffrax RK solver class (same tableau, order, interpolation)."""
     return solver_class(
-        _UnrolledERK,
+        UnrolledERK,
         solver_cls,
         _tuple_interpolation(solver_cls.interpolation_cls),
         name or f"Unrolled{solver_cls.__name__}",

@@ -52,7 +52,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..integrate.solvers import _UnrolledERK, result_if_finite, rk_stages, solver_class
+from ..integrate.solvers import UnrolledERK, result_if_finite, rk_stages, solver_class
 
 __all__ = ["available", "native_climb_solver", "native_solver", "unavailable_reason"]
 
@@ -351,7 +351,7 @@ def _stages(tab, terms, t0, y0, f0, h, have_f0, args, native=_stages_native):
     return stages(t0, y0, f0, h, have_f0, dynamic)
 
 
-class _NativeERK(_UnrolledERK):
+class _NativeERK(UnrolledERK):
     """An explicit RK solver whose step is the native kernel (the free tether's state)."""
 
     native_step: ClassVar = staticmethod(_stages_native)

@@ -48,11 +48,11 @@ from .batch_result import CASE_CODES, ClimbBatch, assemble
 from .climbing import (
     PAPER_RESIDUAL_TIME,
     ClimbBounds,
-    _check_climbers,
-    _climb_solvers,
-    _residual_time,
-    _SolveOptions,
+    ClimbSolveOptions,
+    check_climbers,
+    choose_residual_time,
     climb_args,
+    climb_solvers,
     initial_climb_state,
     jump_times,
     snapshot_nodes,
@@ -126,13 +126,13 @@ def climb_batch(
     params_l, climbers_l, couplings_l, residual_l = _validated(
         params, equilibria, climbers, couplings, residual_time
     )
-    solvers, native = _climb_solvers(native, params_l[0])
+    solvers, native = climb_solvers(native, params_l[0])
     arrivals = [float(np.max(np.asarray(cl.profile.end_time))) for cl in climbers_l]
     ends = np.array([a + r if t1 is None else float(t1) for a, r in zip(arrivals, residual_l, strict=True)])
     from .._base.validate import positive_float
 
     t_run = positive_float("t1", float(np.max(ends)), "s")
-    opts = _SolveOptions.make(
+    opts = ClimbSolveOptions.make(
         params_l[0],
         solvers,
         solver=solver,
@@ -212,7 +212,7 @@ def _validated(params, equilibria, climbers, couplings, residual_time):
         raise ValueError("climb_batch: no cases (equilibria is empty)")
     params_l = _per_case("params", params, size, TetherParams)
     couplings_l = [Coupling() if c is None else c for c in _per_case("couplings", couplings, size, Coupling)]
-    residual_l = [_residual_time(r) for r in _per_case("residual_time", residual_time, size, (int, float))]
+    residual_l = [choose_residual_time(r) for r in _per_case("residual_time", residual_time, size, (int, float))]
     climbers = list(climbers)
     if len(climbers) != size:
         raise ValueError(f"climbers has {len(climbers)} entries for {size} cases: give one per case")
@@ -223,7 +223,7 @@ def _validated(params, equilibria, climbers, couplings, residual_time):
                 f"couplings[{i}] must be a tether_jax.physics.elevator.Coupling, got {type(cp).__name__}"
             )
         ensure_feasible(p, eq, f"climb_batch (case {i})")
-        _check_climbers(p, eq, cl)
+        check_climbers(p, eq, cl)
     _check_shared(params_l, climbers_l, couplings_l)
     return params_l, climbers_l, couplings_l, residual_l
 

@@ -25,16 +25,16 @@ from ..integrate.diagnosis import EnergyDriftError, MaxStepsError, NonFiniteErro
 from ..integrate.state import pack
 from .batch_result import CASE_CODES
 from .climbing import (
-    _FINAL,
-    _SCALARS,
-    _TRACK,
-    _UNITS,
-    _chunk,
-    _failure,
-    _final_arrays,
-    _state_from_record,
-    _track_fn,
+    FIELD_UNITS,
+    FINAL_FIELDS,
+    SCALAR_FIELDS,
+    TRACK_FIELDS,
+    climb_chunk,
+    climb_failure,
     energy_balance,
+    final_arrays,
+    state_from_record,
+    track_fn,
 )
 from .free import chunk_times
 
@@ -77,11 +77,11 @@ def _chunk_case(case, shared):
     t0, t1, ts, snap_ts, dt0, snap_nodes, solver, controller, max_steps = shared
     if jumps is not None:
         controller = eqx.tree_at(lambda c: c.jump_ts, controller, jumps)
-    states, snaps, t_end, y_end, ok, hit_max, stats = _chunk(
+    states, snaps, t_end, y_end, ok, hit_max, stats = climb_chunk(
         y, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, max_steps, track=False
     )
     y_flat, unpack = pack(y)
-    fn = _track_fn(unpack, args)
+    fn = track_fn(unpack, args)
     track = jax.vmap(lambda t, s: fn(t, s, None))(ts, states)
     first = fn(t0, y_flat, None)
     return track, first, snaps, t_end, y_end, ok, hit_max, stats
@@ -109,7 +109,7 @@ class BatchChunks:
         self.tides = y0.tidal_work is not None
         # The track at t = 0 (the result's first row; its energy is E(0) of the balance):
         # from chunk 0's call, carried by every record so that a resumed run has it.
-        self.first = {key: records[-1][_FIRST + key] for key in _TRACK} if records else None
+        self.first = {key: records[-1][_FIRST + key] for key in TRACK_FIELDS} if records else None
         self.cases = {
             "status": np.zeros(self.size, int),
             "message": np.full(self.size, "", dtype="<U1024"),
@@ -127,10 +127,10 @@ class BatchChunks:
         """The state the run starts from: the initial one, or the last finished chunk's end."""
         if not records:
             return self.y0_host
-        return jax.tree_util.tree_map(np.asarray, _state_from_record(records[-1], self.tides))
+        return jax.tree_util.tree_map(np.asarray, state_from_record(records[-1], self.tides))
 
     def _finals(self, y) -> dict:
-        out = _final_arrays(y)  # without tides its work is a scalar 0: give every case its own
+        out = final_arrays(y)  # without tides its work is a scalar 0: give every case its own
         out["final_tidal_work"] = np.broadcast_to(
             np.asarray(out["final_tidal_work"], np.float64), (self.size,)
         ).copy()
@@ -159,7 +159,7 @@ class BatchChunks:
         (ta, tb, ts, snap_ts), out = self._solve(k, y)
         track, first, snap, t_end, y_end, ok, hit_max, stats = out
         if k == 0:
-            self.first = {key: np.asarray(first[key], np.float64) for key in _TRACK}
+            self.first = {key: np.asarray(first[key], np.float64) for key in TRACK_FIELDS}
         record = {
             "index": k,
             "t_start": ta,
@@ -168,7 +168,7 @@ class BatchChunks:
             "snapshot_ts": snap_ts,
             "snapshots": np.asarray(snap),
         }
-        record.update({key: np.asarray(track[key]) for key in _TRACK})
+        record.update({key: np.asarray(track[key]) for key in TRACK_FIELDS})
         record.update({_FIRST + key: v for key, v in self.first.items()})
         record.update(self._finals(y_end))
         record["energy_balance"] = energy_balance(record, self.first["energy"])
@@ -182,13 +182,13 @@ class BatchChunks:
             record[key] = np.where(dead_before, 0, record[key])  # restarted cases do no counted work
         _mark_failures(record, cases, self.bounds, np.asarray(ok), np.asarray(hit_max), self.opts, tb)
         dead = cases["status"] != 0
-        for key in _TRACK + ("energy_balance", "snapshots"):
+        for key in TRACK_FIELDS + ("energy_balance", "snapshots"):
             a = record[key].astype(np.float64)
             a[dead] = np.nan
             record[key] = a
         y_next = jax.tree_util.tree_map(
             lambda end, init: np.where(dead.reshape((-1,) + (1,) * (end.ndim - 1)), init, end),
-            _state_from_record(record, self.tides),
+            state_from_record(record, self.tides),
             self.y0_host,
         )
         record.update(self._finals(y_next))
@@ -209,8 +209,8 @@ def open_store(checkpoint_dir, fp, n_chunks):
     """(store or None, the finished chunks' records): process 0 writes; every process reads."""
     if checkpoint_dir is None:
         return None, []
-    keys = ("ts", "snapshot_ts", "snapshots") + _TRACK + _FINAL + ("energy_balance",) + _CASE_ARRAYS
-    keys += tuple(_FIRST + key for key in _TRACK)
+    keys = ("ts", "snapshot_ts", "snapshots") + TRACK_FIELDS + FINAL_FIELDS + ("energy_balance",) + _CASE_ARRAYS
+    keys += tuple(_FIRST + key for key in TRACK_FIELDS)
 
     def open_():
         return Checkpoints(
@@ -219,9 +219,9 @@ def open_store(checkpoint_dir, fp, n_chunks):
             n_chunks,
             fmt=CLIMB_BATCH_FORMAT,
             array_keys=keys,
-            scalar_keys=_SCALARS,
-            units=_UNITS,
-            finite_keys=("ts", "snapshot_ts") + _FINAL,
+            scalar_keys=SCALAR_FIELDS,
+            units=FIELD_UNITS,
+            finite_keys=("ts", "snapshot_ts") + FINAL_FIELDS,
         )
 
     if jax.process_count() == 1:
@@ -247,7 +247,7 @@ def _mark_failures(record, cases, bounds, ok, hit_max, opts, t_goal) -> None:
     """Give each case that failed in this chunk its code, message and time (its data end at the chunk's start)."""
     scalar = {"index": record["index"], "t_start": record["t_start"]}
     for c in np.nonzero(cases["status"] == 0)[0]:
-        one = {key: record[key][c] for key in _TRACK + _FINAL + ("energy_balance",)}
+        one = {key: record[key][c] for key in TRACK_FIELDS + FINAL_FIELDS + ("energy_balance",)}
         one.update(
             scalar,
             ts=record["ts"],
@@ -256,8 +256,8 @@ def _mark_failures(record, cases, bounds, ok, hit_max, opts, t_goal) -> None:
             rejected_steps=int(record["case_rejected"][c]),
         )
         failure = None
-        if not (bool(ok[c]) and all(np.all(np.isfinite(one[key])) for key in _TRACK + _FINAL)):
-            failure = _failure(one, bool(hit_max[c]), opts.max_steps, opts.solver, t_goal)
+        if not (bool(ok[c]) and all(np.all(np.isfinite(one[key])) for key in TRACK_FIELDS + FINAL_FIELDS)):
+            failure = climb_failure(one, bool(hit_max[c]), opts.max_steps, opts.solver, t_goal)
         else:
             failure = bounds[c].check(one)
         if failure is not None:

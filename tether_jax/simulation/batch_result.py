@@ -6,7 +6,7 @@ import equinox as eqx
 import numpy as np
 
 from .climb_result import Climb
-from .climbing import _TRACK
+from .climbing import TRACK_FIELDS
 
 __all__ = ["CASE_CODES", "ClimbBatch", "assemble"]
 
@@ -101,7 +101,7 @@ def assemble(records, first, y0, args, snap_nodes, equilibria, climbers_l, ends,
     """The batch's result from its chunks' records (``first``: the track at t = 0)."""
     size = len(equilibria)
     track = {}
-    for key in _TRACK:
+    for key in TRACK_FIELDS:
         parts = [np.asarray(first[key], np.float64)[:, None]] + [r[key] for r in records]
         track[key] = np.concatenate(parts, axis=1)
     ts = np.concatenate([[0.0]] + [r["ts"] for r in records])

@@ -85,18 +85,18 @@ class Climb(eqx.Module):
     @classmethod
     def from_records(cls, records, y0, args, snap_nodes, equilibrium, climbers, coupling, stats, result):
         """Assemble the chunk records of :func:`tether_jax.simulation.climbing.climb` (the initial state first)."""
-        from .climbing import _TRACK, _first_track, _state_from_record
+        from .climbing import TRACK_FIELDS, first_track, state_from_record
 
-        first = _first_track(y0, args)
+        first = first_track(y0, args)
         track = {}
-        for key in _TRACK:
+        for key in TRACK_FIELDS:
             parts = [np.asarray(first[key])[None]] + [r[key] for r in records]
             track[key] = np.concatenate(parts)
         ts = np.concatenate([[0.0]] + [r["ts"] for r in records])
         dx0 = np.asarray(y0.tether.displacements)[snap_nodes][None]
         snapshot_ts = np.concatenate([[0.0]] + [r["snapshot_ts"] for r in records])
         snapshots = np.concatenate([dx0] + [r["snapshots"] for r in records])
-        final = _state_from_record(records[-1], y0.tidal_work is not None) if records else y0
+        final = state_from_record(records[-1], y0.tidal_work is not None) if records else y0
         return cls(
             ts=ts,
             track=track,

@@ -64,7 +64,7 @@ CLIMB_FORMAT = "tether_jax.climb/1"
 PAPER_START = 100.0  # m along the tether: the paper's 0.1 km
 PAPER_RESIDUAL_TIME = 140 * 3600.0  # s parked after arrival
 
-_TRACK = (
+TRACK_FIELDS = (
     "positions",
     "velocities",
     "integral",
@@ -87,7 +87,7 @@ _TRACK = (
     "damping_work",
     "tidal_work",
 )
-_FINAL = (
+FINAL_FIELDS = (
     "final_displacements",
     "final_velocities",
     "final_positions",
@@ -97,7 +97,7 @@ _FINAL = (
     "final_damping_work",
     "final_tidal_work",
 )
-_SCALARS = ("index", "t_start", "t_end", "steps", "accepted_steps", "rejected_steps", "wall_time_s")
+SCALAR_FIELDS = ("index", "t_start", "t_end", "steps", "accepted_steps", "rejected_steps", "wall_time_s")
 
 
 def paper_climber(
@@ -179,7 +179,7 @@ def initial_climb_state(
 
 
 # ---------------------------------------------------------------- compiled chunk
-def _track_fn(unpack, args):
+def track_fn(unpack, args):
     def fn(t, y_flat, _):
         y = component_major(unpack(y_flat))
         _, terms = climb_field(t, y, args, axis=-1)
@@ -215,10 +215,10 @@ def _track_fn(unpack, args):
 
 
 @eqx.filter_jit
-def _first_track(y0, args):
+def first_track(y0, args):
     """The track quantities of the initial state (the first row of a Climb's track)."""
     flat, unpack = pack(y0)
-    return _track_fn(unpack, args)(0.0, flat, None)
+    return track_fn(unpack, args)(0.0, flat, None)
 
 
 def _flat_state(t, y_flat, args):
@@ -236,10 +236,10 @@ def _snapshot_fn(unpack, nodes):
 
 @eqx.filter_jit
 def _solve_chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, max_steps):
-    return _chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, max_steps, track=True)
+    return climb_chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, max_steps, track=True)
 
 
-def _chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, max_steps, *, track: bool):
+def climb_chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, max_steps, *, track: bool):
     """One chunk's solve: (track or states, snapshots, t_end, y_end, ok, hit_max, stats).
 
     ``track``: save the track quantities at ``ts`` (evaluated inside the
@@ -256,7 +256,7 @@ def _chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, m
 
     saveat = diffrax.SaveAt(
         subs=[
-            diffrax.SubSaveAt(ts=ts, fn=_track_fn(unpack, args) if track else _flat_state),
+            diffrax.SubSaveAt(ts=ts, fn=track_fn(unpack, args) if track else _flat_state),
             diffrax.SubSaveAt(ts=snap_ts, fn=_snapshot_fn(unpack, snap_nodes)),
             diffrax.SubSaveAt(t1=True),
         ]
@@ -282,7 +282,7 @@ def _chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, m
     return saved, snaps, sol.ts[2][0], component_major(unpack(last[0])), ok, hit_max, stats
 
 
-def _climb_solvers(native, params: TetherParams, climbers: Climber | None = None):
+def climb_solvers(native, params: TetherParams, climbers: Climber | None = None):
     """(solver table, native) for the climb's ``native`` option.
 
     The kernel has the half-sine :class:`SpeedProfile` built in: climbers with
@@ -329,7 +329,7 @@ class _SplitNorm(eqx.Module):
         return jnp.maximum(tether, jnp.max(jnp.abs(x[self.n_tether :])))
 
 
-def _controller(y0, n_nodes, rtol, atol, velocity_atol, work_atol, jump_ts):
+def step_controller(y0, n_nodes, rtol, atol, velocity_atol, work_atol, jump_ts):
     """PID control with one tolerance per state component and a norm that weighs the elevators.
 
     The error norm is max(RMS over the tether's 6N components, max over the
@@ -397,14 +397,14 @@ def energy_balance(record: dict, energy0) -> np.ndarray:
     return record["energy"] - np.asarray(energy0)[..., None] - work
 
 
-def _residual_time(residual_time) -> float:
+def choose_residual_time(residual_time) -> float:
     residual_time = float(residual_time)
     if not (math.isfinite(residual_time) and residual_time >= 0):
         raise ValueError(f"residual_time = {residual_time} is invalid: valid range is [0, inf) s")
     return residual_time
 
 
-class _SolveOptions(eqx.Module):
+class ClimbSolveOptions(eqx.Module):
     """The validated solver options of a climb (shared by :func:`climb` and the batched climb)."""
 
     solver: str
@@ -484,7 +484,7 @@ class _SolveOptions(eqx.Module):
         if not self.adaptive:
             return diffrax.ConstantStepSize()
         work_atol = 1.0  # J
-        return _controller(y0, n_nodes, self.rtol, self.atol, self.velocity_atol, work_atol, jumps)
+        return step_controller(y0, n_nodes, self.rtol, self.atol, self.velocity_atol, work_atol, jumps)
 
 
 # ---------------------------------------------------------------- climb
@@ -571,12 +571,12 @@ def climb(
         climbers = paper_climber(equilibrium, params, speed=speed, mass=mass)
     ensure_feasible(params, equilibrium, "climb")
     climbers = stack_climbers(climbers)
-    solvers, native = _climb_solvers(native, params, climbers)
-    _check_climbers(params, equilibrium, climbers)
-    residual_time = _residual_time(residual_time)
+    solvers, native = climb_solvers(native, params, climbers)
+    check_climbers(params, equilibrium, climbers)
+    residual_time = choose_residual_time(residual_time)
     arrival = float(np.max(np.asarray(climbers.profile.end_time)))
     t1 = positive_float("t1", arrival + residual_time if t1 is None else t1, "s")
-    opts = _SolveOptions.make(
+    opts = ClimbSolveOptions.make(
         params,
         solvers,
         solver=solver,
@@ -603,11 +603,11 @@ def climb(
     store = _store(checkpoint_dir, n_chunks, fp)
     records = store.load() if store is not None else []
     timing = {"compile": 0.0}
-    energy0 = float(_first_track(y0, args)["energy"])  # the Jacobi integral at t = 0
+    energy0 = float(first_track(y0, args)["energy"])  # the Jacobi integral at t = 0
     solve_chunk = _chunk_solver(
         opts, t1, solver, y0, args, controller, snap_nodes, energy0, len(records), timing
     )
-    y_start = y0 if not records else _state_from_record(records[-1], y0.tidal_work is not None)
+    y_start = y0 if not records else state_from_record(records[-1], y0.tidal_work is not None)
     start = time.perf_counter()
     bounds = ClimbBounds.make(params, equilibrium, climbers, energy_tolerance, max_displacement)
     records, failure = run_chunks(
@@ -681,9 +681,9 @@ def _store(checkpoint_dir, n_chunks: int, fp: str) -> Checkpoints | None:
         fp,
         n_chunks,
         fmt=CLIMB_FORMAT,
-        array_keys=("ts", "snapshot_ts", "snapshots") + _TRACK + _FINAL,
-        scalar_keys=_SCALARS,
-        units=_UNITS,
+        array_keys=("ts", "snapshot_ts", "snapshots") + TRACK_FIELDS + FINAL_FIELDS,
+        scalar_keys=SCALAR_FIELDS,
+        units=FIELD_UNITS,
     )
 
 
@@ -712,8 +712,8 @@ def _chunk_solver(opts, t1, solver, y0, args, controller, snap_nodes, energy0, f
             "snapshot_ts": snap_ts,
             "snapshots": np.asarray(snap),
         }
-        record.update({key: np.asarray(track[key]) for key in _TRACK})
-        record.update(_final_arrays(y_end))
+        record.update({key: np.asarray(track[key]) for key in TRACK_FIELDS})
+        record.update(final_arrays(y_end))
         record.update(
             steps=int(stats["num_steps"]),
             accepted_steps=int(stats["num_accepted_steps"]),
@@ -721,14 +721,14 @@ def _chunk_solver(opts, t1, solver, y0, args, controller, snap_nodes, energy0, f
             wall_time_s=time.perf_counter() - c0,
         )
         record["energy_balance"] = energy_balance(record, energy0)
-        if bool(ok) and all(np.all(np.isfinite(record[key])) for key in _TRACK + _FINAL):
+        if bool(ok) and all(np.all(np.isfinite(record[key])) for key in TRACK_FIELDS + FINAL_FIELDS):
             return record, y_end, None
-        return record, y_end, _failure(record, bool(hit_max), opts.max_steps, solver, tb)
+        return record, y_end, climb_failure(record, bool(hit_max), opts.max_steps, solver, tb)
 
     return solve_chunk
 
 
-_UNITS = {
+FIELD_UNITS = {
     "ts": "s",
     "positions": "m",
     "velocities": "m/s",
@@ -811,7 +811,7 @@ class ClimbBounds(eqx.Module):
         return None
 
 
-def _final_arrays(y: ClimbState) -> dict:
+def final_arrays(y: ClimbState) -> dict:
     return {
         "final_displacements": np.asarray(y.tether.displacements),
         "final_velocities": np.asarray(y.tether.velocities),
@@ -824,7 +824,7 @@ def _final_arrays(y: ClimbState) -> dict:
     }
 
 
-def _state_from_record(r: dict, tides: bool = False) -> ClimbState:
+def state_from_record(r: dict, tides: bool = False) -> ClimbState:
     """The state at the end of a chunk's record (``tides``: the state carries the tides' work)."""
     j = jnp.asarray
     return ClimbState(
@@ -840,14 +840,14 @@ def _state_from_record(r: dict, tides: bool = False) -> ClimbState:
     )
 
 
-def _failure(record, hit_max, max_steps, solver, t_goal) -> SimulationError:
+def climb_failure(record, hit_max, max_steps, solver, t_goal) -> SimulationError:
     k, ta, t_stop = record["index"], record["t_start"], record["t_end"]
     where = f"in chunk {k} ([{ta:.6g}, {t_goal:.6g}] s)"
     if hit_max:
         from ..integrate.diagnosis import max_steps_error
 
         return max_steps_error(record, max_steps, solver, where, t_goal)
-    bad = [key for key in _TRACK + _FINAL if not np.all(np.isfinite(record[key]))]
+    bad = [key for key in TRACK_FIELDS + FINAL_FIELDS if not np.all(np.isfinite(record[key]))]
     if bad:
         return NonFiniteError(
             f"the climb's state became non-finite (NaN/inf) by t = {t_stop:.6g} s {where} ({', '.join(bad[:4])}); "
@@ -858,7 +858,7 @@ def _failure(record, hit_max, max_steps, solver, t_goal) -> SimulationError:
     )
 
 
-def _check_climbers(params: TetherParams, equilibrium: Equilibrium, climbers: Climber) -> None:
+def check_climbers(params: TetherParams, equilibrium: Equilibrium, climbers: Climber) -> None:
     """Refuse climbers that would leave the tether (before anything is compiled)."""
     if equilibrium.positions.shape != (params.n_segments + 1, 3):
         raise ValueError(

@@ -32,7 +32,7 @@ from jaxtyping import Array, Float, Int
 
 from ..equilibrium.uniform import Equilibrium
 from ..integrate.checkpoints import Checkpoints, fingerprint
-from ..integrate.diagnosis import _state_from_record, diagnose
+from ..integrate.diagnosis import diagnose, state_from_record
 from ..integrate.methods import choose_solvers, rhs_evaluations
 from ..integrate.setup import (  # noqa: F401  (chunk_times, estimate_memory, saved_nodes: re-exported)
     MAX_STEPS_LIMIT,
@@ -324,7 +324,7 @@ def simulate(
     start = time.perf_counter()
     records, failure = run_chunks(
         solve_chunk,
-        y0 if not records else _state_from_record(records[-1]),
+        y0 if not records else state_from_record(records[-1]),
         records,
         plan.n_chunks,
         store=store,
@@ -469,7 +469,7 @@ def _assemble(
         disp = np.concatenate([d0] + [r["displacements"] for r in records])
         vel = np.concatenate([v0] + [r["velocities"] for r in records])
         system_energy = [r["energy"] for r in records]
-        final = _state_from_record(records[-1])
+        final = state_from_record(records[-1])
     else:
         ts, disp, vel, final = np.zeros(1), d0, v0, y0
     energy = np.concatenate([[e0]] + (system_energy or []))

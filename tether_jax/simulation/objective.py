@@ -65,7 +65,7 @@ from ..physics.constants import OMEGA_EARTH
 from ..physics.dynamics import make_reference
 from ..physics.elevator import Coupling
 from ..physics.params import TetherParams
-from .climbing import _controller
+from .climbing import step_controller
 from .traced import distance_to_radius, peak_margin, rms_amplitude, start_state, traced_geometry
 
 __all__ = [
@@ -259,7 +259,7 @@ def _outputs(params, climber, problem, solver):
     reference = make_reference(system, eq.positions)
     reference_cm = reference.component_major()
     y0_flat, unpack = pack(y0)
-    controller = _controller(y0, n_nodes, problem.rtol, problem.atol, problem.atol * OMEGA_EARTH, 1.0, [])
+    controller = step_controller(y0, n_nodes, problem.rtol, problem.atol, problem.atol * OMEGA_EARTH, 1.0, [])
     if problem.adjoint == "forward":
         adjoint = diffrax.ForwardMode()
     else:

@@ -22,10 +22,18 @@ from ..physics.climber import stack_climbers
 from ..physics.control import PIGains
 from ..physics.elevator import Coupling
 from ..simulation.batch import ClimbBatch, climb_batch
-from ..simulation.climbing import PAPER_RESIDUAL_TIME, PAPER_START, _check_climbers, paper_climber
+from ..simulation.climbing import PAPER_RESIDUAL_TIME, PAPER_START, check_climbers, paper_climber
 from .cases import split
 from .dataset import Labelled
-from .runs import COMPONENTS, _add_equilibrium, _equilibria, _inputs, _one, _prepare, _status
+from .runs import (
+    COMPONENTS,
+    add_equilibrium,
+    case_inputs,
+    case_status,
+    one_case,
+    prepare_cases,
+    solve_equilibria,
+)
 
 __all__ = ["sweep_climbs"]
 
@@ -94,12 +102,12 @@ def sweep_climbs(
         ``time`` (``counterweight_displacement``, ``climber_distance``, ...)
         and over (``snapshot_time``, ``snapshot_node``) (``tether_displacement``).
     """
-    spec, base, rows, params_l, lats = _prepare("climb", cases, params, latitude_deg)
+    spec, base, rows, params_l, lats = prepare_cases("climb", cases, params, latitude_deg)
     coupling = Coupling() if coupling is None else coupling
     if not isinstance(coupling, Coupling):
         raise ValueError(f"coupling must be a tether_jax.physics.elevator.Coupling, got {type(coupling).__name__}")
-    eqs = _equilibria(params_l, lats, residual_tol, devices)
-    feasible, names, reasons = _status(eqs, params_l, residual_tol)
+    eqs = solve_equilibria(params_l, lats, residual_tol, devices)
+    feasible, names, reasons = case_status(eqs, params_l, residual_tol)
     defaults = dict(
         speed=speed,
         mass=mass,
@@ -116,10 +124,10 @@ def sweep_climbs(
         if not feasible[i]:
             continue
         groups = split(row)
-        eq = _one(eqs, i)
+        eq = one_case(eqs, i)
         try:
             climber = stack_climbers(_climber(eq, params_l[i], groups, defaults))
-            _check_climbers(params_l[i], eq, climber)
+            check_climbers(params_l[i], eq, climber)
             cp = dataclasses.replace(coupling, **groups["coupling"]) if groups["coupling"] else coupling
             residual = float(groups["climb"].get("residual_time", residual_time))
         except ValueError as err:
@@ -134,7 +142,7 @@ def sweep_climbs(
         for j, i in enumerate(chosen):
             status[i], messages[i] = batch.status[j], batch.messages[j]
     lab = Labelled(spec)
-    _add_equilibrium(lab, eqs, feasible, names, reasons, arrays=False)
+    add_equilibrium(lab, eqs, feasible, names, reasons, arrays=False)
     lab.add(
         "climb_status",
         status,
@@ -145,7 +153,7 @@ def sweep_climbs(
     defaults.update(latitude_deg=latitude_deg, coupling=coupling, residual_time=residual_time, t1=t1)
     options = _options_json(defaults, climb_options, batch)
     return lab.build(
-        {"title": "tether_jax climb sweep", "what": "climb", "inputs": _inputs("climb", spec, base, options)}
+        {"title": "tether_jax climb sweep", "what": "climb", "inputs": case_inputs("climb", spec, base, options)}
     )
 
 

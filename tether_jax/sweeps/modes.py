@@ -25,13 +25,13 @@ from ..physics.params import TetherParams
 from .dataset import Labelled
 from .runs import (
     COMPONENTS,
-    _add_equilibrium,
-    _equilibria,
-    _inputs,
-    _prepare,
-    _residual_tol,
-    _stack,
-    _status,
+    add_equilibrium,
+    case_inputs,
+    case_status,
+    prepare_cases,
+    residual_tolerance_for,
+    solve_equilibria,
+    stack_cases,
 )
 
 __all__ = ["MODAL_CODES", "sweep_modes"]
@@ -204,15 +204,15 @@ def sweep_modes(
     from .._base.validate import check_int
     from ..modal.analysis import MAX_MODES
 
-    spec, base, rows, params_l, lats = _prepare("modal", cases, params, latitude_deg)
+    spec, base, rows, params_l, lats = prepare_cases("modal", cases, params, latitude_deg)
     check_int("n_modes", n_modes, 1, min(MAX_MODES, 3 * (base.n_segments + 1) - 1))
-    call = _ModalCall(n_modes, stability_rtol, _residual_tol(residual_tol))
-    stacked = _stack(params_l)
-    eqs = _equilibria(params_l, lats, residual_tol, devices)
+    call = _ModalCall(n_modes, stability_rtol, residual_tolerance_for(residual_tol))
+    stacked = stack_cases(params_l)
+    eqs = solve_equilibria(params_l, lats, residual_tol, devices)
     modes = run_batched(call, (stacked, eqs), None, devices=devices)
-    feasible, names, reasons = _status(eqs, params_l, residual_tol)
+    feasible, names, reasons = case_status(eqs, params_l, residual_tol)
     lab = Labelled(spec)
-    _add_equilibrium(lab, eqs, feasible, names, reasons, arrays=False)
+    add_equilibrium(lab, eqs, feasible, names, reasons, arrays=False)
     lab.coord("mode", np.arange(1, n_modes + 1), "1", "mode number, longest period first")
     lab.coord(
         "motion",
@@ -268,8 +268,8 @@ def sweep_modes(
         "latitude_deg": latitude_deg,
         "n_modes": n_modes,
         "stability_rtol": stability_rtol,
-        "residual_tol": _residual_tol(residual_tol),
+        "residual_tol": residual_tolerance_for(residual_tol),
     }
     return lab.build(
-        {"title": "tether_jax modal sweep", "what": "modal", "inputs": _inputs("modal", spec, base, options)}
+        {"title": "tether_jax modal sweep", "what": "modal", "inputs": case_inputs("modal", spec, base, options)}
     )

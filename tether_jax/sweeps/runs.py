@@ -54,7 +54,7 @@ def _fmt_case(case: dict) -> str:
     return ", ".join(f"{k} = {v:g}" for k, v in case.items())
 
 
-def _stack(trees):
+def stack_cases(trees):
     return jax.tree_util.tree_map(lambda *x: np.stack([np.asarray(v) for v in x]), *trees)
 
 
@@ -62,7 +62,7 @@ def _latitudes(cases: list[dict], latitude_deg: float) -> np.ndarray:
     return np.array([float(c.get("latitude_deg", latitude_deg)) for c in cases])
 
 
-def _prepare(what, cases, params, latitude_deg):
+def prepare_cases(what, cases, params, latitude_deg):
     spec = as_cases(cases)
     check_uses(what, spec)
     base = TetherParams() if params is None else params
@@ -75,16 +75,16 @@ def _prepare(what, cases, params, latitude_deg):
     return spec, base, rows, _case_params(base, rows), _latitudes(rows, latitude_deg)
 
 
-def _residual_tol(residual_tol):
+def residual_tolerance_for(residual_tol):
     return RESIDUAL_TOL if residual_tol is None else residual_tol
 
 
 # ---------------------------------------------------------------- equilibria
-def _equilibria(params_l, lats, residual_tol, devices):
+def solve_equilibria(params_l, lats, residual_tol, devices):
     """The batch's equilibria (NumPy, the case first)."""
     return run_batched(
-        _EqCall(_residual_tol(residual_tol)),
-        (_stack(params_l), lats),
+        _EqCall(residual_tolerance_for(residual_tol)),
+        (stack_cases(params_l), lats),
         None,
         devices=devices,
         partition="auto",
@@ -109,11 +109,11 @@ class _EqCall:
         return isinstance(other, _EqCall) and other.residual_tol == self.residual_tol
 
 
-def _one(tree, i):
+def one_case(tree, i):
     return jax.tree_util.tree_map(lambda x: x[i] if isinstance(x, np.ndarray) else x, tree)
 
 
-def _status(eqs, params_l, residual_tol):
+def case_status(eqs, params_l, residual_tol):
     """(feasible (B,), status names (B,), reasons (B,)): the physical reason of each infeasible case."""
     feasible = np.asarray(eqs.feasible, bool)
     codes = np.asarray(eqs.status._value).astype(int)
@@ -125,7 +125,7 @@ def _status(eqs, params_l, residual_tol):
         if key not in known:
             try:
                 known[key] = str(
-                    infeasibility_error(params_l[i], _one(eqs, i), residual_tol=_residual_tol(residual_tol))
+                    infeasibility_error(params_l[i], one_case(eqs, i), residual_tol=residual_tolerance_for(residual_tol))
                 )
             except Exception as err:  # noqa: BLE001 - the status's own message then
                 known[key] = f"{EquilibriumStatus._index_to_message[codes[i]]} ({type(err).__name__})"
@@ -144,7 +144,7 @@ def _masked(values, feasible):
     return np.where(mask, values, np.nan)
 
 
-def _add_equilibrium(lab: Labelled, eqs, feasible, names, reasons, *, arrays: bool):
+def add_equilibrium(lab: Labelled, eqs, feasible, names, reasons, *, arrays: bool):
     lab.add("feasible", feasible, long_name="an equilibrium exists (every physical check holds)")
     lab.add("status", names, long_name="EquilibriumStatus name (feasible, beyond_max_latitude, ...)")
     lab.add("reason", reasons, long_name="why the case has no equilibrium ('' when feasible)")
@@ -176,7 +176,7 @@ def _add_equilibrium(lab: Labelled, eqs, feasible, names, reasons, *, arrays: bo
         lab.add("areas", _masked(eqs.areas, feasible), ("node",), "m^2", "boundary areas A_1..A_{n+1}")
 
 
-def _inputs(what, spec, base, options) -> dict:
+def case_inputs(what, spec, base, options) -> dict:
     return {"what": what, "params": params_json(base), "cases": spec.to_json(), "options": options}
 
 
@@ -200,16 +200,16 @@ def sweep_equilibria(
         ``max_force_residual``, ``positions`` (node, component) and ``areas``
         (node), over the case dims.
     """
-    spec, base, rows, params_l, lats = _prepare("equilibrium", cases, params, latitude_deg)
-    eqs = _equilibria(params_l, lats, residual_tol, devices)
-    feasible, names, reasons = _status(eqs, params_l, residual_tol)
+    spec, base, rows, params_l, lats = prepare_cases("equilibrium", cases, params, latitude_deg)
+    eqs = solve_equilibria(params_l, lats, residual_tol, devices)
+    feasible, names, reasons = case_status(eqs, params_l, residual_tol)
     lab = Labelled(spec)
-    _add_equilibrium(lab, eqs, feasible, names, reasons, arrays=True)
-    options = {"latitude_deg": latitude_deg, "residual_tol": _residual_tol(residual_tol)}
+    add_equilibrium(lab, eqs, feasible, names, reasons, arrays=True)
+    options = {"latitude_deg": latitude_deg, "residual_tol": residual_tolerance_for(residual_tol)}
     return lab.build(
         {
             "title": "tether_jax equilibrium sweep",
             "what": "equilibrium",
-            "inputs": _inputs("equilibrium", spec, base, options),
+            "inputs": case_inputs("equilibrium", spec, base, options),
         }
     )
