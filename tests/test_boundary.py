@@ -342,7 +342,7 @@ def test_sigterm_is_an_interrupt_so_cleanup_runs(tmp_path):
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(5)  # the handler raises before this ends
     assert os.listdir(tmp_path) == []
-    rc_line = __import__("tether_jax._base.outputs", fromlist=["exit_status"]).exit_status(
+    rc_line = __import__("tether_jax.cli.common", fromlist=["exit_status"]).exit_status(
         Terminated("terminated")
     )
     assert rc_line == (1, "tether-jax: interrupted: terminated")

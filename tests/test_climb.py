@@ -13,7 +13,8 @@ import tether_jax as tj
 from tether_jax.physics.climber import Climber, kink_energy
 from tether_jax.physics.control import SpeedProfile
 from tether_jax.physics.elevator import Coupling
-from tether_jax.simulation.climbing import climb, paper_climber
+from tether_jax.simulation.climb_setup import paper_climber
+from tether_jax.simulation.climbing import climb
 
 N = 10
 HOUR = 3600.0

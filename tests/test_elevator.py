@@ -12,7 +12,7 @@ import tether_jax as tj
 from tether_jax.physics import elevator as el
 from tether_jax.physics.climber import climb_field, climb_geometry, point_at_distance, stack_climbers
 from tether_jax.physics.dynamics import make_reference
-from tether_jax.simulation.climbing import initial_climb_state, paper_climber
+from tether_jax.simulation.climb_setup import initial_climb_state, paper_climber
 
 RNG = np.random.default_rng(7)
 

@@ -17,6 +17,7 @@ import pytest
 import tether_jax as tj
 from tether_jax.integrate import methods as integrate
 from tether_jax.integrate import state as st
+from tether_jax.native import dispatch
 from tether_jax.native import kernel as native
 from tether_jax.physics.constants import J2_EARTH
 from tether_jax.physics.dynamics import make_reference
@@ -217,7 +218,7 @@ def test_native_derivatives_are_the_pure_jax_ones():
     def run(solver_cls, controller, dt0=None):
         return lambda y: _solve(solver_cls(), y, unpack, args, controller, dt0)
 
-    nat, pure = run(integrate.NATIVE_SOLVERS["dopri8"], pid), run(integrate.SOLVERS["dopri8"], pid)
+    nat, pure = run(dispatch.NATIVE_SOLVERS["dopri8"], pid), run(integrate.SOLVERS["dopri8"], pid)
     _, t_nat = jax.jvp(nat, (y,), (direction,))
     _, t_pure = jax.jvp(pure, (y,), (direction,))
     eps = 1e-2
@@ -229,7 +230,7 @@ def test_native_derivatives_are_the_pure_jax_ones():
     const = diffrax.ConstantStepSize()
     w = jnp.linspace(-1.0, 1.0, y.shape[0])
     loss = lambda cls: lambda y: jnp.dot(w, run(cls, const, 2.0)(y))
-    g_nat = jax.grad(loss(integrate.NATIVE_SOLVERS["rk4_fixed"]))(y)
+    g_nat = jax.grad(loss(dispatch.NATIVE_SOLVERS["rk4_fixed"]))(y)
     g_pure = jax.grad(loss(integrate.SOLVERS["rk4_fixed"]))(y)
     np.testing.assert_allclose(
         np.asarray(g_nat), np.asarray(g_pure), atol=1e-10 * float(jnp.max(jnp.abs(g_pure)))

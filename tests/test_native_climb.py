@@ -30,7 +30,7 @@ def _climb_problem(parking="friction", reaction=True, damping_time=0.0, n_climbe
     from tether_jax.physics.climber import Climber, climb_geometry, stack_climbers
     from tether_jax.physics.control import SpeedProfile
     from tether_jax.physics.elevator import Coupling
-    from tether_jax.simulation.climbing import initial_climb_state
+    from tether_jax.simulation.climb_setup import initial_climb_state
 
     earth = tj.Earth() if j2 is None else tj.Earth(j2=j2)
     p = tj.TetherParams(n_segments=12, damping_time=damping_time, earth=earth)

@@ -18,9 +18,10 @@ import pytest
 import sweep_setup as S
 
 import tether_jax as tj
-from tether_jax.integrate.batching import equilibrium_sweep
-from tether_jax.simulation.climbing import climb, paper_climber
+from tether_jax.simulation.climb_setup import paper_climber
+from tether_jax.simulation.climbing import climb
 from tether_jax.sweeps import CaseList, Grid, load_sweep, save_sweep, sweep_climbs, sweep_equilibria
+from tether_jax.sweeps.runs import equilibrium_sweep
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 WORKER = os.path.join(HERE, "sweep_worker.py")
@@ -119,11 +120,11 @@ def test_sweep_keeps_failures_as_values(workers):
 
 def test_public_names_are_the_functions():
     """tj.sweep is the function, not a submodule (submodule imports set package attributes)."""
-    import tether_jax.integrate.batching
     import tether_jax.sweeps
+    import tether_jax.sweeps.runs
 
     assert (
-        tj.sweep is tether_jax.sweeps.sweep and tj.equilibrium_sweep is tether_jax.integrate.batching.equilibrium_sweep
+        tj.sweep is tether_jax.sweeps.sweep and tj.equilibrium_sweep is tether_jax.sweeps.runs.equilibrium_sweep
     )
     with pytest.raises(ValueError, match="what = 'modes' is invalid"):
         tj.sweep("modes", {"latitude_deg": [0.0]})

@@ -10,19 +10,20 @@ equilibrium alone never loads the integrators, the eigen-solvers or matplotlib.
 """
 
 import importlib
+from typing import TYPE_CHECKING
 
 import jax
 
-jax.config.update("jax_enable_x64", True)
+from ._base.version import __version__ as __version__
 
-__version__ = "0.1.0"
+jax.config.update("jax_enable_x64", True)
 
 #: public name -> the submodule that defines it
 _EXPORTS = {
     "CheckpointError": "integrate.checkpoints",
     "Interrupted": "integrate.chunks",
     "climb": "simulation.climbing",
-    "paper_climber": "simulation.climbing",
+    "paper_climber": "simulation.climb_setup",
     "Climber": "physics.climber",
     "Climb": "simulation.climb_result",
     "ClimbOutputs": "simulation.objective",
@@ -71,7 +72,7 @@ _EXPORTS = {
     "SimState": "integrate.state",
     "TaperEquilibrium": "equilibrium.taper",
     "solve_taper": "equilibrium.taper",
-    "TetherDeviation": "integrate.state",
+    "TetherDeviation": "physics.dynamics",
     "initial_state": "integrate.state",
     "CaseList": "sweeps",
     "Grid": "sweeps",
@@ -79,10 +80,73 @@ _EXPORTS = {
     "save_sweep": "sweeps",
     "sweep": "sweeps",
     "ClimbBatch": "simulation.batch",
-    "equilibrium_sweep": "integrate.batching",
+    "equilibrium_sweep": "sweeps.runs",
 }
 
 __all__ = sorted(_EXPORTS)
+
+if TYPE_CHECKING:  # what IDEs and type checkers see; at run time each name is imported on first use
+    from .equilibrium.taper import TaperEquilibrium, solve_taper
+    from .equilibrium.uniform import (
+        Equilibrium,
+        EquilibriumError,
+        EquilibriumStatus,
+        LatitudeError,
+        NoEquilibriumError,
+        closure_residual,
+        max_latitude,
+        solve_equilibrium,
+    )
+    from .integrate.checkpoints import CheckpointError
+    from .integrate.chunks import Interrupted
+    from .integrate.diagnosis import (
+        EnergyDriftError,
+        MaxStepsError,
+        NonFiniteError,
+        PhysicsError,
+        SimulationError,
+        StateBoundError,
+    )
+    from .integrate.state import SimState, initial_state
+    from .modal.analysis import (
+        ModalError,
+        ModalResult,
+        ModalWarning,
+        modal_analysis,
+        modal_table,
+        mode_periods,
+    )
+    from .physics.climber import Climber
+    from .physics.constants import J2_EARTH, Earth
+    from .physics.control import PIGains, ShapedSpeedProfile, SpeedProfile
+    from .physics.dynamics import (
+        TetherDeviation,
+        TetherState,
+        TetherSystem,
+        accelerations,
+        jacobi_integral,
+        potential_energy,
+        static_residual,
+        tether_forces,
+        vector_field,
+    )
+    from .physics.elevator import Coupling
+    from .physics.params import TetherParams
+    from .physics.tides import Tides
+    from .simulation.batch import ClimbBatch
+    from .simulation.climb_result import Climb
+    from .simulation.climb_setup import paper_climber
+    from .simulation.climbing import climb
+    from .simulation.free import Simulation, simulate
+    from .simulation.objective import (
+        ClimbOutputs,
+        ClimbProblem,
+        climb_jvp,
+        climb_outputs,
+        climb_value_and_grad,
+    )
+    from .sweeps import CaseList, Grid, load_sweep, save_sweep, sweep
+    from .sweeps.runs import equilibrium_sweep
 
 
 #: submodules reachable as attributes before they are imported (``tj.design.design_taper``)

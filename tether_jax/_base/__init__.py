@@ -17,7 +17,6 @@ _EXPORTS = {
     "check_range": "validate",
     "count": "validate",
     "enable_compilation_cache": "cache",
-    "exit_status": "outputs",
     "finite_or_none": "outputs",
     "is_concrete": "validate",
     "one_line": "outputs",

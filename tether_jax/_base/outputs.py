@@ -7,8 +7,6 @@ Shared by every subcommand (a later ``climb`` uses the same helpers):
   it and renamed into place only when complete; an existing non-empty folder
   is refused unless ``overwrite``; a failed run leaves nothing behind (its
   checkpoints, which live elsewhere, stay).
-* :func:`exit_status`: the exit code and one-line message of any exception
-  (2 bad input, 1 a solve that failed or an interrupt).
 * :func:`one_line_warnings`, :func:`signals_as_interrupts`: warnings as one
   line each on stderr; SIGTERM handled like Ctrl-C, so cleanup runs.
 """
@@ -29,7 +27,6 @@ import numpy as np
 
 __all__ = [
     "OutputDir",
-    "exit_status",
     "finite_or_none",
     "one_line",
     "one_line_warnings",
@@ -186,39 +183,6 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
-
-
-# ---------------------------------------------------------------- failures
-def exit_status(exc: BaseException) -> tuple[int, str]:
-    """(exit code, one-line message) for an exception that ends a command.
-
-    2: bad input (ValueError, which includes NoEquilibriumError, LatitudeError
-    and CheckpointError; an OSError on an output path). 1: a solve that failed
-    (EquilibriumError, SimulationError, ModalError), an interrupt, or anything
-    unexpected (then with a hint to rerun with --debug).
-    """
-    from ..equilibrium.uniform import EquilibriumError
-    from ..integrate.diagnosis import SimulationError
-    from ..modal.analysis import ModalError
-
-    if isinstance(exc, KeyboardInterrupt):
-        text = one_line(exc)
-        if not text.startswith("interrupted"):
-            text = "interrupted" + (f": {text}" if text else "")
-        return 1, f"{PROG}: {text}"
-    if isinstance(exc, ValueError):
-        return 2, f"{PROG}: error: {one_line(exc)}"
-    if isinstance(exc, SimulationError):
-        return 1, f"{PROG}: simulation failed: {one_line(exc)}"
-    if isinstance(exc, (EquilibriumError, ModalError)):
-        return 1, f"{PROG}: solver failed: {one_line(exc)}"
-    if isinstance(exc, OSError):
-        where = f" {exc.filename}" if exc.filename else ""
-        return 2, f"{PROG}: error: cannot write{where}: {one_line(exc.strerror or exc)}"
-    return (
-        1,
-        f"{PROG}: internal error: {type(exc).__name__}: {one_line(exc)} (rerun with --debug for the traceback)",
-    )
 
 
 @contextlib.contextmanager

@@ -11,6 +11,17 @@ import os
 
 import numpy as np
 
+from .common import (
+    add_output_options,
+    add_params,
+    emit,
+    fmt_table,
+    params_from_args,
+    perturbations_from_args,
+    positive,
+    tolerance_arg,
+)
+
 CLIMB_FILES = """Output of `tether-jax climb` (in --out DIR):
   climb.npz    the Climb (tether_jax.Climb.load reads it), SI units: ts (T,) track times;
                track_positions (T, K, 3) and track_velocities of the climbers, track_distance (T, K) along
@@ -26,7 +37,6 @@ CLIMB_FILES = """Output of `tether-jax climb` (in --out DIR):
 
 def register(sub) -> None:
     """Add the ``climb`` subcommand to the parser's subcommands."""
-    from .commands import add_output_options, add_params
 
     p = sub.add_parser(
         "climb",
@@ -77,10 +87,9 @@ def cmd_climb(args) -> int:
     from ..equilibrium.uniform import solve_equilibrium
     from ..physics.control import SpeedProfile
     from ..physics.elevator import Coupling
-    from ..simulation.climbing import climb, paper_climber
+    from ..simulation.climb_setup import paper_climber
+    from ..simulation.climbing import climb
     from ..studies import climb_plots
-    from .commands import emit, fmt_table, params_from_args, perturbations_from_args, positive, tolerance_arg
-
     for name, value in (
         ("--speed", args.speed),
         ("--mass", args.mass),

@@ -11,149 +11,29 @@ same handling from :func:`main`.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import re
 import sys
 
 import numpy as np
 
-from .._base.outputs import OutputDir, exit_status, one_line_warnings, signals_as_interrupts, strict_json
-
-PARAM_OPTIONS = (
-    # flag, TetherParams field, type, help
-    ("--stress", "design_stress", float, "design stress sigma0 (Pa), default 60e9"),
-    ("--modulus", "youngs_modulus", float, "Young's modulus E (Pa), default 1000e9"),
-    ("--density", "density", float, "density (kg/m^3), default 1100"),
-    ("--area", "anchor_area", float, "anchor cross-section A_1 (m^2), default 5e-6"),
-    ("--length", "length", float, "unstrained length L (m), default 1e8"),
-    ("--segments", "n_segments", int, "number of segments n, default 1000"),
-    ("--damping-time", "damping_time", float, "Kelvin-Voigt retardation time eta (s), default 0"),
+from .._base.outputs import OutputDir, one_line_warnings, signals_as_interrupts, strict_json
+from .climb import register as _register_climb
+from .common import (
+    Parser,
+    add_output_options,
+    add_params,
+    emit,
+    exit_status,
+    fmt_table,
+    modes_arg,
+    params_from_args,
+    perturbations_from_args,
+    tolerance_arg,
 )
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # bad usage: one line, exit 2
-        self.exit(2, f"tether-jax: error: {message}\n")
-
-
-def add_params(p: argparse.ArgumentParser) -> None:
-    for flag, field, typ, help_ in PARAM_OPTIONS:
-        p.add_argument(flag, dest=field, type=typ, default=None, help=help_)
-    p.add_argument(
-        "--residual-tol",
-        type=float,
-        default=None,
-        help="largest nodal force residual of a feasible equilibrium, as a fraction of the anchor "
-        "tension, default 1e-6",
-    )
-    _add_perturbations(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-
-
-def tolerance_arg(args) -> dict:
-    """The equilibrium's residual_tol from --residual-tol (validated by the library)."""
-    return {} if args.residual_tol is None else {"residual_tol": args.residual_tol}
-
-
-def _add_perturbations(p: argparse.ArgumentParser) -> None:
-    """--j2 and --tides (MODEL.md 9), off by default; recorded in every output."""
-    from ..physics.constants import J2_EARTH
-    from ..physics.tides import DEFAULT_EPOCH
-
-    p.add_argument(
-        "--j2",
-        type=float,
-        nargs="?",
-        const=J2_EARTH,
-        default=None,
-        help=f"Earth's oblateness: J2 = VALUE, or {J2_EARTH} without one (default: off, point mass)",
-    )
-    p.add_argument(
-        "--tides",
-        nargs="?",
-        const="moon+sun",
-        choices=("moon+sun", "moon", "sun"),
-        default=None,
-        help="lunisolar tides in the time simulation (default: off); the equilibrium and modes are tide-free",
-    )
-    p.add_argument(
-        "--epoch", default=DEFAULT_EPOCH, help=f"UTC epoch of t = 0 for --tides, default {DEFAULT_EPOCH}"
-    )
-    p.add_argument(
-        "--anchor-longitude",
-        type=float,
-        default=0.0,
-        help="east longitude of the anchor meridian for --tides (deg), default 0",
-    )
-
-
-def params_from_args(args):
-    from ..physics.constants import Earth
-    from ..physics.params import TetherParams
-    from ..physics.tides import Tides
-
-    kwargs = {f: getattr(args, f) for _, f, _, _ in PARAM_OPTIONS if getattr(args, f) is not None}
-    if getattr(args, "j2", None) is not None:
-        kwargs["earth"] = Earth(j2=args.j2)
-    if getattr(args, "tides", None) is not None:
-        kwargs["tides"] = Tides.at(
-            args.epoch,
-            moon="moon" in args.tides,
-            sun="sun" in args.tides,
-            longitude_deg=args.anchor_longitude,
-        )
-    return TetherParams(**kwargs)
-
-
-def perturbations_from_args(params, static: bool = True) -> dict:
-    """The perturbations of ``params`` for output metadata (MODEL.md 9); ``static``: a tide-free result."""
-    j2 = params.earth.j2
-    out = {
-        "j2": None if j2 is None else float(j2),
-        "tides": None if params.tides is None else params.tides.metadata(),
-    }
-    if static and params.tides is not None:
-        out["tides"]["note"] = (
-            "tides are a forcing of the simulation: this static or modal result is tide-free"
-        )
-    return out
-
-
-def emit(args, record: dict, lines: list[str]) -> None:
-    if args.json:
-        print(strict_json(record))
-    else:
-        print("\n".join(lines))
-
-
-def add_output_options(p: argparse.ArgumentParser, default: str, what: str) -> None:
-    """``--out`` (written atomically) and ``--overwrite``, for every subcommand that writes a folder."""
-    p.add_argument("--out", default=default, help=f"output folder for {what}, default ./{default}")
-    p.add_argument(
-        "--overwrite", action="store_true", help="replace --out if it exists and is not empty (else refused)"
-    )
-
-
-def positive(name: str, value, integer: bool = False):
-    if value is None:
-        return None
-    ok = math.isfinite(value) and value > 0 if not integer else value >= 1
-    if not ok:
-        raise ValueError(
-            f"{name} = {value} is invalid: valid range is {'[1, inf)' if integer else '(0, inf)'}"
-        )
-    return value
-
-
-def fmt_table(record: dict) -> list[str]:
-    width = max(len(k) for k in record)
-    out = []
-    for k, v in record.items():
-        if isinstance(v, dict):
-            v = strict_json(v)
-        out.append(f"{k:<{width}}  {v:.10g}" if isinstance(v, float) else f"{k:<{width}}  {v}")
-    return out
+from .design import register as _register_design
+from .simulate import register as _register_simulate
+from .sweep import register as _register_sweep
 
 
 # ---------------------------------------------------------------- equilibrium
@@ -223,212 +103,7 @@ def cmd_reproduce(args) -> int:
 
 
 # ---------------------------------------------------------------- simulate
-SIMULATION_FILES = """Output of `tether-jax simulate` (in --out DIR):
-  simulation.npz   arrays (SI units; T save times, K saved nodes, counterweight last):
-                   ts_s (T,), node_indices (K,), reference_positions_m (K, 3) equilibrium positions,
-                   displacements_m (T, K, 3) r - r_eq, velocities_m_s (T, K, 3),
-                   energy_J (T,) Jacobi integral minus its equilibrium value,
-                   tidal_work_J (T,) with --tides: the tides' work since t = 0 (energy_J - energy_J[0] equals it)
-  simulation.json  inputs (parameters, latitude, perturbation, solver, tolerances) and stats
-  counterweight.png  the counterweight's displacement from equilibrium against time"""
-
-
-def _perturbation_mode(params, eq, mode: int, amplitude: float):
-    import warnings
-
-    from ..modal import analysis as modal
-
-    if mode > modal.MAX_MODES:
-        raise ValueError(f"--perturb-mode = {mode} is invalid: valid range is [1, {modal.MAX_MODES}]")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", modal.ModalWarning)  # said below, as the error
-        analysis = modal.modal_analysis(params, eq, mode)
-    if analysis.n_found < mode:
-        why = f" (with --damping-time {float(params.damping_time):g} s the others are overdamped)"
-        raise ValueError(
-            f"--perturb-mode {mode}: only {analysis.n_found} oscillatory modes exist for these parameters"
-            f"{why if float(params.damping_time) > 0 else ''}: choose a mode in 1..{analysis.n_found}"
-            if analysis.n_found
-            else f"--perturb-mode {mode}: no oscillatory mode exists for these parameters{why}"
-        )
-    shape = np.real(np.asarray(analysis.shapes[mode - 1]))
-    peak = float(np.max(np.linalg.norm(shape, axis=-1)))
-    if not peak > 0:
-        raise ValueError(f"--perturb-mode {mode}: the mode shape is zero")
-    return amplitude * shape / peak, float(np.asarray(analysis.periods_h)[mode - 1])
-
-
-def cmd_simulate(args) -> int:
-    from ..equilibrium.uniform import solve_equilibrium
-    from ..simulation.free import simulate
-
-    for name, value in (
-        ("--hours", args.hours),
-        ("--rtol", args.rtol),
-        ("--atol", args.atol),
-        ("--fixed-dt", args.fixed_dt),
-        ("--chunk-hours", args.chunk_hours),
-        ("--energy-tolerance", args.energy_tolerance),
-        ("--max-displacement", args.max_displacement),
-        ("--max-memory-gb", args.max_memory_gb),
-    ):
-        positive(name, value)
-    for name, value in (
-        ("--max-steps", args.max_steps),
-        ("--max-chunks", args.max_chunks),
-        ("--saves-per-chunk", args.saves_per_chunk),
-    ):
-        positive(name, value, integer=True)
-    if args.perturb_mode is not None and args.perturb_mode < 1:
-        raise ValueError(f"--perturb-mode = {args.perturb_mode} is invalid: modes are numbered from 1")
-    if args.amplitude is not None and args.perturb_mode is None:
-        raise ValueError("--amplitude needs --perturb-mode")
-    if args.counterweight_offset is not None and not np.isfinite(args.counterweight_offset):
-        raise ValueError(
-            f"--counterweight-offset = {args.counterweight_offset} is invalid: it must be finite"
-        )
-    params = params_from_args(args)
-    max_disp = args.max_displacement if args.max_displacement is not None else 0.1 * float(params.length)
-    amplitude = 100.0 if args.amplitude is None else args.amplitude
-    for name, value in (
-        ("--amplitude", args.amplitude),
-        ("--counterweight-offset", args.counterweight_offset),
-    ):
-        if value is not None and not abs(value) <= max_disp:
-            raise ValueError(
-                f"{name} = {value:g} m is invalid: beyond --max-displacement = {max_disp:.3g} m (default "
-                "0.1 L), the largest motion the run accepts; raise --max-displacement if that is meant"
-            )
-    with OutputDir(args.out, overwrite=args.overwrite, apart={"--checkpoint": args.checkpoint}) as out:
-        eq = solve_equilibrium(params, args.latitude, **tolerance_arg(args))
-        displacement, mode_period_h = None, None
-        if args.perturb_mode is not None:
-            displacement, mode_period_h = _perturbation_mode(params, eq, args.perturb_mode, amplitude)
-        sim = simulate(
-            params,
-            eq,
-            args.hours * 3600.0,
-            displacement=displacement,
-            counterweight_offset=args.counterweight_offset,
-            solver=args.solver,
-            rtol=args.rtol,
-            atol=args.atol,
-            fixed_dt=args.fixed_dt,
-            chunk_duration=args.chunk_hours * 3600.0,
-            saves_per_chunk=args.saves_per_chunk,
-            node_stride=args.node_stride,
-            max_steps=args.max_steps,
-            checkpoint_dir=args.checkpoint,
-            progress=None if not args.json else False,
-            energy_check=None if args.no_energy_check else "auto",
-            energy_tolerance=args.energy_tolerance,
-            max_displacement=max_disp,
-            max_chunks=args.max_chunks,
-            max_memory_bytes=args.max_memory_gb * 1e9,
-        )
-        energy = np.asarray(sim.energy)
-        # H(t) - H(0) - (tidal work): zero for an exact undamped solve, with or without tides.
-        drift_j = float(np.max(np.abs(sim.energy_residual)))
-        cw = np.asarray(sim.counterweight_displacement)
-        record = {
-            "latitude_deg": float(args.latitude),
-            "hours": float(args.hours),
-            "solver": args.solver,
-            "steps": int(sim.stats["steps"]),
-            "rejected_steps": int(sim.stats["rejected_steps"]),
-            "rhs_evaluations": int(sim.stats["rhs_evaluations"]),
-            "wall_time_s": float(sim.stats["wall_time_s"]),
-            "compile_time_s": float(sim.stats["compile_time_s"]),
-            "native": bool(sim.stats["native"]),
-            "perturbation_energy_J": float(energy[0]),
-            "jacobi_drift": sim.jacobi_drift if (energy[0] != 0 or sim.tidal_work is not None) else None,
-            "jacobi_drift_J": drift_j,
-            "max_counterweight_displacement_m": float(np.max(np.linalg.norm(cw, axis=-1))),
-            "perturbations": perturbations_from_args(params, static=False),
-            "out": os.path.abspath(args.out),
-        }
-        if sim.tidal_work is not None:
-            record["tidal_work_J"] = float(np.asarray(sim.tidal_work)[-1])
-        if mode_period_h is not None:
-            record["mode_period_h"] = mode_period_h
-        _write_simulation(out, args, params, sim, record, max_disp)
-    emit(args, record, fmt_table(record))
-    return 0
-
-
-def _write_simulation(out: OutputDir, args, params, sim, record, max_disp) -> None:
-    """The files of SIMULATION_FILES, into the (temporary, atomic) output folder."""
-    from ..studies import plots
-
-    arrays = {
-        "ts_s": np.asarray(sim.ts),
-        "node_indices": np.asarray(sim.node_indices),
-        "reference_positions_m": np.asarray(sim.reference_positions),
-        "displacements_m": np.asarray(sim.displacements),
-        "velocities_m_s": np.asarray(sim.velocities),
-        "energy_J": np.asarray(sim.energy),
-    }
-    if sim.tidal_work is not None:
-        arrays["tidal_work_J"] = np.asarray(sim.tidal_work)
-    with open(out.file("simulation.npz"), "wb") as f:
-        np.savez_compressed(f, **arrays)
-    inputs = {
-        "params": {
-            f: (getattr(params, f) if f == "n_segments" else float(getattr(params, f)))
-            for _, f, _, _ in PARAM_OPTIONS
-        },
-        "latitude_deg": args.latitude,
-        "hours": args.hours,
-        "perturb_mode": args.perturb_mode,
-        "amplitude_m": args.amplitude,
-        "counterweight_offset_m_east": args.counterweight_offset,
-        "solver": args.solver,
-        "rtol": args.rtol,
-        "atol": args.atol,
-        "fixed_dt_s": args.fixed_dt,
-        "chunk_hours": args.chunk_hours,
-        "saves_per_chunk": args.saves_per_chunk,
-        "node_stride": args.node_stride,
-        "energy_check": None if args.no_energy_check else "auto",
-        "energy_tolerance": args.energy_tolerance,
-        "max_displacement_m": max_disp,
-        "perturbations": perturbations_from_args(params, static=False),
-    }
-    sidecar = {
-        "format": "tether_jax simulation/1",
-        "files": SIMULATION_FILES,
-        "inputs": inputs,
-        "stats": record,
-    }
-    with open(out.file("simulation.json"), "w") as f:
-        f.write(strict_json(sidecar, indent=1))
-    fig, ax = plots.new_figure(figsize=(6.4, 3.6))
-    t_h = np.asarray(sim.ts) / 3600.0
-    cw = np.asarray(sim.counterweight_displacement) / 1e3
-    for i, label in enumerate(("x (equatorial, anchor meridian)", "y (east)", "z (north)")):
-        ax.plot(t_h, cw[:, i], label=label)
-    ax.set_xlabel("time (h)")
-    ax.set_ylabel("counterweight displacement (km)")
-    ax.set_title(f"Counterweight motion, latitude {args.latitude:g} deg")
-    ax.legend()
-    plots.save(fig, out.file("counterweight.png"))
-
-
 # ---------------------------------------------------------------- modal
-def modes_arg(value: str) -> int:
-    from ..modal.analysis import MAX_MODES
-
-    try:
-        k = int(value)
-    except ValueError:
-        raise ValueError(
-            f"--modes = {value!r} is invalid: it must be an integer in [1, {MAX_MODES}]"
-        ) from None
-    if not 1 <= k <= MAX_MODES:
-        raise ValueError(f"--modes = {k} is invalid: valid range is [1, {MAX_MODES}]")
-    return k
-
-
 def cmd_modal(args) -> int:
     from ..equilibrium.uniform import solve_equilibrium
     from ..modal.analysis import modal_analysis
@@ -523,17 +198,18 @@ def eqx_replace(params, **fields):
 
 # ---------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="tether-jax", description="Nonequatorial space-elevator tether (Wang et al. 2018)")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = Parser(prog="tether-jax", description="Nonequatorial space-elevator tether (Wang et al. 2018)")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     for register in (
         _register_statics,
         _register_reproduce,
         _register_simulate,
         _register_modal,
         _register_study,
+        _register_climb,  # the families below have modules of their own
+        _register_design,
+        _register_sweep,
     ):
-        register(sub)
-    for register in _EXTRA_COMMANDS:  # the commands with modules of their own
         register(sub)
     for command in sub.choices.values():  # every subcommand, registered ones included
         command.add_argument("--debug", action="store_true", help="show the traceback of a failure")
@@ -581,67 +257,6 @@ def _register_reproduce(sub) -> None:
     p.set_defaults(func=cmd_reproduce)
 
 
-def _register_simulate(sub) -> None:
-    """simulate: the free tether's nonlinear time simulation."""
-    p = sub.add_parser(
-        "simulate",
-        help="nonlinear time simulation from the equilibrium",
-        epilog=SIMULATION_FILES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.add_argument("--latitude", type=float, required=True, help="anchor latitude (deg)")
-    p.add_argument("--hours", type=float, required=True, help="simulated time (h)")
-    p.add_argument("--perturb-mode", type=int, default=None, help="start along mode K (1 = longest period)")
-    p.add_argument(
-        "--amplitude", type=float, default=None, help="largest node displacement of the mode (m), default 100"
-    )
-    p.add_argument(
-        "--counterweight-offset", type=float, default=None, help="displace the counterweight east (m)"
-    )
-    p.add_argument("--solver", choices=("tsit5", "dopri5", "dopri8", "rk4_fixed"), default="dopri8")
-    p.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance, default 1e-8")
-    p.add_argument("--atol", type=float, default=1e-6, help="absolute tolerance (m, m/s), default 1e-6")
-    p.add_argument(
-        "--fixed-dt", type=float, default=0.05, help="step of rk4_fixed (s), default 0.05 (the paper's)"
-    )
-    p.add_argument("--chunk-hours", type=float, default=1.0, help="checkpoint/progress chunk (h), default 1")
-    p.add_argument("--saves-per-chunk", type=int, default=60, help="save times per chunk, default 60")
-    p.add_argument(
-        "--node-stride", type=int, default=None, help="save every k-th node (and the counterweight)"
-    )
-    p.add_argument(
-        "--checkpoint", default=None, help="checkpoint folder (beside --out): resume there if interrupted"
-    )
-    add_output_options(p, "tether-sim", "the simulation")
-    g = p.add_argument_group("checks and limits (every limit the run can hit)")
-    g.add_argument(
-        "--energy-tolerance",
-        type=float,
-        default=1e-3,
-        help="stop when the Jacobi integral drifts (undamped) or rises (damped) by more than this fraction "
-        "of the perturbation energy (+1 J), default 1e-3",
-    )
-    g.add_argument("--no-energy-check", action="store_true", help="do not check the Jacobi integral")
-    g.add_argument(
-        "--max-displacement",
-        type=float,
-        default=None,
-        help="stop when any node moves farther than this from its equilibrium (m), default 0.1 L",
-    )
-    g.add_argument(
-        "--max-steps", type=int, default=None, help="step limit per chunk (default: from the chunk)"
-    )
-    g.add_argument("--max-chunks", type=int, default=10_000, help="most chunks a run may have, default 10000")
-    g.add_argument(
-        "--max-memory-gb",
-        type=float,
-        default=2 * 2**30 / 1e9,
-        help="most memory the saved output may take, default 2.1",
-    )
-    add_params(p)
-    p.set_defaults(func=cmd_simulate)
-
-
 def _register_modal(sub) -> None:
     """modal: the modal analysis."""
     p = sub.add_parser("modal", help="modal analysis at the equilibrium (periods, kinds, stability)")
@@ -665,25 +280,6 @@ def _register_study(sub) -> None:
     p.set_defaults(func=cmd_study)
 
 
-def _register_climb(sub) -> None:
-    from .climb import register
-
-    register(sub)
-
-
-def _register_design(sub) -> None:
-    from .design import register
-
-    register(sub)
-
-
-def _register_sweep(sub) -> None:
-    from .sweep import register
-
-    register(sub)
-
-
-_EXTRA_COMMANDS: list = [_register_climb, _register_design, _register_sweep]
 
 
 #: Library argument names that messages mention, and the options that set them.

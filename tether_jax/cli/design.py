@@ -15,6 +15,8 @@ import sys
 
 import numpy as np
 
+from .common import add_output_options, emit
+
 DESIGN_FILES = """Output of `tether-jax design taper|period` (in --out DIR):
   design.json  the study's result: objective_initial, objective_final, objective_resolved (recomputed from
                scratch at the optimum), constraints, iterations, wall_s, the design and the comparisons
@@ -24,8 +26,6 @@ DESIGN_FILES = """Output of `tether-jax design taper|period` (in --out DIR):
 
 def register(sub) -> None:
     """Add the ``design`` subcommand to the parser's subcommands."""
-    from .commands import add_output_options
-
     p = sub.add_parser(
         "design",
         help="gradient-based design studies: taper, period, climb",
@@ -94,7 +94,7 @@ def _validate(args) -> None:
 
 def _climb(args) -> int:
     try:
-        module = importlib.import_module("tether_jax.design.climb")
+        importlib.import_module("tether_jax.design.climb")
     except ModuleNotFoundError as exc:
         if exc.name != "tether_jax.design.climb":
             raise
@@ -104,7 +104,7 @@ def _climb(args) -> int:
             file=sys.stderr,
         )
         return 1
-    module.design_climb_cli(args.segments, args.out, args.json)
+    design_climb_cli(args.segments, args.out, args.json)
     return 0
 
 
@@ -115,8 +115,6 @@ def cmd_design(args) -> int:
     from .. import design
     from .._base.outputs import OutputDir, strict_json
     from ..studies import design_plots
-    from .commands import emit
-
     n = 200 if args.segments is None else args.segments
     iters = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
     with OutputDir(args.out, overwrite=args.overwrite) as out:
@@ -166,3 +164,52 @@ def _summary(r: dict) -> list[str]:
             )
     lines.append(f"out                 {r['out']}")
     return lines
+
+
+def design_climb_cli(segments: int | None, out: str | None, as_json: bool) -> dict:
+    """The CLI's ``tether-jax design climb [--segments N] [--json] [--out DIR]``.
+
+    Runs :func:`tether_jax.design.design_climb` at n = ``segments`` (default 20) with the
+    re-simulation at n = 1000; with ``out`` writes ``design_climb.json`` and
+    ``design_climb.png`` there (atomically: :class:`tether_jax._base.outputs.OutputDir`);
+    prints the JSON (``as_json``) or a summary; returns the dict.
+    """
+    # imported here for import cost: the climb design loads the optimiser and the figures
+    from .._base.outputs import OutputDir, strict_json
+    from ..design.climb import design_climb
+    from ..studies.design_plots import plot_climb_design
+
+    folder = OutputDir(out) if out is not None else None  # refuse a bad folder before the long run
+    try:
+        report = design_climb(n_segments=20 if segments is None else int(segments))
+        if folder is not None:
+            plot_climb_design(report, folder.file("design_climb.png"))
+            with open(folder.file("design_climb.json"), "w") as fh:
+                fh.write(strict_json(report, indent=1))
+            folder.commit()
+    except BaseException:
+        if folder is not None:
+            folder.abort()
+        raise
+    if as_json:
+        print(strict_json({k: v for k, v in report.items() if k != "history"}, indent=1))
+    else:
+        print(_climb_summary(report))
+    return report
+
+
+def _climb_summary(report: dict) -> str:
+    lines = [
+        f"climb design, n = {report['n_segments']}, {report['latitude_deg']:g} deg, {report['speed_m_s']:g} m/s, "
+        f"{2 * report['harmonics']} coefficients ({report['mode']} mode, {report['iterations']} iterations, "
+        f"{report['wall_s']:.0f} s)",
+        f"  residual (km): paper {report['objective_initial'] / 1e3:.4g}, optimum {report['objective_final'] / 1e3:.4g}, "
+        f"re-simulated {report['objective_resolved'] / 1e3:.4g}",
+    ]
+    sim = report.get("resimulated")
+    if sim:
+        lines.append(
+            f"  at n = {sim['n_segments']} (tj.climb): paper {sim['paper']['residual_rms'] / 1e3:.4g} km, optimum "
+            f"{sim['optimum']['residual_rms'] / 1e3:.4g} km ({100 * sim['improvement']:.1f} % less)"
+        )
+    return "\n".join(lines)

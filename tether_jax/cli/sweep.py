@@ -13,6 +13,8 @@ import os
 
 import numpy as np
 
+from .common import add_output_options, add_params, emit, modes_arg, params_from_args, positive, tolerance_arg
+
 SWEEP_FILES = """Output of `tether-jax sweep` (in --out DIR):
   sweep.nc     the labelled result (xarray.Dataset, NetCDF-4; tether_jax.load_sweep reads it): one
                variable per output over the case axes (latitude_deg, speed, --param names), SI units in
@@ -44,8 +46,6 @@ ROWS = {
 
 def register(sub) -> None:
     """Add the ``sweep`` subcommand to the parser's subcommands."""
-    from .commands import add_output_options, add_params
-
     p = sub.add_parser(
         "sweep",
         help="equilibria, modal analyses or climbs over latitudes, speeds and any parameter",
@@ -122,8 +122,6 @@ def _grid(args):
 
 
 def _options(args, params) -> dict:
-    from .commands import modes_arg, positive, tolerance_arg
-
     options = dict(tolerance_arg(args))
     if args.what == "modal":
         n_modes = modes_arg(args.modes)
@@ -220,8 +218,6 @@ def cmd_sweep(args) -> int:
     from .._base.outputs import OutputDir, strict_json
     from ..sweeps import save_sweep, sweep
     from ..sweeps.cases import check_uses
-    from .commands import emit, params_from_args
-
     grid = _grid(args)
     check_uses(args.what, grid)
     params = params_from_args(args)

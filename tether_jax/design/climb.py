@@ -35,7 +35,7 @@ from ..physics.control import ShapedSpeedProfile, SpeedProfile
 from ..physics.params import TetherParams
 from ..simulation.objective import ClimbProblem, climb_jvp, climb_value_and_grad
 
-__all__ = ["climb_case", "design_climb", "design_climb_cli", "resimulate_climb"]
+__all__ = ["climb_case", "design_climb", "resimulate_climb"]
 
 HOUR = 3600.0
 
@@ -66,7 +66,7 @@ def climb_case(
     speed / 50 m/s (so T_a = 1000 s).
     """
     from ..equilibrium.uniform import solve_equilibrium
-    from ..simulation.climbing import PAPER_START, paper_climber
+    from ..simulation.climb_setup import PAPER_START, paper_climber
 
     n_segments = int(n_segments)
     if n_segments < 2:
@@ -134,7 +134,8 @@ def resimulate_climb(params: TetherParams, climber: Climber, problem: ClimbProbl
     (m), steps, wall_s, and the parked series for figures).
     """
     from ..equilibrium.uniform import solve_equilibrium
-    from ..simulation.climbing import climb, paper_climber
+    from ..simulation.climb_setup import paper_climber
+    from ..simulation.climbing import climb
 
     eq = solve_equilibrium(params, float(problem.latitude_deg))
     profile = climber.profile
@@ -344,89 +345,3 @@ def design_climb(
         sim["improvement"] = 1.0 - sim["optimum"]["residual_rms"] / sim["paper"]["residual_rms"]
     report["wall_s"] = time.perf_counter() - start
     return report
-
-
-def _figure(report: dict, path) -> str:
-    """Speed profiles (paper, optimum) and the counterweight's parked oscillation (at the largest n run)."""
-    from ..studies.plots import OURS_COLOR, PAPER_COLOR, new_figure, save
-
-    fig, (a, b) = new_figure(1, 2, figsize=(9.5, 3.4))
-    k = report["harmonics"]
-    shaped = ShapedSpeedProfile(
-        SpeedProfile(distance=1.0, cruise_speed=1.0, accel_distance=1e-3, decel_time=1e-3),
-        np.asarray(report["sine"]),
-        np.asarray(report["cosine"]),
-    )
-    u = np.linspace(0.0, 1.0, 801)
-    a.plot(u, np.ones_like(u), color=PAPER_COLOR, label="paper (half-sine, flat cruise)")
-    a.plot(
-        u, 1.0 + np.asarray(shaped.modulation(u)), color=OURS_COLOR, label=f"optimum ({2 * k} coefficients)"
-    )
-    a.set(xlabel="fraction of the cruise", ylabel="V / v_c", title="cruise speed")
-    a.legend()
-    sim = report.get("resimulated")
-    runs = (sim["paper"], sim["optimum"], sim["n_segments"]) if sim else None
-    if runs:
-        for run, color, name in ((runs[0], PAPER_COLOR, "paper"), (runs[1], OURS_COLOR, "optimum")):
-            s = run["series"]
-            b.plot(s["t_h"], np.asarray(s["lateral_m"]) / 1e3, color=color, label=f"{name}: lateral")
-            b.plot(
-                s["t_h"], np.asarray(s["vertical_m"]) / 1e3, color=color, ls="--", label=f"{name}: vertical"
-            )
-        b.set(
-            xlabel="hours after arrival",
-            ylabel="counterweight displacement (km)",
-            title=f"re-simulated by tj.climb, n = {runs[2]}",
-        )
-        b.legend(ncol=2)
-    fig.suptitle(
-        f"climb design at {report['latitude_deg']:g} deg: residual {report['objective_initial'] / 1e3:.3g} -> "
-        f"{report['objective_final'] / 1e3:.3g} km (n = {report['n_segments']})"
-    )
-    return save(fig, path)
-
-
-def design_climb_cli(segments: int | None, out: str | None, as_json: bool) -> dict:
-    """The CLI's ``tether-jax design climb [--segments N] [--json] [--out DIR]``.
-
-    Runs :func:`design_climb` at n = ``segments`` (default 20) with the
-    re-simulation at n = 1000; with ``out`` writes ``design_climb.json`` and
-    ``design_climb.png`` there (atomically: :class:`tether_jax._base.outputs.OutputDir`);
-    prints the JSON (``as_json``) or a summary; returns the dict.
-    """
-    from .._base.outputs import OutputDir, strict_json
-
-    folder = OutputDir(out) if out is not None else None  # refuse a bad folder before the long run
-    try:
-        report = design_climb(n_segments=20 if segments is None else int(segments))
-        if folder is not None:
-            _figure(report, folder.file("design_climb.png"))
-            with open(folder.file("design_climb.json"), "w") as fh:
-                fh.write(strict_json(report, indent=1))
-            folder.commit()
-    except BaseException:
-        if folder is not None:
-            folder.abort()
-        raise
-    if as_json:
-        print(strict_json({k: v for k, v in report.items() if k != "history"}, indent=1))
-    else:
-        print(_summary(report))
-    return report
-
-
-def _summary(report: dict) -> str:
-    lines = [
-        f"climb design, n = {report['n_segments']}, {report['latitude_deg']:g} deg, {report['speed_m_s']:g} m/s, "
-        f"{2 * report['harmonics']} coefficients ({report['mode']} mode, {report['iterations']} iterations, "
-        f"{report['wall_s']:.0f} s)",
-        f"  residual (km): paper {report['objective_initial'] / 1e3:.4g}, optimum {report['objective_final'] / 1e3:.4g}, "
-        f"re-simulated {report['objective_resolved'] / 1e3:.4g}",
-    ]
-    sim = report.get("resimulated")
-    if sim:
-        lines.append(
-            f"  at n = {sim['n_segments']} (tj.climb): paper {sim['paper']['residual_rms'] / 1e3:.4g} km, optimum "
-            f"{sim['optimum']['residual_rms'] / 1e3:.4g} km ({100 * sim['improvement']:.1f} % less)"
-        )
-    return "\n".join(lines)

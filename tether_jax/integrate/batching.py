@@ -28,9 +28,7 @@ import jax
 import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
-from ..physics.params import TetherParams
-
-__all__ = ["batch_mesh", "equilibrium_sweep", "map_sharded", "run_batched", "to_host"]
+__all__ = ["batch_mesh", "map_sharded", "run_batched", "to_host"]
 
 AXIS = "batch"
 
@@ -152,21 +150,3 @@ def map_sharded(fn, cases, *, devices=None):
     import functools
 
     return run_batched(functools.partial(_call, fn), cases, None, devices=devices)
-
-
-def equilibrium_sweep(params: TetherParams, latitudes_deg, *, devices=None):
-    """Equilibria at many latitudes (deg), as NumPy arrays; read ``feasible`` and ``status`` per case.
-
-    The batched :class:`tether_jax.Equilibrium` (the case first); the labelled
-    form, over any parameter, is :func:`tether_jax.sweep` ("equilibrium").
-    """
-    from .._base.validate import check_range
-    from ..sweeps.runs import solve_equilibria
-
-    lats = np.asarray(latitudes_deg, dtype=np.float64)
-    if lats.ndim != 1:
-        raise ValueError(f"latitudes_deg must be one-dimensional, got shape {lats.shape}")
-    check_range("latitudes_deg", lats, -90.0, 90.0, "deg")
-    if not isinstance(params, TetherParams):
-        raise ValueError(f"params must be a TetherParams, got {type(params).__name__}")
-    return solve_equilibria([params] * lats.size, lats, None, devices)

@@ -44,7 +44,7 @@ def fingerprint(fmt: str, static: Sequence, arrays, *scalars) -> str:
     """SHA-256 of the format, the library versions, ``static`` values, every array leaf and ``scalars``."""
     import diffrax
 
-    from .. import __version__
+    from .._base.version import __version__
 
     h = hashlib.sha256()
     versions = f"tether_jax {__version__} diffrax {diffrax.__version__} jax {jax.__version__}"

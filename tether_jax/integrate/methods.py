@@ -2,8 +2,7 @@
 
 Every method is a diffrax explicit Runge-Kutta solver with its stages unrolled
 (:mod:`tether_jax.integrate.solvers`: diffrax's tableaus and interpolations, less
-per-step overhead), or the same method stepped by the native kernel
-(:mod:`tether_jax.native.kernel`). ``rk4_fixed`` is the paper's scheme: classical RK4
+per-step overhead), (the same methods stepped by the native kernel: :mod:`tether_jax.native.dispatch`). ``rk4_fixed`` is the paper's scheme: classical RK4
 at a constant step.
 """
 
@@ -15,10 +14,9 @@ from typing import ClassVar
 import diffrax
 import numpy as np
 
-from ..native import kernel as _native
 from .solvers import UnrolledDopri5, UnrolledDopri8, UnrolledTsit5, unrolled
 
-__all__ = ["NATIVE_SOLVERS", "RK4", "SOLVERS", "choose_solvers", "rhs_evaluations"]
+__all__ = ["METHODS", "RK4", "SOLVERS", "rhs_evaluations"]
 
 _rk4_tableau = diffrax.ButcherTableau(
     a_lower=(np.array([0.5]), np.array([0.0, 0.5]), np.array([0.0, 0.0, 1.0])),
@@ -53,29 +51,6 @@ SOLVERS = {
     "dopri8": UnrolledDopri8,
     "rk4_fixed": unrolled(RK4, "UnrolledRK4"),
 }
-
-# The same methods, each step computed by the native kernel of tether_jax.native.kernel
-# (used when it builds; see simulate's ``native``).
-NATIVE_SOLVERS = {name: _native.native_solver(method) for name, method in METHODS.items()}
-# ... and those of the climb (tether plus climbers).
-NATIVE_CLIMB_SOLVERS = {name: _native.native_climb_solver(method) for name, method in METHODS.items()}
-
-
-def choose_solvers(native: bool | None) -> tuple[dict, bool]:
-    """(solver table, whether it is the native one) for the ``native`` option of the simulators.
-
-    None: the native kernel when it is available; True: require it; False: pure JAX.
-    """
-    if native not in (None, True, False):
-        raise ValueError(f"native = {native!r} is invalid: valid values are None, True, False")
-    if native is None:
-        native = _native.available()
-    elif native and not _native.available():
-        raise ValueError(
-            f"native = True, but the native kernel is unavailable: {_native.unavailable_reason()}"
-        )
-    return (NATIVE_SOLVERS if native else SOLVERS), native
-
 
 def rhs_evaluations(solver: str, steps: int, *, automatic_dt0: bool) -> int:
     """Vector-field evaluations of an explicit RK solve with ``steps`` steps (accepted + rejected).

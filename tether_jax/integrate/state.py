@@ -25,7 +25,7 @@ from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float
 
 from ..equilibrium.uniform import Equilibrium
-from ..physics.dynamics import displacement_accelerations, tidal_power
+from ..physics.dynamics import TetherDeviation, displacement_accelerations, tidal_power
 
 __all__ = [
     "SimState",
@@ -35,18 +35,6 @@ __all__ = [
     "initial_state",
     "state_field",
 ]
-
-
-class TetherDeviation(eqx.Module):
-    """The tether's part of the state: displacement from the reference and velocity.
-
-    Attributes:
-        displacements: (N, 3) dx = r - r_eq of every moving node, counterweight last (m).
-        velocities: (N, 3) r' in the rotating frame (m/s).
-    """
-
-    displacements: Float[Array, "N 3"]
-    velocities: Float[Array, "N 3"]
 
 
 class SimState(eqx.Module):

@@ -8,7 +8,10 @@ import importlib
 
 #: public name -> the submodule that defines it
 _EXPORTS = {
+    "NATIVE_CLIMB_SOLVERS": "dispatch",
+    "NATIVE_SOLVERS": "dispatch",
     "available": "kernel",
+    "choose_solvers": "dispatch",
     "native_climb_solver": "kernel",
     "native_solver": "kernel",
     "unavailable_reason": "kernel",

@@ -24,6 +24,7 @@ _EXPORTS = {
     "Reference": "dynamics",
     "ShapedSpeedProfile": "control",
     "SpeedProfile": "control",
+    "TetherDeviation": "dynamics",
     "TetherParams": "params",
     "TetherState": "dynamics",
     "TetherSystem": "dynamics",

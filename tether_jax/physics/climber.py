@@ -26,6 +26,7 @@ Layouts: the tether's vector arrays have their components along ``axis`` as in
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import equinox as eqx
 import jax
@@ -35,12 +36,11 @@ from jax import lax
 from jaxtyping import Array, Float, Int
 
 from .._base.validate import check_nonnegative, check_positive, is_concrete
-from ..equilibrium.uniform import Equilibrium
-from ..integrate.state import TetherDeviation
 from . import forces
 from .control import PIGains, SpeedProfile, drive_force
 from .dynamics import (
     Reference,
+    TetherDeviation,
     TetherSystem,
     displacement_accelerations,
     external_acceleration,
@@ -48,6 +48,9 @@ from .dynamics import (
     tidal_power,
 )
 from .elevator import contact_spring, coupling_forces, gather_node, node_tangents
+
+if TYPE_CHECKING:  # annotations only: physics imports nothing above it
+    from ..equilibrium.uniform import Equilibrium
 
 __all__ = [
     "ClimbGeometry",

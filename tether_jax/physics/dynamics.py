@@ -25,6 +25,18 @@ from .constants import Earth
 from .tides import Tides
 
 
+class TetherDeviation(eqx.Module):
+    """The tether's part of the state: displacement from the reference and velocity.
+
+    Attributes:
+        displacements: (N, 3) dx = r - r_eq of every moving node, counterweight last (m).
+        velocities: (N, 3) r' in the rotating frame (m/s).
+    """
+
+    displacements: Float[Array, "N 3"]
+    velocities: Float[Array, "N 3"]
+
+
 class TetherState(eqx.Module):
     """Positions and velocities of the N = n + 1 moving nodes in the rotating frame.
 

@@ -45,14 +45,14 @@ from ..physics.elevator import Coupling
 from ..physics.params import TetherParams
 from .batch_chunks import CLIMB_BATCH_FORMAT, BatchChunks, open_store
 from .batch_result import CASE_CODES, ClimbBatch, assemble
-from .climbing import (
+from .climb_chunk import climb_solvers
+from .climb_setup import (
     PAPER_RESIDUAL_TIME,
     ClimbBounds,
     ClimbSolveOptions,
     check_climbers,
     choose_residual_time,
     climb_args,
-    climb_solvers,
     initial_climb_state,
     jump_times,
     snapshot_nodes,

@@ -24,18 +24,16 @@ from ..integrate.checkpoints import Checkpoints
 from ..integrate.diagnosis import EnergyDriftError, MaxStepsError, NonFiniteError, StateBoundError
 from ..integrate.state import pack
 from .batch_result import CASE_CODES
-from .climbing import (
-    FIELD_UNITS,
+from .climb_chunk import (
     FINAL_FIELDS,
     SCALAR_FIELDS,
     TRACK_FIELDS,
     climb_chunk,
-    climb_failure,
-    energy_balance,
     final_arrays,
     state_from_record,
     track_fn,
 )
+from .climb_setup import FIELD_UNITS, climb_failure, energy_balance
 from .free import chunk_times
 
 __all__ = ["CLIMB_BATCH_FORMAT", "BatchChunks", "open_store"]

@@ -5,8 +5,8 @@ from __future__ import annotations
 import equinox as eqx
 import numpy as np
 
+from .climb_chunk import TRACK_FIELDS
 from .climb_result import Climb
-from .climbing import TRACK_FIELDS
 
 __all__ = ["CASE_CODES", "ClimbBatch", "assemble"]
 

@@ -20,6 +20,9 @@ from __future__ import annotations
 import equinox as eqx
 import numpy as np
 
+from ..integrate.checkpoints import atomic_write
+from .climb_chunk import TRACK_FIELDS, first_track, state_from_record
+
 __all__ = ["Climb", "dominant_period"]
 
 HOUR = 3600.0
@@ -85,8 +88,6 @@ class Climb(eqx.Module):
     @classmethod
     def from_records(cls, records, y0, args, snap_nodes, equilibrium, climbers, coupling, stats, result):
         """Assemble the chunk records of :func:`tether_jax.simulation.climbing.climb` (the initial state first)."""
-        from .climbing import TRACK_FIELDS, first_track, state_from_record
-
         first = first_track(y0, args)
         track = {}
         for key in TRACK_FIELDS:
@@ -118,8 +119,6 @@ class Climb(eqx.Module):
     def save(self, path) -> None:
         """Write the climb to an ``.npz`` file (atomically; :meth:`load` reads it back)."""
         import json
-
-        from ..integrate.checkpoints import atomic_write
 
         arrays = {f"track_{k}": v for k, v in self.track.items()}
         for name in _ARRAY_FIELDS:

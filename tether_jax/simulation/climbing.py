@@ -15,476 +15,55 @@ Units: SI (s, m, m/s, N, J).
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from collections.abc import Callable, Sequence
 
-import diffrax
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._base.validate import count, positive_float
+from .._base.validate import positive_float
 from ..equilibrium.uniform import Equilibrium, ensure_feasible
 from ..integrate.checkpoints import Checkpoints, fingerprint
 from ..integrate.chunks import run_chunks
-from ..integrate.diagnosis import (
-    EnergyDriftError,
-    MaxStepsError,
-    NonFiniteError,
-    SimulationError,
-    StateBoundError,
-)
-from ..integrate.methods import SOLVERS
-from ..integrate.state import TetherDeviation, component_major, flat_rows, pack
 from ..physics.climber import (
     Climber,
-    ClimbState,
-    ElevatorState,
-    climb_energy,
-    climb_field,
-    climb_geometry,
-    distance_to_radius,
-    kink_energy,
-    point_at_distance,
     stack_climbers,
 )
-from ..physics.control import SpeedProfile
-from ..physics.dynamics import make_reference
-from ..physics.elevator import Coupling, coupling_forces, static_offset
+from ..physics.elevator import Coupling
 from ..physics.params import TetherParams
+from .climb_chunk import (
+    FINAL_FIELDS,
+    SCALAR_FIELDS,
+    TRACK_FIELDS,
+    climb_solvers,
+    compiled_climb_chunk,
+    final_arrays,
+    first_track,
+    state_from_record,
+)
 from .climb_result import Climb
-from .free import chunk_times, saved_nodes
+from .climb_setup import (
+    FIELD_UNITS,
+    PAPER_RESIDUAL_TIME,
+    ClimbBounds,
+    ClimbSolveOptions,
+    check_climbers,
+    choose_residual_time,
+    climb_args,
+    climb_failure,
+    energy_balance,
+    initial_climb_state,
+    jump_times,
+    paper_climber,
+    snapshot_nodes,
+)
+from .free import chunk_times
 
-__all__ = ["CLIMB_FORMAT", "climb", "initial_climb_state", "paper_climber"]
+__all__ = ["CLIMB_FORMAT", "climb"]
 
 CLIMB_FORMAT = "tether_jax.climb/1"
-PAPER_START = 100.0  # m along the tether: the paper's 0.1 km
-PAPER_RESIDUAL_TIME = 140 * 3600.0  # s parked after arrival
-
-TRACK_FIELDS = (
-    "positions",
-    "velocities",
-    "integral",
-    "drive_work",
-    "contact",
-    "xi",
-    "distance",
-    "relative_speed",
-    "target_speed",
-    "drive",
-    "tension",
-    "offset",
-    "counterweight_displacement",
-    "counterweight_velocity",
-    "max_lateral",
-    "max_lateral_node",
-    "max_vertical",
-    "max_vertical_node",
-    "energy",
-    "damping_work",
-    "tidal_work",
-)
-FINAL_FIELDS = (
-    "final_displacements",
-    "final_velocities",
-    "final_positions",
-    "final_elevator_velocities",
-    "final_integral",
-    "final_drive_work",
-    "final_damping_work",
-    "final_tidal_work",
-)
-SCALAR_FIELDS = ("index", "t_start", "t_end", "steps", "accepted_steps", "rejected_steps", "wall_time_s")
-
-
-def paper_climber(
-    equilibrium: Equilibrium,
-    params: TetherParams,
-    *,
-    speed: float = 50.0,
-    mass: float = 1000.0,
-    start_distance: float = PAPER_START,
-    accel_distance: float = 25e3,
-    decel_time: float = 1000.0,
-    start_time: float = 0.0,
-) -> Climber:
-    """The paper's climber: from 0.1 km up the tether to where it reaches the GEO radius (MODEL.md 8).
-
-    H_f is the distance along the equilibrium tether from the start to the
-    point at the GEO radius r_GEO = (mu / omega^2)^(1/3).
-    """
-    to_geo = distance_to_radius(equilibrium, float(params.earth.geo_radius))
-    profile = SpeedProfile(
-        distance=to_geo - start_distance,
-        cruise_speed=speed,
-        accel_distance=accel_distance,
-        decel_time=decel_time,
-        start_time=start_time,
-    )
-    return Climber(profile=profile, mass=mass, start_distance=start_distance)
-
-
-def initial_climb_state(
-    params: TetherParams,
-    equilibrium: Equilibrium,
-    climbers: Climber,
-    coupling: Coupling,
-    *,
-    settle: bool = True,
-) -> ClimbState:
-    """The tether at equilibrium and the climbers at rest at their start points.
-
-    ``settle``: place each climber at the transverse offset from its chord where
-    the normal force balances its static load across the tether (its weight and
-    the centrifugal force), so it starts at rest in its local equilibrium;
-    False starts it on the straight tether (the paper's "begins from rest"),
-    which sets off a transverse bead oscillation of metres.
-    """
-    system = equilibrium.system(params)
-    pos, k_list = [], []
-    for s0, m in zip(np.atleast_1d(climbers.start_distance), np.atleast_1d(climbers.mass), strict=True):
-        k, r0 = point_at_distance(equilibrium, float(s0))
-        pts = np.vstack([np.asarray(equilibrium.anchor)[None], np.asarray(equilibrium.positions)])
-        if settle:
-            ra, rb = pts[k], pts[k + 1]
-            cf = coupling_forces(
-                jnp.asarray(r0),
-                jnp.asarray(ra),
-                jnp.asarray(rb),
-                system.stiffness[k],
-                system.rest_lengths[k],
-                coupling.r_min,
-                0.0,
-            )
-            from ..physics import forces
-
-            load = float(m) * forces.specific_force(jnp.asarray(r0), system.earth)
-            r0 = r0 + np.asarray(
-                static_offset(
-                    jnp.asarray(r0), jnp.asarray(ra), jnp.asarray(rb), cf["tension"], coupling.r_min, load
-                )
-            )
-        pos.append(r0)
-        k_list.append(k)
-    n_nodes, n_cl = equilibrium.positions.shape[0], len(pos)
-    zeros = jnp.zeros((n_nodes, 3))
-    elevator = ElevatorState(
-        jnp.asarray(np.array(pos)), jnp.zeros((n_cl, 3)), jnp.zeros(n_cl), jnp.zeros(n_cl)
-    )
-    tides = jnp.zeros(()) if params.tides is not None else None
-    return ClimbState(TetherDeviation(zeros, zeros), elevator, jnp.zeros(()), tides)
-
-
-# ---------------------------------------------------------------- compiled chunk
-def track_fn(unpack, args):
-    def fn(t, y_flat, _):
-        y = component_major(unpack(y_flat))
-        _, terms = climb_field(t, y, args, axis=-1)
-        dx, v = y.tether.displacements, y.tether.velocities
-        system, reference, geometry, climbers, coupling = args
-        lateral = jnp.abs(dx[:, 1])
-        vertical = jnp.abs(dx @ geometry.vertical)
-        return {
-            "positions": y.elevator.positions,
-            "velocities": y.elevator.velocities,
-            "integral": y.elevator.integral,
-            "drive_work": y.elevator.drive_work,
-            "contact": terms["contact"].astype(jnp.float64),
-            "xi": terms["xi"],
-            "distance": terms["distance"],
-            "relative_speed": terms["relative_speed"],
-            "target_speed": terms["target_speed"],
-            "drive": terms["drive"],
-            "tension": terms["tension"],
-            "offset": terms["offset"],
-            "counterweight_displacement": dx[-1],
-            "counterweight_velocity": v[-1],
-            "max_lateral": jnp.max(lateral),
-            "max_lateral_node": jnp.argmax(lateral).astype(jnp.float64),
-            "max_vertical": jnp.max(vertical),
-            "max_vertical_node": jnp.argmax(vertical).astype(jnp.float64),
-            "energy": climb_energy(system, reference, geometry, climbers, coupling, y),
-            "damping_work": y.damping_work,
-            "tidal_work": jnp.zeros(()) if y.tidal_work is None else y.tidal_work,
-        }
-
-    return fn
-
-
-@eqx.filter_jit
-def first_track(y0, args):
-    """The track quantities of the initial state (the first row of a Climb's track)."""
-    flat, unpack = pack(y0)
-    return track_fn(unpack, args)(0.0, flat, None)
-
-
-def _flat_state(t, y_flat, args):
-    del t, args
-    return y_flat
-
-
-def _snapshot_fn(unpack, nodes):
-    def fn(t, y_flat, _):
-        del t
-        return component_major(unpack(y_flat)).tether.displacements[nodes]
-
-    return fn
-
-
-@eqx.filter_jit
-def _solve_chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, max_steps):
-    return climb_chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, max_steps, track=True)
-
-
-def climb_chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controller, max_steps, *, track: bool):
-    """One chunk's solve: (track or states, snapshots, t_end, y_end, ok, hit_max, stats).
-
-    ``track``: save the track quantities at ``ts`` (evaluated inside the
-    solve's save loop, :func:`climb`'s way); False saves the flat state at
-    ``ts`` instead, for the caller to evaluate the track after the solve
-    (:mod:`tether_jax.simulation.batch`: under ``vmap`` that compiles 5x faster).
-    """
-    y0_flat, unpack = pack(y0)
-    system, reference, geometry, climbers, coupling = args
-    args_cm = (system, reference.component_major(), geometry.component_major(), climbers, coupling)
-
-    def field(t, y_flat, a):
-        return flat_rows(climb_field(t, unpack(y_flat), a, axis=0)[0])
-
-    saveat = diffrax.SaveAt(
-        subs=[
-            diffrax.SubSaveAt(ts=ts, fn=track_fn(unpack, args) if track else _flat_state),
-            diffrax.SubSaveAt(ts=snap_ts, fn=_snapshot_fn(unpack, snap_nodes)),
-            diffrax.SubSaveAt(t1=True),
-        ]
-    )
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(field),
-        solver,
-        t0,
-        t1,
-        dt0,
-        y0_flat,
-        args=args_cm,
-        saveat=saveat,
-        stepsize_controller=controller,
-        max_steps=max_steps,
-        adjoint=diffrax.ForwardMode(),
-        throw=False,
-    )
-    saved, snaps, last = sol.ys
-    stats = {k: sol.stats[k] for k in ("num_steps", "num_accepted_steps", "num_rejected_steps")}
-    ok = sol.result == diffrax.RESULTS.successful
-    hit_max = sol.result == diffrax.RESULTS.max_steps_reached
-    return saved, snaps, sol.ts[2][0], component_major(unpack(last[0])), ok, hit_max, stats
-
-
-def climb_solvers(native, params: TetherParams, climbers: Climber | None = None):
-    """(solver table, native) for the climb's ``native`` option.
-
-    The kernel has the half-sine :class:`SpeedProfile` built in: climbers with
-    another profile (:class:`tether_jax.physics.control.ShapedSpeedProfile`) use the
-    pure-JAX solvers.
-    """
-    from ..integrate.methods import NATIVE_CLIMB_SOLVERS
-    from ..native import kernel as _native
-
-    if native not in (None, True, False):
-        raise ValueError(f"native = {native!r} is invalid: valid values are None, True, False")
-    tides = getattr(params, "tides", None) is not None
-    if native and tides:
-        raise ValueError(
-            "native = True is invalid with tides: the climb kernel has none; use native=None or False"
-        )
-    other = climbers is not None and type(climbers.profile) is not SpeedProfile
-    if native and other:
-        raise ValueError(
-            f"native = True is invalid with a {type(climbers.profile).__name__}: the climb kernel has only "
-            "the half-sine SpeedProfile built in; use native=None or False"
-        )
-    if other:
-        return SOLVERS, False
-    if native and not _native.available():
-        raise ValueError(
-            f"native = True, but the native kernel is unavailable: {_native.unavailable_reason()}"
-        )
-    use = bool(native) or (native is None and not tides and _native.available())
-    return (NATIVE_CLIMB_SOLVERS if use else SOLVERS), use
-
-
-class _SplitNorm(eqx.Module):
-    """max(RMS of the first ``n_tether`` entries, max |x| of the rest): the climb's error norm.
-
-    A module (hashable, equal for equal sizes) so that equal configurations
-    share one compilation.
-    """
-
-    n_tether: int = eqx.field(static=True)
-
-    def __call__(self, x):
-        tether = jnp.sqrt(jnp.mean(x[: self.n_tether] ** 2))
-        return jnp.maximum(tether, jnp.max(jnp.abs(x[self.n_tether :])))
-
-
-def step_controller(y0, n_nodes, rtol, atol, velocity_atol, work_atol, jump_ts):
-    """PID control with one tolerance per state component and a norm that weighs the elevators.
-
-    The error norm is max(RMS over the tether's 6N components, max over the
-    elevators' and the works' components): with an RMS over everything, a
-    climber's few components would count 1/(6N) each and go unchecked at n = 1000.
-    The elevators' absolute positions (1e7 m) get no relative tolerance.
-    """
-    k = y0.elevator.integral.shape[0]
-    full = lambda v, shape: jnp.full(shape, v, jnp.float64)  # noqa: E731
-    atol_tree = ClimbState(
-        TetherDeviation(full(atol, (n_nodes, 3)), full(velocity_atol, (n_nodes, 3))),
-        ElevatorState(
-            full(atol, (k, 3)), full(velocity_atol, (k, 3)), full(atol, (k,)), full(work_atol, (k,))
-        ),
-        jnp.asarray(work_atol),
-        None if y0.tidal_work is None else jnp.asarray(work_atol),
-    )
-    rtol_tree = ClimbState(
-        TetherDeviation(full(rtol, (n_nodes, 3)), full(rtol, (n_nodes, 3))),
-        ElevatorState(full(0.0, (k, 3)), full(rtol, (k, 3)), full(rtol, (k,)), full(rtol, (k,))),
-        jnp.asarray(rtol),
-        None if y0.tidal_work is None else jnp.asarray(rtol),
-    )
-    pid = diffrax.PIDController(
-        rtol=pack(rtol_tree)[0], atol=pack(atol_tree)[0], norm=_SplitNorm(6 * n_nodes)
-    )
-    if jump_ts:
-        return diffrax.ClipStepSizeController(pid, jump_ts=jnp.asarray(sorted(jump_ts)))
-    return pid
-
-
-# ---------------------------------------------------------------- shared by climb and climb_batch
-def climb_args(params: TetherParams, equilibrium: Equilibrium, climbers: Climber, coupling: Coupling):
-    """The vector field's ``args``: (system, reference, geometry, climbers, coupling), node-major."""
-    system = equilibrium.system(params)
-    return (
-        system,
-        make_reference(system, equilibrium.positions),
-        climb_geometry(equilibrium),
-        climbers,
-        coupling,
-    )
-
-
-def jump_times(climbers: Climber, coupling: Coupling) -> list[float]:
-    """Times where the force law jumps: every start and arrival with friction parking (else none)."""
-    if coupling.parking != "friction":
-        return []
-    # The force law changes (drive <-> friction) at every start and arrival.
-    ends = np.atleast_1d(np.asarray(climbers.profile.end_time))
-    starts = np.atleast_1d(np.asarray(climbers.profile.start_time))
-    return [float(x) for x in np.concatenate([starts, ends])]
-
-
-def snapshot_nodes(n_nodes: int, node_stride: int | None) -> np.ndarray:
-    """The snapshot nodes: every ``node_stride``-th (None: about 200 nodes) and the counterweight."""
-    if node_stride is None:
-        node_stride = max(1, math.ceil((n_nodes - 1) / 200))
-    return saved_nodes(n_nodes, node_stride)
-
-
-def energy_balance(record: dict, energy0) -> np.ndarray:
-    """E(t) - E(0) less the drives' and the damping's work, per track save (J)."""
-    work = np.sum(record["drive_work"], axis=-1) + record["damping_work"] + record["tidal_work"]
-    return record["energy"] - np.asarray(energy0)[..., None] - work
-
-
-def choose_residual_time(residual_time) -> float:
-    residual_time = float(residual_time)
-    if not (math.isfinite(residual_time) and residual_time >= 0):
-        raise ValueError(f"residual_time = {residual_time} is invalid: valid range is [0, inf) s")
-    return residual_time
-
-
-class ClimbSolveOptions(eqx.Module):
-    """The validated solver options of a climb (shared by :func:`climb` and the batched climb)."""
-
-    solver: str
-    rtol: float
-    atol: float
-    velocity_atol: float
-    chunk_duration: float
-    save_interval: float
-    snapshot_interval: float
-    max_steps: int
-    solver_obj: object
-    dt0: object
-    adaptive: bool
-
-    @classmethod
-    def make(
-        cls,
-        params,
-        solvers,
-        *,
-        solver,
-        rtol,
-        atol,
-        velocity_atol,
-        dt0,
-        fixed_dt,
-        chunk_duration,
-        save_interval,
-        snapshot_interval,
-        max_steps,
-    ):
-        if solver not in SOLVERS:
-            raise ValueError(f"solver = {solver!r} is invalid: valid choices are {', '.join(SOLVERS)}")
-        adaptive = solver != "rk4_fixed"
-        rtol = positive_float("rtol", rtol, "")
-        atol = positive_float("atol", atol, "m")
-        velocity_atol = positive_float(
-            "velocity_atol",
-            atol * float(params.earth.omega) if velocity_atol is None else velocity_atol,
-            "m/s",
-        )
-        chunk_duration = positive_float("chunk_duration", chunk_duration, "s")
-        if max_steps is None:
-            max_steps = max(16_384, math.ceil(chunk_duration / 1e-3))
-        if adaptive:
-            solver_obj = solvers[solver]()
-            dt0_arr = None if dt0 is None else jnp.asarray(positive_float("dt0", dt0, "s"))
-        else:
-            solver_obj = solvers["rk4_fixed"]()
-            dt0_arr = jnp.asarray(positive_float("fixed_dt", fixed_dt, "s"))
-        return cls(
-            solver=solver,
-            rtol=rtol,
-            atol=atol,
-            velocity_atol=velocity_atol,
-            chunk_duration=chunk_duration,
-            save_interval=positive_float("save_interval", save_interval, "s"),
-            snapshot_interval=positive_float("snapshot_interval", snapshot_interval, "s"),
-            max_steps=count("max_steps", max_steps, 1, 2**31 - 1),
-            solver_obj=solver_obj,
-            dt0=dt0_arr,
-            adaptive=adaptive,
-        )
-
-    def chunks(self, t1: float):
-        """(n_chunks, chunk length (s), saves per chunk, snapshots per chunk) of a run to ``t1``.
-
-        The counts follow chunk_duration (not t1), so climbs with equal options
-        share one compilation (the arrays' shapes are static).
-        """
-        n_chunks = max(1, math.ceil(t1 / self.chunk_duration - 1e-9))
-        saves = max(1, math.ceil(self.chunk_duration / self.save_interval - 1e-9))
-        snaps = max(1, math.ceil(self.chunk_duration / self.snapshot_interval - 1e-9))
-        return n_chunks, t1 / n_chunks, saves, snaps
-
-    def controller(self, y0, n_nodes, jumps):
-        if not self.adaptive:
-            return diffrax.ConstantStepSize()
-        work_atol = 1.0  # J
-        return step_controller(y0, n_nodes, self.rtol, self.atol, self.velocity_atol, work_atol, jumps)
 
 
 # ---------------------------------------------------------------- climb
@@ -700,10 +279,10 @@ def _chunk_solver(opts, t1, solver, y0, args, controller, snap_nodes, energy0, f
         call = (*call, nodes_j, opts.solver_obj, controller, opts.max_steps)
         if k == first:
             c0 = time.perf_counter()
-            _solve_chunk.lower(*call).compile()
+            compiled_climb_chunk.lower(*call).compile()
             timing["compile"] = time.perf_counter() - c0
         c0 = time.perf_counter()
-        track, snap, t_end, y_end, ok, hit_max, stats = jax.block_until_ready(_solve_chunk(*call))
+        track, snap, t_end, y_end, ok, hit_max, stats = jax.block_until_ready(compiled_climb_chunk(*call))
         record = {
             "index": k,
             "t_start": ta,
@@ -728,157 +307,3 @@ def _chunk_solver(opts, t1, solver, y0, args, controller, snap_nodes, energy0, f
     return solve_chunk
 
 
-FIELD_UNITS = {
-    "ts": "s",
-    "positions": "m",
-    "velocities": "m/s",
-    "integral": "m",
-    "drive_work": "J",
-    "distance": "m",
-    "relative_speed": "m/s",
-    "target_speed": "m/s",
-    "drive": "N",
-    "tension": "N",
-    "energy": "J",
-    "max_lateral": "m",
-    "max_vertical": "m",
-    "snapshots": "m",
-}
-
-
-class ClimbBounds(eqx.Module):
-    """The physical bounds every chunk of a climb must keep (checked before it is stored)."""
-
-    energy_tolerance: float | None
-    energy_floor: float
-    max_displacement: float
-    max_offset: float
-
-    @classmethod
-    def make(cls, params, equilibrium, climbers, energy_tolerance, max_displacement) -> ClimbBounds:
-        """The bounds of :func:`climb`'s ``energy_tolerance`` and ``max_displacement`` for one tether."""
-        return cls(
-            energy_tolerance=None
-            if energy_tolerance is None
-            else positive_float("energy_tolerance", energy_tolerance, ""),
-            max_displacement=positive_float(
-                "max_displacement",
-                0.1 * float(params.length) if max_displacement is None else max_displacement,
-                "m",
-            ),
-            max_offset=float(np.max(np.asarray(params.segment_lengths))),
-            energy_floor=max(1e6, 10.0 * kink_energy(params, equilibrium, climbers)),
-        )
-
-    def check(self, record) -> Exception | None:
-        where = f"in chunk {record['index']} ([{record['t_start']:.6g}, {record['t_end']:.6g}] s)"
-        ts = record["ts"]
-        if self.energy_tolerance is not None:
-            balance = record["energy_balance"]
-            work = (
-                np.abs(record["drive_work"]).sum(axis=-1)
-                + np.abs(record["damping_work"])
-                + np.abs(record["tidal_work"])
-            )
-            bound = self.energy_tolerance * work + self.energy_floor
-            bad = ~(np.abs(balance) <= bound)
-            if np.any(bad):
-                i = int(np.argmax(bad))
-                return EnergyDriftError(
-                    f"the climb's energy balance (Jacobi integral change less the drives' and damping's work) "
-                    f"reached {balance[i]:.3g} J by t = {ts[i]:.6g} s {where}: beyond energy_tolerance = "
-                    f"{self.energy_tolerance:.3g} of the work {work[i]:.3g} J plus {self.energy_floor:.3g} J (ten "
-                    "times the climbers' kink energy, at least 1e6 J); the step is unstable or "
-                    "inaccurate (tighten rtol and atol), or change energy_tolerance",
-                    float(ts[i]),
-                )
-        worst = np.maximum(record["max_lateral"], record["max_vertical"])
-        worst = np.maximum(worst, np.linalg.norm(record["counterweight_displacement"], axis=-1))
-        offset = np.max(record["offset"], axis=-1)
-        for values, limit, what in (
-            (worst, self.max_displacement, "a node moved"),
-            (offset, self.max_offset, "a climber moved off its chord by"),
-        ):
-            bad = ~(values <= limit)
-            if np.any(bad):
-                i = int(np.argmax(bad))
-                name = "max_displacement" if limit == self.max_displacement else "the segment length"
-                return StateBoundError(
-                    f"{what} {values[i]:.4g} m by t = {ts[i]:.6g} s {where}, beyond {name} = {limit:.4g} m: the "
-                    "solution is not physical (an unstable step, or a load the tether cannot carry)",
-                    float(ts[i]),
-                )
-        return None
-
-
-def final_arrays(y: ClimbState) -> dict:
-    return {
-        "final_displacements": np.asarray(y.tether.displacements),
-        "final_velocities": np.asarray(y.tether.velocities),
-        "final_positions": np.asarray(y.elevator.positions),
-        "final_elevator_velocities": np.asarray(y.elevator.velocities),
-        "final_integral": np.asarray(y.elevator.integral),
-        "final_drive_work": np.asarray(y.elevator.drive_work),
-        "final_damping_work": np.asarray(y.damping_work),
-        "final_tidal_work": np.asarray(0.0 if y.tidal_work is None else y.tidal_work),
-    }
-
-
-def state_from_record(r: dict, tides: bool = False) -> ClimbState:
-    """The state at the end of a chunk's record (``tides``: the state carries the tides' work)."""
-    j = jnp.asarray
-    return ClimbState(
-        TetherDeviation(j(r["final_displacements"]), j(r["final_velocities"])),
-        ElevatorState(
-            j(r["final_positions"]),
-            j(r["final_elevator_velocities"]),
-            j(r["final_integral"]),
-            j(r["final_drive_work"]),
-        ),
-        j(r["final_damping_work"]),
-        j(r["final_tidal_work"]) if tides else None,
-    )
-
-
-def climb_failure(record, hit_max, max_steps, solver, t_goal) -> SimulationError:
-    k, ta, t_stop = record["index"], record["t_start"], record["t_end"]
-    where = f"in chunk {k} ([{ta:.6g}, {t_goal:.6g}] s)"
-    if hit_max:
-        from ..integrate.diagnosis import max_steps_error
-
-        return max_steps_error(record, max_steps, solver, where, t_goal)
-    bad = [key for key in TRACK_FIELDS + FINAL_FIELDS if not np.all(np.isfinite(record[key]))]
-    if bad:
-        return NonFiniteError(
-            f"the climb's state became non-finite (NaN/inf) by t = {t_stop:.6g} s {where} ({', '.join(bad[:4])}); "
-            f"the solve stopped there; no result for t > {t_stop:.6g} s exists"
-        )
-    return MaxStepsError(
-        f"the climb's solve failed at t = {t_stop:.6g} s {where} (diffrax result not successful)"
-    )
-
-
-def check_climbers(params: TetherParams, equilibrium: Equilibrium, climbers: Climber) -> None:
-    """Refuse climbers that would leave the tether (before anything is compiled)."""
-    if equilibrium.positions.shape != (params.n_segments + 1, 3):
-        raise ValueError(
-            f"equilibrium has {equilibrium.positions.shape[0]} nodes but params.n_segments = {params.n_segments} "
-            f"needs {params.n_segments + 1}: solve the equilibrium with these params"
-        )
-    from ..physics.climber import arc_positions
-
-    top = float(arc_positions(equilibrium)[-1])
-    starts = np.atleast_1d(np.asarray(climbers.start_distance, dtype=float))
-    ends = np.atleast_1d(np.asarray(climbers.end_distance, dtype=float))
-    for i, (s, e) in enumerate(zip(starts, ends, strict=True)):
-        label = f"climber {i}" if starts.size > 1 else "the climber"
-        if not 0 < s < top:
-            raise ValueError(
-                f"Climber.start_distance = {s} m is invalid for {label}: valid range is (0, {top:.6g}) m along the "
-                "tether (the anchor to the counterweight)"
-            )
-        if not 0 < e < top:
-            raise ValueError(
-                f"the profile of {label} ends at {e:.6g} m along the tether, off the tether: its start "
-                f"({s:.6g} m) plus direction x distance must lie in (0, {top:.6g}) m (the anchor to the counterweight)"
-            )

@@ -33,7 +33,7 @@ from jaxtyping import Array, Float, Int
 from ..equilibrium.uniform import Equilibrium
 from ..integrate.checkpoints import Checkpoints, fingerprint
 from ..integrate.diagnosis import diagnose, state_from_record
-from ..integrate.methods import choose_solvers, rhs_evaluations
+from ..integrate.methods import rhs_evaluations
 from ..integrate.setup import (  # noqa: F401  (chunk_times, estimate_memory, saved_nodes: re-exported)
     MAX_STEPS_LIMIT,
     RunPlan,
@@ -45,6 +45,7 @@ from ..integrate.setup import (  # noqa: F401  (chunk_times, estimate_memory, sa
     start_state,
 )
 from ..integrate.state import SimState, TetherDeviation, component_major, flat_field, pack
+from ..native.dispatch import choose_solvers
 from ..physics.dynamics import make_reference, perturbation_energy
 from ..physics.params import TetherParams
 

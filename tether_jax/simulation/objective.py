@@ -65,7 +65,7 @@ from ..physics.constants import OMEGA_EARTH
 from ..physics.dynamics import make_reference
 from ..physics.elevator import Coupling
 from ..physics.params import TetherParams
-from .climbing import step_controller
+from .climb_chunk import step_controller
 from .traced import distance_to_radius, peak_margin, rms_amplitude, start_state, traced_geometry
 
 __all__ = [

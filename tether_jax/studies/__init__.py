@@ -33,6 +33,7 @@ _EXPORTS = {
     "new_figure": "plots",
     "observed_order": "modal_report",
     "plot_against": "sweep_plots",
+    "plot_climb_design": "design_plots",
     "plot_convergence": "modal_plots",
     "plot_mode": "modal_plots",
     "plot_mode_geometry": "modal_plots",

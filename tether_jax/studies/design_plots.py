@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..physics.control import ShapedSpeedProfile, SpeedProfile
 from . import plots
 
-__all__ = ["plot_period", "plot_taper"]
+__all__ = ["plot_climb_design", "plot_period", "plot_taper"]
 
 
 def plot_taper(result: dict, path) -> str:
@@ -75,4 +76,42 @@ def plot_period(result: dict, path) -> str:
         f"{result['target_period_h']:g} h ({verdict})"
     )
     ax.legend(loc="upper right")
+    return plots.save(fig, path)
+
+
+def plot_climb_design(report: dict, path) -> str:
+    """Speed profiles (paper, optimum) and the counterweight's parked oscillation (at the largest n run)."""
+    fig, (a, b) = plots.new_figure(1, 2, figsize=(9.5, 3.4))
+    k = report["harmonics"]
+    shaped = ShapedSpeedProfile(
+        SpeedProfile(distance=1.0, cruise_speed=1.0, accel_distance=1e-3, decel_time=1e-3),
+        np.asarray(report["sine"]),
+        np.asarray(report["cosine"]),
+    )
+    u = np.linspace(0.0, 1.0, 801)
+    a.plot(u, np.ones_like(u), color=plots.PAPER_COLOR, label="paper (half-sine, flat cruise)")
+    a.plot(
+        u, 1.0 + np.asarray(shaped.modulation(u)), color=plots.OURS_COLOR, label=f"optimum ({2 * k} coefficients)"
+    )
+    a.set(xlabel="fraction of the cruise", ylabel="V / v_c", title="cruise speed")
+    a.legend()
+    sim = report.get("resimulated")
+    runs = (sim["paper"], sim["optimum"], sim["n_segments"]) if sim else None
+    if runs:
+        for run, color, name in ((runs[0], plots.PAPER_COLOR, "paper"), (runs[1], plots.OURS_COLOR, "optimum")):
+            s = run["series"]
+            b.plot(s["t_h"], np.asarray(s["lateral_m"]) / 1e3, color=color, label=f"{name}: lateral")
+            b.plot(
+                s["t_h"], np.asarray(s["vertical_m"]) / 1e3, color=color, ls="--", label=f"{name}: vertical"
+            )
+        b.set(
+            xlabel="hours after arrival",
+            ylabel="counterweight displacement (km)",
+            title=f"re-simulated by tj.climb, n = {runs[2]}",
+        )
+        b.legend(ncol=2)
+    fig.suptitle(
+        f"climb design at {report['latitude_deg']:g} deg: residual {report['objective_initial'] / 1e3:.3g} -> "
+        f"{report['objective_final'] / 1e3:.3g} km (n = {report['n_segments']})"
+    )
     return plots.save(fig, path)

@@ -22,7 +22,7 @@ from ..physics.climber import stack_climbers
 from ..physics.control import PIGains
 from ..physics.elevator import Coupling
 from ..simulation.batch import ClimbBatch, climb_batch
-from ..simulation.climbing import PAPER_RESIDUAL_TIME, PAPER_START, check_climbers, paper_climber
+from ..simulation.climb_setup import PAPER_RESIDUAL_TIME, PAPER_START, check_climbers, paper_climber
 from .cases import split
 from .dataset import Labelled
 from .runs import (

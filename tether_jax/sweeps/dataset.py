@@ -96,7 +96,7 @@ def _attrs(extra: dict) -> dict:
     import diffrax
     import jax
 
-    from .. import __version__
+    from .._base.version import __version__
 
     attrs = {
         "format": FORMAT,

@@ -25,13 +25,14 @@ import dataclasses
 import jax
 import numpy as np
 
+from .._base.validate import check_range
 from ..equilibrium.uniform import RESIDUAL_TOL, EquilibriumStatus, infeasibility_error, solve_equilibrium
 from ..integrate.batching import run_batched
 from ..physics.params import TetherParams
 from .cases import as_cases, check_uses, split
 from .dataset import Labelled, params_json
 
-__all__ = ["sweep_equilibria"]
+__all__ = ["equilibrium_sweep", "sweep_equilibria"]
 
 _STATUS_NAMES = tuple(EquilibriumStatus._name_to_item)
 COMPONENTS = ("x", "y", "z")
@@ -69,8 +70,6 @@ def prepare_cases(what, cases, params, latitude_deg):
     if not isinstance(base, TetherParams):
         raise ValueError(f"params must be a TetherParams, got {type(base).__name__}")
     rows = spec.cases()
-    from .._base.validate import check_range
-
     check_range("latitude_deg", latitude_deg, -90.0, 90.0, "deg")
     return spec, base, rows, _case_params(base, rows), _latitudes(rows, latitude_deg)
 
@@ -213,3 +212,18 @@ def sweep_equilibria(
             "inputs": case_inputs("equilibrium", spec, base, options),
         }
     )
+
+
+def equilibrium_sweep(params: TetherParams, latitudes_deg, *, devices=None):
+    """Equilibria at many latitudes (deg), as NumPy arrays; read ``feasible`` and ``status`` per case.
+
+    The batched :class:`tether_jax.Equilibrium` (the case first); the labelled
+    form, over any parameter, is :func:`tether_jax.sweep` ("equilibrium").
+    """
+    lats = np.asarray(latitudes_deg, dtype=np.float64)
+    if lats.ndim != 1:
+        raise ValueError(f"latitudes_deg must be one-dimensional, got shape {lats.shape}")
+    check_range("latitudes_deg", lats, -90.0, 90.0, "deg")
+    if not isinstance(params, TetherParams):
+        raise ValueError(f"params must be a TetherParams, got {type(params).__name__}")
+    return solve_equilibria([params] * lats.size, lats, None, devices)

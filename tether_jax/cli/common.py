@@ -1,0 +1,199 @@
+"""What every ``tether-jax`` command shares: the parameter options, the output options, the printing.
+
+The command families (:mod:`.commands`, :mod:`.simulate`, :mod:`.climb`,
+:mod:`.design`, :mod:`.sweep`) import these; this module imports none of them.
+:func:`exit_status` maps any failure to its exit code and one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from .._base.outputs import PROG, one_line, strict_json
+
+PARAM_OPTIONS = (
+    # flag, TetherParams field, type, help
+    ("--stress", "design_stress", float, "design stress sigma0 (Pa), default 60e9"),
+    ("--modulus", "youngs_modulus", float, "Young's modulus E (Pa), default 1000e9"),
+    ("--density", "density", float, "density (kg/m^3), default 1100"),
+    ("--area", "anchor_area", float, "anchor cross-section A_1 (m^2), default 5e-6"),
+    ("--length", "length", float, "unstrained length L (m), default 1e8"),
+    ("--segments", "n_segments", int, "number of segments n, default 1000"),
+    ("--damping-time", "damping_time", float, "Kelvin-Voigt retardation time eta (s), default 0"),
+)
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):  # bad usage: one line, exit 2
+        self.exit(2, f"tether-jax: error: {message}\n")
+
+
+def add_params(p: argparse.ArgumentParser) -> None:
+    for flag, field, typ, help_ in PARAM_OPTIONS:
+        p.add_argument(flag, dest=field, type=typ, default=None, help=help_)
+    p.add_argument(
+        "--residual-tol",
+        type=float,
+        default=None,
+        help="largest nodal force residual of a feasible equilibrium, as a fraction of the anchor "
+        "tension, default 1e-6",
+    )
+    add_perturbations(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def tolerance_arg(args) -> dict:
+    """The equilibrium's residual_tol from --residual-tol (validated by the library)."""
+    return {} if args.residual_tol is None else {"residual_tol": args.residual_tol}
+
+
+def add_perturbations(p: argparse.ArgumentParser) -> None:
+    """--j2 and --tides (MODEL.md 9), off by default; recorded in every output."""
+    from ..physics.constants import J2_EARTH
+    from ..physics.tides import DEFAULT_EPOCH
+
+    p.add_argument(
+        "--j2",
+        type=float,
+        nargs="?",
+        const=J2_EARTH,
+        default=None,
+        help=f"Earth's oblateness: J2 = VALUE, or {J2_EARTH} without one (default: off, point mass)",
+    )
+    p.add_argument(
+        "--tides",
+        nargs="?",
+        const="moon+sun",
+        choices=("moon+sun", "moon", "sun"),
+        default=None,
+        help="lunisolar tides in the time simulation (default: off); the equilibrium and modes are tide-free",
+    )
+    p.add_argument(
+        "--epoch", default=DEFAULT_EPOCH, help=f"UTC epoch of t = 0 for --tides, default {DEFAULT_EPOCH}"
+    )
+    p.add_argument(
+        "--anchor-longitude",
+        type=float,
+        default=0.0,
+        help="east longitude of the anchor meridian for --tides (deg), default 0",
+    )
+
+
+def params_from_args(args):
+    from ..physics.constants import Earth
+    from ..physics.params import TetherParams
+    from ..physics.tides import Tides
+
+    kwargs = {f: getattr(args, f) for _, f, _, _ in PARAM_OPTIONS if getattr(args, f) is not None}
+    if getattr(args, "j2", None) is not None:
+        kwargs["earth"] = Earth(j2=args.j2)
+    if getattr(args, "tides", None) is not None:
+        kwargs["tides"] = Tides.at(
+            args.epoch,
+            moon="moon" in args.tides,
+            sun="sun" in args.tides,
+            longitude_deg=args.anchor_longitude,
+        )
+    return TetherParams(**kwargs)
+
+
+def perturbations_from_args(params, static: bool = True) -> dict:
+    """The perturbations of ``params`` for output metadata (MODEL.md 9); ``static``: a tide-free result."""
+    j2 = params.earth.j2
+    out = {
+        "j2": None if j2 is None else float(j2),
+        "tides": None if params.tides is None else params.tides.metadata(),
+    }
+    if static and params.tides is not None:
+        out["tides"]["note"] = (
+            "tides are a forcing of the simulation: this static or modal result is tide-free"
+        )
+    return out
+
+
+def emit(args, record: dict, lines: list[str]) -> None:
+    if args.json:
+        print(strict_json(record))
+    else:
+        print("\n".join(lines))
+
+
+def add_output_options(p: argparse.ArgumentParser, default: str, what: str) -> None:
+    """``--out`` (written atomically) and ``--overwrite``, for every subcommand that writes a folder."""
+    p.add_argument("--out", default=default, help=f"output folder for {what}, default ./{default}")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace --out if it exists and is not empty (else refused)"
+    )
+
+
+def positive(name: str, value, integer: bool = False):
+    if value is None:
+        return None
+    ok = math.isfinite(value) and value > 0 if not integer else value >= 1
+    if not ok:
+        raise ValueError(
+            f"{name} = {value} is invalid: valid range is {'[1, inf)' if integer else '(0, inf)'}"
+        )
+    return value
+
+
+def fmt_table(record: dict) -> list[str]:
+    width = max(len(k) for k in record)
+    out = []
+    for k, v in record.items():
+        if isinstance(v, dict):
+            v = strict_json(v)
+        out.append(f"{k:<{width}}  {v:.10g}" if isinstance(v, float) else f"{k:<{width}}  {v}")
+    return out
+
+
+
+def modes_arg(value: str) -> int:
+    from ..modal.analysis import MAX_MODES
+
+    try:
+        k = int(value)
+    except ValueError:
+        raise ValueError(
+            f"--modes = {value!r} is invalid: it must be an integer in [1, {MAX_MODES}]"
+        ) from None
+    if not 1 <= k <= MAX_MODES:
+        raise ValueError(f"--modes = {k} is invalid: valid range is [1, {MAX_MODES}]")
+    return k
+
+
+# ---------------------------------------------------------------- failures
+def exit_status(exc: BaseException) -> tuple[int, str]:
+    """(exit code, one-line message) for an exception that ends a command.
+
+    2: bad input (ValueError, which includes NoEquilibriumError, LatitudeError
+    and CheckpointError; an OSError on an output path). 1: a solve that failed
+    (EquilibriumError, SimulationError, ModalError), an interrupt, or anything
+    unexpected (then with a hint to rerun with --debug).
+    """
+    # imported here for import cost: --help and bad usage never load the solvers
+    from ..equilibrium.uniform import EquilibriumError
+    from ..integrate.diagnosis import SimulationError
+    from ..modal.analysis import ModalError
+
+    if isinstance(exc, KeyboardInterrupt):
+        text = one_line(exc)
+        if not text.startswith("interrupted"):
+            text = "interrupted" + (f": {text}" if text else "")
+        return 1, f"{PROG}: {text}"
+    if isinstance(exc, ValueError):
+        return 2, f"{PROG}: error: {one_line(exc)}"
+    if isinstance(exc, SimulationError):
+        return 1, f"{PROG}: simulation failed: {one_line(exc)}"
+    if isinstance(exc, (EquilibriumError, ModalError)):
+        return 1, f"{PROG}: solver failed: {one_line(exc)}"
+    if isinstance(exc, OSError):
+        where = f" {exc.filename}" if exc.filename else ""
+        return 2, f"{PROG}: error: cannot write{where}: {one_line(exc.strerror or exc)}"
+    return (
+        1,
+        f"{PROG}: internal error: {type(exc).__name__}: {one_line(exc)} (rerun with --debug for the traceback)",
+    )
+
+
