@@ -52,7 +52,12 @@ def check_range(name: str, value, lo: float, hi: float, unit: str = "") -> None:
     """Closed range [lo, hi]; works elementwise on arrays (for sweeps)."""
     if not is_concrete(value):
         return
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{name} = {value!r} is not a number (valid range is [{lo}, {hi}]{_u(unit)})"
+        ) from None
     bad = ~np.isfinite(arr) | (arr < lo) | (arr > hi)
     if np.any(bad):
         first = arr[bad].flat[0] if arr.ndim else float(arr)

@@ -200,7 +200,7 @@ def cmd_reproduce(args) -> int:
     from .params import TetherParams
     from .reproduce import PARTS, reproduce
 
-    parts = args.parts.split(",") if args.parts else None
+    parts = args.parts.split(",") if args.parts is not None else None  # "" is no part: refused
     for name in parts or []:
         if name not in PARTS:
             raise ValueError(f"--parts: unknown part {name!r}; valid parts are {', '.join(PARTS)}")
@@ -686,34 +686,54 @@ def _register_sweep(sub) -> None:
 _EXTRA_COMMANDS: list = [_register_climb, _register_design, _register_sweep]
 
 
-#: Library argument names that messages mention, and the options that set them.
+#: Library argument names that messages mention, and the options that set them (the first; then
+#: the alternatives, shown as "(or ...)"). A message lists only the options its command has.
 LIBRARY_FLAGS = {
-    "chunk_duration": "--chunk-hours",
-    "max_chunks": "--max-chunks",
-    "fixed_dt": "--fixed-dt",
-    "max_steps": "--max-steps",
-    "max_memory_bytes": "--max-memory-gb",
-    "saves_per_chunk": "--saves-per-chunk",
-    "node_stride": "--node-stride",
-    "max_displacement": "--max-displacement",
-    "energy_tolerance": "--energy-tolerance (or --no-energy-check)",
-    "residual_tol": "--residual-tol",
-    "rtol": "--rtol",
-    "atol": "--atol",
-    "r_min": "--r-min",
-    "residual_time": "--residual-hours",
+    "chunk_duration": ("--chunk-hours",),
+    "max_chunks": ("--max-chunks",),
+    "max_cases": ("--max-cases",),
+    "fixed_dt": ("--fixed-dt",),
+    "max_steps": ("--max-steps",),
+    "max_memory_bytes": ("--max-memory-gb",),
+    "saves_per_chunk": ("--saves-per-chunk",),
+    "node_stride": ("--node-stride",),
+    "max_displacement": ("--max-displacement",),
+    "energy_tolerance": ("--energy-tolerance", "--no-energy-check"),
+    "residual_tol": ("--residual-tol",),
+    "rtol": ("--rtol",),
+    "atol": ("--atol",),
+    "r_min": ("--r-min",),
+    "residual_time": ("--residual-hours",),
 }
 
 
-def _with_options(message: str) -> str:
-    """``message`` plus the command-line options of the library arguments it names."""
-    flags = [flag for name, flag in LIBRARY_FLAGS.items() if re.search(rf"\b{name}\b", message)]
+def _with_options(message: str, options=None) -> str:
+    """``message`` plus the command-line options of the library arguments it names (of those in
+    ``options``, the command's option strings, when given)."""
+    flags = []
+    for name, names in LIBRARY_FLAGS.items():
+        if not re.search(rf"\b{name}\b", message):
+            continue
+        have = [f for f in names if options is None or f in options]
+        if have:
+            flags.append(have[0] + (f" (or {', '.join(have[1:])})" if len(have) > 1 else ""))
     return f"{message} (options: {', '.join(flags)})" if flags else message
+
+
+def command_options(parser: argparse.ArgumentParser, command: str) -> frozenset[str]:
+    """Every option string of subcommand ``command`` of ``parser`` (from :func:`build_parser`)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and command in action.choices:
+            sub = action.choices[command]
+            return frozenset(s for a in sub._actions for s in a.option_strings)
+    return frozenset()
 
 
 def main(argv=None) -> int:
     """Run one command; every failure is one line on stderr and exit code 2 (bad input) or 1."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    options = command_options(parser, args.command)
     debug = getattr(args, "debug", False)
     if not getattr(args, "no_compile_cache", False):
         from ._cache import enable_compilation_cache
@@ -743,7 +763,8 @@ def main(argv=None) -> int:
                 raise
             code, message = exit_status(exc)
             print(
-                _with_options(message) if not isinstance(exc, KeyboardInterrupt) else message, file=sys.stderr
+                _with_options(message, options) if not isinstance(exc, KeyboardInterrupt) else message,
+                file=sys.stderr,
             )
             return code
 

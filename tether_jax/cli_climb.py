@@ -67,9 +67,76 @@ def register(sub) -> None:
         "--max-steps", type=int, default=None, help="step limit per chunk (default: from the chunk)"
     )
     p.add_argument("--checkpoint", default=None, help="checkpoint folder (beside --out): resume there")
+    add_limit_options(p)
     add_output_options(p, "tether-climb", "the climb")
     _add_params(p)
     p.set_defaults(func=cmd_climb)
+
+
+def add_limit_options(p: argparse.ArgumentParser, energy: bool = True) -> None:
+    """The climb's checks and limits: --max-chunks, --max-memory-gb and (``energy``) --energy-tolerance,
+    --no-energy-check (the library's defaults)."""
+    from .climb_limits import DEFAULT_MAX_CHUNKS, DEFAULT_MAX_MEMORY_BYTES
+
+    g = p.add_argument_group("checks and limits")
+    if energy:
+        g.add_argument(
+            "--energy-tolerance",
+            type=float,
+            default=1e-3,
+            help="stop when the energy balance exceeds this fraction of the drives' work (plus ten times "
+            "the climbers' kink energy), default 1e-3",
+        )
+        g.add_argument("--no-energy-check", action="store_true", help="do not check the energy balance")
+    g.add_argument(
+        "--max-chunks",
+        type=int,
+        default=DEFAULT_MAX_CHUNKS,
+        help=f"most chunks a climb may have, default {DEFAULT_MAX_CHUNKS}",
+    )
+    g.add_argument(
+        "--max-memory-gb",
+        type=float,
+        default=DEFAULT_MAX_MEMORY_BYTES / 1e9,
+        help=f"most memory the saved output may take, default {DEFAULT_MAX_MEMORY_BYTES / 1e9:.2g}",
+    )
+
+
+def check_limit_options(args) -> None:
+    """--max-chunks and --max-memory-gb (and --energy-tolerance where the command has it) in range."""
+    from .cli import _positive
+
+    _positive("--max-memory-gb", args.max_memory_gb)
+    _positive("--max-chunks", args.max_chunks, integer=True)
+    if getattr(args, "energy_tolerance", None) is not None:
+        _positive("--energy-tolerance", args.energy_tolerance)
+
+
+def _check_start(args, eq, params) -> None:
+    """--start-km (and --distance-km) on the tether, named in km (before anything is compiled)."""
+    from .climb_dynamics import arc_positions, distance_to_radius
+
+    start = args.start_km * 1e3
+    if args.distance_km is None:
+        geo = distance_to_radius(eq, float(params.earth.geo_radius))
+        if not start < geo:
+            raise ValueError(
+                f"--start-km = {args.start_km:g} is invalid: the climber climbs to the GEO radius, "
+                f"{geo / 1e3:.6g} km along the tether; valid range is (0, {geo / 1e3:.6g}) km "
+                "(or give --distance-km)"
+            )
+        return
+    top = float(arc_positions(eq)[-1])
+    if not start < top:
+        raise ValueError(
+            f"--start-km = {args.start_km:g} is invalid: valid range is (0, {top / 1e3:.6g}) km along the "
+            "tether (the anchor to the counterweight)"
+        )
+    if not start + args.distance_km * 1e3 < top:
+        raise ValueError(
+            f"--start-km + --distance-km = {args.start_km + args.distance_km:g} km is invalid: the climber "
+            f"would end beyond the counterweight, {top / 1e3:.6g} km along the tether"
+        )
 
 
 def cmd_climb(args) -> int:
@@ -78,7 +145,7 @@ def cmd_climb(args) -> int:
     from .cli import _emit, _fmt_table, _params, _perturbations, _positive, _tolerance
     from .climbing import climb, paper_climber
     from .control import SpeedProfile
-    from .elevator import Coupling
+    from .elevator import Coupling, check_r_min
     from .equilibrium import solve_equilibrium
 
     for name, value in (
@@ -97,10 +164,13 @@ def cmd_climb(args) -> int:
         _positive(name, value)
     if not (np.isfinite(args.residual_hours) and args.residual_hours >= 0):
         raise ValueError(f"--residual-hours = {args.residual_hours} is invalid: valid range is [0, inf)")
+    check_limit_options(args)
     params = _params(args)
     coupling = Coupling(r_min=args.r_min, reaction=not args.no_reaction, parking=args.parking)
+    check_r_min(coupling, params)
     with OutputDir(args.out, overwrite=args.overwrite, apart={"--checkpoint": args.checkpoint}) as out:
         eq = solve_equilibrium(params, args.latitude, **_tolerance(args))
+        _check_start(args, eq, params)
         climber = (
             paper_climber(
                 eq,
@@ -138,6 +208,9 @@ def cmd_climb(args) -> int:
             max_steps=args.max_steps,
             checkpoint_dir=args.checkpoint,
             progress=None if not args.json else False,
+            energy_tolerance=None if args.no_energy_check else args.energy_tolerance,
+            max_chunks=args.max_chunks,
+            max_memory_bytes=args.max_memory_gb * 1e9,
         )
         record = c.summary()
         record.update(

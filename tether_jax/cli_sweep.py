@@ -45,6 +45,8 @@ ROWS = {
 def register(sub) -> None:
     """Add the ``sweep`` subcommand to the parser's subcommands."""
     from .cli import _add_params, add_output_options
+    from .climb_limits import DEFAULT_MAX_CHUNKS
+    from .sweep_cases import DEFAULT_MAX_CASES, DEFAULT_MAX_MEMORY_BYTES
 
     p = sub.add_parser(
         "sweep",
@@ -80,6 +82,22 @@ def register(sub) -> None:
     g.add_argument("--atol", type=float, default=1.0, help="absolute tolerance (m), default 1")
     g.add_argument("--chunk-hours", type=float, default=4.0, help="checkpoint/progress chunk (h), default 4")
     g.add_argument("--checkpoint", default=None, help="checkpoint folder (beside --out): resume there")
+    g.add_argument(
+        "--max-chunks",
+        type=int,
+        default=DEFAULT_MAX_CHUNKS,
+        help=f"most chunks the climbs may have, default {DEFAULT_MAX_CHUNKS}",
+    )
+    g = p.add_argument_group("limits")
+    g.add_argument(
+        "--max-cases", type=int, default=DEFAULT_MAX_CASES, help=f"most cases, default {DEFAULT_MAX_CASES}"
+    )
+    g.add_argument(
+        "--max-memory-gb",
+        type=float,
+        default=DEFAULT_MAX_MEMORY_BYTES / 1e9,
+        help=f"most memory the output may take, default {DEFAULT_MAX_MEMORY_BYTES / 1e9:.2g}",
+    )
     add_output_options(p, "tether-sweep", "the sweep")
     _add_params(p)
     p.set_defaults(func=cmd_sweep)
@@ -124,7 +142,9 @@ def _grid(args):
 def _options(args, params) -> dict:
     from .cli import _modes_arg, _positive, _tolerance
 
-    options = dict(_tolerance(args))
+    _positive("--max-cases", args.max_cases, integer=True)
+    _positive("--max-memory-gb", args.max_memory_gb)
+    options = dict(_tolerance(args), max_cases=args.max_cases, max_memory_bytes=args.max_memory_gb * 1e9)
     if args.what == "modal":
         n_modes = _modes_arg(args.modes)
         if n_modes > 3 * (params.n_segments + 1) - 1:
@@ -137,6 +157,7 @@ def _options(args, params) -> dict:
         return options
     for flag in ("mass", "accel_km", "decel_s", "r_min", "rtol", "atol", "chunk_hours", "hours"):
         _positive("--" + flag.replace("_", "-"), getattr(args, flag))
+    _positive("--max-chunks", args.max_chunks, integer=True)
     if not (np.isfinite(args.residual_hours) and args.residual_hours >= 0):
         raise ValueError(f"--residual-hours = {args.residual_hours} is invalid: valid range is [0, inf)")
     from .elevator import Coupling
@@ -154,6 +175,7 @@ def _options(args, params) -> dict:
         chunk_duration=args.chunk_hours * 3600.0,
         checkpoint_dir=args.checkpoint,
         progress=None if not args.json else False,
+        max_chunks=args.max_chunks,
     )
     return options
 

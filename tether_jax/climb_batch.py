@@ -42,6 +42,7 @@ from .chunks import run_chunks
 from .climb_batch_chunks import CLIMB_BATCH_FORMAT, BatchChunks, open_store
 from .climb_batch_result import CASE_CODES, ClimbBatch, assemble
 from .climb_dynamics import Climber, stack_climbers
+from .climb_limits import DEFAULT_MAX_CHUNKS, DEFAULT_MAX_MEMORY_BYTES, check_climb_size
 from .climbing import (
     PAPER_RESIDUAL_TIME,
     ClimbBounds,
@@ -54,7 +55,7 @@ from .climbing import (
     jump_times,
     snapshot_nodes,
 )
-from .elevator import Coupling
+from .elevator import Coupling, check_r_min
 from .equilibrium import Equilibrium, ensure_feasible
 from .params import TetherParams
 
@@ -100,6 +101,8 @@ def climb_batch(
     native: bool | None = None,
     energy_tolerance: float | None = 1e-3,
     max_displacement: float | None = None,
+    max_chunks: int = DEFAULT_MAX_CHUNKS,
+    max_memory_bytes: float = DEFAULT_MAX_MEMORY_BYTES,
     devices=None,
 ) -> ClimbBatch:
     """Simulate B climbs at once, one compiled computation per chunk, sharded over devices.
@@ -112,6 +115,8 @@ def climb_batch(
         residual_time: time parked after each case's last arrival (s), one or one per case.
         t1: the end time of every case (s); default: each case's arrival plus its residual time.
         devices: the mesh's devices (default: all, of every process).
+        max_chunks, max_memory_bytes: as :func:`tether_jax.climb`, the memory
+            for the whole batch (checked before anything is compiled).
         others: as :func:`tether_jax.climbing.climb`.
 
     Returns:
@@ -146,9 +151,13 @@ def climb_batch(
         snapshot_interval=snapshot_interval,
         max_steps=max_steps,
     )
-    n_chunks, chunk_len, saves, snaps = opts.chunks(t_run)
     n_nodes = equilibria[0].positions.shape[0]
     snap_nodes = snapshot_nodes(n_nodes, node_stride)
+    check_climb_size(
+        t_run, opts.chunk_duration, opts.save_interval, opts.snapshot_interval, n_nodes, len(snap_nodes),
+        int(np.size(climbers_l[0].mass)), max_chunks, max_memory_bytes, cases=size,
+    )  # fmt: skip
+    n_chunks, chunk_len, saves, snaps = opts.chunks(t_run)
 
     y0, args, controller, batched_jumps, bounds = _batch_state(
         params_l, equilibria, climbers_l, couplings_l, settle, opts, energy_tolerance, max_displacement
@@ -223,6 +232,7 @@ def _validated(params, equilibria, climbers, couplings, residual_time):
                 f"couplings[{i}] must be a tether_jax.elevator.Coupling, got {type(cp).__name__}"
             )
         ensure_feasible(p, eq, f"climb_batch (case {i})")
+        check_r_min(cp, p)
         _check_climbers(p, eq, cl)
     _check_shared(params_l, climbers_l, couplings_l)
     return params_l, climbers_l, couplings_l, residual_l

@@ -41,11 +41,12 @@ from .climb_dynamics import (
     point_at_distance,
     stack_climbers,
 )
+from .climb_limits import DEFAULT_MAX_CHUNKS, DEFAULT_MAX_MEMORY_BYTES, check_climb_size
 from .climb_result import Climb
 from .control import SpeedProfile
 from .diagnosis import EnergyDriftError, MaxStepsError, NonFiniteError, SimulationError, StateBoundError
 from .dynamics import make_reference
-from .elevator import Coupling, coupling_forces, static_offset
+from .elevator import Coupling, check_r_min, coupling_forces, static_offset
 from .equilibrium import Equilibrium, ensure_feasible
 from .integrate import SOLVERS
 from .params import TetherParams
@@ -392,7 +393,12 @@ def energy_balance(record: dict, energy0) -> np.ndarray:
 
 
 def _residual_time(residual_time) -> float:
-    residual_time = float(residual_time)
+    try:
+        residual_time = float(residual_time)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"residual_time = {residual_time!r} is not a number (valid range is [0, inf) s)"
+        ) from None
     if not (math.isfinite(residual_time) and residual_time >= 0):
         raise ValueError(f"residual_time = {residual_time} is invalid: valid range is [0, inf) s")
     return residual_time
@@ -511,6 +517,8 @@ def climb(
     native: bool | None = None,
     energy_tolerance: float | None = 1e-3,
     max_displacement: float | None = None,
+    max_chunks: int = DEFAULT_MAX_CHUNKS,
+    max_memory_bytes: float = DEFAULT_MAX_MEMORY_BYTES,
 ) -> Climb:
     """Simulate elevators climbing (or descending) the tether from its equilibrium (MODEL.md 6-8).
 
@@ -554,6 +562,10 @@ def climb(
         max_displacement: stop when a node moves farther than this from its
             equilibrium (m); default 0.1 L. A climber farther from its chord
             than a segment's length stops the run too.
+        max_chunks: the most chunks a run may have (t1 / chunk_duration).
+        max_memory_bytes: the most memory the saved output may take (estimated
+            up front by :func:`tether_jax.climb_limits.climb_memory`; default 2 GiB).
+            Both are checked before anything is compiled (ValueError).
 
     Returns:
         A :class:`tether_jax.climb_result.Climb`.
@@ -564,6 +576,7 @@ def climb(
     if climbers is None:
         climbers = paper_climber(equilibrium, params, speed=speed, mass=mass)
     ensure_feasible(params, equilibrium, "climb")
+    check_r_min(coupling, params)
     climbers = stack_climbers(climbers)
     solvers, native = _climb_solvers(native, params, climbers)
     _check_climbers(params, equilibrium, climbers)
@@ -584,9 +597,13 @@ def climb(
         snapshot_interval=snapshot_interval,
         max_steps=max_steps,
     )
-    n_chunks = opts.chunks(t1)[0]
     n_nodes = equilibrium.positions.shape[0]
     snap_nodes = snapshot_nodes(n_nodes, node_stride)
+    check_climb_size(
+        t1, opts.chunk_duration, opts.save_interval, opts.snapshot_interval, n_nodes, len(snap_nodes),
+        int(np.size(climbers.mass)), max_chunks, max_memory_bytes,
+    )  # fmt: skip
+    n_chunks = opts.chunks(t1)[0]
 
     y0 = initial_climb_state(params, equilibrium, climbers, coupling, settle=settle)
     args = climb_args(params, equilibrium, climbers, coupling)

@@ -38,6 +38,7 @@ from . import forces
 
 __all__ = [
     "Coupling",
+    "check_r_min",
     "contact_spring",
     "coupling_forces",
     "node_tangents",
@@ -88,6 +89,25 @@ class Coupling(eqx.Module):
             value = getattr(self, name)
             if is_concrete(value) and (jnp.ndim(value) != 0 or float(value) not in (0.0, 1.0)):
                 raise ValueError(f"Coupling.{name} = {value!r} is invalid: it must be True or False")
+
+
+def check_r_min(coupling: Coupling, params) -> None:
+    """Refuse an R_min not smaller than a segment l = L / n (a ValueError naming both).
+
+    The cap |q|_R = max(|q|, R_min) is a tolerance near a node: with R_min >= l
+    it holds over whole segments, and the kink law no longer describes a bead.
+    """
+    from ._validate import is_concrete
+
+    if not (is_concrete(coupling.r_min) and is_concrete(params.length)):
+        return
+    segment = float(params.length) / int(params.n_segments)
+    r_min = float(coupling.r_min)
+    if not r_min < segment:
+        raise ValueError(
+            f"Coupling.r_min = {r_min:g} m is invalid: valid range is (0, {segment:.6g}) m, below the segment "
+            f"length l = L / n = {float(params.length):g} m / {int(params.n_segments)} (R_min is a tolerance near a node)"
+        )
 
 
 def node_tangents(anchor: Float[Array, "3"], positions: Float[Array, "N 3"]) -> Float[Array, "N-1 3"]:

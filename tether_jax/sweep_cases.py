@@ -22,7 +22,11 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["PARAMETERS", "CaseList", "Grid", "Parameter", "as_cases"]
+__all__ = ["PARAMETERS", "CaseList", "Grid", "Parameter", "as_cases", "check_size"]
+
+#: The defaults of every sweep's limits (``max_cases``, ``max_memory_bytes``).
+DEFAULT_MAX_CASES = 100_000
+DEFAULT_MAX_MEMORY_BYTES = 2 * 2**30
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,7 +37,7 @@ class Parameter:
     field: str
     units: str
     long_name: str
-    valid: str = "positive"  # the valid range: a key of RANGES
+    valid: str = "positive"  # the valid range: a key of RANGES, or "switch" (0 or 1)
 
 
 #: The valid ranges, checked before anything is compiled: (low, high, low included, text).
@@ -43,6 +47,8 @@ RANGES = {
     "nonnegative": (0.0, np.inf, True, "[0, inf)"),
     "unit": (0.0, 1.0, True, "[0, 1]"),
 }
+#: Parameters that are switches (a bool of the model): each value must be exactly 0 (off) or 1 (on).
+SWITCHES = ("switch",)
 
 
 #: Every parameter a sweep can vary (SI units; the latitude in degrees).
@@ -64,8 +70,10 @@ PARAMETERS: dict[str, Parameter] = {
     "kp": Parameter("gains", "kp", "N s/m", "PI proportional gain K_P", "nonnegative"),
     "ki": Parameter("gains", "ki", "N/m", "PI integral gain K_I", "nonnegative"),
     "r_min": Parameter("coupling", "r_min", "m", "proximity tolerance R_min"),
-    "reaction": Parameter("coupling", "reaction", "1", "drive reaction on the tether (1 on, 0 off)", "unit"),
-    "feed_forward": Parameter("coupling", "feed_forward", "1", "drive feed-forward (1 on, 0 off)", "unit"),
+    "reaction": Parameter(
+        "coupling", "reaction", "1", "drive reaction on the tether (1 on, 0 off)", "switch"
+    ),
+    "feed_forward": Parameter("coupling", "feed_forward", "1", "drive feed-forward (1 on, 0 off)", "switch"),
     "residual_time": Parameter("climb", "residual_time", "s", "time parked after arrival", "nonnegative"),
 }
 
@@ -90,12 +98,25 @@ def _name(name: str) -> str:
 
 
 def _values(name: str, values) -> np.ndarray:
-    arr = np.atleast_1d(np.asarray(values, dtype=np.float64))
+    try:
+        arr = np.atleast_1d(np.asarray(values, dtype=np.float64))
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"sweep parameter {name} = {values!r} is invalid: give a non-empty list of numbers"
+        ) from None
     if arr.ndim != 1 or arr.size == 0:
         raise ValueError(f"sweep parameter {name} = {values!r} is invalid: give a non-empty list of numbers")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"sweep parameter {name} = {arr.tolist()} is invalid: every value must be finite")
     p = PARAMETERS[name]
+    if p.valid in SWITCHES:
+        bad = arr[(arr != 0.0) & (arr != 1.0)]
+        if bad.size:
+            raise ValueError(
+                f"{name} = {arr.tolist()} is invalid: it is a switch, valid values are 0 (off) and 1 (on) "
+                f"({bad.tolist()} are neither)"
+            )
+        return arr
     low, high, closed, text = RANGES[p.valid]
     ok = (arr >= low if closed else arr > low) & (arr <= high)
     if not np.all(ok):
@@ -152,6 +173,13 @@ class CaseList:
     """
 
     def __init__(self, cases: Sequence[Mapping[str, float]]):
+        cases = list(cases)
+        for i, case in enumerate(cases):
+            if not isinstance(case, Mapping):
+                raise ValueError(
+                    f"CaseList: case {i} is a {type(case).__name__} ({case!r}): each case must be a mapping of "
+                    "parameter names to numbers, e.g. {'latitude_deg': 10.0}"
+                )
         cases = [dict(c) for c in cases]
         if not cases:
             raise ValueError("CaseList needs at least one case")
@@ -230,3 +258,31 @@ def split(case: Mapping[str, float]) -> dict[str, dict]:
 def describe(spec: Grid | CaseList) -> str:
     """The cases as JSON (for the result's attributes)."""
     return json.dumps(spec.to_json())
+
+
+def n_cases(spec: Grid | CaseList) -> int:
+    """The number of cases (without building them)."""
+    return int(np.prod(spec.shape, dtype=np.int64))
+
+
+def check_size(what: str, spec: Grid | CaseList, per_case_bytes: float, max_cases, max_memory_bytes) -> None:
+    """Refuse a sweep of more than ``max_cases`` cases, or whose output (``per_case_bytes`` per
+    case, an estimate) would take more than ``max_memory_bytes``: before anything is built or compiled."""
+    from ._validate import count, positive_float
+
+    max_cases = count("max_cases", max_cases, 1, 10**12)
+    limit = positive_float("max_memory_bytes", max_memory_bytes, "bytes")
+    size = n_cases(spec)
+    shape = " x ".join(str(k) for k in spec.shape)
+    if size > max_cases:
+        raise ValueError(
+            f"the {what} sweep has {size} cases ({shape}), more than max_cases = {max_cases}: sweep fewer "
+            "values, or raise max_cases"
+        )
+    need = size * float(per_case_bytes)
+    if need > limit:
+        raise ValueError(
+            f"the {what} sweep's output would take about {need / 1e9:.3g} GB ({size} cases x "
+            f"{per_case_bytes / 1e6:.3g} MB): more than max_memory_bytes = {limit / 1e9:.3g} GB; sweep fewer "
+            "cases or fewer segments, or raise max_memory_bytes"
+        )

@@ -15,17 +15,36 @@ the way to GEO, ...) are left out of the batch; their numbers are NaN.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
+from ._validate import check_nonnegative, positive_float
 from .climb_batch import ClimbBatch, climb_batch
 from .climb_dynamics import stack_climbers
-from .climbing import PAPER_RESIDUAL_TIME, PAPER_START, _check_climbers, paper_climber
+from .climb_limits import DEFAULT_MAX_CHUNKS, climb_size
+from .climbing import (
+    PAPER_RESIDUAL_TIME,
+    PAPER_START,
+    _check_climbers,
+    _residual_time,
+    paper_climber,
+    snapshot_nodes,
+)
 from .control import PIGains
-from .elevator import Coupling
-from .sweep_cases import split
+from .elevator import Coupling, check_r_min
+from .sweep_cases import DEFAULT_MAX_CASES, DEFAULT_MAX_MEMORY_BYTES, as_cases, split
 from .sweep_dataset import Labelled
-from .sweep_runs import COMPONENTS, _add_equilibrium, _equilibria, _inputs, _one, _prepare, _status
+from .sweep_runs import (
+    COMPONENTS,
+    _add_equilibrium,
+    _equilibria,
+    _fmt_case,
+    _inputs,
+    _one,
+    _prepare,
+    _status,
+)
 
 __all__ = ["sweep_climbs"]
 
@@ -67,6 +86,8 @@ def sweep_climbs(
     t1: float | None = None,
     residual_tol=None,
     devices=None,
+    max_cases: int = DEFAULT_MAX_CASES,
+    max_memory_bytes: float = DEFAULT_MAX_MEMORY_BYTES,
     **climb_options,
 ):
     """Every case's climb (the paper's climber from 0.1 km to the GEO radius, then parked), as a Dataset.
@@ -82,8 +103,13 @@ def sweep_climbs(
         t1: one end time for every case (s); default: each case's arrival
             plus its residual time (all run to the longest, each case's
             numbers over its own window).
+        max_cases, max_memory_bytes: as :func:`tether_jax.sweep_runs.sweep_equilibria`;
+            the memory includes the climbs' output (at least their residual
+            time or ``t1`` long), and ``max_chunks`` (a climb option) is
+            checked too, all before anything is compiled; the climbs' exact
+            size again before they are compiled.
         climb_options: as :func:`tether_jax.climb_batch.climb_batch` (solver,
-            tolerances, chunk_duration, save_interval, checkpoint_dir, ...).
+            tolerances, chunk_duration, save_interval, checkpoint_dir, max_chunks, ...).
 
     Returns:
         An ``xarray.Dataset``: per case ``status`` (``successful``, a climb
@@ -94,10 +120,24 @@ def sweep_climbs(
         ``time`` (``counterweight_displacement``, ``climber_distance``, ...)
         and over (``snapshot_time``, ``snapshot_node``) (``tether_displacement``).
     """
-    spec, base, rows, params_l, lats = _prepare("climb", cases, params, latitude_deg)
+    spec = as_cases(cases)
     coupling = Coupling() if coupling is None else coupling
     if not isinstance(coupling, Coupling):
         raise ValueError(f"coupling must be a tether_jax.elevator.Coupling, got {type(coupling).__name__}")
+    _check_options(speed, mass, start_distance, accel_distance, decel_time, gains, t1)
+    residual_time = _residual_time(residual_time)
+    least = _least_run(spec, residual_time, t1)
+    limits = (max_cases, max_memory_bytes, functools.partial(_climb_bytes, least, climb_options))
+    spec, base, rows, params_l, lats = _prepare("climb", spec, params, latitude_deg, limits)
+    couplings = []
+    for i, row in enumerate(rows):  # the couplings need no equilibrium: bad ones are bad input
+        fields = split(row)["coupling"]
+        try:
+            cp = dataclasses.replace(coupling, **fields) if fields else coupling
+            check_r_min(cp, params_l[i])
+        except ValueError as err:
+            raise ValueError(f"sweep case {i} ({_fmt_case(row)}): {err}") from None
+        couplings.append(cp)
     eqs = _equilibria(params_l, lats, residual_tol, devices)
     feasible, names, reasons = _status(eqs, params_l, residual_tol)
     defaults = dict(
@@ -120,7 +160,7 @@ def sweep_climbs(
         try:
             climber = stack_climbers(_climber(eq, params_l[i], groups, defaults))
             _check_climbers(params_l[i], eq, climber)
-            cp = dataclasses.replace(coupling, **groups["coupling"]) if groups["coupling"] else coupling
+            cp = couplings[i]
             residual = float(groups["climb"].get("residual_time", residual_time))
         except ValueError as err:
             status[i], messages[i] = "invalid", f"the climb cannot exist on this tether: {err}"
@@ -130,7 +170,10 @@ def sweep_climbs(
     batch = None
     if chosen:
         p, e, c, cp, r = (list(x) for x in zip(*batch_inputs, strict=True))
-        batch = climb_batch(p, e, c, cp, residual_time=r, t1=t1, devices=devices, **climb_options)
+        batch = climb_batch(
+            p, e, c, cp, residual_time=r, t1=t1, devices=devices, max_memory_bytes=max_memory_bytes,
+            **climb_options,
+        )  # fmt: skip
         for j, i in enumerate(chosen):
             status[i], messages[i] = batch.status[j], batch.messages[j]
     lab = Labelled(spec)
@@ -147,6 +190,50 @@ def sweep_climbs(
     return lab.build(
         {"title": "tether_jax climb sweep", "what": "climb", "inputs": _inputs("climb", spec, base, options)}
     )
+
+
+def _check_options(speed, mass, start_distance, accel_distance, decel_time, gains, t1) -> None:
+    """The base climber's options: numbers of their ranges, named (before anything is built)."""
+    for name, value, unit in (
+        ("speed", speed, "m/s"),
+        ("mass", mass, "kg"),
+        ("accel_distance", accel_distance, "m"),
+        ("decel_time", decel_time, "s"),
+    ):
+        positive_float(name, value, unit)
+    check_nonnegative("start_distance", start_distance, "m")
+    if gains is not None and not isinstance(gains, PIGains):
+        raise ValueError(f"gains must be a tether_jax.control.PIGains or None, got {type(gains).__name__}")
+    if t1 is not None:
+        positive_float("t1", t1, "s")
+
+
+def _least_run(spec, residual_time: float, t1) -> float:
+    """A lower bound of the batch's run (s): t1, or the longest residual time (every case runs
+    to the longest arrival plus residual time, and every arrival is later than 0)."""
+    if t1 is not None:
+        return float(t1)
+    columns = getattr(spec, "axes", None) or getattr(spec, "columns", {})
+    swept = columns.get("residual_time")
+    return float(np.max(swept)) if swept is not None else residual_time
+
+
+def _climb_bytes(least: float, climb_options: dict, base) -> float:
+    """Bytes one case's climb output takes at least (its run is at least ``least`` s long);
+    ValueError when even that needs more than ``max_chunks`` chunks."""
+    get = climb_options.get
+    n_nodes = base.n_segments + 1
+    stride = get("node_stride")
+    return climb_size(
+        least,
+        positive_float("chunk_duration", get("chunk_duration", 4 * HOUR), "s"),
+        positive_float("save_interval", get("save_interval", 120.0), "s"),
+        positive_float("snapshot_interval", get("snapshot_interval", HOUR), "s"),
+        n_nodes,
+        len(snapshot_nodes(n_nodes, stride)),
+        1,
+        get("max_chunks", DEFAULT_MAX_CHUNKS),
+    )[1]
 
 
 def _options_json(defaults: dict, climb_options: dict, batch) -> dict:

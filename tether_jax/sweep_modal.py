@@ -22,6 +22,7 @@ import numpy as np
 from .batching import run_batched
 from .modal import MODE_KINDS, SECONDS_PER_HOUR, ModalError, jacobian_blocks, modes_from_jacobian
 from .params import TetherParams
+from .sweep_cases import DEFAULT_MAX_CASES, DEFAULT_MAX_MEMORY_BYTES
 from .sweep_dataset import Labelled
 from .sweep_runs import (
     COMPONENTS,
@@ -109,6 +110,14 @@ def _modal_host(
     return out
 
 
+def _modal_bytes(n_modes, base) -> float:
+    """Bytes one case's modal analysis adds to its equilibrium (an estimate): the Jacobian's six
+    (n + 1, 3, 3) blocks and the mode shapes (n_modes, n + 1, 3), twice (batch and dataset)."""
+    n_nodes = base.n_segments + 1
+    k = n_modes if isinstance(n_modes, int) and n_modes > 0 else 1
+    return 8.0 * (54 * n_nodes + 2 * k * (3 * n_nodes + 8))
+
+
 def _encode(text: str) -> np.ndarray:
     raw = text.encode()[:MESSAGE_BYTES]
     buf = np.zeros(MESSAGE_BYTES, np.uint8)
@@ -184,6 +193,8 @@ def sweep_modes(
     stability_rtol: float = 1e-8,
     residual_tol=None,
     devices=None,
+    max_cases: int = DEFAULT_MAX_CASES,
+    max_memory_bytes: float = DEFAULT_MAX_MEMORY_BYTES,
 ):
     """The slowest ``n_modes`` modes of every case, as a labelled ``xarray.Dataset``.
 
@@ -192,6 +203,10 @@ def sweep_modes(
     and its eigen-solve (a host callback per case). (One would do, but
     optimistix's root find inside ``shard_map`` trips an equinox check: see
     :func:`tether_jax.batching.run_batched`.)
+
+    ``max_cases`` and ``max_memory_bytes`` bound the sweep as in
+    :func:`tether_jax.sweep_runs.sweep_equilibria` (each case also holds its
+    Jacobian's blocks and its mode shapes), before anything is compiled.
 
     Returns:
         The equilibrium's variables (without the node arrays) and, over
@@ -204,7 +219,8 @@ def sweep_modes(
     from ._validate import check_int
     from .modal import MAX_MODES
 
-    spec, base, rows, params_l, lats = _prepare("modal", cases, params, latitude_deg)
+    limits = (max_cases, max_memory_bytes, functools.partial(_modal_bytes, n_modes))
+    spec, base, rows, params_l, lats = _prepare("modal", cases, params, latitude_deg, limits)
     check_int("n_modes", n_modes, 1, min(MAX_MODES, 3 * (base.n_segments + 1) - 1))
     call = _ModalCall(n_modes, stability_rtol, _residual_tol(residual_tol))
     stacked = _stack(params_l)

@@ -28,7 +28,7 @@ import numpy as np
 from .batching import run_batched
 from .equilibrium import RESIDUAL_TOL, EquilibriumStatus, infeasibility_error, solve_equilibrium
 from .params import TetherParams
-from .sweep_cases import as_cases, check_uses, split
+from .sweep_cases import DEFAULT_MAX_CASES, DEFAULT_MAX_MEMORY_BYTES, as_cases, check_size, check_uses, split
 from .sweep_dataset import Labelled, params_json
 
 __all__ = ["sweep_equilibria"]
@@ -62,16 +62,29 @@ def _latitudes(cases: list[dict], latitude_deg: float) -> np.ndarray:
     return np.array([float(c.get("latitude_deg", latitude_deg)) for c in cases])
 
 
-def _prepare(what, cases, params, latitude_deg):
+def equilibrium_bytes(n_segments: int) -> float:
+    """Bytes one case's equilibrium takes in a sweep (an estimate): its arrays (positions, areas,
+    masses, stiffnesses, rest lengths: about 7 (n + 1) floats) twice (the batch and the
+    dataset), and the case's Python objects (its row and TetherParams)."""
+    return 8.0 * 2 * (7 * (n_segments + 1) + 16) + 4096
+
+
+def _prepare(what, cases, params, latitude_deg, limits):
+    """(spec, base params, rows, per-case params, latitudes), every input checked; ``limits`` =
+    (max_cases, max_memory_bytes, extra bytes per case beyond its equilibrium, a function of
+    the base params), checked before any case is built."""
     spec = as_cases(cases)
     check_uses(what, spec)
     base = TetherParams() if params is None else params
     if not isinstance(base, TetherParams):
         raise ValueError(f"params must be a TetherParams, got {type(base).__name__}")
-    rows = spec.cases()
     from ._validate import check_range
 
     check_range("latitude_deg", latitude_deg, -90.0, 90.0, "deg")
+    max_cases, max_memory_bytes, extra = limits
+    per_case = equilibrium_bytes(base.n_segments) + (extra(base) if extra is not None else 0.0)
+    check_size(what, spec, per_case, max_cases, max_memory_bytes)
+    rows = spec.cases()
     return spec, base, rows, _case_params(base, rows), _latitudes(rows, latitude_deg)
 
 
@@ -181,7 +194,14 @@ def _inputs(what, spec, base, options) -> dict:
 
 
 def sweep_equilibria(
-    cases, params: TetherParams | None = None, *, latitude_deg: float = 0.0, residual_tol=None, devices=None
+    cases,
+    params: TetherParams | None = None,
+    *,
+    latitude_deg: float = 0.0,
+    residual_tol=None,
+    devices=None,
+    max_cases: int = DEFAULT_MAX_CASES,
+    max_memory_bytes: float = DEFAULT_MAX_MEMORY_BYTES,
 ):
     """The equilibrium of every case, as a labelled ``xarray.Dataset``.
 
@@ -193,6 +213,10 @@ def sweep_equilibria(
         latitude_deg: the latitude of cases that do not name one (deg).
         residual_tol: as :func:`tether_jax.solve_equilibrium`.
         devices: the devices to shard the batch over (default: all, of every process).
+        max_cases: the most cases the sweep may have.
+        max_memory_bytes: the most memory its output may take (an estimate per
+            case, :func:`equilibrium_bytes`); both are checked before any case
+            is built (ValueError).
 
     Returns:
         Variables ``feasible``, ``status``, ``reason``, ``droop_angle``,
@@ -200,7 +224,8 @@ def sweep_equilibria(
         ``max_force_residual``, ``positions`` (node, component) and ``areas``
         (node), over the case dims.
     """
-    spec, base, rows, params_l, lats = _prepare("equilibrium", cases, params, latitude_deg)
+    limits = (max_cases, max_memory_bytes, None)
+    spec, base, rows, params_l, lats = _prepare("equilibrium", cases, params, latitude_deg, limits)
     eqs = _equilibria(params_l, lats, residual_tol, devices)
     feasible, names, reasons = _status(eqs, params_l, residual_tol)
     lab = Labelled(spec)
