@@ -112,6 +112,29 @@ def check_limit_options(args) -> None:
         _positive("--energy-tolerance", args.energy_tolerance)
 
 
+def _check_least_size(args, params) -> None:
+    """The limits, for a run as long as the residual time (every climb is longer): refused before
+    the equilibrium is solved; :func:`tether_jax.climb` checks the whole run before compiling it."""
+    import inspect
+
+    from .climb_limits import check_climb_size
+    from .climbing import climb, snapshot_nodes
+
+    defaults = inspect.signature(climb).parameters
+    n_nodes = params.n_segments + 1
+    check_climb_size(
+        args.residual_hours * 3600.0,
+        args.chunk_hours * 3600.0,
+        defaults["save_interval"].default,
+        defaults["snapshot_interval"].default,
+        n_nodes,
+        len(snapshot_nodes(n_nodes, None)),
+        1,
+        args.max_chunks,
+        args.max_memory_gb * 1e9,
+    )
+
+
 def _check_start(args, eq, params) -> None:
     """--start-km (and --distance-km) on the tether, named in km (before anything is compiled)."""
     from .climb_dynamics import arc_positions, distance_to_radius
@@ -168,6 +191,7 @@ def cmd_climb(args) -> int:
     params = _params(args)
     coupling = Coupling(r_min=args.r_min, reaction=not args.no_reaction, parking=args.parking)
     check_r_min(coupling, params)
+    _check_least_size(args, params)
     with OutputDir(args.out, overwrite=args.overwrite, apart={"--checkpoint": args.checkpoint}) as out:
         eq = solve_equilibrium(params, args.latitude, **_tolerance(args))
         _check_start(args, eq, params)

@@ -448,7 +448,7 @@ class _SolveOptions(eqx.Module):
         )
         chunk_duration = positive_float("chunk_duration", chunk_duration, "s")
         if max_steps is None:
-            max_steps = max(16_384, math.ceil(chunk_duration / 1e-3))
+            max_steps = min(max(16_384, math.ceil(chunk_duration / 1e-3)), 2**31 - 1)
         if adaptive:
             solver_obj = solvers[solver]()
             dt0_arr = None if dt0 is None else jnp.asarray(positive_float("dt0", dt0, "s"))
