@@ -158,7 +158,7 @@ def _check_start(args, eq, params) -> None:
     if not start + args.distance_km * 1e3 < top:
         raise ValueError(
             f"--start-km + --distance-km = {args.start_km + args.distance_km:g} km is invalid: the climber "
-            f"would end beyond the counterweight, {top / 1e3:.6g} km along the tether"
+            f"would end off the tether, beyond the counterweight at {top / 1e3:.6g} km along it"
         )
 
 
