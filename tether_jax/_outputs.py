@@ -194,7 +194,8 @@ def exit_status(exc: BaseException) -> tuple[int, str]:
 
     2: bad input (ValueError, which includes NoEquilibriumError, LatitudeError
     and CheckpointError; an OSError on an output path). 1: a solve that failed
-    (EquilibriumError, SimulationError, ModalError), an interrupt, or anything
+    (EquilibriumError, SimulationError, ModalError), a missing dependency
+    (ImportError), an interrupt, or anything
     unexpected (then with a hint to rerun with --debug).
     """
     from .diagnosis import SimulationError
@@ -212,6 +213,8 @@ def exit_status(exc: BaseException) -> tuple[int, str]:
         return 1, f"{PROG}: simulation failed: {one_line(exc)}"
     if isinstance(exc, (EquilibriumError, ModalError)):
         return 1, f"{PROG}: solver failed: {one_line(exc)}"
+    if isinstance(exc, ImportError):  # a package the output needs (sweep_dataset.check_writable)
+        return 1, f"{PROG}: error: missing dependency: {one_line(exc)}"
     if isinstance(exc, OSError):
         where = f" {exc.filename}" if exc.filename else ""
         return 2, f"{PROG}: error: cannot write{where}: {one_line(exc.strerror or exc)}"

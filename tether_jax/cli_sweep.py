@@ -220,7 +220,7 @@ def cmd_sweep(args) -> int:
     from ._outputs import OutputDir, strict_json
     from .cli import _emit, _params
     from .sweep_cases import check_uses
-    from .sweeps import save_sweep, sweep
+    from .sweeps import check_writable, save_sweep, sweep
 
     grid = _grid(args)
     check_uses(args.what, grid)
@@ -228,6 +228,7 @@ def cmd_sweep(args) -> int:
     options = _options(args, params)
     apart = {"--checkpoint": args.checkpoint} if args.what == "climb" else {}
     with OutputDir(args.out, overwrite=args.overwrite, apart=apart) as out:
+        check_writable(out.file("sweep.nc"))  # the NetCDF engine imports: before any work
         ds = sweep(args.what, grid, params, **options)
         save_sweep(ds, out.file("sweep.nc"))
         figures = _figures(ds, out)

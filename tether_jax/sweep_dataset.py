@@ -21,7 +21,7 @@ import os
 
 import numpy as np
 
-__all__ = ["FORMAT", "Labelled", "load_sweep", "params_json", "save_sweep"]
+__all__ = ["FORMAT", "Labelled", "check_writable", "load_sweep", "params_json", "save_sweep"]
 
 FORMAT = "tether_jax sweep/1"
 ENGINE = "h5netcdf"
@@ -111,10 +111,48 @@ def _attrs(extra: dict) -> dict:
     return attrs
 
 
+class MissingDependencyError(ImportError):
+    """A package the requested output needs is not installed (the message says which, and how)."""
+
+
+def check_writable(path) -> None:
+    """Raise now if :func:`save_sweep` could not write ``path``: call it before computing a sweep.
+
+    Checks that the NetCDF engine imports (``h5netcdf`` and its HDF5 backend
+    ``h5py``, an extra of h5netcdf since 1.9) and that a file can be created in
+    the folder of ``path`` (the folder must exist; nothing is left behind).
+
+    Raises:
+        MissingDependencyError: h5netcdf or h5py is not installed (an ImportError).
+        OSError: the folder of ``path`` is missing or not writable (the folder named).
+    """
+    import tempfile
+
+    for module in ("h5netcdf", "h5py"):
+        try:
+            __import__(module)
+        except ImportError as err:
+            raise MissingDependencyError(
+                f"writing a sweep (NetCDF-4 through h5netcdf) needs {module}, which does not import "
+                f"({err}): install it with  python3 -m pip install 'h5netcdf[h5py]'"
+            ) from None
+    folder = os.path.dirname(os.path.abspath(os.fspath(path)))
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".probe-", suffix=".nc")
+    except OSError as err:
+        raise OSError(err.errno, err.strerror, folder) from None
+    os.close(fd)
+    os.remove(probe)
+
+
 def save_sweep(ds, path) -> None:
-    """Write the dataset to a NetCDF-4 file (h5netcdf), atomically; :func:`load_sweep` reads it back."""
+    """Write the dataset to a NetCDF-4 file (h5netcdf), atomically; :func:`load_sweep` reads it back.
+
+    Raises (before writing anything) the errors of :func:`check_writable`.
+    """
     from .checkpoints import atomic_write
 
+    check_writable(path)
     encoding = {
         name: {"compression": "gzip", "compression_opts": 4}
         for name, var in ds.data_vars.items()

@@ -13,6 +13,10 @@ Example (the paper's two climb studies, one call each)::
     spd = tj.sweep("climb", {"speed": [50, 80, 100]}, latitude_deg=30.0)
     tj.save_sweep(lat, "latitudes.nc")
 
+``tj.sweeps.check_writable(path)`` raises at once if ``save_sweep`` could not
+write ``path`` (h5py missing, folder unwritable): call it before a long sweep,
+as ``tether-jax sweep`` does.
+
 The sharding and the multi-process batch: :mod:`tether_jax.batching`.
 """
 
@@ -20,7 +24,7 @@ from __future__ import annotations
 
 from .sweep_cases import PARAMETERS, CaseList, Grid, as_cases
 from .sweep_climbs import sweep_climbs
-from .sweep_dataset import load_sweep, save_sweep
+from .sweep_dataset import check_writable, load_sweep, save_sweep
 from .sweep_modal import sweep_modes
 from .sweep_runs import sweep_equilibria
 
@@ -30,6 +34,7 @@ __all__ = [
     "CaseList",
     "Grid",
     "as_cases",
+    "check_writable",
     "load_sweep",
     "save_sweep",
     "sweep",
