@@ -459,10 +459,43 @@ def test_fewer_modes_than_asked_are_said(capsys):
 
 
 def test_extreme_damping_modal_fails_in_one_line(capsys):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        rc, _, err = run_main(
-            capsys, "modal", "--latitude", "10", "--segments", "50", "--damping-time", "1e300", "--modes", "7"
-        )
+    """The stated criterion (modal.check_resolvable, docs/modal.md), not what LAPACK returns.
+
+    The balanced state matrix's norm over the frame rate is computed here
+    independently (SciPy, from the Jacobian); above RESOLUTION / eps the
+    analysis fails in one line, below it an overdamped tether reports no
+    oscillatory mode with a warning, exit 0.
+    """
+    import scipy.sparse
+
+    from tether_jax import modal
+
+    def ratio(eta):
+        p = tj.TetherParams(n_segments=50, damping_time=eta)
+        eq = tj.solve_equilibrium(p, 10.0)
+        system = eq.system(p).without_tides()
+        jac = modal.jacobian_blocks(system, eq.positions).to_scipy()
+        omega = float(system.earth.omega)
+        sm = np.repeat(np.sqrt(np.asarray(system.masses)), 3)  # D = diag(4 omega sqrt(m), sqrt(m))
+        d = np.concatenate([4 * omega * sm, sm])
+        jb = scipy.sparse.diags(d) @ jac @ scipy.sparse.diags(1 / d)
+        return abs(jb).sum(axis=1).max() / omega
+
+    limit = modal.RESOLUTION / np.finfo(float).eps
+    assert ratio(1e300) > limit > ratio(1e8)
+    rc, _, err = run_main(
+        capsys, "modal", "--latitude", "10", "--segments", "50", "--damping-time", "1e300", "--modes", "7"
+    )
     assert rc == 1
-    assert one_line(err).startswith("tether-jax: solver failed: the eigen-solve")
+    assert one_line(err).startswith(
+        "tether-jax: solver failed: the eigen-solve cannot resolve the slow modes in float64"
+    )
+    assert "reduce damping_time" in err
+    rc, out, err = run_main(
+        capsys, "modal", "--latitude", "10", "--segments", "50", "--damping-time", "1e8", "--modes", "7",
+        "--json",
+    )
+    assert rc == 0, err
+    assert one_line(err).startswith("tether-jax: warning: only 0 of the 7 requested modes are oscillatory")
+    assert "overdamped" in err
+    assert json.loads(out)["modes_found"] == 0

@@ -27,8 +27,10 @@ equilibrium by first-order eigenvalue perturbation,
 ``(dJ) v`` is a JVP of the Jacobian-vector product, so no dense ``dJ`` exists.
 
 Checks: the equilibrium must be feasible (:func:`tether_jax.equilibrium.ensure_feasible`),
-the Jacobian finite, and a failed factorisation or ARPACK run is a
-:class:`ModalError` with the reason. Fewer oscillatory modes than asked (strong
+the Jacobian finite and resolvable in float64 (:func:`check_resolvable`: the
+balanced state matrix's norm at most ``RESOLUTION / eps`` times the frame's
+rotation rate, else the slow eigenvalues are rounding noise), and a failed
+factorisation or ARPACK run is a :class:`ModalError` with the reason. Fewer oscillatory modes than asked (strong
 damping makes the others real, overdamped) is never silent: a
 :class:`ModalWarning` says so and ``ModalResult.n_requested`` keeps the request.
 
@@ -228,6 +230,51 @@ def balancing(masses, frequency) -> np.ndarray:
     return np.concatenate([frequency * sm, sm])
 
 
+#: The accuracy, as a fraction of the frame's rotation rate Omega, to which the modal analysis
+#: must know the eigenvalues nearest zero (see :func:`check_resolvable`).
+RESOLUTION = 1e-4
+
+
+def check_resolvable(jac: scipy.sparse.csr_matrix, balance, omega: float, damped: bool) -> float:
+    """Raise :class:`ModalError` if float64 cannot resolve the slow modes of ``jac``; else the ratio.
+
+    The criterion (independent of the eigen-solver and of the LAPACK build): any
+    backward-stable eigen-solve of the balanced matrix ``J~ = D J D^-1`` (the
+    one the solve sees, :func:`balancing`) returns eigenvalues with errors of
+    order ``eps ||J~||`` (``||.||``: the largest absolute row sum). The slow
+    modes live on the frame's time scale ``Omega``; they are resolved only if
+    ``eps ||J~|| <= RESOLUTION * Omega``, i.e. ``||J~|| / Omega <= RESOLUTION / eps``
+    (about 4.5e11). Undamped tethers stay far below (about 2e7 at n = 1000);
+    Kelvin-Voigt damping adds rates ``~ damping_time * k / m`` and crosses the
+    limit near damping_time = 1e10 s at n = 50 (a tether overdamped in every
+    mode). Above the limit whether an eigenvalue is oscillatory cannot be told
+    from rounding, so the analysis fails with this reason rather than report
+    whatever the eigen-solver returns. Below it an overdamped tether reports
+    its modes with no oscillation: fewer (or no) modes and a :class:`ModalWarning`.
+
+    Returns:
+        ``||J~|| / Omega``.
+    """
+    jb = scipy.sparse.diags(balance) @ jac @ scipy.sparse.diags(1.0 / balance)
+    norm = float(abs(jb).sum(axis=1).max())
+    ratio = norm / omega
+    limit = RESOLUTION / np.finfo(float).eps
+    if not ratio <= limit:
+        why = (
+            ": the Kelvin-Voigt damping rates dominate the state matrix (damping far beyond the modal "
+            "time scales, every mode overdamped): reduce damping_time"
+            if damped
+            else ""
+        )
+        raise ModalError(
+            f"the eigen-solve cannot resolve the slow modes in float64: the balanced state matrix has "
+            f"norm {norm:.3g} 1/s, {ratio:.3g} times the frame's rotation rate {omega:.3g} 1/s, beyond "
+            f"the limit {limit:.3g} (eigenvalues known only to eps * norm = {np.finfo(float).eps * norm:.3g} "
+            f"1/s, more than {RESOLUTION:g} Omega){why}"
+        )
+    return ratio
+
+
 def _eigs_nearest_zero(jac: scipy.sparse.csr_matrix, k: int, balance=None):
     """The k eigenpairs of ``jac`` nearest zero by ARPACK shift-invert.
 
@@ -401,7 +448,9 @@ def modal_analysis(
 
     Raises:
         NoEquilibriumError: the equilibrium is not feasible (the reason given).
-        ModalError: the Jacobian is not finite, or the eigen-solve failed.
+        ModalError: the Jacobian is not finite, too badly scaled for float64 to
+            resolve the slow modes (:func:`check_resolvable`: damping far beyond
+            the modal time scales), or the eigen-solve failed.
     """
     n_nodes = equilibrium.positions.shape[0]
     _check_modes(n_modes, n_nodes)
@@ -478,6 +527,7 @@ def modes_from_jacobian(
             "stiffness, damping or mass): no modes can be computed"
         )
     bal = balancing(masses, BALANCE_FREQUENCY * omega)
+    check_resolvable(jac, bal, omega, damped)
     if dense:
         lam_all, vec_all = scipy.linalg.eig(jac.toarray())
     else:
