@@ -51,8 +51,10 @@ def test_study_tides_command(tmp_path, capsys):
         assert z["t_s"][-1] == pytest.approx(0.25 * 86400) and np.max(np.abs(z["vertical_m"])) > 1.0
     for name in ("report.md", "fig_tides_response.png", "fig_tides_spectrum.png"):
         assert (out / name).stat().st_size > 0
-    # the same command again resumes from the checkpoints: the same numbers
-    assert main(argv) == 0
+    # the same folder again is refused; with --overwrite it resumes from the checkpoints
+    # (beside --out, in tides.checkpoints): the same numbers
+    assert main(argv) == 2
+    assert main([*argv, "--overwrite"]) == 0
     again = json.loads((out / "tides_results.json").read_text())
     assert again["cases"][0]["fits"] == res["cases"][0]["fits"]
 

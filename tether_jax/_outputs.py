@@ -7,6 +7,9 @@ Shared by every subcommand (a later ``climb`` uses the same helpers):
   it and renamed into place only when complete; an existing non-empty folder
   is refused unless ``overwrite``; a failed run leaves nothing behind (its
   checkpoints, which live elsewhere, stay).
+* :func:`output_dir`: the one rule for ``--out`` of every command: without it
+  nothing is written (the command prints its summary and :data:`NOT_SAVED`);
+  with it an :class:`OutputDir`.
 * :func:`exit_status`: the exit code and one-line message of any exception
   (2 bad input, 1 a solve that failed or an interrupt).
 * :func:`one_line_warnings`, :func:`signals_as_interrupts`: warnings as one
@@ -28,11 +31,15 @@ import warnings
 import numpy as np
 
 __all__ = [
+    "NOT_SAVED",
     "OutputDir",
     "exit_status",
     "finite_or_none",
     "one_line",
     "one_line_warnings",
+    "output_dir",
+    "saved_path",
+    "say_not_saved",
     "signals_as_interrupts",
     "strict_json",
 ]
@@ -180,6 +187,40 @@ class OutputDir:
                 raise
         else:
             self.abort()
+
+
+#: What a command prints (text output) when no --out was given and nothing was written.
+NOT_SAVED = "(not saved: pass --out DIR to write the files)"
+
+
+def output_dir(args, *, apart: dict | None = None):
+    """The ``--out`` rules shared by every command that writes files.
+
+    ``args.out`` None (no ``--out``): nothing is written, anywhere; a null
+    context yielding None (the command prints its summary, then
+    :func:`say_not_saved`). ``--overwrite`` without ``--out`` is refused.
+    Else an :class:`OutputDir` (written atomically; an existing non-empty folder
+    refused unless ``args.overwrite``; ``apart`` as there). Call it after every
+    input is checked and before any work, so a refused folder costs nothing.
+    """
+    path = getattr(args, "out", None)
+    if path is None:
+        if getattr(args, "overwrite", False):
+            raise ValueError("--overwrite needs --out DIR: without --out nothing is written")
+        return contextlib.nullcontext(None)
+    return OutputDir(path, overwrite=bool(getattr(args, "overwrite", False)), apart=apart)
+
+
+def saved_path(args) -> str | None:
+    """The absolute ``--out`` folder for a command's record, or None when nothing is written."""
+    path = getattr(args, "out", None)
+    return None if path is None else os.path.abspath(path)
+
+
+def say_not_saved(args, stream=None) -> None:
+    """Print :data:`NOT_SAVED` after a text summary when no ``--out`` was given (JSON has ``out: null``)."""
+    if getattr(args, "out", None) is None and not getattr(args, "json", False):
+        print(NOT_SAVED, file=stream or sys.stdout)
 
 
 def _umask() -> int:

@@ -18,7 +18,16 @@ import sys
 
 import numpy as np
 
-from ._outputs import OutputDir, exit_status, one_line_warnings, signals_as_interrupts, strict_json
+from ._outputs import (
+    OutputDir,
+    exit_status,
+    one_line_warnings,
+    output_dir,
+    saved_path,
+    say_not_saved,
+    signals_as_interrupts,
+    strict_json,
+)
 
 PARAM_OPTIONS = (
     # flag, TetherParams field, type, help
@@ -127,11 +136,17 @@ def _emit(args, record: dict, lines: list[str]) -> None:
         print("\n".join(lines))
 
 
-def add_output_options(p: argparse.ArgumentParser, default: str, what: str) -> None:
-    """``--out`` (written atomically) and ``--overwrite``, for every subcommand that writes a folder."""
-    p.add_argument("--out", default=default, help=f"output folder for {what}, default ./{default}")
+def add_output_options(p: argparse.ArgumentParser, default: str | None, what: str) -> None:
+    """``--out`` (written atomically) and ``--overwrite``, for every subcommand that writes a folder.
+
+    ``default`` None: without ``--out`` the command writes nothing (the rules: :func:`tether_jax._outputs.output_dir`).
+    """
+    where = f"default ./{default}" if default is not None else "default: none, nothing is written"
+    p.add_argument("--out", default=default, help=f"output folder for {what} ({where})")
     p.add_argument(
-        "--overwrite", action="store_true", help="replace --out if it exists and is not empty (else refused)"
+        "--overwrite",
+        action="store_true",
+        help="replace --out as a whole if it exists and is not empty (else refused)",
     )
 
 
@@ -299,7 +314,7 @@ def cmd_simulate(args) -> int:
                 f"{name} = {value:g} m is invalid: beyond --max-displacement = {max_disp:.3g} m (default "
                 "0.1 L), the largest motion the run accepts; raise --max-displacement if that is meant"
             )
-    with OutputDir(args.out, overwrite=args.overwrite, apart={"--checkpoint": args.checkpoint}) as out:
+    with output_dir(args, apart={"--checkpoint": args.checkpoint}) as out:
         eq = solve_equilibrium(params, args.latitude, **_tolerance(args))
         displacement, mode_period_h = None, None
         if args.perturb_mode is not None:
@@ -345,14 +360,16 @@ def cmd_simulate(args) -> int:
             "jacobi_drift_J": drift_j,
             "max_counterweight_displacement_m": float(np.max(np.linalg.norm(cw, axis=-1))),
             "perturbations": _perturbations(params, static=False),
-            "out": os.path.abspath(args.out),
+            "out": saved_path(args),
         }
         if sim.tidal_work is not None:
             record["tidal_work_J"] = float(np.asarray(sim.tidal_work)[-1])
         if mode_period_h is not None:
             record["mode_period_h"] = mode_period_h
-        _write_simulation(out, args, params, sim, record, max_disp)
+        if out is not None:
+            _write_simulation(out, args, params, sim, record, max_disp)
     _emit(args, record, _fmt_table(record))
+    say_not_saved(args)
     return 0
 
 
@@ -474,9 +491,19 @@ def cmd_modal(args) -> int:
 
 # ---------------------------------------------------------------- studies
 def cmd_study(args) -> int:
+    """The J2 or tides study: every input checked first; --out atomic; without --out the report is printed.
+
+    Without ``--out`` the study runs in a temporary folder (its checkpoints
+    included) that is removed at the end: nothing is written, the report is
+    printed. With ``--out`` the files go to a temporary folder beside it,
+    renamed into place when complete; the tides study's checkpoints live beside
+    ``--out`` (``OUT.checkpoints``, or ``--checkpoint``), so an interrupted
+    study resumes there (rerun with ``--overwrite`` after a completed one).
+    """
+    import tempfile
+
     params = _params(args)
     log = lambda m: print(m, file=sys.stderr, flush=True)
-    out = args.out or f"study_{args.study}"
     if args.study == "j2":
         from .constants import J2_EARTH
         from .study_j2 import j2_study
@@ -484,24 +511,62 @@ def cmd_study(args) -> int:
         j2 = J2_EARTH if args.j2 is None else args.j2
         if params.tides is not None:
             raise ValueError("study j2: the equilibrium and modes are tide-free; drop --tides")
-        report = j2_study(out, params, j2=j2, log=log)
+        run = lambda folder, _ckpt: j2_study(folder, params, j2=j2, log=log)
+        checkpoints = None
     else:
+        from .equilibrium import solve_equilibrium
         from .study_tides import DAMPING_TIME, tides_study
 
         latitudes = _float_list("--latitudes", args.latitudes)
+        if len(set(latitudes)) != len(latitudes):
+            raise ValueError(f"--latitudes = {args.latitudes!r} is invalid: a latitude is repeated")
         if not (np.isfinite(args.days) and args.days > 0):
             raise ValueError(f"--days = {args.days} is invalid: valid range is (0, inf)")
         eta = DAMPING_TIME if args.damping_time is None else args.damping_time
         if eta <= 0:
             raise ValueError(f"--damping-time = {eta} is invalid: the damped case needs eta > 0 (s)")
         params = eqx_replace(params, damping_time=0.0)
-        report = tides_study(
-            out, params, latitudes=latitudes, days=args.days, damping_time=eta, epoch=args.epoch, log=log
+
+        def check_latitudes():  # every latitude has an equilibrium, before any simulation
+            for lat in latitudes:
+                try:
+                    solve_equilibrium(params, lat, **_tolerance(args))
+                except ValueError as err:
+                    raise ValueError(f"--latitudes {lat:g}: {err}") from None
+
+        run = lambda folder, ckpt: check_latitudes() or tides_study(
+            folder,
+            params,
+            latitudes=latitudes,
+            days=args.days,
+            damping_time=eta,
+            epoch=args.epoch,
+            log=log,
+            checkpoints=ckpt,
         )
+        checkpoints = args.checkpoint or (None if args.out is None else f"{os.path.normpath(args.out)}.checkpoints")
+    if args.study == "j2" and args.checkpoint is not None:
+        raise ValueError("--checkpoint is for study tides: the J2 study has no time simulation to resume")
+    if args.out is None:
+        output_dir(args)  # --overwrite without --out is refused
+        with tempfile.TemporaryDirectory(prefix="tether_jax_study_") as tmp:
+            report = run(tmp, checkpoints or os.path.join(tmp, "checkpoints"))
+            with open(report) as f:
+                text = f.read()
+        record = {"report": None, "out": None, "summary": text}
+        if args.json:
+            print(strict_json(record))
+        else:
+            print(text)
+            say_not_saved(args)
+        return 0
+    with output_dir(args, apart={"--checkpoint": checkpoints}) as out:
+        report = run(out.tmp, checkpoints)
+    final = os.path.join(args.out, os.path.relpath(report, out.tmp))
     if args.json:
-        print(strict_json({"report": str(report)}))
+        print(strict_json({"report": final, "out": saved_path(args)}))
     else:
-        print(report)
+        print(final)
     return 0
 
 
@@ -612,7 +677,7 @@ def _register_simulate(sub) -> None:
     p.add_argument(
         "--checkpoint", default=None, help="checkpoint folder (beside --out): resume there if interrupted"
     )
-    add_output_options(p, "tether-sim", "the simulation")
+    add_output_options(p, None, "the simulation")
     g = p.add_argument_group("checks and limits (every limit the run can hit)")
     g.add_argument(
         "--energy-tolerance",
@@ -658,7 +723,12 @@ def _register_study(sub) -> None:
         help="perturbation studies: j2 (equilibrium and modes with J2) or tides (a month of tidal forcing)",
     )
     p.add_argument("study", choices=("j2", "tides"), help="which study")
-    p.add_argument("--out", default=None, help="output folder (default: study_j2 or study_tides)")
+    add_output_options(p, None, "the study (without it the report is printed, nothing written)")
+    p.add_argument(
+        "--checkpoint",
+        default=None,
+        help="tides: checkpoint folder (beside --out), default OUT.checkpoints; resumed there",
+    )
     p.add_argument("--days", type=float, default=30.0, help="tides: simulated days, default 30")
     p.add_argument("--latitudes", default="0,30", help="tides: anchor latitudes (deg), default 0,30")
     _add_params(p)

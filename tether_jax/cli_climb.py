@@ -7,7 +7,6 @@ strict JSON and the atomic ``--out`` of every subcommand.
 from __future__ import annotations
 
 import argparse
-import os
 
 import numpy as np
 
@@ -67,14 +66,13 @@ def register(sub) -> None:
         "--max-steps", type=int, default=None, help="step limit per chunk (default: from the chunk)"
     )
     p.add_argument("--checkpoint", default=None, help="checkpoint folder (beside --out): resume there")
-    add_output_options(p, "tether-climb", "the climb")
+    add_output_options(p, None, "the climb")
     _add_params(p)
     p.set_defaults(func=cmd_climb)
 
 
 def cmd_climb(args) -> int:
-    from . import climb_plots
-    from ._outputs import OutputDir, strict_json
+    from ._outputs import output_dir, saved_path, say_not_saved
     from .cli import _emit, _fmt_table, _params, _perturbations, _positive, _tolerance
     from .climbing import climb, paper_climber
     from .control import SpeedProfile
@@ -99,7 +97,7 @@ def cmd_climb(args) -> int:
         raise ValueError(f"--residual-hours = {args.residual_hours} is invalid: valid range is [0, inf)")
     params = _params(args)
     coupling = Coupling(r_min=args.r_min, reaction=not args.no_reaction, parking=args.parking)
-    with OutputDir(args.out, overwrite=args.overwrite, apart={"--checkpoint": args.checkpoint}) as out:
+    with output_dir(args, apart={"--checkpoint": args.checkpoint}) as out:
         eq = solve_equilibrium(params, args.latitude, **_tolerance(args))
         climber = (
             paper_climber(
@@ -141,31 +139,41 @@ def cmd_climb(args) -> int:
         )
         record = c.summary()
         record.update(
-            out=os.path.abspath(args.out),
+            out=saved_path(args),
             compile_s=float(c.stats["compile_time_s"]),
             native=bool(c.stats["native"]),
             perturbations=_perturbations(params, static=False),
         )
-        c.save(out.file("climb.npz"))
-        inputs = {
-            k: v for k, v in vars(args).items() if k not in ("func", "json", "debug", "overwrite", "out")
-        }
-        with open(out.file("climb.json"), "w") as f:
-            f.write(
-                strict_json(
-                    {
-                        "format": "tether_jax climb/1",
-                        "files": CLIMB_FILES,
-                        "inputs": inputs,
-                        "summary": record,
-                    },
-                    indent=1,
-                )
-            )
-        label = f"{args.latitude:g} deg, {args.speed:g} m/s"
-        climb_plots.plot_response({label: c}, out.file("response.png"))
-        climb_plots.plot_residual({label: c}, out.file("residual.png"))
-        climb_plots.plot_projections({label: c}, out.file("lateral.png"), which="lateral")
-        climb_plots.plot_projections({label: c}, out.file("vertical.png"), which="vertical")
+        if out is not None:
+            _write_climb(out, args, c, record)
     _emit(args, record, _fmt_table(record))
+    say_not_saved(args)
     return 0
+
+
+def _write_climb(out, args, c, record) -> None:
+    """The files of CLIMB_FILES, into the (temporary, atomic) output folder."""
+    from . import climb_plots
+    from ._outputs import strict_json
+
+    c.save(out.file("climb.npz"))
+    inputs = {
+        k: v for k, v in vars(args).items() if k not in ("func", "json", "debug", "overwrite", "out")
+    }
+    with open(out.file("climb.json"), "w") as f:
+        f.write(
+            strict_json(
+                {
+                    "format": "tether_jax climb/1",
+                    "files": CLIMB_FILES,
+                    "inputs": inputs,
+                    "summary": record,
+                },
+                indent=1,
+            )
+        )
+    label = f"{args.latitude:g} deg, {args.speed:g} m/s"
+    climb_plots.plot_response({label: c}, out.file("response.png"))
+    climb_plots.plot_residual({label: c}, out.file("residual.png"))
+    climb_plots.plot_projections({label: c}, out.file("lateral.png"), which="lateral")
+    climb_plots.plot_projections({label: c}, out.file("vertical.png"), which="vertical")

@@ -1,16 +1,18 @@
 """``tether-jax design taper|period|climb``: the gradient-based design studies. No physics here.
 
 Registered into :mod:`tether_jax.cli`, which gives it the one-line failures,
-strict JSON and the compilation cache of every subcommand. ``--out`` is
-written atomically (:class:`tether_jax._outputs.OutputDir`): design.json and
-one figure. ``climb`` is provided by :mod:`tether_jax.design_climb`.
+strict JSON and the compilation cache of every subcommand. ``--out`` follows
+the rules of every command (:func:`tether_jax._outputs.output_dir`): without it
+nothing is written; with it design.json and one figure (``design climb``:
+design_climb.json and .png), atomically, an existing non-empty folder refused
+unless ``--overwrite`` (which replaces it as a whole: ``design taper`` then
+``design climb --overwrite`` in one folder leaves the climb's files). ``climb`` is provided by :mod:`tether_jax.design_climb`.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
 
 import numpy as np
@@ -67,7 +69,7 @@ def register(sub) -> None:
         help="design stress bounds (GPa), default 30 70",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    add_output_options(p, "tether-design", "the design")
+    add_output_options(p, None, "the design")
     p.set_defaults(func=cmd_design)
 
 
@@ -93,6 +95,10 @@ def _validate(args) -> None:
 
 
 def _climb(args) -> int:
+    from ._outputs import say_not_saved
+
+    if args.out is None and args.overwrite:
+        raise ValueError("--overwrite needs --out DIR: without --out nothing is written")
     try:
         module = importlib.import_module(".design_climb", __package__)
     except ModuleNotFoundError as exc:
@@ -104,7 +110,8 @@ def _climb(args) -> int:
             file=sys.stderr,
         )
         return 1
-    module.design_climb_cli(args.segments, args.out, args.json)
+    module.design_climb_cli(args.segments, args.out, args.json, overwrite=args.overwrite)
+    say_not_saved(args)
     return 0
 
 
@@ -113,12 +120,12 @@ def cmd_design(args) -> int:
     if args.study == "climb":
         return _climb(args)
     from . import design, design_plots
-    from ._outputs import OutputDir, strict_json
+    from ._outputs import output_dir, saved_path, say_not_saved, strict_json
     from .cli import _emit
 
     n = 200 if args.segments is None else args.segments
     iters = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
-    with OutputDir(args.out, overwrite=args.overwrite) as out:
+    with output_dir(args) as out:
         if args.study == "taper":
             result = design.design_taper(
                 n,
@@ -127,7 +134,8 @@ def cmd_design(args) -> int:
                 climber_height=args.climber_height_km * 1e3,
                 **iters,
             )
-            design_plots.plot_taper(result, out.file("taper.png"))
+            if out is not None:
+                design_plots.plot_taper(result, out.file("taper.png"))
         else:
             result = design.design_period(
                 n,
@@ -137,11 +145,14 @@ def cmd_design(args) -> int:
                 stress_bounds=tuple(1e9 * v for v in args.stress_gpa),
                 **iters,
             )
-            design_plots.plot_period(result, out.file("period.png"))
-        result["out"] = os.path.abspath(args.out)
-        with open(out.file("design.json"), "w") as f:
-            f.write(strict_json(result, indent=1))
+            if out is not None:
+                design_plots.plot_period(result, out.file("period.png"))
+        result["out"] = saved_path(args)
+        if out is not None:
+            with open(out.file("design.json"), "w") as f:
+                f.write(strict_json(result, indent=1))
     _emit(args, result, _summary(result))
+    say_not_saved(args)
     return 0
 
 

@@ -80,7 +80,7 @@ def register(sub) -> None:
     g.add_argument("--atol", type=float, default=1.0, help="absolute tolerance (m), default 1")
     g.add_argument("--chunk-hours", type=float, default=4.0, help="checkpoint/progress chunk (h), default 4")
     g.add_argument("--checkpoint", default=None, help="checkpoint folder (beside --out): resume there")
-    add_output_options(p, "tether-sweep", "the sweep")
+    add_output_options(p, None, "the sweep")
     _add_params(p)
     p.set_defaults(func=cmd_sweep)
 
@@ -217,7 +217,7 @@ def _figures(ds, out) -> list[str]:
 
 
 def cmd_sweep(args) -> int:
-    from ._outputs import OutputDir, strict_json
+    from ._outputs import output_dir, saved_path, say_not_saved, strict_json
     from .cli import _emit, _params
     from .sweep_cases import check_uses
     from .sweeps import check_writable, save_sweep, sweep
@@ -227,34 +227,39 @@ def cmd_sweep(args) -> int:
     params = _params(args)
     options = _options(args, params)
     apart = {"--checkpoint": args.checkpoint} if args.what == "climb" else {}
-    with OutputDir(args.out, overwrite=args.overwrite, apart=apart) as out:
-        check_writable(out.file("sweep.nc"))  # the NetCDF engine imports: before any work
+    with output_dir(args, apart=apart) as out:
+        if out is not None:
+            check_writable(out.file("sweep.nc"))  # the NetCDF engine imports: before any work
         ds = sweep(args.what, grid, params, **options)
-        save_sweep(ds, out.file("sweep.nc"))
-        figures = _figures(ds, out)
+        if out is not None:
+            save_sweep(ds, out.file("sweep.nc"))
+        figures = _figures(ds, out) if out is not None else []
         rows = summary_rows(ds)
         record = {
             "format": "tether_jax sweep-summary/1",
             "what": args.what,
-            "out": os.path.abspath(args.out),
+            "out": saved_path(args),
             "dims": {d: int(ds.sizes[d]) for d in ds.feasible.dims},
             "cases": len(rows),
             "feasible": int(np.sum(ds.feasible.values)),
-            "files": ["sweep.nc", "sweep.json", *figures],
+            "files": ["sweep.nc", "sweep.json", *figures] if out is not None else [],
             "rows": rows,
         }
-        inputs = {
-            k: v for k, v in vars(args).items() if k not in ("func", "json", "debug", "overwrite", "out")
-        }
-        with open(out.file("sweep.json"), "w") as f:
-            f.write(strict_json({**record, "inputs": inputs, "help": SWEEP_FILES}, indent=1))
+        if out is not None:
+            inputs = {
+                k: v for k, v in vars(args).items() if k not in ("func", "json", "debug", "overwrite", "out")
+            }
+            with open(out.file("sweep.json"), "w") as f:
+                f.write(strict_json({**record, "inputs": inputs, "help": SWEEP_FILES}, indent=1))
     _emit(args, record, _table(record))
+    say_not_saved(args)
     return 0
 
 
 def _table(record) -> list[str]:
     lines = [
-        f"{record['what']} sweep: {record['cases']} cases, {record['feasible']} feasible -> {record['out']}"
+        f"{record['what']} sweep: {record['cases']} cases, {record['feasible']} feasible"
+        + (f" -> {record['out']}" if record["out"] else "")
     ]
     for row in record["rows"]:
         fields = [

@@ -386,17 +386,18 @@ def _figure(report: dict, path) -> str:
     return save(fig, path)
 
 
-def design_climb_cli(segments: int | None, out: str | None, as_json: bool) -> dict:
-    """The CLI's ``tether-jax design climb [--segments N] [--json] [--out DIR]``.
+def design_climb_cli(segments: int | None, out: str | None, as_json: bool, overwrite: bool = False) -> dict:
+    """The CLI's ``tether-jax design climb [--segments N] [--json] [--out DIR [--overwrite]]``.
 
     Runs :func:`design_climb` at n = ``segments`` (default 20) with the
     re-simulation at n = 1000; with ``out`` writes ``design_climb.json`` and
-    ``design_climb.png`` there (atomically: :class:`tether_jax._outputs.OutputDir`);
+    ``design_climb.png`` there (atomically: :class:`tether_jax._outputs.OutputDir`; an existing
+    non-empty ``out`` is refused before the run unless ``overwrite``, which replaces it);
     prints the JSON (``as_json``) or a summary; returns the dict.
     """
     from ._outputs import OutputDir, strict_json
 
-    folder = OutputDir(out) if out is not None else None  # refuse a bad folder before the long run
+    folder = OutputDir(out, overwrite=overwrite) if out is not None else None  # refuse a bad folder before the long run
     try:
         report = design_climb(n_segments=20 if segments is None else int(segments))
         if folder is not None:

@@ -17,7 +17,8 @@ frequencies, the tidal lines (the forced response) and the modal frequencies
 (the free oscillation the sudden switch-on starts), as tide-gauge analysis
 does. Writes ``report.md``, ``tides_results.json``, two figures and, per case,
 ``counterweight_<case>.npz``; every solve checkpoints under
-``checkpoints/<case>`` so that the same command resumes an interrupted study.
+``checkpoints/<case>`` (the CLI: ``OUT.checkpoints/<case>``, beside its atomic
+``--out``) so that the same command resumes an interrupted study.
 
 Units: SI inside; h, days, m in the tables.
 """
@@ -377,9 +378,16 @@ def tides_study(
     damping_time: float = DAMPING_TIME,
     epoch: str = DEFAULT_EPOCH,
     log=print,
+    checkpoints=None,
 ) -> pathlib.Path:
-    """Run the tides study (every latitude, undamped and damped) and write its files; returns report.md."""
+    """Run the tides study (every latitude, undamped and damped) and write its files; returns report.md.
+
+    ``checkpoints``: the folder of the solves' checkpoints (one subfolder per
+    case), default ``out_dir/checkpoints``; the CLI keeps them beside its
+    atomic ``--out``.
+    """
     out = pathlib.Path(out_dir)
+    ckpt = out / "checkpoints" if checkpoints is None else pathlib.Path(checkpoints)
     out.mkdir(parents=True, exist_ok=True)
     base = params or TetherParams()
     base = dataclasses.replace(base, tides=base.tides or Tides.at(epoch))
@@ -390,7 +398,7 @@ def tides_study(
             p = eqx.tree_at(lambda q: q.damping_time, base, jnp.asarray(eta))
             name = _case_name(lat, eta)
             log(f"[study tides] {name}: {days:g} days at n = {p.n_segments} ...")
-            case = run_case(p, float(lat), days, out / "checkpoints" / name, log)
+            case = run_case(p, float(lat), days, ckpt / name, log)
             np.savez_compressed(
                 out / f"counterweight_{name}.npz",
                 t_s=case["t_s"],
