@@ -6,7 +6,8 @@ the rules of every command (:func:`tether_jax._outputs.output_dir`): without it
 nothing is written; with it design.json and one figure (``design climb``:
 design_climb.json and .png), atomically, an existing non-empty folder refused
 unless ``--overwrite`` (which replaces it as a whole: ``design taper`` then
-``design climb --overwrite`` in one folder leaves the climb's files). ``climb`` is provided by :mod:`tether_jax.design_climb`.
+``design climb --overwrite`` in one folder leaves the climb's files).
+``climb`` is provided by :mod:`tether_jax.design_climb`.
 """
 
 from __future__ import annotations
@@ -95,10 +96,10 @@ def _validate(args) -> None:
 
 
 def _climb(args) -> int:
-    from ._outputs import say_not_saved
+    from ._outputs import output_dir, say_not_saved
 
-    if args.out is None and args.overwrite:
-        raise ValueError("--overwrite needs --out DIR: without --out nothing is written")
+    if args.out is None:
+        output_dir(args)  # the shared rules: --overwrite without --out is refused
     try:
         module = importlib.import_module(".design_climb", __package__)
     except ModuleNotFoundError as exc:
