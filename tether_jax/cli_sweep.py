@@ -98,7 +98,7 @@ def register(sub) -> None:
         default=DEFAULT_MAX_MEMORY_BYTES / 1e9,
         help=f"most memory the output may take, default {DEFAULT_MAX_MEMORY_BYTES / 1e9:.2g}",
     )
-    add_output_options(p, "tether-sweep", "the sweep")
+    add_output_options(p, None, "the sweep")
     _add_params(p)
     p.set_defaults(func=cmd_sweep)
 
@@ -239,43 +239,49 @@ def _figures(ds, out) -> list[str]:
 
 
 def cmd_sweep(args) -> int:
-    from ._outputs import OutputDir, strict_json
+    from ._outputs import output_dir, saved_path, say_not_saved, strict_json
     from .cli import _emit, _params
     from .sweep_cases import check_uses
-    from .sweeps import save_sweep, sweep
+    from .sweeps import check_writable, save_sweep, sweep
 
     grid = _grid(args)
     check_uses(args.what, grid)
     params = _params(args)
     options = _options(args, params)
     apart = {"--checkpoint": args.checkpoint} if args.what == "climb" else {}
-    with OutputDir(args.out, overwrite=args.overwrite, apart=apart) as out:
+    with output_dir(args, apart=apart) as out:
+        if out is not None:
+            check_writable(out.file("sweep.nc"))  # the NetCDF engine imports: before any work
         ds = sweep(args.what, grid, params, **options)
-        save_sweep(ds, out.file("sweep.nc"))
-        figures = _figures(ds, out)
+        if out is not None:
+            save_sweep(ds, out.file("sweep.nc"))
+        figures = _figures(ds, out) if out is not None else []
         rows = summary_rows(ds)
         record = {
             "format": "tether_jax sweep-summary/1",
             "what": args.what,
-            "out": os.path.abspath(args.out),
+            "out": saved_path(args),
             "dims": {d: int(ds.sizes[d]) for d in ds.feasible.dims},
             "cases": len(rows),
             "feasible": int(np.sum(ds.feasible.values)),
-            "files": ["sweep.nc", "sweep.json", *figures],
+            "files": ["sweep.nc", "sweep.json", *figures] if out is not None else [],
             "rows": rows,
         }
-        inputs = {
-            k: v for k, v in vars(args).items() if k not in ("func", "json", "debug", "overwrite", "out")
-        }
-        with open(out.file("sweep.json"), "w") as f:
-            f.write(strict_json({**record, "inputs": inputs, "help": SWEEP_FILES}, indent=1))
+        if out is not None:
+            inputs = {
+                k: v for k, v in vars(args).items() if k not in ("func", "json", "debug", "overwrite", "out")
+            }
+            with open(out.file("sweep.json"), "w") as f:
+                f.write(strict_json({**record, "inputs": inputs, "help": SWEEP_FILES}, indent=1))
     _emit(args, record, _table(record))
+    say_not_saved(args)
     return 0
 
 
 def _table(record) -> list[str]:
     lines = [
-        f"{record['what']} sweep: {record['cases']} cases, {record['feasible']} feasible -> {record['out']}"
+        f"{record['what']} sweep: {record['cases']} cases, {record['feasible']} feasible"
+        + (f" -> {record['out']}" if record["out"] else "")
     ]
     for row in record["rows"]:
         fields = [
