@@ -223,3 +223,14 @@ def test_check_writable_names_an_unwritable_folder(tmp_path):
     with pytest.raises(OSError) as info:
         check_writable(tmp_path / "missing" / "x.nc")
     assert info.value.filename == str(tmp_path / "missing")
+
+
+def test_reproduce_requires_out(tmp_path, monkeypatch, capsys):
+    """reproduce's product is its folder: without --out it is refused (exit 2, naming --out) and the
+    working folder stays empty (no default folder appears in it)."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as err:
+        main(["reproduce", "--segments", "10", "--parts", "equilibrium"])
+    assert err.value.code == 2
+    assert "--out" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []

@@ -136,13 +136,19 @@ def _emit(args, record: dict, lines: list[str]) -> None:
         print("\n".join(lines))
 
 
-def add_output_options(p: argparse.ArgumentParser, default: str | None, what: str) -> None:
+def add_output_options(
+    p: argparse.ArgumentParser, default: str | None, what: str, required: bool = False
+) -> None:
     """``--out`` (written atomically) and ``--overwrite``, for every subcommand that writes a folder.
 
-    ``default`` None: without ``--out`` the command writes nothing (the rules: :func:`tether_jax._outputs.output_dir`).
+    ``default`` None: without ``--out`` the command writes nothing (the rules: :func:`tether_jax._outputs.output_dir`);
+    ``required``: the command's whole product is its folder (``reproduce``), so ``--out`` must be given.
     """
-    where = f"default ./{default}" if default is not None else "default: none, nothing is written"
-    p.add_argument("--out", default=default, help=f"output folder for {what} ({where})")
+    if required:
+        where = "required"
+    else:
+        where = f"default ./{default}" if default is not None else "default: none, nothing is written"
+    p.add_argument("--out", default=default, required=required, help=f"output folder for {what} ({where})")
     p.add_argument(
         "--overwrite",
         action="store_true",
@@ -626,7 +632,8 @@ def _register_statics(sub) -> None:
 def _register_reproduce(sub) -> None:
     """reproduce: the paper's figures and tables."""
     p = sub.add_parser("reproduce", help="write the paper's figures and tables with ours beside them")
-    add_output_options(p, "reproduce_out", "the figures and report.md")
+    # its product is the folder: no default folder in the working directory (files only where asked)
+    add_output_options(p, None, "the figures and report.md", required=True)
     p.add_argument("--segments", type=int, default=None, help="number of segments n, default 1000")
     p.add_argument(
         "--quick",
