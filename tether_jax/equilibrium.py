@@ -368,6 +368,41 @@ def _status(params, lat, config, max_resid, *, beyond, solved, unsolved, residua
     return st.where(below_geo, st.top_below_geo, status)
 
 
+@jax.custom_jvp
+def _scale_tangent(factor, x):
+    """``x``, whose tangent is multiplied by ``factor`` (no derivative flows into ``factor``)."""
+    return x
+
+
+@_scale_tangent.defjvp
+def _scale_tangent_jvp(primals, tangents):
+    factor, x = primals
+    # Linear in the tangent, so reverse mode transposes it.
+    return x, tangents[1] * factor.astype(x.dtype)
+
+
+def guard_tangents(tree, ok, inputs):
+    """``tree`` whose float leaves' derivatives are NaN where ``ok`` is False (their values unchanged).
+
+    The feasibility check of ``throw=True`` sits on the primal outputs; a
+    caller that uses only a derivative (``jit(grad(f))``, ``jvp``, ``jacfwd``)
+    drops it, so the derivative itself must carry the verdict. Where not
+    ``ok``, the outputs' own tangents are cut (so the root find's implicit
+    adjoint sees a zero cotangent, not a NaN it would refuse) and a zero built
+    from the differentiable ``inputs`` is added whose tangent is NaN; where
+    ``ok`` nothing changes (the added zero carries a zero tangent).
+    """
+    sg = jax.lax.stop_gradient
+    ok = sg(ok)
+    leaves = [x for x in jax.tree_util.tree_leaves(inputs) if eqx.is_inexact_array(x)]
+    zero = sum((jnp.sum(x - sg(x)) for x in leaves), jnp.zeros(()))
+    zero = _scale_tangent(jnp.where(ok, 0.0, jnp.nan), zero)
+    keep = jnp.where(ok, 1.0, 0.0)
+    return jax.tree_util.tree_map(
+        lambda x: _scale_tangent(keep, x) + zero.astype(x.dtype) if eqx.is_inexact_array(x) else x, tree
+    )
+
+
 @eqx.filter_jit
 def _solve(params: TetherParams, latitude_deg, rtol, atol, max_steps, residual_tol):
     lat = jnp.deg2rad(latitude_deg)
@@ -405,7 +440,7 @@ def _solve(params: TetherParams, latitude_deg, rtol, atol, max_steps, residual_t
     # Beyond the maximum latitude the closure is still negative with spring 1
     # along the ground (the tangency): the root lies under the ground.
     beyond = fn(jax.lax.stop_gradient(tangent), jax.lax.stop_gradient((params, lat))) < 0
-    return _build(
+    eq = _build(
         params,
         latitude_deg,
         lat,
@@ -418,6 +453,8 @@ def _solve(params: TetherParams, latitude_deg, rtol, atol, max_steps, residual_t
         residual_tol=residual_tol,
         droop_range=True,
     )
+    # No equilibrium, no derivative: NaN tangents where it is not feasible (throw or not).
+    return guard_tangents(eq, eq.feasible, (params, latitude_deg))
 
 
 def solve_equilibrium(

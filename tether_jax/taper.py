@@ -46,6 +46,7 @@ from .equilibrium import (
     _anchor,
     _direction_mismatch,
     _hemisphere,
+    guard_tangents,
     tether_system,
 )
 from .params import TetherParams
@@ -214,7 +215,7 @@ def _solve(params, areas, loads, latitude_deg, anchor_tension, rtol, atol, max_s
     finite = jnp.all(jnp.isfinite(positions)) & jnp.isfinite(m_c)
     physical = jnp.all(tensions > 0) & (m_c > 0) & (jnp.dot(t_top, g_top) > 0)
     feasible = sg((sol.result == optx.RESULTS.successful) & finite & physical & (max_resid <= residual_tol))
-    return TaperEquilibrium(
+    eq = TaperEquilibrium(
         latitude_deg=jnp.asarray(latitude_deg),
         anchor=r0,
         positions=positions,
@@ -233,6 +234,8 @@ def _solve(params, areas, loads, latitude_deg, anchor_tension, rtol, atol, max_s
         result=sol.result,
         feasible=feasible,
     )
+    # No equilibrium, no derivative (see equilibrium.guard_tangents).
+    return guard_tangents(eq, feasible, (params, areas, loads, latitude_deg, anchor_tension))
 
 
 def _check_areas(params: TetherParams, areas) -> None:
