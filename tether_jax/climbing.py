@@ -747,6 +747,11 @@ class ClimbBounds(eqx.Module):
     energy_floor: float
     max_displacement: float
     max_offset: float
+    surface: float = 0.0  # the Earth's radius (m)
+    anchor: np.ndarray | None = None  # (3,) m
+    bottom_tangent: np.ndarray | None = None  # (3,) the equilibrium's first chord, anchor upward
+    top: np.ndarray | None = None  # (3,) the counterweight at equilibrium (m)
+    top_tangent: np.ndarray | None = None  # (3,) the equilibrium's last chord, upward
 
     @classmethod
     def make(cls, params, equilibrium, climbers, energy_tolerance, max_displacement) -> ClimbBounds:
@@ -762,11 +767,17 @@ class ClimbBounds(eqx.Module):
             ),
             max_offset=float(np.max(np.asarray(params.segment_lengths))),
             energy_floor=max(1e6, 10.0 * kink_energy(params, equilibrium, climbers)),
+            **_extent(params, equilibrium),
         )
 
     def check(self, record) -> Exception | None:
         where = f"in chunk {record['index']} ([{record['t_start']:.6g}, {record['t_end']:.6g}] s)"
         ts = record["ts"]
+        # First the climbers' place (a clamped distance along the tether would hide it), whatever
+        # the energy tolerance.
+        off = self._off_tether(record, where)
+        if off is not None:
+            return off
         if self.energy_tolerance is not None:
             balance = record["energy_balance"]
             work = (
@@ -803,6 +814,48 @@ class ClimbBounds(eqx.Module):
                     float(ts[i]),
                 )
         return None
+
+    def _off_tether(self, record, where) -> Exception | None:
+        """A climber below the Earth's surface, below the anchor along the tether, or beyond the counterweight."""
+        if self.anchor is None:
+            return None
+        pos = np.asarray(record["positions"], float)  # (T, K, 3)
+        ts = record["ts"]
+        top = self.top + np.asarray(record["counterweight_displacement"], float)[:, None, :]
+        for values, what in (
+            (
+                self.surface - np.linalg.norm(pos, axis=-1),
+                "below the Earth's surface (Earth.radius = {surface:.6g} m)",
+            ),
+            ((self.anchor - pos) @ self.bottom_tangent, "below the anchor along the tether, off its extent"),
+            ((pos - top) @ self.top_tangent, "beyond the counterweight along the tether, off its extent"),
+        ):
+            bad = ~(values <= 0.0)
+            if np.any(bad):
+                i, k = np.unravel_index(int(np.argmax(bad)), bad.shape)
+                label = f"climber {k}" if bad.shape[1] > 1 else "the climber"
+                return StateBoundError(
+                    f"{label} went {values[i, k]:.4g} m {what.format(surface=self.surface)} by t = {ts[i]:.6g} s "
+                    f"{where}: the solution is not physical (its profile or its controller took it off the "
+                    "tether); shorten its distance or start it farther from the ends",
+                    float(ts[i]),
+                )
+        return None
+
+
+def _extent(params, equilibrium) -> dict:
+    """The ends of the tether for :meth:`ClimbBounds.check`: the surface, the anchor and the counterweight."""
+    anchor = np.asarray(equilibrium.anchor, float)
+    nodes = np.asarray(equilibrium.positions, float)
+    pts = np.vstack([anchor[None], nodes])
+    first, last = pts[1] - pts[0], pts[-1] - pts[-2]
+    return {
+        "surface": float(params.earth.radius),
+        "anchor": anchor,
+        "bottom_tangent": first / np.linalg.norm(first),
+        "top": nodes[-1],
+        "top_tangent": last / np.linalg.norm(last),
+    }
 
 
 def _final_arrays(y: ClimbState) -> dict:
