@@ -167,5 +167,6 @@ def cmd_climb(args) -> int:
         climb_plots.plot_residual({label: c}, out.file("residual.png"))
         climb_plots.plot_projections({label: c}, out.file("lateral.png"), which="lateral")
         climb_plots.plot_projections({label: c}, out.file("vertical.png"), which="vertical")
-    _emit(args, record, _fmt_table(record))
+    table = {k: ("n/a" if v is None else v) for k, v in record.items() if k != "notes"}
+    _emit(args, record, _fmt_table(table) + [f"note  {n}" for n in record["notes"]])
     return 0

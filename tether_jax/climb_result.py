@@ -13,6 +13,17 @@ Definitions (displacements are from the equilibrium):
   (vertical) displacement over the parked phase after the last arrival;
 * *residual period*: the period of the sinusoid (plus mean) that fits that
   displacement best in the least-squares sense.
+
+What needs a window (the rule of :meth:`Climb.residual_note`): the *residual
+window* is the parked phase, from the last arrival to the end of the run. A
+climb whose run ended before the last arrival has *not finished*: no climb
+time (NaN; null in the summary) and no window. Without a window (not finished,
+or a run that ends at the arrival) the residual amplitudes and periods are NaN
+(null). The residual period is reported only if the window holds at least one
+full period of the estimate (the fit scans periods up to four times the window,
+so a shorter window cannot confirm one); else NaN. The amplitude over a window
+shorter than one period of the motion is a lower bound: it is reported, with a
+warning in the summary's ``notes``.
 """
 
 from __future__ import annotations
@@ -169,13 +180,38 @@ class Climb(eqx.Module):
         return self.track["counterweight_displacement"] @ self.vertical
 
     @property
+    def end_time(self) -> float:
+        """The end of the run: the last track save (s); earlier than planned for a failed run."""
+        return float(self.ts[-1]) if self.ts.size else 0.0
+
+    @property
+    def arrived(self) -> np.ndarray:
+        """(K,) whether each climber reached the end of its profile before the run ended."""
+        slack = 1e-9 * max(1.0, float(np.max(np.abs(self.arrival_times))))
+        return self.arrival_times <= self.end_time + slack
+
+    @property
+    def finished(self) -> bool:
+        """Whether every climber arrived before the run ended."""
+        return bool(np.all(self.arrived))
+
+    @property
     def climb_times(self) -> np.ndarray:
-        """(K,) arrival minus start time of each climber (s)."""
-        return self.arrival_times - self.start_times
+        """(K,) arrival minus start time of each climber (s); NaN for one that has not arrived."""
+        return np.where(self.arrived, self.arrival_times - self.start_times, np.nan)
+
+    @property
+    def residual_window(self) -> float:
+        """Length of the parked phase, the last arrival to the end of the run (s); 0 if not finished."""
+        if not self.finished:
+            return 0.0
+        return max(0.0, self.end_time - float(np.max(self.arrival_times)))
 
     @property
     def parked(self) -> np.ndarray:
-        """(T,) mask of the track saves after the last arrival."""
+        """(T,) mask of the track saves after the last arrival (none if the climb has not finished)."""
+        if not self.finished:
+            return np.zeros(self.ts.shape, bool)
         return self.ts >= float(np.max(self.arrival_times))
 
     @property
@@ -194,14 +230,52 @@ class Climb(eqx.Module):
         return float(np.max(self.track["max_vertical"]))
 
     def residual_amplitude(self, which: str = "lateral") -> float:
-        """Half peak-to-peak of the counterweight's displacement after the last arrival (m)."""
+        """Half peak-to-peak of the counterweight's displacement after the last arrival (m).
+
+        NaN without a residual window (not finished, or no time after the
+        arrival); over a window shorter than one period it is a lower bound
+        (:meth:`residual_note`).
+        """
         x = self._series(which)[self.parked]
-        return float(0.5 * (np.max(x) - np.min(x))) if x.size else float("nan")
+        if self.residual_window <= 0 or x.size < 2:
+            return float("nan")
+        return float(0.5 * (np.max(x) - np.min(x)))
 
     def residual_period(self, which: str = "lateral") -> float:
-        """The best-fitting sinusoid's period over the parked phase (s); NaN if too short."""
+        """The best-fitting sinusoid's period over the parked phase (s).
+
+        NaN unless the window holds at least one full period of the estimate
+        (and 8 saves over at least 2 h): a shorter window cannot confirm it.
+        """
+        period = self._period_estimate(which)
+        return period if period <= self.residual_window else float("nan")
+
+    def _period_estimate(self, which) -> float:
         mask = self.parked
         return dominant_period(self.ts[mask], self._series(which)[mask])
+
+    def residual_note(self, which: str = "lateral") -> str | None:
+        """Why the residual amplitude or period of ``which`` is missing or a lower bound (None: neither)."""
+        window = self.residual_window
+        if not self.finished:
+            return (
+                f"the climb has not finished (the run ends at {self.end_time / HOUR:.4g} h, before the arrival at "
+                f"{float(np.max(self.arrival_times)) / HOUR:.4g} h): no residual window"
+            )
+        if window <= 0 or int(np.sum(self.parked)) < 2:
+            return "no residual window (the run ends at the arrival): no residual amplitude or period"
+        estimate = self._period_estimate(which)
+        if not np.isfinite(estimate):
+            return (
+                f"the {which} residual window of {window / HOUR:.4g} h is too short to fit a period (at least 8 "
+                "saves over 2 h): no period; the amplitude is a lower bound"
+            )
+        if estimate > window:
+            return (
+                f"the {which} residual window of {window / HOUR:.4g} h is shorter than one period of the motion "
+                f"(the fit suggests {estimate / HOUR:.4g} h): no period; the amplitude is a lower bound"
+            )
+        return None
 
     def _series(self, which):
         if which == "lateral":
@@ -217,19 +291,33 @@ class Climb(eqx.Module):
         return float(np.max(np.where(moving, err, 0.0)))
 
     def summary(self) -> dict:
-        """The numbers of the paper's climb studies (issue 10's JSON fields), SI converted to km and h."""
+        """The numbers of the paper's climb studies (issue 10's JSON fields), SI converted to km and h.
+
+        ``status`` is "finished" or "not finished" (the run ended before the
+        last arrival); a number that needs what the run does not have is None
+        (null in JSON), and ``notes`` says why (the rule of the module docstring).
+        """
+
+        def number(x, scale):
+            x = float(x)
+            return x / scale if np.isfinite(x) else None
+
+        notes = [n for n in dict.fromkeys(self.residual_note(w) for w in ("lateral", "vertical")) if n]
         return {
             "latitude_deg": self.latitude_deg,
-            "climb_time_h": float(np.max(self.climb_times) / HOUR),
+            "status": "finished" if self.finished else "not finished",
+            "climb_time_h": number(np.max(self.climb_times), HOUR),
+            "residual_window_h": self.residual_window / HOUR,
             "max_lateral_deflection_km": self.max_lateral_deflection() / 1e3,
             "max_vertical_deflection_km": self.max_vertical_deflection() / 1e3,
-            "residual_lateral_amplitude_km": self.residual_amplitude("lateral") / 1e3,
-            "residual_vertical_amplitude_km": self.residual_amplitude("vertical") / 1e3,
-            "residual_lateral_period_h": self.residual_period("lateral") / HOUR,
-            "residual_vertical_period_h": self.residual_period("vertical") / HOUR,
+            "residual_lateral_amplitude_km": number(self.residual_amplitude("lateral"), 1e3),
+            "residual_vertical_amplitude_km": number(self.residual_amplitude("vertical"), 1e3),
+            "residual_lateral_period_h": number(self.residual_period("lateral"), HOUR),
+            "residual_vertical_period_h": number(self.residual_period("vertical"), HOUR),
             "max_speed_error_m_s": self.speed_error(),
             "steps": int(self.stats["steps"]),
             "wall_s": float(self.stats["wall_time_s"]),
+            "notes": notes,
         }
 
 

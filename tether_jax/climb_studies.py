@@ -147,11 +147,12 @@ def _row(label, c: Climb) -> str:
     bend_l = float(
         np.max(np.abs(cplots.projections(c, "lateral", "line")[1][c.snapshot_ts <= np.max(c.arrival_times)]))
     )
+    fmt = lambda key, spec: "n/a" if s[key] is None else format(s[key], spec)  # noqa: E731
     return (
-        f"| {label} | {s['climb_time_h']:.2f} | {(c.ts[-1]) / HOUR:.1f} | {s['max_lateral_deflection_km']:.2f} | "
-        f"{bend_l / 1e3:.2f} | {s['max_vertical_deflection_km']:.2f} | {s['residual_lateral_amplitude_km']:.2f} | "
-        f"{s['residual_lateral_period_h']:.1f} | {s['residual_vertical_amplitude_km']:.2f} | "
-        f"{s['residual_vertical_period_h']:.1f} | {s['max_speed_error_m_s']:.2f} | {s['steps']} | {s['wall_s']:.0f} |"
+        f"| {label} | {fmt('climb_time_h', '.2f')} | {(c.ts[-1]) / HOUR:.1f} | {s['max_lateral_deflection_km']:.2f} | "
+        f"{bend_l / 1e3:.2f} | {s['max_vertical_deflection_km']:.2f} | {fmt('residual_lateral_amplitude_km', '.2f')} | "
+        f"{fmt('residual_lateral_period_h', '.1f')} | {fmt('residual_vertical_amplitude_km', '.2f')} | "
+        f"{fmt('residual_vertical_period_h', '.1f')} | {s['max_speed_error_m_s']:.2f} | {s['steps']} | {s['wall_s']:.0f} |"
     )
 
 
