@@ -104,7 +104,10 @@ def _climb(args) -> int:
             file=sys.stderr,
         )
         return 1
-    module.design_climb_cli(args.segments, args.out, args.json)
+    report = module.design_climb_cli(args.segments, args.out, args.json)
+    if not report.get("converged", True):
+        print(f"tether-jax: error: the design did not converge: {report['convergence']}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -138,11 +141,46 @@ def cmd_design(args) -> int:
                 **iters,
             )
             design_plots.plot_period(result, out.file("period.png"))
+        result.update(convergence(result))
         result["out"] = os.path.abspath(args.out)
         with open(out.file("design.json"), "w") as f:
             f.write(strict_json(result, indent=1))
     _emit(args, result, _summary(result))
+    if not result["converged"]:
+        print(f"tether-jax: error: the design did not converge: {result['convergence']}", file=sys.stderr)
+        return 1
     return 0
+
+
+#: The largest constraint violation of a converged design, relative (a stress over sigma_max, a
+#: period off its target).
+CONSTRAINT_TOL = 1e-4
+
+
+def convergence(r: dict) -> dict:
+    """``converged`` and ``convergence`` (why not) of a taper or period design.
+
+    The rule: converged iff the optimiser reports success and the design keeps its constraints to
+    CONSTRAINT_TOL (taper: every stress at most (1 + tol) sigma_max; period, when the target is
+    reachable: the period within tol of the target; both: inside the bounds).
+    """
+    c, problems = r["constraints"], []
+    if not r["success"]:
+        problems.append(f"the optimiser stopped after {r['iterations']} iterations: {r['message']}")
+    if r["study"] == "taper":
+        over = c["max_stress_over_sigma_max"] - 1.0
+        if not over <= CONSTRAINT_TOL:
+            problems.append(f"the largest stress is {100 * over:.3g} % over sigma_max")
+    else:
+        off = c["period_minus_target_h"] / r["target_period_h"]
+        if r["reachable"] and not abs(off) <= CONSTRAINT_TOL:
+            problems.append(f"the period is {100 * off:+.3g} % off its target")
+        for key in ("length_within_bounds", "stress_within_bounds"):
+            if not c[key]:
+                problems.append(f"{key.replace('_', ' ')} is false")
+    if problems and r["success"] is False:
+        problems.append("raise --max-iterations or change the start")
+    return {"converged": not problems, "convergence": "; ".join(problems) or "converged"}
 
 
 def _summary(r: dict) -> list[str]:
@@ -150,6 +188,7 @@ def _summary(r: dict) -> list[str]:
     lines = [
         f"study               {r['study']} (n = {r['n_segments']}, latitude {r['latitude_deg']:g} deg)",
         f"objective           {r['objective']}",
+        f"converged           {'yes' if r['converged'] else 'NO: ' + r['convergence']}",
     ]
     for key in ("objective_initial", "objective_final", "objective_resolved", "iterations", "wall_s"):
         v = r[key]

@@ -322,6 +322,11 @@ def design_climb(
         "iterations": int(result.nit),
         "evaluations": int(result.nfev),
         "optimizer": f"scipy L-BFGS-B: {result.message}",
+        # L-BFGS-B keeps the box bounds (the only constraints): converged = its own verdict.
+        "converged": bool(result.success),
+        "convergence": "converged"
+        if result.success
+        else f"L-BFGS-B stopped after {int(result.nit)} iterations: {result.message}",
         "history": history,
         "settings": {
             "solver": problem.solver,
@@ -422,6 +427,7 @@ def _summary(report: dict) -> str:
         f"{report['wall_s']:.0f} s)",
         f"  residual (km): paper {report['objective_initial'] / 1e3:.4g}, optimum {report['objective_final'] / 1e3:.4g}, "
         f"re-simulated {report['objective_resolved'] / 1e3:.4g}",
+        f"  converged: {'yes' if report['converged'] else 'NO: ' + report['convergence']}",
     ]
     sim = report.get("resimulated")
     if sim:

@@ -531,6 +531,57 @@ def ensure_feasible(params: TetherParams, equilibrium: Equilibrium, what: str = 
     if not bool(ok):
         err = infeasibility_error(params, equilibrium)
         raise type(err)(f"{what}: {err}" if what else str(err))
+    differs = params_mismatch(params, equilibrium)
+    if differs is not None:
+        raise ValueError(
+            f"{what or 'this'}: the equilibrium was solved for other parameters ({differs}): solve it with "
+            "these params"
+        )
+
+
+def params_mismatch(params: TetherParams, equilibrium, rtol: float = 1e-9) -> str | None:
+    """What of ``params`` differs from the parameters ``equilibrium`` was solved for (None: nothing).
+
+    An equilibrium does not carry its parameters; the relations it was built
+    with do: its node count (n_segments), rest lengths (length), stiffnesses
+    K_j = E A_j / L_j (youngs_modulus), node masses rho (l/2)(A_i + A_{i+1})
+    (density), the anchor on the sphere (earth.radius) and, for a
+    uniform-stress equilibrium, A_1 (anchor_area) and the counterweight
+    sigma0 A_{n+1} / |g(top)| (design_stress or earth). Fields that do not
+    enter the equilibrium (damping_time, tides) are not compared.
+    """
+    pos = np.asarray(equilibrium.positions)
+    if pos.shape != (params.n_segments + 1, 3):
+        return f"n_segments: it has {pos.shape[0] - 1} segments, params.n_segments = {params.n_segments}"
+    areas = np.asarray(equilibrium.areas, float)
+    rest = np.asarray(params.spring_rest_lengths, float)
+    seg = np.asarray(params.segment_lengths, float)
+    pairs = [
+        ("length", np.asarray(equilibrium.rest_lengths), rest),
+        ("youngs_modulus", np.asarray(equilibrium.stiffness), float(params.youngs_modulus) * areas / rest),
+        (
+            "density",
+            np.asarray(equilibrium.node_masses),
+            0.5 * float(params.density) * seg * (areas[:-1] + areas[1:]),
+        ),
+        ("earth.radius", np.linalg.norm(np.asarray(equilibrium.anchor)), float(params.earth.radius)),
+    ]
+    if isinstance(equilibrium, Equilibrium):
+        g_top = np.linalg.norm(np.asarray(forces.specific_force(jnp.asarray(pos[-1]), params.earth)))
+        pairs += [
+            ("anchor_area", areas[0], float(params.anchor_area)),
+            (
+                "design_stress or earth (mu, omega, j2)",
+                float(equilibrium.counterweight_mass),
+                float(params.design_stress) * areas[-1] / g_top,
+            ),
+        ]
+    for name, have, want in pairs:
+        have, want = np.asarray(have, float), np.asarray(want, float)
+        if not np.allclose(have, want, rtol=rtol, atol=0.0):
+            off = float(np.max(np.abs(have - want) / np.maximum(np.abs(want), 1e-300)))
+            return f"params.{name} does not match it (relative difference {off:.3g})"
+    return None
 
 
 # ---------------------------------------------------------------- explanations
