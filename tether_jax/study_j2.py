@@ -13,7 +13,6 @@ Units: SI inside; deg, h, kg, km in the tables.
 
 from __future__ import annotations
 
-import json
 import pathlib
 import time
 
@@ -23,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import plots
+from ._outputs import strict_json
 from .constants import J2_EARTH, Earth
 from .equilibrium import max_latitude, solve_equilibrium
 from .modal import modal_analysis, mode_periods
@@ -91,15 +91,33 @@ def max_latitude_rows(base: TetherParams, j2: float = J2_EARTH, stresses=STRESSE
     grad = jax.grad(lambda j, p: max_latitude(_with_j2(p, j), throw=False))
     rows = []
     for s in stresses:
-        rows.append(
-            dict(
-                design_stress_pa=float(s),
-                without=float(max_latitude(_with_stress(plain, s), throw=False)),
-                with_j2=float(max_latitude(_with_stress(oblate, s), throw=False)),
-                derivative=float(grad(jnp.asarray(0.0), _with_stress(zero, s))),
-            )
+        row = dict(
+            design_stress_pa=float(s),
+            without=float(max_latitude(_with_stress(plain, s), throw=False)),
+            with_j2=float(max_latitude(_with_stress(oblate, s), throw=False)),
+            derivative=float(grad(jnp.asarray(0.0), _with_stress(zero, s))),
         )
+        reasons = [
+            f"{label}: {_max_latitude_failure(p)}"
+            for label, p, v in (
+                ("point mass", _with_stress(plain, s), row["without"]),
+                ("J2", _with_stress(oblate, s), row["with_j2"]),
+            )
+            if not np.isfinite(v)
+        ]
+        if reasons or not np.isfinite(row["derivative"]):
+            row["reason"] = "; ".join(reasons) or "d/dJ2 at 0 is not finite (no maximum latitude at J2 = 0)"
+        rows.append(row)
     return rows
+
+
+def _max_latitude_failure(params: TetherParams) -> str:
+    """Why ``max_latitude(params)`` has no value (its exception's message)."""
+    try:
+        max_latitude(params)
+    except Exception as e:  # noqa: BLE001 - the message is the reason
+        return str(e).splitlines()[0]
+    return "no maximum latitude (NaN)"
 
 
 def mode_rows(base: TetherParams, j2: float = J2_EARTH, latitudes=LATITUDES, n_modes=N_MODES) -> list[dict]:
@@ -224,6 +242,10 @@ def report_lines(eq_rows, lim_rows, mode_rows_, n_segments, j2) -> list[str]:
             f"| {r['design_stress_pa'] / 1e9:.0f} | {r['without']:.4f} | {r['with_j2']:.4f} | "
             f"{60 * (r['with_j2'] - r['without']):+.3f} | {60 * j2 * r['derivative']:+.3f} |"
         )
+    reasons = [r for r in lim_rows if "reason" in r]
+    if reasons:
+        lines += ["", "Rows with nan (null in j2_results.json):", ""]
+        lines += [f"- {r['design_stress_pa'] / 1e9:.0f} GPa: {r['reason']}" for r in reasons]
     lines += [
         "",
         "## Mode periods",
@@ -285,6 +307,7 @@ def j2_study(
         "modes": m_rows,
         "wall_time_s": wall,
     }
-    (out / "j2_results.json").write_text(json.dumps(results, indent=1))
+    # Strict JSON: a NaN is null, and its row's "reason" says why.
+    (out / "j2_results.json").write_text(strict_json(results, indent=1))
     log(f"[study j2] wrote {report} ({wall:.0f} s)")
     return report
