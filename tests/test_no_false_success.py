@@ -289,3 +289,106 @@ def test_no_taper_equilibrium_no_derivative(throw):
     assert _nan_or_raised(bad), bad
     good = d(jnp.asarray(areas))
     assert "raised" not in good and all(np.all(np.isfinite(v)) for v in good.values())
+
+
+# ---------------------------------------------------------------- designs that did not converge
+def _taper_result(over, success):
+    return {
+        "study": "taper",
+        "n_segments": 12,
+        "latitude_deg": 30.0,
+        "objective": "tether + counterweight mass (kg)",
+        "objective_initial": 1.0,
+        "objective_final": 1.0,
+        "objective_resolved": 1.0,
+        "iterations": 2,
+        "wall_s": 0.0,
+        "success": success,
+        "message": "Iteration limit reached" if not success else "Optimization terminated successfully",
+        "constraints": {"max_stress_over_sigma_max": 1.0 + over, "min_stress_over_sigma_max": 0.5},
+    }
+
+
+def test_the_convergence_rule():
+    """Converged iff the optimiser succeeded and no stress exceeds sigma_max by more than 1e-4."""
+    from tether_jax.cli_design import convergence
+
+    assert convergence(_taper_result(1e-9, True))["converged"]
+    for over, success in ((0.17, True), (0.0, False), (0.17, False)):
+        c = convergence(_taper_result(over, success))
+        assert not c["converged"] and c["convergence"] != "converged"
+    assert "17 % over sigma_max" in convergence(_taper_result(0.17, True))["convergence"]
+
+
+def test_cli_design_that_did_not_converge_exits_1(monkeypatch, tmp_path, capsys):
+    """A design 17 % over its stress limit: the text says NO, stderr says why in one line, exit 1."""
+    from tether_jax import design, design_plots
+    from tether_jax.cli import main
+
+    monkeypatch.setattr(design, "design_taper", lambda *a, **k: _taper_result(0.17, True))
+    monkeypatch.setattr(design_plots, "plot_taper", lambda r, path: open(path, "w").close())
+    code = main(["design", "taper", "--segments", "12", "--out", str(tmp_path / "d")])
+    out, err = capsys.readouterr()
+    assert code == 1
+    assert "converged           NO: the largest stress is 17 % over sigma_max" in out
+    assert err.count("\n") == 1 and "did not converge" in err
+    saved = json.loads((tmp_path / "d" / "design.json").read_text())
+    assert saved["converged"] is False
+
+
+# ---------------------------------------------------------------- an equilibrium for other params
+@pytest.mark.parametrize(
+    "other, field",
+    [
+        (dict(density=1400.0), "density"),
+        (dict(youngs_modulus=200e9), "youngs_modulus"),
+        (dict(design_stress=55e9), "design_stress"),
+        (dict(length=1.2e8), "length"),
+    ],
+)
+def test_climb_and_simulate_refuse_an_equilibrium_of_other_params(tether20, other, field):
+    p, eq = tether20
+    q = tj.TetherParams(n_segments=N, **other)
+    with pytest.raises(ValueError, match=f"solved for other parameters .*params.{field}"):
+        climb(q, eq, progress=False)
+    with pytest.raises(ValueError, match=f"solved for other parameters .*params.{field}"):
+        tj.simulate(q, eq, t1=10.0, progress=False)
+    # Parameters that do not enter the equilibrium may differ.
+    from tether_jax.equilibrium import params_mismatch
+
+    assert params_mismatch(tj.TetherParams(n_segments=N, damping_time=0.5), eq) is None
+
+
+# ---------------------------------------------------------------- J2
+@pytest.mark.parametrize("j2", [-1e-3, 0.6, float("nan")])
+def test_a_j2_outside_an_oblate_body_is_refused(j2):
+    """J2 in [0, 1/2]: negative is prolate; above 1/2 no axisymmetric body within R has it."""
+    with pytest.raises(ValueError, match="Earth.j2"):
+        tj.Earth(j2=j2)
+
+
+def test_cli_refuses_a_negative_j2(capsys):
+    from tether_jax.cli import main
+
+    assert main(["equilibrium", "--latitude", "0", "--segments", str(N), "--j2", "-0.001"]) == 2
+    err = capsys.readouterr().err
+    assert "Earth.j2 = -0.001 is invalid" in err and err.count("\n") == 1
+
+
+def test_over_the_range_the_synchronous_radius_solves_its_equation():
+    """omega^2 r = mu / r^2 (1 + 1.5 J2 (R / r)^2) to round-off at both ends of the range."""
+    for j2 in (0.0, tj.constants.J2_EARTH, 0.5):
+        e = tj.Earth(j2=j2)
+        r, mu, om, big_r = (float(x) for x in (e.geo_radius, e.mu, e.omega, e.radius))
+        assert abs(om**2 * r - mu / r**2 * (1 + 1.5 * j2 * (big_r / r) ** 2)) < 1e-13 * om**2 * r
+
+
+def test_the_j2_study_says_why_a_row_is_nan():
+    """At n = 10 and 30 GPa no equilibrium exists (half a segment outweighs the stress): the maximum
+    latitude row is NaN with a reason, and its JSON is strict (null)."""
+    from tether_jax.study_j2 import max_latitude_rows
+
+    (row,) = max_latitude_rows(tj.TetherParams(n_segments=N), stresses=(30e9,))
+    assert math.isnan(row["without"]) and row["reason"]
+    text = strict_json([row])
+    assert "NaN" not in text and json.loads(text)[0]["without"] is None
