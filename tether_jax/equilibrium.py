@@ -531,7 +531,8 @@ def ensure_feasible(params: TetherParams, equilibrium: Equilibrium, what: str = 
     if not bool(ok):
         err = infeasibility_error(params, equilibrium)
         raise type(err)(f"{what}: {err}" if what else str(err))
-    differs = params_mismatch(params, equilibrium)
+    concrete = all(is_concrete(x) for x in jax.tree_util.tree_leaves((params, equilibrium)))
+    differs = params_mismatch(params, equilibrium) if concrete else None
     if differs is not None:
         raise ValueError(
             f"{what or 'this'}: the equilibrium was solved for other parameters ({differs}): solve it with "
