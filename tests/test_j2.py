@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import central_difference
+from helpers import forward_difference
 
 import tether_jax as tj
 from tether_jax import forces
@@ -163,7 +163,8 @@ def _with_j2(params, j2):
     return eqx.tree_at(lambda p: p.earth, params, tj.Earth(j2=j2))
 
 
-# The study's derivatives (tether_jax.study_j2) against central differences of the library; the
+# The study's derivatives (tether_jax.study_j2) against one-sided second-order differences of the library at
+# J2 = 0 (a negative J2 is refused); the
 # same n and cases as tests/test_studies.py, so that the compiled derivatives serve both.
 
 
@@ -180,24 +181,24 @@ def test_j2_derivatives_of_the_equilibrium_match_finite_differences():
         ("tether_mass_kg", lambda eq: eq.tether_mass),
     ):
         row = next(r for r in rows if r["quantity"] == name)
-        fd = central_difference(
+        fd = forward_difference(
             lambda x, get=get: get(tj.solve_equilibrium(_with_j2(base, x), STUDY_LAT)), 0.0, h
         )
         assert row["derivative"] == pytest.approx(float(fd), rel=1e-5), name
         assert abs(row["derivative"]) > 0
     (lim,) = max_latitude_rows(base, stresses=(STUDY_STRESS,))
-    fd = central_difference(lambda x: tj.max_latitude(_with_j2(base, x)), 0.0, h)
+    fd = forward_difference(lambda x: tj.max_latitude(_with_j2(base, x)), 0.0, h)
     assert lim["derivative"] == pytest.approx(float(fd), rel=1e-4)
     assert lim["with_j2"] < lim["without"]  # J2 lowers the maximum latitude
 
 
 def test_j2_derivatives_of_the_mode_periods_match_finite_differences():
-    """d(period)/dJ2 at 0 by eigenvalue perturbation through the equilibrium, against central differences."""
+    """d(period)/dJ2 at 0 by eigenvalue perturbation through the equilibrium, against one-sided differences."""
     from tether_jax.study_j2 import mode_rows
 
     base = tj.TetherParams(n_segments=STUDY_N)
     rows = mode_rows(base, latitudes=(STUDY_LAT,), n_modes=3)
-    fd = central_difference(lambda x: np.asarray(tj.mode_periods(_with_j2(base, x), STUDY_LAT, 3)), 0.0, 1e-4)
+    fd = forward_difference(lambda x: np.asarray(tj.mode_periods(_with_j2(base, x), STUDY_LAT, 3)), 0.0, 1e-4)
     np.testing.assert_allclose([r["derivative"] for r in rows], fd, rtol=2e-4)
     assert all(abs(r["derivative"]) > 0 for r in rows)
 
