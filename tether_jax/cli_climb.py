@@ -243,7 +243,8 @@ def cmd_climb(args) -> int:
         )
         if out is not None:
             _write_climb(out, args, c, record)
-    _emit(args, record, _fmt_table(record))
+    table = {k: ("n/a" if v is None else v) for k, v in record.items() if k != "notes"}
+    _emit(args, record, _fmt_table(table) + [f"note  {n}" for n in record["notes"]])
     say_not_saved(args)
     return 0
 

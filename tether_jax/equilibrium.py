@@ -368,6 +368,41 @@ def _status(params, lat, config, max_resid, *, beyond, solved, unsolved, residua
     return st.where(below_geo, st.top_below_geo, status)
 
 
+@jax.custom_jvp
+def _scale_tangent(factor, x):
+    """``x``, whose tangent is multiplied by ``factor`` (no derivative flows into ``factor``)."""
+    return x
+
+
+@_scale_tangent.defjvp
+def _scale_tangent_jvp(primals, tangents):
+    factor, x = primals
+    # Linear in the tangent, so reverse mode transposes it.
+    return x, tangents[1] * factor.astype(x.dtype)
+
+
+def guard_tangents(tree, ok, inputs):
+    """``tree`` whose float leaves' derivatives are NaN where ``ok`` is False (their values unchanged).
+
+    The feasibility check of ``throw=True`` sits on the primal outputs; a
+    caller that uses only a derivative (``jit(grad(f))``, ``jvp``, ``jacfwd``)
+    drops it, so the derivative itself must carry the verdict. Where not
+    ``ok``, the outputs' own tangents are cut (so the root find's implicit
+    adjoint sees a zero cotangent, not a NaN it would refuse) and a zero built
+    from the differentiable ``inputs`` is added whose tangent is NaN; where
+    ``ok`` nothing changes (the added zero carries a zero tangent).
+    """
+    sg = jax.lax.stop_gradient
+    ok = sg(ok)
+    leaves = [x for x in jax.tree_util.tree_leaves(inputs) if eqx.is_inexact_array(x)]
+    zero = sum((jnp.sum(x - sg(x)) for x in leaves), jnp.zeros(()))
+    zero = _scale_tangent(jnp.where(ok, 0.0, jnp.nan), zero)
+    keep = jnp.where(ok, 1.0, 0.0)
+    return jax.tree_util.tree_map(
+        lambda x: _scale_tangent(keep, x) + zero.astype(x.dtype) if eqx.is_inexact_array(x) else x, tree
+    )
+
+
 @eqx.filter_jit
 def _solve(params: TetherParams, latitude_deg, rtol, atol, max_steps, residual_tol):
     lat = jnp.deg2rad(latitude_deg)
@@ -405,7 +440,7 @@ def _solve(params: TetherParams, latitude_deg, rtol, atol, max_steps, residual_t
     # Beyond the maximum latitude the closure is still negative with spring 1
     # along the ground (the tangency): the root lies under the ground.
     beyond = fn(jax.lax.stop_gradient(tangent), jax.lax.stop_gradient((params, lat))) < 0
-    return _build(
+    eq = _build(
         params,
         latitude_deg,
         lat,
@@ -418,6 +453,8 @@ def _solve(params: TetherParams, latitude_deg, rtol, atol, max_steps, residual_t
         residual_tol=residual_tol,
         droop_range=True,
     )
+    # No equilibrium, no derivative: NaN tangents where it is not feasible (throw or not).
+    return guard_tangents(eq, eq.feasible, (params, latitude_deg))
 
 
 def solve_equilibrium(
@@ -494,6 +531,58 @@ def ensure_feasible(params: TetherParams, equilibrium: Equilibrium, what: str = 
     if not bool(ok):
         err = infeasibility_error(params, equilibrium)
         raise type(err)(f"{what}: {err}" if what else str(err))
+    concrete = all(is_concrete(x) for x in jax.tree_util.tree_leaves((params, equilibrium)))
+    differs = params_mismatch(params, equilibrium) if concrete else None
+    if differs is not None:
+        raise ValueError(
+            f"{what or 'this'}: the equilibrium was solved for other parameters ({differs}): solve it with "
+            "these params"
+        )
+
+
+def params_mismatch(params: TetherParams, equilibrium, rtol: float = 1e-9) -> str | None:
+    """What of ``params`` differs from the parameters ``equilibrium`` was solved for (None: nothing).
+
+    An equilibrium does not carry its parameters; the relations it was built
+    with do: its node count (n_segments), rest lengths (length), stiffnesses
+    K_j = E A_j / L_j (youngs_modulus), node masses rho (l/2)(A_i + A_{i+1})
+    (density), the anchor on the sphere (earth.radius) and, for a
+    uniform-stress equilibrium, A_1 (anchor_area) and the counterweight
+    sigma0 A_{n+1} / |g(top)| (design_stress or earth). Fields that do not
+    enter the equilibrium (damping_time, tides) are not compared.
+    """
+    pos = np.asarray(equilibrium.positions)
+    if pos.shape != (params.n_segments + 1, 3):
+        return f"n_segments: it has {pos.shape[0] - 1} segments, params.n_segments = {params.n_segments}"
+    areas = np.asarray(equilibrium.areas, float)
+    rest = np.asarray(params.spring_rest_lengths, float)
+    seg = np.asarray(params.segment_lengths, float)
+    pairs = [
+        ("length", np.asarray(equilibrium.rest_lengths), rest),
+        ("youngs_modulus", np.asarray(equilibrium.stiffness), float(params.youngs_modulus) * areas / rest),
+        (
+            "density",
+            np.asarray(equilibrium.node_masses),
+            0.5 * float(params.density) * seg * (areas[:-1] + areas[1:]),
+        ),
+        ("earth.radius", np.linalg.norm(np.asarray(equilibrium.anchor)), float(params.earth.radius)),
+    ]
+    if isinstance(equilibrium, Equilibrium):
+        g_top = np.linalg.norm(np.asarray(forces.specific_force(jnp.asarray(pos[-1]), params.earth)))
+        pairs += [
+            ("anchor_area", areas[0], float(params.anchor_area)),
+            (
+                "design_stress or earth (mu, omega, j2)",
+                float(equilibrium.counterweight_mass),
+                float(params.design_stress) * areas[-1] / g_top,
+            ),
+        ]
+    for name, have, want in pairs:
+        have, want = np.asarray(have, float), np.asarray(want, float)
+        if not np.allclose(have, want, rtol=rtol, atol=0.0):
+            off = float(np.max(np.abs(have - want) / np.maximum(np.abs(want), 1e-300)))
+            return f"params.{name} does not match it (relative difference {off:.3g})"
+    return None
 
 
 # ---------------------------------------------------------------- explanations
