@@ -26,7 +26,7 @@ TINY = {
         *("climb", "--latitude", "20", "--speed", "1000", "--accel-km", "500"),
         *("--residual-hours", "0.5", "--segments", "10"),
     ],
-    "design taper": ["design", "taper", "--segments", "20", "--max-iterations", "3"],
+    "design taper": ["design", "taper", "--segments", "20", "--max-iterations", "25"],  # converges (exit 0)
     "study tides": ["study", "tides", "--segments", "10", "--days", "0.02", "--latitudes", "30"],
     "sweep": ["sweep", "--what", "equilibrium", "--latitudes", "0,30", "--segments", "10"],
 }
@@ -110,6 +110,8 @@ def _fake_design_climb(monkeypatch, calls):
             "harmonics": 2,
             "mode": "stub",
             "iterations": 1,
+            "converged": True,
+            "convergence": "converged",
             "wall_s": 0.0,
             "objective_initial": 2.0,
             "objective_final": 1.0,
