@@ -66,6 +66,7 @@ MOVES = {
     "simulation": "simulation.free",
     "climbing": "simulation.climbing",
     "climb_result": "simulation.climb_result",
+    "climb_limits": "simulation.climb_limits",
     "climb_batch": "simulation.batch",
     "climb_batch_chunks": "simulation.batch_chunks",
     "climb_batch_result": "simulation.batch_result",

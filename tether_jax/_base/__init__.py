@@ -8,6 +8,7 @@ import importlib
 
 #: public name -> the submodule that defines it
 _EXPORTS = {
+    "NOT_SAVED": "outputs",
     "OutputDir": "outputs",
     "cache_root": "cache",
     "check_finite": "validate",
@@ -21,7 +22,10 @@ _EXPORTS = {
     "is_concrete": "validate",
     "one_line": "outputs",
     "one_line_warnings": "outputs",
+    "output_dir": "outputs",
     "positive_float": "validate",
+    "saved_path": "outputs",
+    "say_not_saved": "outputs",
     "signals_as_interrupts": "outputs",
     "strict_json": "outputs",
 }

@@ -17,7 +17,15 @@ import sys
 
 import numpy as np
 
-from .._base.outputs import OutputDir, one_line_warnings, signals_as_interrupts, strict_json
+from .._base.outputs import (
+    OutputDir,
+    one_line_warnings,
+    output_dir,
+    saved_path,
+    say_not_saved,
+    signals_as_interrupts,
+    strict_json,
+)
 from .climb import register as _register_climb
 from .common import (
     Parser,
@@ -80,7 +88,7 @@ def cmd_reproduce(args) -> int:
     from ..physics.params import TetherParams
     from ..studies.reproduction import PARTS, reproduce
 
-    parts = args.parts.split(",") if args.parts else None
+    parts = args.parts.split(",") if args.parts is not None else None  # "" is no part: refused
     for name in parts or []:
         if name not in PARTS:
             raise ValueError(f"--parts: unknown part {name!r}; valid parts are {', '.join(PARTS)}")
@@ -149,9 +157,19 @@ def cmd_modal(args) -> int:
 
 # ---------------------------------------------------------------- studies
 def cmd_study(args) -> int:
+    """The J2 or tides study: every input checked first; --out atomic; without --out the report is printed.
+
+    Without ``--out`` the study runs in a temporary folder (its checkpoints
+    included) that is removed at the end: nothing is written, the report is
+    printed. With ``--out`` the files go to a temporary folder beside it,
+    renamed into place when complete; the tides study's checkpoints live beside
+    ``--out`` (``OUT.checkpoints``, or ``--checkpoint``), so an interrupted
+    study resumes there (rerun with ``--overwrite`` after a completed one).
+    """
+    import tempfile
+
     params = params_from_args(args)
     log = lambda m: print(m, file=sys.stderr, flush=True)
-    out = args.out or f"study_{args.study}"
     if args.study == "j2":
         from ..physics.constants import J2_EARTH
         from ..studies.j2 import j2_study
@@ -159,24 +177,62 @@ def cmd_study(args) -> int:
         j2 = J2_EARTH if args.j2 is None else args.j2
         if params.tides is not None:
             raise ValueError("study j2: the equilibrium and modes are tide-free; drop --tides")
-        report = j2_study(out, params, j2=j2, log=log)
+        run = lambda folder, _ckpt: j2_study(folder, params, j2=j2, log=log)
+        checkpoints = None
     else:
+        from ..equilibrium.uniform import solve_equilibrium
         from ..studies.tides import DAMPING_TIME, tides_study
 
         latitudes = _float_list("--latitudes", args.latitudes)
+        if len(set(latitudes)) != len(latitudes):
+            raise ValueError(f"--latitudes = {args.latitudes!r} is invalid: a latitude is repeated")
         if not (np.isfinite(args.days) and args.days > 0):
             raise ValueError(f"--days = {args.days} is invalid: valid range is (0, inf)")
         eta = DAMPING_TIME if args.damping_time is None else args.damping_time
         if eta <= 0:
             raise ValueError(f"--damping-time = {eta} is invalid: the damped case needs eta > 0 (s)")
         params = eqx_replace(params, damping_time=0.0)
-        report = tides_study(
-            out, params, latitudes=latitudes, days=args.days, damping_time=eta, epoch=args.epoch, log=log
+
+        def check_latitudes():  # every latitude has an equilibrium, before any simulation
+            for lat in latitudes:
+                try:
+                    solve_equilibrium(params, lat, **tolerance_arg(args))
+                except ValueError as err:
+                    raise ValueError(f"--latitudes {lat:g}: {err}") from None
+
+        run = lambda folder, ckpt: check_latitudes() or tides_study(
+            folder,
+            params,
+            latitudes=latitudes,
+            days=args.days,
+            damping_time=eta,
+            epoch=args.epoch,
+            log=log,
+            checkpoints=ckpt,
         )
+        checkpoints = args.checkpoint or (None if args.out is None else f"{os.path.normpath(args.out)}.checkpoints")
+    if args.study == "j2" and args.checkpoint is not None:
+        raise ValueError("--checkpoint is for study tides: the J2 study has no time simulation to resume")
+    if args.out is None:
+        output_dir(args)  # --overwrite without --out is refused
+        with tempfile.TemporaryDirectory(prefix="tether_jax_study_") as tmp:
+            report = run(tmp, checkpoints or os.path.join(tmp, "checkpoints"))
+            with open(report) as f:
+                text = f.read()
+        record = {"report": None, "out": None, "summary": text}
+        if args.json:
+            print(strict_json(record))
+        else:
+            print(text)
+            say_not_saved(args)
+        return 0
+    with output_dir(args, apart={"--checkpoint": checkpoints}) as out:
+        report = run(out.tmp, checkpoints)
+    final = os.path.join(args.out, os.path.relpath(report, out.tmp))
     if args.json:
-        print(strict_json({"report": str(report)}))
+        print(strict_json({"report": final, "out": saved_path(args)}))
     else:
-        print(report)
+        print(final)
     return 0
 
 
@@ -237,7 +293,8 @@ def _register_statics(sub) -> None:
 def _register_reproduce(sub) -> None:
     """reproduce: the paper's figures and tables."""
     p = sub.add_parser("reproduce", help="write the paper's figures and tables with ours beside them")
-    add_output_options(p, "reproduce_out", "the figures and report.md")
+    # its product is the folder: no default folder in the working directory (files only where asked)
+    add_output_options(p, None, "the figures and report.md", required=True)
     p.add_argument("--segments", type=int, default=None, help="number of segments n, default 1000")
     p.add_argument(
         "--quick",
@@ -273,7 +330,12 @@ def _register_study(sub) -> None:
         help="perturbation studies: j2 (equilibrium and modes with J2) or tides (a month of tidal forcing)",
     )
     p.add_argument("study", choices=("j2", "tides"), help="which study")
-    p.add_argument("--out", default=None, help="output folder (default: study_j2 or study_tides)")
+    add_output_options(p, None, "the study (without it the report is printed, nothing written)")
+    p.add_argument(
+        "--checkpoint",
+        default=None,
+        help="tides: checkpoint folder (beside --out), default OUT.checkpoints; resumed there",
+    )
     p.add_argument("--days", type=float, default=30.0, help="tides: simulated days, default 30")
     p.add_argument("--latitudes", default="0,30", help="tides: anchor latitudes (deg), default 0,30")
     add_params(p)
@@ -282,34 +344,54 @@ def _register_study(sub) -> None:
 
 
 
-#: Library argument names that messages mention, and the options that set them.
+#: Library argument names that messages mention, and the options that set them (the first; then
+#: the alternatives, shown as "(or ...)"). A message lists only the options its command has.
 LIBRARY_FLAGS = {
-    "chunk_duration": "--chunk-hours",
-    "max_chunks": "--max-chunks",
-    "fixed_dt": "--fixed-dt",
-    "max_steps": "--max-steps",
-    "max_memory_bytes": "--max-memory-gb",
-    "saves_per_chunk": "--saves-per-chunk",
-    "node_stride": "--node-stride",
-    "max_displacement": "--max-displacement",
-    "energy_tolerance": "--energy-tolerance (or --no-energy-check)",
-    "residual_tol": "--residual-tol",
-    "rtol": "--rtol",
-    "atol": "--atol",
-    "r_min": "--r-min",
-    "residual_time": "--residual-hours",
+    "chunk_duration": ("--chunk-hours",),
+    "max_chunks": ("--max-chunks",),
+    "max_cases": ("--max-cases",),
+    "fixed_dt": ("--fixed-dt",),
+    "max_steps": ("--max-steps",),
+    "max_memory_bytes": ("--max-memory-gb",),
+    "saves_per_chunk": ("--saves-per-chunk",),
+    "node_stride": ("--node-stride",),
+    "max_displacement": ("--max-displacement",),
+    "energy_tolerance": ("--energy-tolerance", "--no-energy-check"),
+    "residual_tol": ("--residual-tol",),
+    "rtol": ("--rtol",),
+    "atol": ("--atol",),
+    "r_min": ("--r-min",),
+    "residual_time": ("--residual-hours",),
 }
 
 
-def _with_options(message: str) -> str:
-    """``message`` plus the command-line options of the library arguments it names."""
-    flags = [flag for name, flag in LIBRARY_FLAGS.items() if re.search(rf"\b{name}\b", message)]
+def _with_options(message: str, options=None) -> str:
+    """``message`` plus the command-line options of the library arguments it names (of those in
+    ``options``, the command's option strings, when given)."""
+    flags = []
+    for name, names in LIBRARY_FLAGS.items():
+        if not re.search(rf"\b{name}\b", message):
+            continue
+        have = [f for f in names if options is None or f in options]
+        if have:
+            flags.append(have[0] + (f" (or {', '.join(have[1:])})" if len(have) > 1 else ""))
     return f"{message} (options: {', '.join(flags)})" if flags else message
+
+
+def command_options(parser: argparse.ArgumentParser, command: str) -> frozenset[str]:
+    """Every option string of subcommand ``command`` of ``parser`` (from :func:`build_parser`)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and command in action.choices:
+            sub = action.choices[command]
+            return frozenset(s for a in sub._actions for s in a.option_strings)
+    return frozenset()
 
 
 def main(argv=None) -> int:
     """Run one command; every failure is one line on stderr and exit code 2 (bad input) or 1."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    options = command_options(parser, args.command)
     debug = getattr(args, "debug", False)
     if not getattr(args, "no_compile_cache", False):
         from .._base.cache import enable_compilation_cache
@@ -339,7 +421,8 @@ def main(argv=None) -> int:
                 raise
             code, message = exit_status(exc)
             print(
-                _with_options(message) if not isinstance(exc, KeyboardInterrupt) else message, file=sys.stderr
+                _with_options(message, options) if not isinstance(exc, KeyboardInterrupt) else message,
+                file=sys.stderr,
             )
             return code
 

@@ -119,11 +119,23 @@ def emit(args, record: dict, lines: list[str]) -> None:
         print("\n".join(lines))
 
 
-def add_output_options(p: argparse.ArgumentParser, default: str, what: str) -> None:
-    """``--out`` (written atomically) and ``--overwrite``, for every subcommand that writes a folder."""
-    p.add_argument("--out", default=default, help=f"output folder for {what}, default ./{default}")
+def add_output_options(
+    p: argparse.ArgumentParser, default: str | None, what: str, required: bool = False
+) -> None:
+    """``--out`` (written atomically) and ``--overwrite``, for every subcommand that writes a folder.
+
+    ``default`` None: without ``--out`` the command writes nothing (the rules: :func:`tether_jax._base.outputs.output_dir`);
+    ``required``: the command's whole product is its folder (``reproduce``), so ``--out`` must be given.
+    """
+    if required:
+        where = "required"
+    else:
+        where = f"default ./{default}" if default is not None else "default: none, nothing is written"
+    p.add_argument("--out", default=default, required=required, help=f"output folder for {what} ({where})")
     p.add_argument(
-        "--overwrite", action="store_true", help="replace --out if it exists and is not empty (else refused)"
+        "--overwrite",
+        action="store_true",
+        help="replace --out as a whole if it exists and is not empty (else refused)",
     )
 
 
@@ -169,7 +181,8 @@ def exit_status(exc: BaseException) -> tuple[int, str]:
 
     2: bad input (ValueError, which includes NoEquilibriumError, LatitudeError
     and CheckpointError; an OSError on an output path). 1: a solve that failed
-    (EquilibriumError, SimulationError, ModalError), an interrupt, or anything
+    (EquilibriumError, SimulationError, ModalError), a missing dependency
+    (ImportError), an interrupt, or anything
     unexpected (then with a hint to rerun with --debug).
     """
     # imported here for import cost: --help and bad usage never load the solvers
@@ -188,6 +201,8 @@ def exit_status(exc: BaseException) -> tuple[int, str]:
         return 1, f"{PROG}: simulation failed: {one_line(exc)}"
     if isinstance(exc, (EquilibriumError, ModalError)):
         return 1, f"{PROG}: solver failed: {one_line(exc)}"
+    if isinstance(exc, ImportError):  # a package the output needs (sweeps.dataset.check_writable)
+        return 1, f"{PROG}: error: missing dependency: {one_line(exc)}"
     if isinstance(exc, OSError):
         where = f" {exc.filename}" if exc.filename else ""
         return 2, f"{PROG}: error: cannot write{where}: {one_line(exc.strerror or exc)}"

@@ -1,16 +1,19 @@
 """``tether-jax design taper|period|climb``: the gradient-based design studies. No physics here.
 
 Registered into :mod:`tether_jax.cli`, which gives it the one-line failures,
-strict JSON and the compilation cache of every subcommand. ``--out`` is
-written atomically (:class:`tether_jax._base.outputs.OutputDir`): design.json and
-one figure. ``climb`` is provided by :mod:`tether_jax.design.climb`.
+strict JSON and the compilation cache of every subcommand. ``--out`` follows
+the rules of every command (:func:`tether_jax._base.outputs.output_dir`): without it
+nothing is written; with it design.json and one figure (``design climb``:
+design_climb.json and .png), atomically, an existing non-empty folder refused
+unless ``--overwrite`` (which replaces it as a whole: ``design taper`` then
+``design climb --overwrite`` in one folder leaves the climb's files).
+``climb`` is provided by :mod:`tether_jax.design.climb`.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
 
 import numpy as np
@@ -67,7 +70,7 @@ def register(sub) -> None:
         help="design stress bounds (GPa), default 30 70",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    add_output_options(p, "tether-design", "the design")
+    add_output_options(p, None, "the design")
     p.set_defaults(func=cmd_design)
 
 
@@ -93,6 +96,10 @@ def _validate(args) -> None:
 
 
 def _climb(args) -> int:
+    from .._base.outputs import output_dir, say_not_saved
+
+    if args.out is None:
+        output_dir(args)  # the shared rules: --overwrite without --out is refused
     try:
         importlib.import_module("tether_jax.design.climb")
     except ModuleNotFoundError as exc:
@@ -104,7 +111,11 @@ def _climb(args) -> int:
             file=sys.stderr,
         )
         return 1
-    design_climb_cli(args.segments, args.out, args.json)
+    report = design_climb_cli(args.segments, args.out, args.json, overwrite=args.overwrite)
+    say_not_saved(args)
+    if not report.get("converged", True):
+        print(f"tether-jax: error: the design did not converge: {report['convergence']}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -113,11 +124,11 @@ def cmd_design(args) -> int:
     if args.study == "climb":
         return _climb(args)
     from .. import design
-    from .._base.outputs import OutputDir, strict_json
+    from .._base.outputs import output_dir, saved_path, say_not_saved, strict_json
     from ..studies import design_plots
     n = 200 if args.segments is None else args.segments
     iters = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
-    with OutputDir(args.out, overwrite=args.overwrite) as out:
+    with output_dir(args) as out:
         if args.study == "taper":
             result = design.design_taper(
                 n,
@@ -126,7 +137,8 @@ def cmd_design(args) -> int:
                 climber_height=args.climber_height_km * 1e3,
                 **iters,
             )
-            design_plots.plot_taper(result, out.file("taper.png"))
+            if out is not None:
+                design_plots.plot_taper(result, out.file("taper.png"))
         else:
             result = design.design_period(
                 n,
@@ -136,12 +148,50 @@ def cmd_design(args) -> int:
                 stress_bounds=tuple(1e9 * v for v in args.stress_gpa),
                 **iters,
             )
-            design_plots.plot_period(result, out.file("period.png"))
-        result["out"] = os.path.abspath(args.out)
-        with open(out.file("design.json"), "w") as f:
-            f.write(strict_json(result, indent=1))
+            if out is not None:
+                design_plots.plot_period(result, out.file("period.png"))
+        result.update(convergence(result))
+        result["out"] = saved_path(args)
+        if out is not None:
+            with open(out.file("design.json"), "w") as f:
+                f.write(strict_json(result, indent=1))
     emit(args, result, _summary(result))
+    say_not_saved(args)
+    if not result["converged"]:
+        print(f"tether-jax: error: the design did not converge: {result['convergence']}", file=sys.stderr)
+        return 1
     return 0
+
+
+#: The largest constraint violation of a converged design, relative (a stress over sigma_max, a
+#: period off its target).
+CONSTRAINT_TOL = 1e-4
+
+
+def convergence(r: dict) -> dict:
+    """``converged`` and ``convergence`` (why not) of a taper or period design.
+
+    The rule: converged iff the optimiser reports success and the design keeps its constraints to
+    CONSTRAINT_TOL (taper: every stress at most (1 + tol) sigma_max; period, when the target is
+    reachable: the period within tol of the target; both: inside the bounds).
+    """
+    c, problems = r["constraints"], []
+    if not r["success"]:
+        problems.append(f"the optimiser stopped after {r['iterations']} iterations: {r['message']}")
+    if r["study"] == "taper":
+        over = c["max_stress_over_sigma_max"] - 1.0
+        if not over <= CONSTRAINT_TOL:
+            problems.append(f"the largest stress is {100 * over:.3g} % over sigma_max")
+    else:
+        off = c["period_minus_target_h"] / r["target_period_h"]
+        if r["reachable"] and not abs(off) <= CONSTRAINT_TOL:
+            problems.append(f"the period is {100 * off:+.3g} % off its target")
+        for key in ("length_within_bounds", "stress_within_bounds"):
+            if not c[key]:
+                problems.append(f"{key.replace('_', ' ')} is false")
+    if problems and r["success"] is False:
+        problems.append("raise --max-iterations or change the start")
+    return {"converged": not problems, "convergence": "; ".join(problems) or "converged"}
 
 
 def _summary(r: dict) -> list[str]:
@@ -149,6 +199,7 @@ def _summary(r: dict) -> list[str]:
     lines = [
         f"study               {r['study']} (n = {r['n_segments']}, latitude {r['latitude_deg']:g} deg)",
         f"objective           {r['objective']}",
+        f"converged           {'yes' if r['converged'] else 'NO: ' + r['convergence']}",
     ]
     for key in ("objective_initial", "objective_final", "objective_resolved", "iterations", "wall_s"):
         v = r[key]
@@ -166,12 +217,13 @@ def _summary(r: dict) -> list[str]:
     return lines
 
 
-def design_climb_cli(segments: int | None, out: str | None, as_json: bool) -> dict:
-    """The CLI's ``tether-jax design climb [--segments N] [--json] [--out DIR]``.
+def design_climb_cli(segments: int | None, out: str | None, as_json: bool, overwrite: bool = False) -> dict:
+    """The CLI's ``tether-jax design climb [--segments N] [--json] [--out DIR [--overwrite]]``.
 
     Runs :func:`tether_jax.design.design_climb` at n = ``segments`` (default 20) with the
     re-simulation at n = 1000; with ``out`` writes ``design_climb.json`` and
-    ``design_climb.png`` there (atomically: :class:`tether_jax._base.outputs.OutputDir`);
+    ``design_climb.png`` there (atomically: :class:`tether_jax._base.outputs.OutputDir`; an existing
+    non-empty ``out`` is refused before the run unless ``overwrite``, which replaces it);
     prints the JSON (``as_json``) or a summary; returns the dict.
     """
     # imported here for import cost: the climb design loads the optimiser and the figures
@@ -179,7 +231,7 @@ def design_climb_cli(segments: int | None, out: str | None, as_json: bool) -> di
     from ..design.climb import design_climb
     from ..studies.design_plots import plot_climb_design
 
-    folder = OutputDir(out) if out is not None else None  # refuse a bad folder before the long run
+    folder = OutputDir(out, overwrite=overwrite) if out is not None else None  # refuse a bad folder before the long run
     try:
         report = design_climb(n_segments=20 if segments is None else int(segments))
         if folder is not None:
@@ -205,6 +257,7 @@ def _climb_summary(report: dict) -> str:
         f"{report['wall_s']:.0f} s)",
         f"  residual (km): paper {report['objective_initial'] / 1e3:.4g}, optimum {report['objective_final'] / 1e3:.4g}, "
         f"re-simulated {report['objective_resolved'] / 1e3:.4g}",
+        f"  converged: {'yes' if report['converged'] else 'NO: ' + report['convergence']}",
     ]
     sim = report.get("resimulated")
     if sim:

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import os
 
 import numpy as np
 
-from .._base.outputs import OutputDir, strict_json
+from .._base.outputs import OutputDir, output_dir, saved_path, say_not_saved, strict_json
 from .common import (
     PARAM_OPTIONS,
     add_output_options,
@@ -52,7 +51,7 @@ def register(sub) -> None:
     p.add_argument(
         "--checkpoint", default=None, help="checkpoint folder (beside --out): resume there if interrupted"
     )
-    add_output_options(p, "tether-sim", "the simulation")
+    add_output_options(p, None, "the simulation")
     g = p.add_argument_group("checks and limits (every limit the run can hit)")
     g.add_argument(
         "--energy-tolerance",
@@ -160,7 +159,7 @@ def cmd_simulate(args) -> int:
                 f"{name} = {value:g} m is invalid: beyond --max-displacement = {max_disp:.3g} m (default "
                 "0.1 L), the largest motion the run accepts; raise --max-displacement if that is meant"
             )
-    with OutputDir(args.out, overwrite=args.overwrite, apart={"--checkpoint": args.checkpoint}) as out:
+    with output_dir(args, apart={"--checkpoint": args.checkpoint}) as out:
         eq = solve_equilibrium(params, args.latitude, **tolerance_arg(args))
         displacement, mode_period_h = None, None
         if args.perturb_mode is not None:
@@ -206,14 +205,16 @@ def cmd_simulate(args) -> int:
             "jacobi_drift_J": drift_j,
             "max_counterweight_displacement_m": float(np.max(np.linalg.norm(cw, axis=-1))),
             "perturbations": perturbations_from_args(params, static=False),
-            "out": os.path.abspath(args.out),
+            "out": saved_path(args),
         }
         if sim.tidal_work is not None:
             record["tidal_work_J"] = float(np.asarray(sim.tidal_work)[-1])
         if mode_period_h is not None:
             record["mode_period_h"] = mode_period_h
-        _write_simulation(out, args, params, sim, record, max_disp)
+        if out is not None:
+            _write_simulation(out, args, params, sim, record, max_disp)
     emit(args, record, fmt_table(record))
+    say_not_saved(args)
     return 0
 
 

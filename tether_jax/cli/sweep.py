@@ -46,6 +46,10 @@ ROWS = {
 
 def register(sub) -> None:
     """Add the ``sweep`` subcommand to the parser's subcommands."""
+    # imported here for import cost: --help never loads the solvers
+    from ..simulation.climb_limits import DEFAULT_MAX_CHUNKS
+    from ..sweeps.cases import DEFAULT_MAX_CASES, DEFAULT_MAX_MEMORY_BYTES
+
     p = sub.add_parser(
         "sweep",
         help="equilibria, modal analyses or climbs over latitudes, speeds and any parameter",
@@ -80,7 +84,23 @@ def register(sub) -> None:
     g.add_argument("--atol", type=float, default=1.0, help="absolute tolerance (m), default 1")
     g.add_argument("--chunk-hours", type=float, default=4.0, help="checkpoint/progress chunk (h), default 4")
     g.add_argument("--checkpoint", default=None, help="checkpoint folder (beside --out): resume there")
-    add_output_options(p, "tether-sweep", "the sweep")
+    g.add_argument(
+        "--max-chunks",
+        type=int,
+        default=DEFAULT_MAX_CHUNKS,
+        help=f"most chunks the climbs may have, default {DEFAULT_MAX_CHUNKS}",
+    )
+    g = p.add_argument_group("limits")
+    g.add_argument(
+        "--max-cases", type=int, default=DEFAULT_MAX_CASES, help=f"most cases, default {DEFAULT_MAX_CASES}"
+    )
+    g.add_argument(
+        "--max-memory-gb",
+        type=float,
+        default=DEFAULT_MAX_MEMORY_BYTES / 1e9,
+        help=f"most memory the output may take, default {DEFAULT_MAX_MEMORY_BYTES / 1e9:.2g}",
+    )
+    add_output_options(p, None, "the sweep")
     add_params(p)
     p.set_defaults(func=cmd_sweep)
 
@@ -122,7 +142,9 @@ def _grid(args):
 
 
 def _options(args, params) -> dict:
-    options = dict(tolerance_arg(args))
+    positive("--max-cases", args.max_cases, integer=True)
+    positive("--max-memory-gb", args.max_memory_gb)
+    options = dict(tolerance_arg(args), max_cases=args.max_cases, max_memory_bytes=args.max_memory_gb * 1e9)
     if args.what == "modal":
         n_modes = modes_arg(args.modes)
         if n_modes > 3 * (params.n_segments + 1) - 1:
@@ -135,6 +157,7 @@ def _options(args, params) -> dict:
         return options
     for flag in ("mass", "accel_km", "decel_s", "r_min", "rtol", "atol", "chunk_hours", "hours"):
         positive("--" + flag.replace("_", "-"), getattr(args, flag))
+    positive("--max-chunks", args.max_chunks, integer=True)
     if not (np.isfinite(args.residual_hours) and args.residual_hours >= 0):
         raise ValueError(f"--residual-hours = {args.residual_hours} is invalid: valid range is [0, inf)")
     from ..physics.elevator import Coupling
@@ -152,6 +175,7 @@ def _options(args, params) -> dict:
         chunk_duration=args.chunk_hours * 3600.0,
         checkpoint_dir=args.checkpoint,
         progress=None if not args.json else False,
+        max_chunks=args.max_chunks,
     )
     return options
 
@@ -215,41 +239,47 @@ def _figures(ds, out) -> list[str]:
 
 
 def cmd_sweep(args) -> int:
-    from .._base.outputs import OutputDir, strict_json
-    from ..sweeps import save_sweep, sweep
+    from .._base.outputs import output_dir, saved_path, say_not_saved, strict_json
+    from ..sweeps import check_writable, save_sweep, sweep
     from ..sweeps.cases import check_uses
     grid = _grid(args)
     check_uses(args.what, grid)
     params = params_from_args(args)
     options = _options(args, params)
     apart = {"--checkpoint": args.checkpoint} if args.what == "climb" else {}
-    with OutputDir(args.out, overwrite=args.overwrite, apart=apart) as out:
+    with output_dir(args, apart=apart) as out:
+        if out is not None:
+            check_writable(out.file("sweep.nc"))  # the NetCDF engine imports: before any work
         ds = sweep(args.what, grid, params, **options)
-        save_sweep(ds, out.file("sweep.nc"))
-        figures = _figures(ds, out)
+        if out is not None:
+            save_sweep(ds, out.file("sweep.nc"))
+        figures = _figures(ds, out) if out is not None else []
         rows = summary_rows(ds)
         record = {
             "format": "tether_jax sweep-summary/1",
             "what": args.what,
-            "out": os.path.abspath(args.out),
+            "out": saved_path(args),
             "dims": {d: int(ds.sizes[d]) for d in ds.feasible.dims},
             "cases": len(rows),
             "feasible": int(np.sum(ds.feasible.values)),
-            "files": ["sweep.nc", "sweep.json", *figures],
+            "files": ["sweep.nc", "sweep.json", *figures] if out is not None else [],
             "rows": rows,
         }
-        inputs = {
-            k: v for k, v in vars(args).items() if k not in ("func", "json", "debug", "overwrite", "out")
-        }
-        with open(out.file("sweep.json"), "w") as f:
-            f.write(strict_json({**record, "inputs": inputs, "help": SWEEP_FILES}, indent=1))
+        if out is not None:
+            inputs = {
+                k: v for k, v in vars(args).items() if k not in ("func", "json", "debug", "overwrite", "out")
+            }
+            with open(out.file("sweep.json"), "w") as f:
+                f.write(strict_json({**record, "inputs": inputs, "help": SWEEP_FILES}, indent=1))
     emit(args, record, _table(record))
+    say_not_saved(args)
     return 0
 
 
 def _table(record) -> list[str]:
     lines = [
-        f"{record['what']} sweep: {record['cases']} cases, {record['feasible']} feasible -> {record['out']}"
+        f"{record['what']} sweep: {record['cases']} cases, {record['feasible']} feasible"
+        + (f" -> {record['out']}" if record["out"] else "")
     ]
     for row in record["rows"]:
         fields = [

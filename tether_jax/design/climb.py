@@ -323,6 +323,11 @@ def design_climb(
         "iterations": int(result.nit),
         "evaluations": int(result.nfev),
         "optimizer": f"scipy L-BFGS-B: {result.message}",
+        # L-BFGS-B keeps the box bounds (the only constraints): converged = its own verdict.
+        "converged": bool(result.success),
+        "convergence": "converged"
+        if result.success
+        else f"L-BFGS-B stopped after {int(result.nit)} iterations: {result.message}",
         "history": history,
         "settings": {
             "solver": problem.solver,

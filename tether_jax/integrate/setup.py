@@ -86,7 +86,7 @@ def plan_run(
         )
     ensure_feasible(params, equilibrium, "simulate")
     node_indices = saved_nodes(n_nodes, node_stride)
-    n_chunks, chunk_len = _chunks(t1, chunk_duration, max_chunks)
+    n_chunks, chunk_len = chunk_count(t1, chunk_duration, max_chunks)
     max_steps = _max_steps(adaptive, fixed_dt, chunk_len, max_steps)
     need = estimate_memory(n_chunks, saves_per_chunk, len(node_indices), n_nodes)
     if not (isinstance(max_memory_bytes, (int, float)) and max_memory_bytes > 0):
@@ -104,7 +104,7 @@ def plan_run(
     )  # fmt: skip
 
 
-def _chunks(t1: float, chunk_duration: float, max_chunks: int) -> tuple[int, float]:
+def chunk_count(t1: float, chunk_duration: float, max_chunks: int) -> tuple[int, float]:
     max_chunks = count("max_chunks", max_chunks, 1, 10**9)
     n_chunks_exact = t1 / chunk_duration
     if n_chunks_exact > max_chunks + 1e-9:

@@ -33,6 +33,7 @@ _EXPORTS = {
     "arc_positions": "climber",
     "centrifugal": "forces",
     "chain_differences": "forces",
+    "check_r_min": "elevator",
     "climb_energy": "climber",
     "climb_field": "climber",
     "climb_geometry": "climber",

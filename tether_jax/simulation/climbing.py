@@ -31,7 +31,7 @@ from ..physics.climber import (
     Climber,
     stack_climbers,
 )
-from ..physics.elevator import Coupling
+from ..physics.elevator import Coupling, check_r_min
 from ..physics.params import TetherParams
 from .climb_chunk import (
     FINAL_FIELDS,
@@ -43,6 +43,7 @@ from .climb_chunk import (
     first_track,
     state_from_record,
 )
+from .climb_limits import DEFAULT_MAX_CHUNKS, DEFAULT_MAX_MEMORY_BYTES, check_climb_size
 from .climb_result import Climb
 from .climb_setup import (
     FIELD_UNITS,
@@ -96,6 +97,8 @@ def climb(
     native: bool | None = None,
     energy_tolerance: float | None = 1e-3,
     max_displacement: float | None = None,
+    max_chunks: int = DEFAULT_MAX_CHUNKS,
+    max_memory_bytes: float = DEFAULT_MAX_MEMORY_BYTES,
 ) -> Climb:
     """Simulate elevators climbing (or descending) the tether from its equilibrium (MODEL.md 6-8).
 
@@ -139,6 +142,10 @@ def climb(
         max_displacement: stop when a node moves farther than this from its
             equilibrium (m); default 0.1 L. A climber farther from its chord
             than a segment's length stops the run too.
+        max_chunks: the most chunks a run may have (t1 / chunk_duration).
+        max_memory_bytes: the most memory the saved output may take (estimated
+            up front by :func:`tether_jax.simulation.climb_limits.climb_memory`; default 2 GiB).
+            Both are checked before anything is compiled (ValueError).
 
     Returns:
         A :class:`tether_jax.simulation.climb_result.Climb`.
@@ -149,6 +156,7 @@ def climb(
     if climbers is None:
         climbers = paper_climber(equilibrium, params, speed=speed, mass=mass)
     ensure_feasible(params, equilibrium, "climb")
+    check_r_min(coupling, params)
     climbers = stack_climbers(climbers)
     solvers, native = climb_solvers(native, params, climbers)
     check_climbers(params, equilibrium, climbers)
@@ -169,9 +177,13 @@ def climb(
         snapshot_interval=snapshot_interval,
         max_steps=max_steps,
     )
-    n_chunks = opts.chunks(t1)[0]
     n_nodes = equilibrium.positions.shape[0]
     snap_nodes = snapshot_nodes(n_nodes, node_stride)
+    check_climb_size(
+        t1, opts.chunk_duration, opts.save_interval, opts.snapshot_interval, n_nodes, len(snap_nodes),
+        int(np.size(climbers.mass)), max_chunks, max_memory_bytes,
+    )  # fmt: skip
+    n_chunks = opts.chunks(t1)[0]
 
     y0 = initial_climb_state(params, equilibrium, climbers, coupling, settle=settle)
     args = climb_args(params, equilibrium, climbers, coupling)
