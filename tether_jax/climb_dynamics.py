@@ -85,7 +85,7 @@ class Climber(eqx.Module):
     mass: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=1000.0)
     start_distance: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=100.0)
     direction: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=1.0)
-    gains: PIGains = PIGains()
+    gains: PIGains = eqx.field(default_factory=PIGains)  # fresh per instance (issue 22)
 
     def __check_init__(self):
         check_positive("Climber.mass", self.mass, "kg")

@@ -115,7 +115,7 @@ class ClimbProblem(eqx.Module):
     adjoint: str = eqx.field(static=True, default="forward")
     checkpoints: int = eqx.field(static=True, default=256)
     unrolled: bool = eqx.field(static=True, default=False)
-    coupling: Coupling = Coupling()
+    coupling: Coupling = eqx.field(default_factory=Coupling)  # fresh per instance (issue 22)
 
     def __check_init__(self):
         from ._validate import check_range, is_concrete

@@ -44,7 +44,9 @@ class TetherParams(eqx.Module):
     length: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=1.0e8)
     n_segments: int = eqx.field(static=True, default=1000)
     damping_time: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.0)
-    earth: Earth = Earth()
+    # A fresh Earth per instance: a shared default built at class creation would keep
+    # tracers if the class is first imported inside a trace (issue 22).
+    earth: Earth = eqx.field(default_factory=Earth)
     tides: Tides | None = None
 
     def __check_init__(self):
