@@ -174,38 +174,41 @@ def initial_climb_state(
 
 # ---------------------------------------------------------------- compiled chunk
 def _track_fn(unpack, args):
-    def fn(t, y_flat, _):
-        y = component_major(unpack(y_flat))
-        _, terms = climb_field(t, y, args, axis=-1)
-        dx, v = y.tether.displacements, y.tether.velocities
-        system, reference, geometry, climbers, coupling = args
-        lateral = jnp.abs(dx[:, 1])
-        vertical = jnp.abs(dx @ geometry.vertical)
-        return {
-            "positions": y.elevator.positions,
-            "velocities": y.elevator.velocities,
-            "integral": y.elevator.integral,
-            "drive_work": y.elevator.drive_work,
-            "contact": terms["contact"].astype(jnp.float64),
-            "xi": terms["xi"],
-            "distance": terms["distance"],
-            "relative_speed": terms["relative_speed"],
-            "target_speed": terms["target_speed"],
-            "drive": terms["drive"],
-            "tension": terms["tension"],
-            "offset": terms["offset"],
-            "counterweight_displacement": dx[-1],
-            "counterweight_velocity": v[-1],
-            "max_lateral": jnp.max(lateral),
-            "max_lateral_node": jnp.argmax(lateral).astype(jnp.float64),
-            "max_vertical": jnp.max(vertical),
-            "max_vertical_node": jnp.argmax(vertical).astype(jnp.float64),
-            "energy": climb_energy(system, reference, geometry, climbers, coupling, y),
-            "damping_work": y.damping_work,
-            "tidal_work": jnp.zeros(()) if y.tidal_work is None else y.tidal_work,
-        }
+    """The track's save function: a pytree (the traced ``args`` its leaves), not a closure over
+    them: diffrax's caches keep the function, and a closure kept the tracers alive (issue 22)."""
+    return jax.tree_util.Partial(_track, unpack, args)
 
-    return fn
+
+def _track(unpack, args, t, y_flat, _):
+    y = component_major(unpack(y_flat))
+    _, terms = climb_field(t, y, args, axis=-1)
+    dx, v = y.tether.displacements, y.tether.velocities
+    system, reference, geometry, climbers, coupling = args
+    lateral = jnp.abs(dx[:, 1])
+    vertical = jnp.abs(dx @ geometry.vertical)
+    return {
+        "positions": y.elevator.positions,
+        "velocities": y.elevator.velocities,
+        "integral": y.elevator.integral,
+        "drive_work": y.elevator.drive_work,
+        "contact": terms["contact"].astype(jnp.float64),
+        "xi": terms["xi"],
+        "distance": terms["distance"],
+        "relative_speed": terms["relative_speed"],
+        "target_speed": terms["target_speed"],
+        "drive": terms["drive"],
+        "tension": terms["tension"],
+        "offset": terms["offset"],
+        "counterweight_displacement": dx[-1],
+        "counterweight_velocity": v[-1],
+        "max_lateral": jnp.max(lateral),
+        "max_lateral_node": jnp.argmax(lateral).astype(jnp.float64),
+        "max_vertical": jnp.max(vertical),
+        "max_vertical_node": jnp.argmax(vertical).astype(jnp.float64),
+        "energy": climb_energy(system, reference, geometry, climbers, coupling, y),
+        "damping_work": y.damping_work,
+        "tidal_work": jnp.zeros(()) if y.tidal_work is None else y.tidal_work,
+    }
 
 
 @eqx.filter_jit
@@ -220,12 +223,14 @@ def _flat_state(t, y_flat, args):
     return y_flat
 
 
-def _snapshot_fn(unpack, nodes):
-    def fn(t, y_flat, _):
-        del t
-        return component_major(unpack(y_flat)).tether.displacements[nodes]
+def _snapshot(unpack, nodes, t, y_flat, _):
+    del t
+    return component_major(unpack(y_flat)).tether.displacements[nodes]
 
-    return fn
+
+def _snapshot_fn(unpack, nodes):
+    """The snapshots' save function, a pytree like :func:`_track_fn`'s."""
+    return jax.tree_util.Partial(_snapshot, unpack, nodes)
 
 
 @eqx.filter_jit

@@ -119,20 +119,23 @@ class Simulation(eqx.Module):
 
 
 # ---------------------------------------------------------------- compiled chunk
-def _save_fn(unpack, node_indices):
-    def fn(t, y_flat, args):
-        del t
-        system, reference = args[0], args[1]
-        y = component_major(unpack(y_flat))
-        dev = y.tether
-        saved = (
-            dev.displacements[node_indices],
-            dev.velocities[node_indices],
-            perturbation_energy(system, reference, dev.displacements, dev.velocities),
-        )
-        return saved if y.tidal_work is None else (*saved, y.tidal_work)
+def _save(unpack, node_indices, t, y_flat, args):
+    del t
+    system, reference = args[0], args[1]
+    y = component_major(unpack(y_flat))
+    dev = y.tether
+    saved = (
+        dev.displacements[node_indices],
+        dev.velocities[node_indices],
+        perturbation_energy(system, reference, dev.displacements, dev.velocities),
+    )
+    return saved if y.tidal_work is None else (*saved, y.tidal_work)
 
-    return fn
+
+def _save_fn(unpack, node_indices):
+    # A pytree (node_indices a leaf), not a closure over the traced indices:
+    # diffrax's caches keep the function, and a closure kept the tracer alive (issue 22).
+    return jax.tree_util.Partial(_save, unpack, node_indices)
 
 
 @eqx.filter_jit
