@@ -80,8 +80,8 @@ def first_climb(x):
     """
     assert tj.climb is not None and tj.Climb is not None and tj.paper_climber is not None
     assert tj.climb_outputs is not None and tj.ClimbOutputs is not None
-    from tether_jax.climb_traced import start_state
-    from tether_jax.control import drive_force
+    from tether_jax.physics.control import drive_force
+    from tether_jax.simulation.traced import start_state
 
     p = _params(x)
     base = tj.SpeedProfile(distance=2e6 * x, cruise_speed=1000.0, accel_distance=2e5)
@@ -99,12 +99,13 @@ def first_climb(x):
 def first_sweep(x):
     """tj.sweep is host-level: its modules load here, and its per-case function (the equilibrium) is traced."""
     assert tj.sweep is not None and tj.load_sweep is not None and tj.ClimbBatch is not None
-    from tether_jax import sweep_climbs, sweep_modal  # noqa: F401 - imported inside the trace
-    from tether_jax.sweep_runs import _EqCall, _residual_tol
+    from tether_jax.sweeps import climbs as sweep_climbs  # noqa: F401 - imported inside the trace
+    from tether_jax.sweeps import modes as sweep_modal  # noqa: F401 - imported inside the trace
+    from tether_jax.sweeps.runs import _EqCall, residual_tolerance_for
 
     tj.Grid(latitude_deg=[0.0, 10.0])
     tj.CaseList([{"latitude_deg": 0.0}])
-    eq = _EqCall(_residual_tol(None))((_params(x), 10.0 * x), None)
+    eq = _EqCall(residual_tolerance_for(None))((_params(x), 10.0 * x), None)
     return eq.counterweight_mass / 1e6
 
 

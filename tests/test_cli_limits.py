@@ -14,8 +14,13 @@ import numpy as np
 import pytest
 
 import tether_jax as tj
-from tether_jax import climbing, equilibrium, sweep_climbs, sweep_modal, sweep_runs
-from tether_jax.cli import LIBRARY_FLAGS, _with_options, build_parser, command_options, main
+from tether_jax.cli import build_parser, main
+from tether_jax.cli.commands import LIBRARY_FLAGS, _with_options, command_options
+from tether_jax.equilibrium import uniform as equilibrium
+from tether_jax.simulation import climbing
+from tether_jax.sweeps import climbs as sweep_climbs
+from tether_jax.sweeps import modes as sweep_modal
+from tether_jax.sweeps import runs as sweep_runs
 
 SEG = ("--segments", "10")
 
@@ -46,9 +51,9 @@ def no_solve(monkeypatch):
 
     monkeypatch.setattr(equilibrium, "solve_equilibrium", forbidden)
     for module in (sweep_runs, sweep_climbs, sweep_modal):
-        monkeypatch.setattr(module, "_equilibria", forbidden)
-    monkeypatch.setattr(climbing, "_first_track", forbidden)
-    monkeypatch.setattr(climbing, "_solve_chunk", forbidden)
+        monkeypatch.setattr(module, "solve_equilibria", forbidden)
+    monkeypatch.setattr(climbing, "first_track", forbidden)
+    monkeypatch.setattr(climbing, "compiled_climb_chunk", forbidden)
 
 
 def refused(capsys, tmp_path, *argv) -> str:
@@ -96,8 +101,8 @@ def test_api_climb_is_bounded_before_compiling(small, monkeypatch):
     def forbidden(*a, **k):
         raise Compiled("compiled")
 
-    monkeypatch.setattr(climbing, "_first_track", forbidden)
-    monkeypatch.setattr(climbing, "_solve_chunk", forbidden)
+    monkeypatch.setattr(climbing, "first_track", forbidden)
+    monkeypatch.setattr(climbing, "compiled_climb_chunk", forbidden)
     with pytest.raises(ValueError, match=r"into 2\.5e\+08 chunks, more than max_chunks = 10000"):
         tj.climb(params, eq, residual_time=3.6e12)
     with pytest.raises(ValueError, match=r"more than max_memory_bytes = 1e-09 GB"):
@@ -117,7 +122,7 @@ def test_api_climb_is_bounded_before_compiling(small, monkeypatch):
 
 def test_climb_memory_counts_every_save():
     """The estimate is the stated count: every chunk's saves and snapshots twice, its final state once."""
-    from tether_jax.climb_limits import climb_memory
+    from tether_jax.simulation.climb_limits import climb_memory
 
     n_chunks, saves, snaps, n_nodes, m, k = 7, 120, 4, 101, 21, 2
     per_save = 8 * (16 * k + 15)
@@ -179,8 +184,8 @@ def _named_options(line: str) -> set[str]:
 
 def _advice_messages() -> list[str]:
     """The library's failure messages that give advice (each as the library words it)."""
-    from tether_jax.climbing import ClimbBounds
-    from tether_jax.diagnosis import energy_failure, max_steps_error, state_failure
+    from tether_jax.integrate.diagnosis import energy_failure, max_steps_error, state_failure
+    from tether_jax.simulation.climb_setup import ClimbBounds
 
     record = {
         "index": 0,
@@ -272,7 +277,7 @@ def test_switch_parameters_take_zero_or_one(capsys, tmp_path, no_solve, item):
 
 
 def test_switch_parameters_accept_zero_and_one():
-    from tether_jax.sweep_cases import Grid
+    from tether_jax.sweeps.cases import Grid
 
     assert Grid(reaction=[0, 1], feed_forward=[1]).shape == (2, 1)
 
@@ -300,7 +305,7 @@ def test_sweep_names_the_field_of_a_wrong_type(no_solve, cases, options, needle)
         ({"mass": "x"}, "mass = 'x' is not a number"),
         ({"speed": -1.0}, "speed = -1.0 is invalid"),
         ({"start_distance": "x"}, "start_distance = 'x' is not a number"),
-        ({"gains": "x"}, "gains must be a tether_jax.control.PIGains or None, got str"),
+        ({"gains": "x"}, "gains must be a tether_jax.physics.control.PIGains or None, got str"),
         ({"residual_time": "x"}, "residual_time = 'x' is not a number"),
         ({"t1": "x"}, "t1 = 'x' is not a number"),
     ],

@@ -1,6 +1,6 @@
 """Files only where asked (issue 18, item 2), and a sweep that checks its file can be written (item 1).
 
-The rules (tether_jax._outputs.output_dir), for every command that writes files:
+The rules (tether_jax._base.outputs.output_dir), for every command that writes files:
 
 * without ``--out`` nothing is written (the working folder stays empty), the
   summary is printed and the text output ends with NOT_SAVED;
@@ -17,7 +17,7 @@ import sys
 
 import pytest
 
-from tether_jax._outputs import NOT_SAVED
+from tether_jax._base.outputs import NOT_SAVED
 from tether_jax.cli import main
 
 TINY = {
@@ -74,7 +74,7 @@ def test_without_out_nothing_is_written(name, tmp_path, monkeypatch, capsys):
 @pytest.mark.parametrize("name", list(ALL_WRITERS))
 def test_existing_folder_refused_before_any_work(name, tmp_path, capsys, monkeypatch):
     """Every command: an existing non-empty --out is one line, exit 2, and left as it was."""
-    import tether_jax.equilibrium as equilibrium
+    import tether_jax.equilibrium.uniform as equilibrium
 
     def no_work(*a, **k):
         raise AssertionError("work started before the --out check")
@@ -99,7 +99,8 @@ def test_overwrite_without_out_is_refused(name, capsys):
 
 def _fake_design_climb(monkeypatch, calls):
     """design climb's optimisation replaced by a stub (its physics has its own tests): the CLI's rules."""
-    import tether_jax.design_climb as dc
+    import tether_jax.design.climb as dc
+    import tether_jax.studies.design_plots as design_plots
 
     def design_climb(n_segments):
         calls.append(n_segments)
@@ -119,7 +120,7 @@ def _fake_design_climb(monkeypatch, calls):
         }
 
     monkeypatch.setattr(dc, "design_climb", design_climb)
-    monkeypatch.setattr(dc, "_figure", lambda report, path: open(path, "w").close())
+    monkeypatch.setattr(design_plots, "plot_climb_design", lambda report, path: open(path, "w").close())
 
 
 def test_design_climb_honours_overwrite_after_design_taper(tmp_path, capsys, monkeypatch):
@@ -147,7 +148,7 @@ def test_design_climb_honours_overwrite_after_design_taper(tmp_path, capsys, mon
 
 def test_study_tides_checks_every_latitude_first(tmp_path, capsys, monkeypatch):
     """A latitude without an equilibrium (70 deg > the 51.5 deg maximum) or a repeated one: exit 2, no work."""
-    import tether_jax.study_tides as st
+    import tether_jax.studies.tides as st
 
     def no_work(*a, **k):
         raise AssertionError("a simulation started before every latitude was checked")
@@ -166,7 +167,7 @@ def test_study_tides_checks_every_latitude_first(tmp_path, capsys, monkeypatch):
 
 def test_study_output_is_atomic(tmp_path, capsys, monkeypatch):
     """A study that fails half-way leaves no --out folder (its files were in a temporary one)."""
-    import tether_jax.study_j2 as sj
+    import tether_jax.studies.j2 as sj
 
     def half_way(out_dir, *a, **k):
         open(os.path.join(out_dir, "partial.png"), "w").close()
@@ -200,7 +201,7 @@ def test_study_tides_out_and_resume_beside_it(tmp_path, capsys):
 def test_sweep_without_h5py_fails_before_computing(tmp_path, capsys, monkeypatch):
     """h5py missing (as on a fresh install of h5netcdf >= 1.9 without its extra): one line, exit 1, no work."""
     import tether_jax.sweeps as sweeps
-    from tether_jax.sweep_dataset import MissingDependencyError, check_writable
+    from tether_jax.sweeps.dataset import MissingDependencyError, check_writable
 
     monkeypatch.setitem(sys.modules, "h5py", None)  # `import h5py` now raises ImportError
     with pytest.raises(MissingDependencyError, match=r"h5netcdf\[h5py\]"):
@@ -218,7 +219,7 @@ def test_sweep_without_h5py_fails_before_computing(tmp_path, capsys, monkeypatch
 
 
 def test_check_writable_names_an_unwritable_folder(tmp_path):
-    from tether_jax.sweep_dataset import check_writable
+    from tether_jax.sweeps.dataset import check_writable
 
     check_writable(tmp_path / "ok.nc")
     assert os.listdir(tmp_path) == []  # the probe leaves nothing

@@ -19,13 +19,14 @@ import numpy as np
 import pytest
 
 import tether_jax as tj
-from tether_jax._outputs import strict_json
-from tether_jax.climb_dynamics import Climber
-from tether_jax.climb_result import Climb
-from tether_jax.climbing import ClimbBounds, climb, paper_climber
-from tether_jax.control import SpeedProfile
-from tether_jax.diagnosis import StateBoundError
-from tether_jax.taper import solve_taper
+from tether_jax._base.outputs import strict_json
+from tether_jax.equilibrium.taper import solve_taper
+from tether_jax.integrate.diagnosis import StateBoundError
+from tether_jax.physics.climber import Climber
+from tether_jax.physics.control import SpeedProfile
+from tether_jax.simulation.climb_result import Climb
+from tether_jax.simulation.climb_setup import ClimbBounds, paper_climber
+from tether_jax.simulation.climbing import climb
 
 N = 10
 HOUR = 3600.0
@@ -311,7 +312,7 @@ def _taper_result(over, success):
 
 def test_the_convergence_rule():
     """Converged iff the optimiser succeeded and no stress exceeds sigma_max by more than 1e-4."""
-    from tether_jax.cli_design import convergence
+    from tether_jax.cli.design import convergence
 
     assert convergence(_taper_result(1e-9, True))["converged"]
     for over, success in ((0.17, True), (0.0, False), (0.17, False)):
@@ -322,8 +323,9 @@ def test_the_convergence_rule():
 
 def test_cli_design_that_did_not_converge_exits_1(monkeypatch, tmp_path, capsys):
     """A design 17 % over its stress limit: the text says NO, stderr says why in one line, exit 1."""
-    from tether_jax import design, design_plots
+    from tether_jax import design
     from tether_jax.cli import main
+    from tether_jax.studies import design_plots
 
     monkeypatch.setattr(design, "design_taper", lambda *a, **k: _taper_result(0.17, True))
     monkeypatch.setattr(design_plots, "plot_taper", lambda r, path: open(path, "w").close())
@@ -354,7 +356,7 @@ def test_climb_and_simulate_refuse_an_equilibrium_of_other_params(tether20, othe
     with pytest.raises(ValueError, match=f"solved for other parameters .*params.{field}"):
         tj.simulate(q, eq, t1=10.0, progress=False)
     # Parameters that do not enter the equilibrium may differ.
-    from tether_jax.equilibrium import params_mismatch
+    from tether_jax.equilibrium.uniform import params_mismatch
 
     assert params_mismatch(tj.TetherParams(n_segments=N, damping_time=0.5), eq) is None
 
@@ -377,7 +379,7 @@ def test_cli_refuses_a_negative_j2(capsys):
 
 def test_over_the_range_the_synchronous_radius_solves_its_equation():
     """omega^2 r = mu / r^2 (1 + 1.5 J2 (R / r)^2) to round-off at both ends of the range."""
-    for j2 in (0.0, tj.constants.J2_EARTH, 0.5):
+    for j2 in (0.0, tj.physics.constants.J2_EARTH, 0.5):
         e = tj.Earth(j2=j2)
         r, mu, om, big_r = (float(x) for x in (e.geo_radius, e.mu, e.omega, e.radius))
         assert abs(om**2 * r - mu / r**2 * (1 + 1.5 * j2 * (big_r / r) ** 2)) < 1e-13 * om**2 * r
@@ -386,7 +388,7 @@ def test_over_the_range_the_synchronous_radius_solves_its_equation():
 def test_the_j2_study_says_why_a_row_is_nan():
     """At n = 10 and 30 GPa no equilibrium exists (half a segment outweighs the stress): the maximum
     latitude row is NaN with a reason, and its JSON is strict (null)."""
-    from tether_jax.study_j2 import max_latitude_rows
+    from tether_jax.studies.j2 import max_latitude_rows
 
     (row,) = max_latitude_rows(tj.TetherParams(n_segments=N), stresses=(30e9,))
     assert math.isnan(row["without"]) and row["reason"]

@@ -10,79 +10,143 @@ equilibrium alone never loads the integrators, the eigen-solvers or matplotlib.
 """
 
 import importlib
+from typing import TYPE_CHECKING
 
 import jax
 
-jax.config.update("jax_enable_x64", True)
+from ._base.version import __version__ as __version__
 
-__version__ = "0.1.0"
+jax.config.update("jax_enable_x64", True)
 
 #: public name -> the submodule that defines it
 _EXPORTS = {
-    "CheckpointError": "checkpoints",
-    "Interrupted": "chunks",
-    "climb": "climbing",
-    "paper_climber": "climbing",
-    "Climber": "climb_dynamics",
-    "Climb": "climb_result",
-    "ClimbOutputs": "climb_objective",
-    "ClimbProblem": "climb_objective",
-    "climb_jvp": "climb_objective",
-    "climb_outputs": "climb_objective",
-    "climb_value_and_grad": "climb_objective",
-    "Earth": "constants",
-    "J2_EARTH": "constants",
-    "Tides": "tides",
-    "PIGains": "control",
-    "ShapedSpeedProfile": "control",
-    "SpeedProfile": "control",
-    "EnergyDriftError": "diagnosis",
-    "MaxStepsError": "diagnosis",
-    "NonFiniteError": "diagnosis",
-    "PhysicsError": "diagnosis",
-    "SimulationError": "diagnosis",
-    "StateBoundError": "diagnosis",
-    "TetherState": "dynamics",
-    "TetherSystem": "dynamics",
-    "accelerations": "dynamics",
-    "jacobi_integral": "dynamics",
-    "potential_energy": "dynamics",
-    "static_residual": "dynamics",
-    "tether_forces": "dynamics",
-    "vector_field": "dynamics",
-    "Coupling": "elevator",
-    "Equilibrium": "equilibrium",
-    "EquilibriumError": "equilibrium",
-    "EquilibriumStatus": "equilibrium",
-    "LatitudeError": "equilibrium",
-    "NoEquilibriumError": "equilibrium",
-    "closure_residual": "equilibrium",
-    "max_latitude": "equilibrium",
-    "solve_equilibrium": "equilibrium",
-    "ModalError": "modal",
-    "ModalResult": "modal",
-    "ModalWarning": "modal",
-    "modal_analysis": "modal",
-    "modal_table": "modal",
-    "mode_periods": "modal",
-    "TetherParams": "params",
-    "Simulation": "simulation",
-    "simulate": "simulation",
-    "SimState": "state",
-    "TaperEquilibrium": "taper",
-    "solve_taper": "taper",
-    "TetherDeviation": "state",
-    "initial_state": "state",
+    "CheckpointError": "integrate.checkpoints",
+    "Interrupted": "integrate.chunks",
+    "climb": "simulation.climbing",
+    "paper_climber": "simulation.climb_setup",
+    "Climber": "physics.climber",
+    "Climb": "simulation.climb_result",
+    "ClimbOutputs": "simulation.objective",
+    "ClimbProblem": "simulation.objective",
+    "climb_jvp": "simulation.objective",
+    "climb_outputs": "simulation.objective",
+    "climb_value_and_grad": "simulation.objective",
+    "Earth": "physics.constants",
+    "J2_EARTH": "physics.constants",
+    "Tides": "physics.tides",
+    "PIGains": "physics.control",
+    "ShapedSpeedProfile": "physics.control",
+    "SpeedProfile": "physics.control",
+    "EnergyDriftError": "integrate.diagnosis",
+    "MaxStepsError": "integrate.diagnosis",
+    "NonFiniteError": "integrate.diagnosis",
+    "PhysicsError": "integrate.diagnosis",
+    "SimulationError": "integrate.diagnosis",
+    "StateBoundError": "integrate.diagnosis",
+    "TetherState": "physics.dynamics",
+    "TetherSystem": "physics.dynamics",
+    "accelerations": "physics.dynamics",
+    "jacobi_integral": "physics.dynamics",
+    "potential_energy": "physics.dynamics",
+    "static_residual": "physics.dynamics",
+    "tether_forces": "physics.dynamics",
+    "vector_field": "physics.dynamics",
+    "Coupling": "physics.elevator",
+    "Equilibrium": "equilibrium.uniform",
+    "EquilibriumError": "equilibrium.uniform",
+    "EquilibriumStatus": "equilibrium.uniform",
+    "LatitudeError": "equilibrium.uniform",
+    "NoEquilibriumError": "equilibrium.uniform",
+    "closure_residual": "equilibrium.uniform",
+    "max_latitude": "equilibrium.uniform",
+    "solve_equilibrium": "equilibrium.uniform",
+    "ModalError": "modal.analysis",
+    "ModalResult": "modal.analysis",
+    "ModalWarning": "modal.analysis",
+    "modal_analysis": "modal.analysis",
+    "modal_table": "modal.analysis",
+    "mode_periods": "modal.analysis",
+    "TetherParams": "physics.params",
+    "Simulation": "simulation.free",
+    "simulate": "simulation.free",
+    "SimState": "integrate.state",
+    "TaperEquilibrium": "equilibrium.taper",
+    "solve_taper": "equilibrium.taper",
+    "TetherDeviation": "physics.dynamics",
+    "initial_state": "integrate.state",
     "CaseList": "sweeps",
     "Grid": "sweeps",
     "load_sweep": "sweeps",
     "save_sweep": "sweeps",
     "sweep": "sweeps",
-    "ClimbBatch": "climb_batch",
-    "equilibrium_sweep": "batching",
+    "ClimbBatch": "simulation.batch",
+    "equilibrium_sweep": "sweeps.runs",
 }
 
 __all__ = sorted(_EXPORTS)
+
+if TYPE_CHECKING:  # what IDEs and type checkers see; at run time each name is imported on first use
+    from .equilibrium.taper import TaperEquilibrium, solve_taper
+    from .equilibrium.uniform import (
+        Equilibrium,
+        EquilibriumError,
+        EquilibriumStatus,
+        LatitudeError,
+        NoEquilibriumError,
+        closure_residual,
+        max_latitude,
+        solve_equilibrium,
+    )
+    from .integrate.checkpoints import CheckpointError
+    from .integrate.chunks import Interrupted
+    from .integrate.diagnosis import (
+        EnergyDriftError,
+        MaxStepsError,
+        NonFiniteError,
+        PhysicsError,
+        SimulationError,
+        StateBoundError,
+    )
+    from .integrate.state import SimState, initial_state
+    from .modal.analysis import (
+        ModalError,
+        ModalResult,
+        ModalWarning,
+        modal_analysis,
+        modal_table,
+        mode_periods,
+    )
+    from .physics.climber import Climber
+    from .physics.constants import J2_EARTH, Earth
+    from .physics.control import PIGains, ShapedSpeedProfile, SpeedProfile
+    from .physics.dynamics import (
+        TetherDeviation,
+        TetherState,
+        TetherSystem,
+        accelerations,
+        jacobi_integral,
+        potential_energy,
+        static_residual,
+        tether_forces,
+        vector_field,
+    )
+    from .physics.elevator import Coupling
+    from .physics.params import TetherParams
+    from .physics.tides import Tides
+    from .simulation.batch import ClimbBatch
+    from .simulation.climb_result import Climb
+    from .simulation.climb_setup import paper_climber
+    from .simulation.climbing import climb
+    from .simulation.free import Simulation, simulate
+    from .simulation.objective import (
+        ClimbOutputs,
+        ClimbProblem,
+        climb_jvp,
+        climb_outputs,
+        climb_value_and_grad,
+    )
+    from .sweeps import CaseList, Grid, load_sweep, save_sweep, sweep
+    from .sweeps.runs import equilibrium_sweep
 
 
 #: submodules reachable as attributes before they are imported (``tj.design.design_taper``)

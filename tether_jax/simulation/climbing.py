@@ -1,0 +1,321 @@
+"""A climbing elevator on the tether: :func:`climb` (MODEL.md sections 6-8, paper IV).
+
+The state (:mod:`tether_jax.physics.climber`) is the tether's displacement from
+its equilibrium and velocity, the elevators' positions, velocities, PI
+integrals and drive work, and the damping's work. It is advanced by the same
+jit-compiled diffrax solvers as the free tether (:mod:`tether_jax.integrate.methods`),
+chunk by chunk (:mod:`tether_jax.integrate.chunks`), each chunk checkpointed
+(:mod:`tether_jax.integrate.checkpoints`) so an interrupted climb resumes where it
+stopped. Every ``save_interval`` the elevators' track, the counterweight, the
+largest lateral and vertical node deflections and the energy are saved; every
+``snapshot_interval`` the shape of the tether (every k-th node).
+
+Units: SI (s, m, m/s, N, J).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._base.validate import positive_float
+from ..equilibrium.uniform import Equilibrium, ensure_feasible
+from ..integrate.checkpoints import Checkpoints, fingerprint
+from ..integrate.chunks import run_chunks
+from ..physics.climber import (
+    Climber,
+    stack_climbers,
+)
+from ..physics.elevator import Coupling, check_r_min
+from ..physics.params import TetherParams
+from .climb_chunk import (
+    FINAL_FIELDS,
+    SCALAR_FIELDS,
+    TRACK_FIELDS,
+    climb_solvers,
+    compiled_climb_chunk,
+    final_arrays,
+    first_track,
+    state_from_record,
+)
+from .climb_limits import DEFAULT_MAX_CHUNKS, DEFAULT_MAX_MEMORY_BYTES, check_climb_size
+from .climb_result import Climb
+from .climb_setup import (
+    FIELD_UNITS,
+    PAPER_RESIDUAL_TIME,
+    ClimbBounds,
+    ClimbSolveOptions,
+    check_climbers,
+    choose_residual_time,
+    climb_args,
+    climb_failure,
+    energy_balance,
+    initial_climb_state,
+    jump_times,
+    paper_climber,
+    snapshot_nodes,
+)
+from .free import chunk_times
+
+__all__ = ["CLIMB_FORMAT", "climb"]
+
+CLIMB_FORMAT = "tether_jax.climb/1"
+
+
+# ---------------------------------------------------------------- climb
+def climb(
+    params: TetherParams,
+    equilibrium: Equilibrium,
+    climbers: Climber | Sequence[Climber] | None = None,
+    *,
+    speed: float = 50.0,
+    mass: float = 1000.0,
+    coupling: Coupling | None = None,
+    settle: bool = True,
+    residual_time: float = PAPER_RESIDUAL_TIME,
+    t1: float | None = None,
+    solver: str = "dopri8",
+    rtol: float = 1e-8,
+    atol: float = 1.0,
+    velocity_atol: float | None = None,
+    dt0: float | None = None,
+    fixed_dt: float = 0.05,
+    chunk_duration: float = 4 * 3600.0,
+    save_interval: float = 120.0,
+    snapshot_interval: float = 3600.0,
+    node_stride: int | None = None,
+    max_steps: int | None = None,
+    checkpoint_dir: str | os.PathLike | None = None,
+    progress: bool | None = None,
+    on_chunk: Callable[[int, dict], None] | None = None,
+    throw: bool = True,
+    native: bool | None = None,
+    energy_tolerance: float | None = 1e-3,
+    max_displacement: float | None = None,
+    max_chunks: int = DEFAULT_MAX_CHUNKS,
+    max_memory_bytes: float = DEFAULT_MAX_MEMORY_BYTES,
+) -> Climb:
+    """Simulate elevators climbing (or descending) the tether from its equilibrium (MODEL.md 6-8).
+
+    Args:
+        params: the tether.
+        equilibrium: ``solve_equilibrium(params, latitude)``.
+        climbers: one :class:`Climber`, a list (K climbers), or None for the
+            paper's climber (:func:`paper_climber`: ``speed`` m/s, ``mass`` kg,
+            from 0.1 km to the GEO radius).
+        coupling: the contact model (:class:`tether_jax.physics.elevator.Coupling`):
+            R_min, the drive's reaction on the tether, parking.
+        settle: start each climber at rest in its local static equilibrium
+            (see :func:`initial_climb_state`).
+        residual_time: time simulated after the last arrival (s); the paper's 140 h.
+        t1: end time (s); default: the last arrival plus ``residual_time``.
+        solver, rtol, atol, velocity_atol, dt0, fixed_dt: as :func:`tether_jax.simulate`;
+            ``atol`` (m) also bounds the elevators' positions and the PI
+            integral, ``velocity_atol`` (default ``atol * omega_E``) all
+            velocities. At the default atol of 1 m the studies' answers agree
+            with a 100x tighter solve to 1e-5 (benchmarks/RESULTS.md); the
+            step is then bound by stability, not accuracy.
+        chunk_duration: one compiled solve, progress tick and checkpoint per chunk (s).
+        save_interval: spacing of the track saves (s).
+        snapshot_interval: spacing of the tether-shape snapshots (s).
+        node_stride: snapshot every k-th node (and the counterweight); None: about 200 nodes.
+        max_steps: step limit per chunk; None allows a mean step of 1 ms.
+        checkpoint_dir: write each chunk there and resume from it.
+        progress, on_chunk, throw: as :func:`tether_jax.simulate`.
+        native: step with the native climb kernel of :mod:`tether_jax.native.kernel`
+            (the same tableau, tether field and climber terms in C++, tested
+            equal to the JAX ones stage by stage; several times faster per step
+            at n = 1000). None: when it is available and there are no tides;
+            True: require it; False: the pure-JAX solvers (the reference, and
+            the derivatives either way). ``stats["native"]`` says which ran.
+        energy_tolerance: stop when the energy balance (the Jacobi integral's
+            change less the work of the drives and the damping) exceeds this
+            fraction of the drives' work plus ten times the climbers' kink
+            energy (:func:`tether_jax.physics.climber.kink_energy`, at least 1e6
+            J); None: no check. The coupling law leaves a balance of the
+            order of the kink energy (docs/climb.md).
+        max_displacement: stop when a node moves farther than this from its
+            equilibrium (m); default 0.1 L. A climber farther from its chord
+            than a segment's length stops the run too.
+        max_chunks: the most chunks a run may have (t1 / chunk_duration).
+        max_memory_bytes: the most memory the saved output may take (estimated
+            up front by :func:`tether_jax.simulation.climb_limits.climb_memory`; default 2 GiB).
+            Both are checked before anything is compiled (ValueError).
+
+    Returns:
+        A :class:`tether_jax.simulation.climb_result.Climb`.
+    """
+    coupling = Coupling() if coupling is None else coupling
+    if not isinstance(coupling, Coupling):
+        raise ValueError(f"coupling must be a tether_jax.physics.elevator.Coupling, got {type(coupling).__name__}")
+    if climbers is None:
+        climbers = paper_climber(equilibrium, params, speed=speed, mass=mass)
+    ensure_feasible(params, equilibrium, "climb")
+    check_r_min(coupling, params)
+    climbers = stack_climbers(climbers)
+    solvers, native = climb_solvers(native, params, climbers)
+    check_climbers(params, equilibrium, climbers)
+    residual_time = choose_residual_time(residual_time)
+    arrival = float(np.max(np.asarray(climbers.profile.end_time)))
+    t1 = positive_float("t1", arrival + residual_time if t1 is None else t1, "s")
+    opts = ClimbSolveOptions.make(
+        params,
+        solvers,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        velocity_atol=velocity_atol,
+        dt0=dt0,
+        fixed_dt=fixed_dt,
+        chunk_duration=chunk_duration,
+        save_interval=save_interval,
+        snapshot_interval=snapshot_interval,
+        max_steps=max_steps,
+    )
+    n_nodes = equilibrium.positions.shape[0]
+    snap_nodes = snapshot_nodes(n_nodes, node_stride)
+    check_climb_size(
+        t1, opts.chunk_duration, opts.save_interval, opts.snapshot_interval, n_nodes, len(snap_nodes),
+        int(np.size(climbers.mass)), max_chunks, max_memory_bytes,
+    )  # fmt: skip
+    n_chunks = opts.chunks(t1)[0]
+
+    y0 = initial_climb_state(params, equilibrium, climbers, coupling, settle=settle)
+    args = climb_args(params, equilibrium, climbers, coupling)
+    controller = opts.controller(y0, n_nodes, jump_times(climbers, coupling))
+
+    choices = (settle, native, solver, dt0, fixed_dt)
+    fp = _fingerprint(params, equilibrium, climbers, coupling, y0, choices, opts, t1, snap_nodes)
+    store = _store(checkpoint_dir, n_chunks, fp)
+    records = store.load() if store is not None else []
+    timing = {"compile": 0.0}
+    energy0 = float(first_track(y0, args)["energy"])  # the Jacobi integral at t = 0
+    solve_chunk = _chunk_solver(
+        opts, t1, solver, y0, args, controller, snap_nodes, energy0, len(records), timing
+    )
+    y_start = y0 if not records else state_from_record(records[-1], y0.tidal_work is not None)
+    start = time.perf_counter()
+    bounds = ClimbBounds.make(params, equilibrium, climbers, energy_tolerance, max_displacement)
+    records, failure = run_chunks(
+        solve_chunk,
+        y_start,
+        records,
+        n_chunks,
+        store=store,
+        progress=progress,
+        check=bounds.check,
+        desc=f"climb {t1 / 3600:.4g} h",
+        on_chunk=on_chunk,
+    )
+    if failure is not None and throw:
+        raise failure
+    stats = {
+        "steps": sum(r["steps"] for r in records),
+        "accepted_steps": sum(r["accepted_steps"] for r in records),
+        "rejected_steps": sum(r["rejected_steps"] for r in records),
+        "chunks": n_chunks,
+        "chunks_done": len(records),
+        "wall_time_s": time.perf_counter() - start,
+        "compile_time_s": timing["compile"],
+        "solve_time_s": sum(r["wall_time_s"] for r in records),
+        "solver": solver,
+        "rtol": opts.rtol,
+        "atol": opts.atol,
+        "native": native,
+    }
+    return Climb.from_records(
+        records,
+        y0,
+        args,
+        snap_nodes,
+        equilibrium,
+        climbers,
+        coupling,
+        stats,
+        "successful" if failure is None else str(failure),
+    )
+
+
+def _fingerprint(params, equilibrium, climbers, coupling, y0, choices, opts, t1, snap_nodes):
+    """What a checkpointed climb chunk depends on (not max_steps or the physics bounds);
+    ``choices`` = (settle, native, solver, dt0, fixed_dt) as given."""
+    settle, native, solver, dt0, fixed_dt = choices
+    n_chunks, _, saves, snaps = opts.chunks(t1)
+    return fingerprint(
+        CLIMB_FORMAT,
+        [params.n_segments, coupling.parking, settle, native],
+        (params, equilibrium.positions, equilibrium.masses, climbers, coupling, y0),
+        t1,
+        solver,
+        opts.rtol,
+        opts.atol,
+        opts.velocity_atol,
+        dt0,
+        fixed_dt,
+        n_chunks,
+        saves,
+        snaps,
+        snap_nodes,
+    )
+
+
+def _store(checkpoint_dir, n_chunks: int, fp: str) -> Checkpoints | None:
+    if checkpoint_dir is None:
+        return None
+    return Checkpoints(
+        checkpoint_dir,
+        fp,
+        n_chunks,
+        fmt=CLIMB_FORMAT,
+        array_keys=("ts", "snapshot_ts", "snapshots") + TRACK_FIELDS + FINAL_FIELDS,
+        scalar_keys=SCALAR_FIELDS,
+        units=FIELD_UNITS,
+    )
+
+
+def _chunk_solver(opts, t1, solver, y0, args, controller, snap_nodes, energy0, first: int, timing: dict):
+    """``solve_chunk(k, y) -> (record, final state, failure or None)`` for :func:`run_chunks`;
+    the first chunk solved here also records the compile time in ``timing``."""
+    n_chunks, chunk_len, saves, snaps = opts.chunks(t1)
+    nodes_j = jnp.asarray(snap_nodes)
+
+    def solve_chunk(k, y):
+        ta, tb, ts = chunk_times(k, n_chunks, chunk_len, t1, saves)
+        _, _, snap_ts = chunk_times(k, n_chunks, chunk_len, t1, snaps)
+        call = (y, jnp.asarray(ta), jnp.asarray(tb), jnp.asarray(ts), jnp.asarray(snap_ts), opts.dt0, args)
+        call = (*call, nodes_j, opts.solver_obj, controller, opts.max_steps)
+        if k == first:
+            c0 = time.perf_counter()
+            compiled_climb_chunk.lower(*call).compile()
+            timing["compile"] = time.perf_counter() - c0
+        c0 = time.perf_counter()
+        track, snap, t_end, y_end, ok, hit_max, stats = jax.block_until_ready(compiled_climb_chunk(*call))
+        record = {
+            "index": k,
+            "t_start": ta,
+            "t_end": float(t_end),
+            "ts": ts,
+            "snapshot_ts": snap_ts,
+            "snapshots": np.asarray(snap),
+        }
+        record.update({key: np.asarray(track[key]) for key in TRACK_FIELDS})
+        record.update(final_arrays(y_end))
+        record.update(
+            steps=int(stats["num_steps"]),
+            accepted_steps=int(stats["num_accepted_steps"]),
+            rejected_steps=int(stats["num_rejected_steps"]),
+            wall_time_s=time.perf_counter() - c0,
+        )
+        record["energy_balance"] = energy_balance(record, energy0)
+        if bool(ok) and all(np.all(np.isfinite(record[key])) for key in TRACK_FIELDS + FINAL_FIELDS):
+            return record, y_end, None
+        return record, y_end, climb_failure(record, bool(hit_max), opts.max_steps, solver, tb)
+
+    return solve_chunk
+
+
