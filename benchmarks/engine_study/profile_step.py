@@ -1,0 +1,59 @@
+"""Per-call cost of the pieces of one implicit step at n nodes (the short case's initial state).
+
+Usage: python3 -m benchmarks.engine_study.profile_step N
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import jax
+import numpy as np
+
+from . import _internals as I
+from . import blocktri as bt
+from . import engine as E
+from .cases import setup
+
+
+def timeit(fn, *a, reps=5):
+    jax.block_until_ready(fn(*a))
+    best = np.inf
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*a))
+        best = min(best, time.perf_counter() - t0)
+    return 1e3 * best
+
+
+def main(n):
+    p, eq, cl, _ = setup(n, "short")
+    cl = I.stack_climbers(cl)
+    coupling = I.Coupling()
+    y0 = I.initial_climb_state(p, eq, cl, coupling)
+    args = I.climb_args(p, eq, cl, coupling)
+    parts = E.Parts(y0)
+    field, terms = E.make_field(parts, args)
+    yt, z = parts.split(y0)
+    k = terms(1.0, yt, z)["contact"]
+    f = jax.jit(lambda t, u, w: field(t, u, w, k))
+    seeds = E._seeds(parts.n)
+    jac = jax.jit(lambda u, w: E.jacobian(lambda t, a, b: field(t, a, b, k), 1.0, u, w, seeds))
+    J = jac(yt, z)
+    fac = jax.jit(lambda J: E.newton_factor(J, 30.0))
+    F = fac(J)
+    sol = jax.jit(bt.bordered_solve)
+    out = dict(
+        n=n,
+        field_ms=timeit(f, 1.0, yt, z),
+        jacobian_ms=timeit(jac, yt, z),
+        factor_ms=timeit(fac, J),
+        solve_ms=timeit(sol, F, yt, z),
+    )
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]))
