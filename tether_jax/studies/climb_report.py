@@ -210,7 +210,13 @@ def _beside_the_paper(lat, speed, free_lat, free_speed) -> list[str]:
         )
         / 1e3
     )
-    periods = lambda d: ", ".join(f"{c.residual_period('lateral') / HOUR:.1f}" for c in d.values())  # noqa: E731
+    def periods(d) -> str:
+        """The residual lateral periods (h); n/a where the window holds less than one period (Climb's rule)."""
+        values = [c.residual_period("lateral") for c in d.values()]
+        text = ", ".join("n/a" if not np.isfinite(p) else f"{p / HOUR:.1f}" for p in values)
+        short = any(not np.isfinite(p) for p in values)
+        return text + (" (n/a: the parked window is shorter than one period of the estimate)" if short else "")
+
     bend = lambda c: float(np.max(np.abs(cplots.projections(c, "lateral", "line")[1])))  # noqa: E731
     head = "ours, with / without the reaction" if both else "ours"
     return [
