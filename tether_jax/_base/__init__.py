@@ -20,6 +20,7 @@ _EXPORTS = {
     "enable_compilation_cache": "cache",
     "finite_or_none": "outputs",
     "is_concrete": "validate",
+    "lazy_exports": "lazy",
     "one_line": "outputs",
     "one_line_warnings": "outputs",
     "output_dir": "outputs",
