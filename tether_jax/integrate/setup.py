@@ -21,6 +21,7 @@ from .._base.validate import count, positive_float
 from ..equilibrium.uniform import ensure_feasible
 from .diagnosis import ENERGY_CHECKS, PhysicsBounds
 from .methods import SOLVERS
+from .options import RunOptions, SaveOptions, SolveOptions
 from .state import SimState, check_field, initial_state
 
 __all__ = [
@@ -56,11 +57,16 @@ class RunPlan(NamedTuple):
     node_indices: np.ndarray
 
 
-def plan_run(
-    params, equilibrium, t1, *, solver, rtol, atol, velocity_atol, dt0, fixed_dt, chunk_duration,
-    saves_per_chunk, node_stride, max_steps, max_chunks, max_memory_bytes,
-) -> RunPlan:  # fmt: skip
-    """Check the options of :func:`tether_jax.simulate` and size the run (see its docstring)."""
+def plan_run(params, equilibrium, t1, solve: SolveOptions, save: SaveOptions, run: RunOptions) -> RunPlan:
+    """Check the options of :func:`tether_jax.simulate` and size the run (see its docstring).
+
+    ``solve``, ``save``, ``run``: resolved for simulate
+    (:func:`tether_jax.integrate.options.resolve_options`, no field left at None but those None means).
+    """
+    solver, rtol, atol, velocity_atol = solve.solver, solve.rtol, solve.atol, solve.velocity_atol
+    dt0, fixed_dt, max_steps = solve.dt0, solve.fixed_dt, solve.max_steps
+    chunk_duration, saves_per_chunk, node_stride = save.chunk_duration, save.saves_per_chunk, save.node_stride
+    max_chunks, max_memory_bytes = run.max_chunks, run.max_memory_bytes
     t1 = positive_float("t1", t1, "s")
     if solver not in SOLVERS:
         raise ValueError(f"solver = {solver!r} is invalid: valid choices are {', '.join(SOLVERS)}")

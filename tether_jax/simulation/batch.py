@@ -30,33 +30,33 @@ compiled computation per chunk for the whole batch.
 
 from __future__ import annotations
 
-import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import jax
 import numpy as np
 
+from .._base.validate import positive_float
 from ..equilibrium.uniform import Equilibrium, ensure_feasible
 from ..integrate.checkpoints import fingerprint
 from ..integrate.chunks import run_chunks
+from ..integrate.options import Checks, RunOptions, SaveOptions, SolveOptions, resolve_options
 from ..physics.climber import Climber, stack_climbers
 from ..physics.elevator import Coupling, check_r_min
 from ..physics.params import TetherParams
 from .batch_chunks import CLIMB_BATCH_FORMAT, BatchChunks, open_store
 from .batch_result import CASE_CODES, ClimbBatch, assemble
 from .climb_chunk import climb_solvers
-from .climb_limits import DEFAULT_MAX_CHUNKS, DEFAULT_MAX_MEMORY_BYTES, check_climb_size
 from .climb_setup import (
     PAPER_RESIDUAL_TIME,
     ClimbBounds,
-    ClimbSolveOptions,
     check_climbers,
     choose_residual_time,
     climb_args,
+    climb_stats,
     initial_climb_state,
     jump_times,
-    snapshot_nodes,
+    plan_climb,
 )
 
 __all__ = ["CASE_CODES", "CLIMB_BATCH_FORMAT", "ClimbBatch", "climb_batch"]
@@ -84,26 +84,12 @@ def climb_batch(
     settle: bool = True,
     residual_time: float | Sequence[float] = PAPER_RESIDUAL_TIME,
     t1: float | None = None,
-    solver: str = "dopri8",
-    rtol: float = 1e-8,
-    atol: float = 1.0,
-    velocity_atol: float | None = None,
-    dt0: float | None = None,
-    fixed_dt: float = 0.05,
-    chunk_duration: float = 4 * 3600.0,
-    save_interval: float = 120.0,
-    snapshot_interval: float = 3600.0,
-    node_stride: int | None = None,
-    max_steps: int | None = None,
-    checkpoint_dir: str | os.PathLike | None = None,
-    progress: bool | None = None,
-    on_chunk: Callable[[int, dict], None] | None = None,
-    native: bool | None = None,
-    energy_tolerance: float | None = 1e-3,
-    max_displacement: float | None = None,
-    max_chunks: int = DEFAULT_MAX_CHUNKS,
-    max_memory_bytes: float = DEFAULT_MAX_MEMORY_BYTES,
+    solve: SolveOptions | None = None,
+    save: SaveOptions | None = None,
+    run: RunOptions | None = None,
+    checks: Checks | None = None,
     devices=None,
+    **deprecated,
 ) -> ClimbBatch:
     """Simulate B climbs at once, one compiled computation per chunk, sharded over devices.
 
@@ -114,10 +100,12 @@ def climb_batch(
         couplings: one :class:`Coupling` for all, or one per case (equal ``parking``).
         residual_time: time parked after each case's last arrival (s), one or one per case.
         t1: the end time of every case (s); default: each case's arrival plus its residual time.
+        solve, save, checks: as :func:`tether_jax.climb` (shared by every case).
+        run: as :func:`tether_jax.climb` but without ``throw`` (a batch never
+            raises for a case: ``status``/``messages`` carry it);
+            ``max_memory_bytes`` is for the whole batch (checked before anything is compiled).
         devices: the mesh's devices (default: all, of every process).
-        max_chunks, max_memory_bytes: as :func:`tether_jax.climb`, the memory
-            for the whole batch (checked before anything is compiled).
-        others: as :func:`tether_jax.simulation.climbing.climb`.
+        **deprecated: the keywords of before, with a DeprecationWarning (as :func:`tether_jax.climb`).
 
     Returns:
         A :class:`ClimbBatch`; ``status``/``messages`` say per case whether it finished.
@@ -126,41 +114,23 @@ def climb_batch(
         ValueError: bad inputs (before anything is compiled), an infeasible
             equilibrium, or cases that cannot share one batch (n, K, parking).
     """
+    solve, save, run, checks = resolve_options("climb_batch", solve, save, run, checks, deprecated)
     equilibria = list(equilibria)
     size = len(equilibria)
     params_l, climbers_l, couplings_l, residual_l = _validated(
         params, equilibria, climbers, couplings, residual_time
     )
-    solvers, native = climb_solvers(native, params_l[0])
+    solvers, native = climb_solvers(solve.native, params_l[0])
     arrivals = [float(np.max(np.asarray(cl.profile.end_time))) for cl in climbers_l]
     ends = np.array([a + r if t1 is None else float(t1) for a, r in zip(arrivals, residual_l, strict=True)])
-    from .._base.validate import positive_float
-
     t_run = positive_float("t1", float(np.max(ends)), "s")
-    opts = ClimbSolveOptions.make(
-        params_l[0],
-        solvers,
-        solver=solver,
-        rtol=rtol,
-        atol=atol,
-        velocity_atol=velocity_atol,
-        dt0=dt0,
-        fixed_dt=fixed_dt,
-        chunk_duration=chunk_duration,
-        save_interval=save_interval,
-        snapshot_interval=snapshot_interval,
-        max_steps=max_steps,
-    )
     n_nodes = equilibria[0].positions.shape[0]
-    snap_nodes = snapshot_nodes(n_nodes, node_stride)
-    check_climb_size(
-        t_run, opts.chunk_duration, opts.save_interval, opts.snapshot_interval, n_nodes, len(snap_nodes),
-        int(np.size(climbers_l[0].mass)), max_chunks, max_memory_bytes, cases=size,
-    )  # fmt: skip
+    n_climbers = int(np.size(climbers_l[0].mass))
+    opts, snap_nodes = plan_climb(params_l[0], n_nodes, n_climbers, t_run, solvers, solve, save, run, size)
     n_chunks, chunk_len, saves, snaps = opts.chunks(t_run)
 
     y0, args, controller, batched_jumps, bounds = _batch_state(
-        params_l, equilibria, climbers_l, couplings_l, settle, opts, energy_tolerance, max_displacement
+        params_l, equilibria, climbers_l, couplings_l, settle, opts, checks
     )
 
     fp = fingerprint(
@@ -175,42 +145,36 @@ def climb_batch(
             y0,
         ),
         ends,
-        solver,
-        (opts.rtol, opts.atol, opts.velocity_atol, dt0, fixed_dt),
+        solve.solver,
+        (opts.rtol, opts.atol, opts.velocity_atol, solve.dt0, solve.fixed_dt),
         (n_chunks, saves, snaps),
         snap_nodes,
     )
-    store, records = open_store(checkpoint_dir, fp, n_chunks)
+    store, records = open_store(run.checkpoint_dir, fp, n_chunks)
     start = time.perf_counter()
     times = (n_chunks, chunk_len, t_run, saves, snaps)
-    solve = BatchChunks(
+    solve_chunks = BatchChunks(
         y0, args, batched_jumps, controller, opts, bounds, times, snap_nodes, records, devices
     )
     records, _ = run_chunks(
-        solve,
-        solve.start(records),
+        solve_chunks,
+        solve_chunks.start(records),
         records,
         n_chunks,
         store=store,
-        progress=progress,
+        progress=run.progress,
         desc=f"{size} climbs {t_run / 3600:.4g} h",
-        on_chunk=on_chunk,
+        on_chunk=run.on_chunk,
     )
     stats = {
-        "chunks": n_chunks,
-        "chunks_done": len(records),
-        "wall_time_s": time.perf_counter() - start,
-        "solve_time_s": sum(r["wall_time_s"] for r in records),
-        "first_chunk_s": records[0]["wall_time_s"] if records else 0.0,
-        "solver": solver,
-        "rtol": opts.rtol,
-        "atol": opts.atol,
-        "native": native,
+        **climb_stats(
+            records, n_chunks, start, opts, native, first_s=records[0]["wall_time_s"] if records else 0.0
+        ),
         "devices": len(jax.devices()) if devices is None else len(list(devices)),
         "processes": jax.process_count(),
     }
     return assemble(
-        records, solve.first, y0, args, snap_nodes, equilibria, climbers_l, ends, solve.cases, stats
+        records, solve_chunks.first, y0, args, snap_nodes, equilibria, climbers_l, ends, solve_chunks.cases, stats
     )
 
 
@@ -238,9 +202,7 @@ def _validated(params, equilibria, climbers, couplings, residual_time):
     return params_l, climbers_l, couplings_l, residual_l
 
 
-def _batch_state(
-    params_l, equilibria, climbers_l, couplings_l, settle, opts, energy_tolerance, max_displacement
-):
+def _batch_state(params_l, equilibria, climbers_l, couplings_l, settle, opts, checks):
     """The batch's (y0, args, controller, jump times, bounds): each case's set-up (host), stacked."""
     n_nodes = equilibria[0].positions.shape[0]
     y0s = [
@@ -259,7 +221,7 @@ def _batch_state(
     y0 = _stack(y0s)
     args = _stack(args_l)
     bounds = [
-        ClimbBounds.make(p, eq, cl, energy_tolerance, max_displacement)
+        ClimbBounds.make(p, eq, cl, checks.energy_tolerance, checks.max_displacement)
         for p, eq, cl in zip(params_l, equilibria, climbers_l, strict=True)
     ]
 

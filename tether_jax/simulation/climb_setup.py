@@ -7,6 +7,7 @@ solver options, the physics bounds and the failures of a climb. Units: SI.
 from __future__ import annotations
 
 import math
+import time
 
 import diffrax
 import equinox as eqx
@@ -23,6 +24,7 @@ from ..integrate.diagnosis import (
     StateBoundError,
 )
 from ..integrate.methods import SOLVERS
+from ..integrate.options import SaveOptions, SolveOptions
 from ..integrate.state import TetherDeviation
 from ..physics.climber import (
     Climber,
@@ -38,9 +40,10 @@ from ..physics.dynamics import make_reference
 from ..physics.elevator import Coupling, coupling_forces, static_offset
 from ..physics.params import TetherParams
 from .climb_chunk import FINAL_FIELDS, TRACK_FIELDS, step_controller
+from .climb_limits import check_climb_size
 from .free import saved_nodes
 
-__all__ = ["PAPER_RESIDUAL_TIME", "PAPER_START", "ClimbBounds", "ClimbSolveOptions", "check_climbers", "climb_args", "initial_climb_state", "paper_climber"]
+__all__ = ["PAPER_RESIDUAL_TIME", "PAPER_START", "ClimbBounds", "ClimbSolveOptions", "check_climbers", "climb_stats", "plan_climb", "climb_args", "initial_climb_state", "paper_climber"]
 
 PAPER_START = 100.0  # m along the tether: the paper's 0.1 km
 PAPER_RESIDUAL_TIME = 140 * 3600.0  # s parked after arrival
@@ -187,22 +190,13 @@ class ClimbSolveOptions(eqx.Module):
     adaptive: bool
 
     @classmethod
-    def make(
-        cls,
-        params,
-        solvers,
-        *,
-        solver,
-        rtol,
-        atol,
-        velocity_atol,
-        dt0,
-        fixed_dt,
-        chunk_duration,
-        save_interval,
-        snapshot_interval,
-        max_steps,
-    ):
+    def make(cls, params, solvers, solve: SolveOptions, save: SaveOptions) -> ClimbSolveOptions:
+        """The options of ``solve`` and ``save`` (resolved for a climb), checked, with the solver built."""
+        solver, rtol, atol, velocity_atol = solve.solver, solve.rtol, solve.atol, solve.velocity_atol
+        dt0, fixed_dt, max_steps = solve.dt0, solve.fixed_dt, solve.max_steps
+        chunk_duration, save_interval, snapshot_interval = (
+            save.chunk_duration, save.save_interval, save.snapshot_interval,
+        )  # fmt: skip
         if solver not in SOLVERS:
             raise ValueError(f"solver = {solver!r} is invalid: valid choices are {', '.join(SOLVERS)}")
         adaptive = solver != "rk4_fixed"
@@ -252,6 +246,33 @@ class ClimbSolveOptions(eqx.Module):
             return diffrax.ConstantStepSize()
         work_atol = 1.0  # J
         return step_controller(y0, n_nodes, self.rtol, self.atol, self.velocity_atol, work_atol, jumps)
+
+
+def plan_climb(
+    params, n_nodes: int, n_climbers: int, t_run: float, solvers, solve, save, run, cases: int = 1
+) -> tuple[ClimbSolveOptions, np.ndarray]:
+    """(solver options, snapshot nodes) of a climb (or a batch of ``cases``) to ``t_run``; its
+    chunks and memory checked against ``run``'s limits, all before anything is compiled."""
+    opts = ClimbSolveOptions.make(params, solvers, solve, save)
+    snap_nodes = snapshot_nodes(n_nodes, save.node_stride)
+    check_climb_size(
+        t_run, opts.chunk_duration, opts.save_interval, opts.snapshot_interval, n_nodes, len(snap_nodes),
+        n_climbers, run.max_chunks, run.max_memory_bytes, cases=cases,
+    )  # fmt: skip
+    return opts, snap_nodes
+
+
+def climb_stats(records, n_chunks: int, start: float, opts, native: bool, compile_s=None, first_s=None) -> dict:
+    """The statistics a climb (``compile_s``) and a batch of climbs (``first_s``) share, in their
+    order of before (``start``: the run's perf_counter)."""
+    stats = {"chunks": n_chunks, "chunks_done": len(records), "wall_time_s": time.perf_counter() - start}
+    if compile_s is not None:
+        stats["compile_time_s"] = compile_s
+    stats["solve_time_s"] = sum(r["wall_time_s"] for r in records)
+    if first_s is not None:
+        stats["first_chunk_s"] = first_s
+    stats.update(solver=opts.solver, rtol=opts.rtol, atol=opts.atol, native=native)
+    return stats
 
 
 FIELD_UNITS = {

@@ -15,9 +15,9 @@ Units: SI (s, m, m/s, N, J).
 
 from __future__ import annotations
 
-import os
 import time
-from collections.abc import Callable, Sequence
+import warnings
+from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
@@ -27,6 +27,7 @@ from .._base.validate import positive_float
 from ..equilibrium.uniform import Equilibrium, ensure_feasible
 from ..integrate.checkpoints import Checkpoints, fingerprint
 from ..integrate.chunks import run_chunks
+from ..integrate.options import Checks, RunOptions, SaveOptions, SolveOptions, resolve_options
 from ..physics.climber import (
     Climber,
     stack_climbers,
@@ -43,22 +44,21 @@ from .climb_chunk import (
     first_track,
     state_from_record,
 )
-from .climb_limits import DEFAULT_MAX_CHUNKS, DEFAULT_MAX_MEMORY_BYTES, check_climb_size
 from .climb_result import Climb
 from .climb_setup import (
     FIELD_UNITS,
     PAPER_RESIDUAL_TIME,
     ClimbBounds,
-    ClimbSolveOptions,
     check_climbers,
     choose_residual_time,
     climb_args,
     climb_failure,
+    climb_stats,
     energy_balance,
     initial_climb_state,
     jump_times,
     paper_climber,
-    snapshot_nodes,
+    plan_climb,
 )
 from .free import chunk_times
 
@@ -73,32 +73,15 @@ def climb(
     equilibrium: Equilibrium,
     climbers: Climber | Sequence[Climber] | None = None,
     *,
-    speed: float = 50.0,
-    mass: float = 1000.0,
     coupling: Coupling | None = None,
     settle: bool = True,
     residual_time: float = PAPER_RESIDUAL_TIME,
     t1: float | None = None,
-    solver: str = "dopri8",
-    rtol: float = 1e-8,
-    atol: float = 1.0,
-    velocity_atol: float | None = None,
-    dt0: float | None = None,
-    fixed_dt: float = 0.05,
-    chunk_duration: float = 4 * 3600.0,
-    save_interval: float = 120.0,
-    snapshot_interval: float = 3600.0,
-    node_stride: int | None = None,
-    max_steps: int | None = None,
-    checkpoint_dir: str | os.PathLike | None = None,
-    progress: bool | None = None,
-    on_chunk: Callable[[int, dict], None] | None = None,
-    throw: bool = True,
-    native: bool | None = None,
-    energy_tolerance: float | None = 1e-3,
-    max_displacement: float | None = None,
-    max_chunks: int = DEFAULT_MAX_CHUNKS,
-    max_memory_bytes: float = DEFAULT_MAX_MEMORY_BYTES,
+    solve: SolveOptions | None = None,
+    save: SaveOptions | None = None,
+    run: RunOptions | None = None,
+    checks: Checks | None = None,
+    **deprecated,
 ) -> Climb:
     """Simulate elevators climbing (or descending) the tether from its equilibrium (MODEL.md 6-8).
 
@@ -106,139 +89,131 @@ def climb(
         params: the tether.
         equilibrium: ``solve_equilibrium(params, latitude)``.
         climbers: one :class:`Climber`, a list (K climbers), or None for the
-            paper's climber (:func:`paper_climber`: ``speed`` m/s, ``mass`` kg,
-            from 0.1 km to the GEO radius).
+            paper's climber (:func:`paper_climber`: 50 m/s, 1000 kg, from 0.1 km
+            to the GEO radius; ``paper_climber(equilibrium, params, speed=...,
+            mass=...)`` for another speed or mass).
         coupling: the contact model (:class:`tether_jax.physics.elevator.Coupling`):
             R_min, the drive's reaction on the tether, parking.
         settle: start each climber at rest in its local static equilibrium
             (see :func:`initial_climb_state`).
         residual_time: time simulated after the last arrival (s); the paper's 140 h.
         t1: end time (s); default: the last arrival plus ``residual_time``.
-        solver, rtol, atol, velocity_atol, dt0, fixed_dt: as :func:`tether_jax.simulate`;
-            ``atol`` (m) also bounds the elevators' positions and the PI
-            integral, ``velocity_atol`` (default ``atol * omega_E``) all
-            velocities. At the default atol of 1 m the studies' answers agree
-            with a 100x tighter solve to 1e-5 (benchmarks/RESULTS.md); the
-            step is then bound by stability, not accuracy.
-        chunk_duration: one compiled solve, progress tick and checkpoint per chunk (s).
-        save_interval: spacing of the track saves (s).
-        snapshot_interval: spacing of the tether-shape snapshots (s).
-        node_stride: snapshot every k-th node (and the counterweight); None: about 200 nodes.
-        max_steps: step limit per chunk; None allows a mean step of 1 ms.
-        checkpoint_dir: write each chunk there and resume from it.
-        progress, on_chunk, throw: as :func:`tether_jax.simulate`.
-        native: step with the native climb kernel of :mod:`tether_jax.native.kernel`
-            (the same tableau, tether field and climber terms in C++, tested
-            equal to the JAX ones stage by stage; several times faster per step
-            at n = 1000). None: when it is available and there are no tides;
-            True: require it; False: the pure-JAX solvers (the reference, and
-            the derivatives either way). ``stats["native"]`` says which ran.
-        energy_tolerance: stop when the energy balance (the Jacobi integral's
-            change less the work of the drives and the damping) exceeds this
-            fraction of the drives' work plus ten times the climbers' kink
-            energy (:func:`tether_jax.physics.climber.kink_energy`, at least 1e6
-            J); None: no check. The coupling law leaves a balance of the
-            order of the kink energy (docs/climb.md).
-        max_displacement: stop when a node moves farther than this from its
-            equilibrium (m); default 0.1 L. A climber farther from its chord
-            than a segment's length stops the run too.
-        max_chunks: the most chunks a run may have (t1 / chunk_duration).
-        max_memory_bytes: the most memory the saved output may take (estimated
-            up front by :func:`tether_jax.simulation.climb_limits.climb_memory`; default 2 GiB).
-            Both are checked before anything is compiled (ValueError).
+        solve: a :class:`tether_jax.SolveOptions`, as :func:`tether_jax.simulate`
+            but ``atol`` defaults to 1 m here and also bounds the elevators'
+            positions and the PI integral, ``velocity_atol`` (default ``atol *
+            omega_E``) all velocities. At the default atol of 1 m the studies'
+            answers agree with a 100x tighter solve to 1e-5 (benchmarks/RESULTS.md);
+            the step is then bound by stability, not accuracy. ``max_steps``:
+            None allows a mean step of 1 ms. ``native``: step with the native climb
+            kernel of :mod:`tether_jax.native.kernel` (the same tableau, tether
+            field and climber terms in C++, tested equal to the JAX ones stage by
+            stage; several times faster per step at n = 1000). None: when it is
+            available and there are no tides; True: require it; False: the
+            pure-JAX solvers (the reference, and the derivatives either way).
+            ``stats["native"]`` says which ran.
+        save: a :class:`tether_jax.SaveOptions`: ``chunk_duration`` (one compiled
+            solve, progress tick and checkpoint per chunk; default 4 h),
+            ``save_interval`` (the track saves, default 120 s),
+            ``snapshot_interval`` (the tether-shape snapshots, default 3600 s),
+            ``node_stride`` (snapshot every k-th node and the counterweight;
+            None: about 200 nodes).
+        run: a :class:`tether_jax.RunOptions`: ``checkpoint_dir`` (write each
+            chunk there and resume from it), ``progress``, ``on_chunk``, ``throw``
+            as :func:`tether_jax.simulate`; ``max_chunks`` (t1 / chunk_duration)
+            and ``max_memory_bytes`` (the saved output, estimated up front by
+            :func:`tether_jax.simulation.climb_limits.climb_memory`; default 2 GiB),
+            both checked before anything is compiled (ValueError).
+        checks: a :class:`tether_jax.Checks`: ``energy_tolerance`` stops the run
+            when the energy balance (the Jacobi integral's change less the work of
+            the drives and the damping) exceeds this fraction of the drives' work
+            plus ten times the climbers' kink energy
+            (:func:`tether_jax.physics.climber.kink_energy`, at least 1e6 J); None:
+            no check. The coupling law leaves a balance of the order of the kink
+            energy (docs/climb.md). ``max_displacement``: stop when a node moves
+            farther than this from its equilibrium (m); default 0.1 L. A climber
+            farther from its chord than a segment's length stops the run too.
+        **deprecated: the keywords of before (``rtol=``, ``chunk_duration=``,
+            ``checkpoint_dir=``, ``energy_tolerance=`` ..., and ``speed=``/``mass=``
+            of the paper's climber) still work, with a DeprecationWarning.
 
     Returns:
         A :class:`tether_jax.simulation.climb_result.Climb`.
     """
+    climbers = paper_climber_shim(params, equilibrium, climbers, deprecated)
+    solve, save, run, checks = resolve_options("climb", solve, save, run, checks, deprecated)
     coupling = Coupling() if coupling is None else coupling
     if not isinstance(coupling, Coupling):
         raise ValueError(f"coupling must be a tether_jax.physics.elevator.Coupling, got {type(coupling).__name__}")
-    if climbers is None:
-        climbers = paper_climber(equilibrium, params, speed=speed, mass=mass)
     ensure_feasible(params, equilibrium, "climb")
     check_r_min(coupling, params)
     climbers = stack_climbers(climbers)
-    solvers, native = climb_solvers(native, params, climbers)
+    solvers, native = climb_solvers(solve.native, params, climbers)
     check_climbers(params, equilibrium, climbers)
     residual_time = choose_residual_time(residual_time)
     arrival = float(np.max(np.asarray(climbers.profile.end_time)))
     t1 = positive_float("t1", arrival + residual_time if t1 is None else t1, "s")
-    opts = ClimbSolveOptions.make(
-        params,
-        solvers,
-        solver=solver,
-        rtol=rtol,
-        atol=atol,
-        velocity_atol=velocity_atol,
-        dt0=dt0,
-        fixed_dt=fixed_dt,
-        chunk_duration=chunk_duration,
-        save_interval=save_interval,
-        snapshot_interval=snapshot_interval,
-        max_steps=max_steps,
-    )
     n_nodes = equilibrium.positions.shape[0]
-    snap_nodes = snapshot_nodes(n_nodes, node_stride)
-    check_climb_size(
-        t1, opts.chunk_duration, opts.save_interval, opts.snapshot_interval, n_nodes, len(snap_nodes),
-        int(np.size(climbers.mass)), max_chunks, max_memory_bytes,
-    )  # fmt: skip
+    opts, snap_nodes = plan_climb(params, n_nodes, int(np.size(climbers.mass)), t1, solvers, solve, save, run)
     n_chunks = opts.chunks(t1)[0]
 
     y0 = initial_climb_state(params, equilibrium, climbers, coupling, settle=settle)
     args = climb_args(params, equilibrium, climbers, coupling)
     controller = opts.controller(y0, n_nodes, jump_times(climbers, coupling))
 
-    choices = (settle, native, solver, dt0, fixed_dt)
+    choices = (settle, native, solve.solver, solve.dt0, solve.fixed_dt)
     fp = _fingerprint(params, equilibrium, climbers, coupling, y0, choices, opts, t1, snap_nodes)
-    store = _store(checkpoint_dir, n_chunks, fp)
+    store = _store(run.checkpoint_dir, n_chunks, fp)
     records = store.load() if store is not None else []
     timing = {"compile": 0.0}
     energy0 = float(first_track(y0, args)["energy"])  # the Jacobi integral at t = 0
     solve_chunk = _chunk_solver(
-        opts, t1, solver, y0, args, controller, snap_nodes, energy0, len(records), timing
+        opts, t1, solve.solver, y0, args, controller, snap_nodes, energy0, len(records), timing
     )
     y_start = y0 if not records else state_from_record(records[-1], y0.tidal_work is not None)
     start = time.perf_counter()
-    bounds = ClimbBounds.make(params, equilibrium, climbers, energy_tolerance, max_displacement)
+    bounds = ClimbBounds.make(params, equilibrium, climbers, checks.energy_tolerance, checks.max_displacement)
     records, failure = run_chunks(
         solve_chunk,
         y_start,
         records,
         n_chunks,
         store=store,
-        progress=progress,
+        progress=run.progress,
         check=bounds.check,
         desc=f"climb {t1 / 3600:.4g} h",
-        on_chunk=on_chunk,
+        on_chunk=run.on_chunk,
     )
-    if failure is not None and throw:
+    if failure is not None and run.throw:
         raise failure
     stats = {
         "steps": sum(r["steps"] for r in records),
         "accepted_steps": sum(r["accepted_steps"] for r in records),
         "rejected_steps": sum(r["rejected_steps"] for r in records),
-        "chunks": n_chunks,
-        "chunks_done": len(records),
-        "wall_time_s": time.perf_counter() - start,
-        "compile_time_s": timing["compile"],
-        "solve_time_s": sum(r["wall_time_s"] for r in records),
-        "solver": solver,
-        "rtol": opts.rtol,
-        "atol": opts.atol,
-        "native": native,
+        **climb_stats(records, n_chunks, start, opts, native, compile_s=timing["compile"]),
     }
-    return Climb.from_records(
-        records,
-        y0,
-        args,
-        snap_nodes,
-        equilibrium,
-        climbers,
-        coupling,
-        stats,
-        "successful" if failure is None else str(failure),
-    )
+    result = "successful" if failure is None else str(failure)
+    return Climb.from_records(records, y0, args, snap_nodes, equilibrium, climbers, coupling, stats, result)
+
+
+def paper_climber_shim(params, equilibrium, climbers, deprecated: dict):
+    """``climbers``, or the paper's climber of the deprecated ``speed=``/``mass=`` (popped from
+    ``deprecated``, with a DeprecationWarning); None: the paper's climber."""
+    old = {k: deprecated.pop(k) for k in ("speed", "mass") if k in deprecated}
+    if old and climbers is not None:
+        raise ValueError(
+            f"{', '.join(old)} conflicts with climbers: speed and mass are the paper climber's, "
+            "give climbers=tj.paper_climber(equilibrium, params, speed=..., mass=...) instead"
+        )
+    if old:
+        warnings.warn(
+            f"tether_jax.climb({', '.join(f'{k}=...' for k in old)}) is deprecated: pass "
+            f"climbers=tj.paper_climber(equilibrium, params, {', '.join(f'{k}=...' for k in old)})",
+            DeprecationWarning,
+            stacklevel=3,
+        )
+    if climbers is None:
+        return paper_climber(equilibrium, params, **old)
+    return climbers
 
 
 def _fingerprint(params, equilibrium, climbers, coupling, y0, choices, opts, t1, snap_nodes):

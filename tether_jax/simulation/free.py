@@ -19,9 +19,7 @@ Units: SI (s, m, m/s, J).
 
 from __future__ import annotations
 
-import os
 import time
-from collections.abc import Callable
 
 import diffrax
 import equinox as eqx
@@ -34,6 +32,7 @@ from ..equilibrium.uniform import Equilibrium
 from ..integrate.checkpoints import Checkpoints, fingerprint
 from ..integrate.diagnosis import diagnose, state_from_record
 from ..integrate.methods import rhs_evaluations
+from ..integrate.options import Checks, RunOptions, SaveOptions, SolveOptions, resolve_options
 from ..integrate.setup import (  # noqa: F401  (chunk_times, estimate_memory, saved_nodes: re-exported)
     MAX_STEPS_LIMIT,
     RunPlan,
@@ -184,28 +183,11 @@ def simulate(
     displacement=None,
     velocity=None,
     counterweight_offset=None,
-    solver: str = "dopri8",
-    rtol: float = 1e-8,
-    atol: float = 1e-6,
-    velocity_atol: float | None = None,
-    dt0: float | None = None,
-    fixed_dt: float = 0.05,
-    chunk_duration: float = 3600.0,
-    saves_per_chunk: int = 60,
-    node_stride: int | None = None,
-    max_steps: int | None = None,
-    checkpoint_dir: str | os.PathLike | None = None,
-    progress: bool | None = None,
-    on_chunk: Callable[[int, dict], None] | None = None,
-    throw: bool = True,
-    native: bool | None = None,
-    physics_checks: bool = True,
-    energy_check: str | None = "auto",
-    energy_tolerance: float = 1e-3,
-    energy_floor: float = 1.0,
-    max_displacement: float | None = None,
-    max_chunks: int = 10_000,
-    max_memory_bytes: float = 2 * 2**30,
+    solve: SolveOptions | None = None,
+    save: SaveOptions | None = None,
+    run: RunOptions | None = None,
+    checks: Checks | None = None,
+    **deprecated,
 ) -> Simulation:
     """Integrate the free tether from its equilibrium (plus a perturbation) over [0, t1] s.
 
@@ -216,60 +198,72 @@ def simulate(
         y0: a full initial :class:`SimState`; otherwise built by
             :func:`initial_state` from ``displacement``, ``velocity`` and
             ``counterweight_offset`` (all optional; none = at rest at equilibrium).
-        solver: "dopri8" (default), "tsit5", "dopri5" (adaptive, PID step control) or
-            "rk4_fixed" (classical RK4 at the constant step ``fixed_dt``, the paper's scheme).
-            Dopri8 is the default because at these tolerances it took 2.6 times less
-            time than Tsit5 at n = 1000 (benchmarks/RESULTS.md).
-        rtol, atol: error tolerances of the adaptive solvers; the error norm is
-            the RMS over all displacement (m) and velocity (m/s) components,
-            each scaled by its own ``atol_i + rtol |y_i|``. ``atol`` is the
-            displacement's (m). (With tides the integrated tidal work rides on
-            the steps the tether needs; it is not in the error norm.)
-        velocity_atol: the velocities' absolute tolerance (m/s); None uses
-            ``atol * omega_E``. A mode of angular frequency w carries as much
-            energy in a velocity error dv as in a displacement error w dv; the
-            slow pendular and bending modes that matter here have w of order
-            omega_E (periods of 4-150 h), so an equal m/s tolerance would let
-            their kinetic energy drift 1e4 times more than their potential.
-        dt0: first step (s); None lets diffrax choose.
-        fixed_dt: the constant step of "rk4_fixed" (s); the paper's is 0.05 s.
-        chunk_duration: the span is split into ceil(t1 / chunk_duration) equal
-            chunks (s); each is one compiled solve, a progress tick and a checkpoint.
-        saves_per_chunk: equally spaced save times per chunk (the chunk's end included).
-        node_stride: save every k-th tether node and the counterweight; None
-            saves all nodes when N <= 101, else about 100 nodes.
-        max_steps: step limit per chunk; None allows a mean step of 1 ms (the
-            constant steps plus 16 for "rk4_fixed"), at most ``MAX_STEPS_LIMIT``.
-        checkpoint_dir: write each chunk's output there (atomically) and resume
-            from the last finished chunk when called again with the same inputs.
-        progress: a tqdm bar over chunks; None shows it on a terminal when there
-            is more than one chunk.
-        on_chunk: called as ``on_chunk(index, record)`` after each chunk is
-            finished (and written); for logging, or to interrupt a run.
-        throw: raise :class:`SimulationError` on failure; else return what was
-            finished with ``result`` giving the message (never labelled successful).
-        native: step with the native CPU kernel of :mod:`tether_jax.native.kernel` (the
-            same tableau and vector field in C++; 2-3x faster per step at
-            n = 1000). None: when it is available (it needs a C++ compiler and
-            the CPU backend); True: require it (error if unavailable); False:
-            the pure-JAX solvers. Results agree to round-off either way;
-            ``stats["native"]`` says which ran (and is part of the checkpoint
-            fingerprint). The kernel carries J2 and the tides (their body
-            positions computed in JAX once per step).
-        physics_checks: check every chunk against physics (below) and the
-            initial state against the state bounds. False only to study a failure.
-        energy_check: "conserved" (|H(t) - H(0)| bounded), "dissipative"
-            (H(t) - H(0) bounded above), None (no energy check), or "auto":
-            conserved when ``params.damping_time`` is 0, else dissipative.
-        energy_tolerance: the energy bound, as a fraction of the perturbation
-            energy |H(0) - H_eq| (default 1e-3) ...
-        energy_floor: ... plus this many joules (default 1 J; a start at rest has none).
-        max_displacement: no node may move farther than this from its
-            equilibrium (m); None: 0.1 L (10,000 km for the paper's tether).
-            No node may go inside the Earth either.
-        max_chunks: the most chunks a run may have (t1 / chunk_duration).
-        max_memory_bytes: the most memory the saved output may take (estimated
-            up front by :func:`estimate_memory`; default 2 GiB).
+        solve: a :class:`tether_jax.SolveOptions` (default ``SolveOptions()``,
+            its ``atol`` 1e-6 here):
+
+            - ``solver``: "dopri8" (default), "tsit5", "dopri5" (adaptive, PID step
+              control) or "rk4_fixed" (classical RK4 at the constant step ``fixed_dt``,
+              the paper's scheme). Dopri8 is the default because at these tolerances
+              it took 2.6 times less time than Tsit5 at n = 1000 (benchmarks/RESULTS.md).
+            - ``rtol``, ``atol``: error tolerances of the adaptive solvers; the error
+              norm is the RMS over all displacement (m) and velocity (m/s) components,
+              each scaled by its own ``atol_i + rtol |y_i|``. ``atol`` is the
+              displacement's (m). (With tides the integrated tidal work rides on
+              the steps the tether needs; it is not in the error norm.)
+            - ``velocity_atol``: the velocities' absolute tolerance (m/s); None uses
+              ``atol * omega_E``. A mode of angular frequency w carries as much
+              energy in a velocity error dv as in a displacement error w dv; the
+              slow pendular and bending modes that matter here have w of order
+              omega_E (periods of 4-150 h), so an equal m/s tolerance would let
+              their kinetic energy drift 1e4 times more than their potential.
+            - ``dt0``: first step (s); None lets diffrax choose. ``fixed_dt``: the
+              constant step of "rk4_fixed" (s); the paper's is 0.05 s.
+            - ``max_steps``: step limit per chunk; None allows a mean step of 1 ms
+              (the constant steps plus 16 for "rk4_fixed"), at most ``MAX_STEPS_LIMIT``.
+            - ``native``: step with the native CPU kernel of :mod:`tether_jax.native.kernel`
+              (the same tableau and vector field in C++; 2-3x faster per step at
+              n = 1000). None: when it is available (it needs a C++ compiler and
+              the CPU backend); True: require it (error if unavailable); False:
+              the pure-JAX solvers. Results agree to round-off either way;
+              ``stats["native"]`` says which ran (and is part of the checkpoint
+              fingerprint). The kernel carries J2 and the tides (their body
+              positions computed in JAX once per step).
+        save: a :class:`tether_jax.SaveOptions`: ``chunk_duration`` (default 1 h:
+            the span is split into ceil(t1 / chunk_duration) equal chunks, each one
+            compiled solve, a progress tick and a checkpoint), ``saves_per_chunk``
+            (default 60 equally spaced save times per chunk, the chunk's end
+            included), ``node_stride`` (save every k-th tether node and the
+            counterweight; None saves all nodes when N <= 101, else about 100).
+        run: a :class:`tether_jax.RunOptions`:
+
+            - ``checkpoint_dir``: write each chunk's output there (atomically) and
+              resume from the last finished chunk when called again with the same inputs.
+            - ``progress``: a tqdm bar over chunks; None shows it on a terminal when
+              there is more than one chunk.
+            - ``on_chunk``: called as ``on_chunk(index, record)`` after each chunk is
+              finished (and written); for logging, or to interrupt a run.
+            - ``throw``: raise :class:`SimulationError` on failure (default); False
+              returns what was finished with ``result`` giving the message (never
+              labelled successful).
+            - ``max_chunks`` (default 10,000), ``max_memory_bytes`` (the most memory
+              the saved output may take, estimated up front by :func:`estimate_memory`;
+              default 2 GiB).
+        checks: a :class:`tether_jax.Checks`:
+
+            - ``physics_checks``: check every chunk against physics (below) and the
+              initial state against the state bounds. False only to study a failure.
+            - ``energy_check``: "conserved" (|H(t) - H(0)| bounded), "dissipative"
+              (H(t) - H(0) bounded above), None (no energy check), or "auto":
+              conserved when ``params.damping_time`` is 0, else dissipative.
+            - ``energy_tolerance``: the energy bound, as a fraction of the
+              perturbation energy |H(0) - H_eq| (default 1e-3) plus ``energy_floor``
+              joules (default 1 J; a start at rest has none).
+            - ``max_displacement``: no node may move farther than this from its
+              equilibrium (m); None: 0.1 L (10,000 km for the paper's tether).
+              No node may go inside the Earth either.
+        **deprecated: the keywords of before (``rtol=``, ``chunk_duration=``,
+            ``checkpoint_dir=``, ``energy_check=`` ...: every field of the four
+            objects) still work, mapped onto the objects with a DeprecationWarning.
 
     Returns:
         A :class:`Simulation`.
@@ -286,12 +280,9 @@ def simulate(
             message says when, in which chunk, and the cause.
         tether_jax.integrate.chunks.Interrupted: a KeyboardInterrupt, naming the chunk.
     """
-    plan = plan_run(
-        params, equilibrium, t1, solver=solver, rtol=rtol, atol=atol, velocity_atol=velocity_atol, dt0=dt0,
-        fixed_dt=fixed_dt, chunk_duration=chunk_duration, saves_per_chunk=saves_per_chunk,
-        node_stride=node_stride, max_steps=max_steps, max_chunks=max_chunks, max_memory_bytes=max_memory_bytes,
-    )  # fmt: skip
-    solvers, native = choose_solvers(native)
+    solve, save, run, checks = resolve_options("simulate", solve, save, run, checks, deprecated)
+    plan = plan_run(params, equilibrium, t1, solve, save, run)
+    solvers, native = choose_solvers(solve.native)
     y0 = start_state(params, equilibrium, y0, displacement, velocity, counterweight_offset)
     system = equilibrium.system(params)
     reference = make_reference(system, equilibrium.positions)
@@ -301,17 +292,17 @@ def simulate(
         equilibrium,
         plan.node_indices,
         e0,
-        energy_check,
-        energy_tolerance,
-        energy_floor,
-        max_displacement,
+        checks.energy_check,
+        checks.energy_tolerance,
+        checks.energy_floor,
+        checks.max_displacement,
     )
-    if physics_checks:
+    if checks.physics_checks:
         bounds.check_initial(y0.tether.displacements)
     store = None
-    if checkpoint_dir is not None:
+    if run.checkpoint_dir is not None:
         store = Checkpoints(
-            checkpoint_dir,
+            run.checkpoint_dir,
             _fingerprint(plan, params, equilibrium, y0, native),
             plan.n_chunks,
             fmt=CHECKPOINT_FORMAT,
@@ -332,13 +323,13 @@ def simulate(
         records,
         plan.n_chunks,
         store=store,
-        check=bounds if physics_checks else None,
-        progress=progress,
+        check=bounds if checks.physics_checks else None,
+        progress=run.progress,
         desc=f"simulate {plan.t1 / 3600:.3g} h",
-        on_chunk=on_chunk,
+        on_chunk=run.on_chunk,
     )
     wall_total = time.perf_counter() - start
-    if failure is not None and throw:
+    if failure is not None and run.throw:
         raise failure
     return _assemble(
         records,
