@@ -81,6 +81,10 @@ _EXPORTS = {
     "sweep": "sweeps",
     "ClimbBatch": "simulation.batch",
     "equilibrium_sweep": "sweeps.runs",
+    "SolveOptions": "integrate.options",
+    "SaveOptions": "integrate.options",
+    "RunOptions": "integrate.options",
+    "Checks": "integrate.options",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -99,6 +103,7 @@ if TYPE_CHECKING:  # what IDEs and type checkers see; at run time each name is i
     )
     from .integrate.checkpoints import CheckpointError
     from .integrate.chunks import Interrupted
+    from .integrate.options import Checks, RunOptions, SaveOptions, SolveOptions
     from .integrate.diagnosis import (
         EnergyDriftError,
         MaxStepsError,

@@ -247,8 +247,6 @@ def resolve_options(entry: str, solve=None, save=None, run=None, checks=None, ol
     unknown = sorted(k for k in old if k not in OLD_KEYWORDS)
     if unknown:
         raise TypeError(f"{entry}() got an unexpected keyword argument {unknown[0]!r}")
-    if old:
-        _warn_old(entry, old)
     out = []
     for group, cls in _CLASSES.items():
         obj = given[group] if given[group] is not None else cls()
@@ -270,6 +268,8 @@ def resolve_options(entry: str, solve=None, save=None, run=None, checks=None, ol
                 )
         fill = {k: v for k, v in _DEFAULTS[entry].get(group, {}).items() if getattr(obj, k) is None}
         out.append(dataclasses.replace(obj, **fill) if fill else obj)
+    if old:
+        _warn_old(entry, old)
     return tuple(out)
 
 

@@ -48,7 +48,18 @@ from ..native.dispatch import choose_solvers
 from ..physics.dynamics import make_reference, perturbation_energy
 from ..physics.params import TetherParams
 
-__all__ = ["CHECKPOINT_FORMAT", "MAX_STEPS_LIMIT", "Simulation", "estimate_memory", "simulate"]
+# The option objects are re-exported here (their home is integrate/options.py) for tether_jax.simulation.
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "MAX_STEPS_LIMIT",
+    "Checks",
+    "RunOptions",
+    "SaveOptions",
+    "Simulation",
+    "SolveOptions",
+    "estimate_memory",
+    "simulate",
+]
 
 # /2: the manifest holds each chunk's SHA-256; the fingerprint includes the native/pure-JAX choice.
 CHECKPOINT_FORMAT = "tether_jax.simulate/2"

@@ -1,0 +1,223 @@
+"""The option objects of tj.simulate / tj.climb / climb_batch and the shim of the old keywords (issue 19).
+
+The rule tested: every old keyword ``k=v`` resolves to the same option objects
+as ``Group(k=v)`` (the field set to v, every other field at the entry point's
+default of before), and bad values are refused with a one-line error naming
+the parameter, before anything is compiled. No simulation is run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import warnings
+
+import pytest
+
+import tether_jax as tj
+from tether_jax.integrate.options import OLD_KEYWORDS, resolve_options
+from tether_jax.simulation.batch import climb_batch
+from tether_jax.simulation.climbing import climb, paper_climber_shim
+
+
+def _on_chunk(index, record):
+    del index, record
+
+
+#: a valid value other than the default for every old keyword
+VALUES = {
+    "solver": "tsit5",
+    "rtol": 1e-7,
+    "atol": 1e-3,
+    "velocity_atol": 1e-5,
+    "dt0": 0.1,
+    "fixed_dt": 0.1,
+    "max_steps": 1000,
+    "native": False,
+    "chunk_duration": 1800.0,
+    "saves_per_chunk": 7,
+    "save_interval": 60.0,
+    "snapshot_interval": 600.0,
+    "node_stride": 2,
+    "checkpoint_dir": "no/such/folder",  # only named, never written
+    "progress": False,
+    "on_chunk": _on_chunk,
+    "throw": False,
+    "max_chunks": 5,
+    "max_memory_bytes": 1e6,
+    "physics_checks": False,
+    "energy_check": "conserved",
+    "energy_tolerance": 1e-2,
+    "energy_floor": 2.0,
+    "max_displacement": 1e5,
+}
+CLASSES = {"solve": tj.SolveOptions, "save": tj.SaveOptions, "run": tj.RunOptions, "checks": tj.Checks}
+NOT_IN = {
+    "simulate": {"save_interval", "snapshot_interval"},
+    "climb": {"saves_per_chunk", "physics_checks", "energy_check", "energy_floor"},
+    "climb_batch": {"saves_per_chunk", "physics_checks", "energy_check", "energy_floor", "throw"},
+}
+#: the defaults of the keyword signatures of before (tj.simulate, tj.climb, climb_batch)
+OLD_DEFAULTS = {
+    "simulate": dict(atol=1e-6, rtol=1e-8, solver="dopri8", fixed_dt=0.05, chunk_duration=3600.0,
+                     saves_per_chunk=60, max_chunks=10_000, max_memory_bytes=2 * 2**30, throw=True,
+                     physics_checks=True, energy_check="auto", energy_tolerance=1e-3, energy_floor=1.0),
+    "climb": dict(atol=1.0, rtol=1e-8, solver="dopri8", fixed_dt=0.05, chunk_duration=4 * 3600.0,
+                  save_interval=120.0, snapshot_interval=3600.0, max_chunks=10_000,
+                  max_memory_bytes=2 * 2**30, throw=True, energy_tolerance=1e-3),
+}  # fmt: skip
+OLD_DEFAULTS["climb_batch"] = {k: v for k, v in OLD_DEFAULTS["climb"].items() if k != "throw"}
+CASES = [(e, k) for e in ("simulate", "climb", "climb_batch") for k in VALUES if k not in NOT_IN[e]]
+
+
+def test_every_field_has_a_test_value():
+    assert set(VALUES) == set(OLD_KEYWORDS)
+
+
+@pytest.mark.parametrize("entry", ["simulate", "climb", "climb_batch"])
+def test_defaults_are_the_old_signatures(entry):
+    resolved = resolve_options(entry)
+    fields = {f: getattr(obj, f) for obj in resolved for f in (x.name for x in dataclasses.fields(obj))}
+    for name, value in OLD_DEFAULTS[entry].items():
+        assert fields[name] == value, name
+    # the ones None meant something by before stay None
+    for name in ("velocity_atol", "dt0", "max_steps", "native", "node_stride", "checkpoint_dir",
+                 "progress", "on_chunk", "max_displacement"):  # fmt: skip
+        assert fields[name] is None, name
+
+
+@pytest.mark.parametrize(("entry", "key"), CASES)
+def test_old_keyword_maps_onto_its_object(entry, key):
+    value = VALUES[key]
+    group = OLD_KEYWORDS[key]
+    with pytest.warns(DeprecationWarning, match=rf"{group}=tj\.{CLASSES[group].__name__}\({key}=\.\.\.\)"):
+        old = resolve_options(entry, old={key: value})
+    new = resolve_options(entry, **{group: CLASSES[group](**{key: value})})
+    assert old == new
+    assert getattr(new[list(CLASSES).index(group)], key) == value
+    # everything else is the default
+    assert [o for g, o in zip(CLASSES, new) if g != group] == [
+        o for g, o in zip(CLASSES, resolve_options(entry)) if g != group
+    ]
+
+
+def test_many_old_keywords_warn_once():
+    old = {"rtol": 1e-7, "chunk_duration": 60.0, "progress": False, "energy_check": None}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        solve, save, run, checks = resolve_options("simulate", old=old)
+    assert len(caught) == 1 and caught[0].category is DeprecationWarning
+    assert (solve.rtol, save.chunk_duration, run.progress, checks.energy_check) == (1e-7, 60.0, False, None)
+
+
+def test_climb_energy_tolerance_none_means_no_check():
+    with pytest.warns(DeprecationWarning):
+        checks = resolve_options("climb", old={"energy_tolerance": None})[3]
+    assert checks.energy_tolerance is None
+
+
+def test_an_object_and_a_conflicting_keyword_is_an_error():
+    with pytest.raises(ValueError, match=r"rtol = 1e-07 conflicts with solve=SolveOptions\(rtol=1e-06\)"):
+        resolve_options("simulate", solve=tj.SolveOptions(rtol=1e-6), old={"rtol": 1e-7})
+    # the same value twice is no conflict (still deprecated)
+    with pytest.warns(DeprecationWarning):
+        resolve_options("climb", solve=tj.SolveOptions(rtol=1e-6), old={"rtol": 1e-6})
+
+
+@pytest.mark.parametrize(("entry", "key"), [(e, k) for e in NOT_IN for k in sorted(NOT_IN[e])])
+def test_a_field_the_entry_point_lacks_is_refused(entry, key):
+    group = OLD_KEYWORDS[key]
+    with pytest.raises(ValueError, match=rf"{CLASSES[group].__name__}\.{key} = .* is invalid for {entry}"):
+        resolve_options(entry, **{group: CLASSES[group](**{key: VALUES[key]})})
+
+
+def test_unknown_keyword_is_a_type_error():
+    with pytest.raises(TypeError, match="unexpected keyword argument 'rtoll'"):
+        resolve_options("simulate", old={"rtoll": 1e-7})
+    with pytest.raises(ValueError, match="solve = .* is invalid: give a tether_jax.SolveOptions"):
+        resolve_options("simulate", solve=tj.SaveOptions())
+
+
+BAD = [
+    (tj.SolveOptions, "solver", "euler"),
+    (tj.SolveOptions, "rtol", -1e-8),
+    (tj.SolveOptions, "atol", 0.0),
+    (tj.SolveOptions, "velocity_atol", float("nan")),
+    (tj.SolveOptions, "dt0", -1.0),
+    (tj.SolveOptions, "fixed_dt", 0.0),
+    (tj.SolveOptions, "max_steps", 0),
+    (tj.SolveOptions, "max_steps", 2.5),
+    (tj.SolveOptions, "native", "yes"),
+    (tj.SaveOptions, "chunk_duration", -3600.0),
+    (tj.SaveOptions, "saves_per_chunk", 0),
+    (tj.SaveOptions, "save_interval", float("inf")),
+    (tj.SaveOptions, "snapshot_interval", 0.0),
+    (tj.SaveOptions, "node_stride", 0),
+    (tj.RunOptions, "checkpoint_dir", 3),
+    (tj.RunOptions, "progress", "no"),
+    (tj.RunOptions, "on_chunk", 1),
+    (tj.RunOptions, "throw", 0.5),
+    (tj.RunOptions, "max_chunks", 0),
+    (tj.RunOptions, "max_memory_bytes", -1.0),
+    (tj.Checks, "physics_checks", None),
+    (tj.Checks, "energy_check", "strict"),
+    (tj.Checks, "energy_tolerance", 0.0),
+    (tj.Checks, "energy_floor", -1.0),
+    (tj.Checks, "max_displacement", -5.0),
+]
+
+
+@pytest.mark.parametrize(("cls", "key", "value"), BAD, ids=[f"{c.__name__}.{k}" for c, k, _ in BAD])
+def test_bad_values_are_refused_on_construction(cls, key, value):
+    with pytest.raises(ValueError, match=rf"^{key} = .* (is invalid|is not a number)") as info:
+        cls(**{key: value})
+    assert "\n" not in str(info.value)
+
+
+@pytest.fixture(scope="module")
+def tether():
+    p = tj.TetherParams(n_segments=10)
+    return p, tj.solve_equilibrium(p, 20.0)
+
+
+def test_bad_old_keyword_refused_before_compiling(tether, monkeypatch):
+    from tether_jax.simulation import batch, climbing, free
+
+    def never(*a, **k):
+        raise AssertionError("compiled")
+
+    monkeypatch.setattr(free, "_chunk_solver", never)
+    monkeypatch.setattr(climbing, "_chunk_solver", never)
+    monkeypatch.setattr(batch, "BatchChunks", never)
+    p, eq = tether
+    with pytest.raises(ValueError, match="rtol = -1"), pytest.warns(DeprecationWarning):
+        tj.simulate(p, eq, 3600.0, rtol=-1.0)
+    with pytest.raises(ValueError, match="save_interval = 0"):
+        tj.climb(p, eq, save=tj.SaveOptions(save_interval=0.0))
+    with pytest.raises(ValueError, match="SaveOptions.saves_per_chunk = 5 is invalid for climb_batch"):
+        climb_batch(p, [eq], [None], save=tj.SaveOptions(saves_per_chunk=5))
+
+
+def test_speed_and_mass_make_the_paper_climber(tether):
+    p, eq = tether
+    old = {"speed": 30.0, "mass": 500.0}
+    with pytest.warns(DeprecationWarning, match=r"climbers=tj\.paper_climber\(equilibrium, params, speed="):
+        made = paper_climber_shim(p, eq, None, old)
+    assert old == {}  # popped: not passed on to the option objects
+    assert made == tj.paper_climber(eq, p, speed=30.0, mass=500.0)
+    with pytest.raises(ValueError, match="speed conflicts with climbers"):
+        paper_climber_shim(p, eq, made, {"speed": 30.0})
+
+
+def test_options_are_immutable_and_hashable():
+    opts = tj.SolveOptions(rtol=1e-7)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        opts.rtol = 1e-6  # type: ignore[misc]
+    assert hash(opts) == hash(tj.SolveOptions(rtol=1e-7))
+    assert len({tj.SaveOptions(), tj.RunOptions(), tj.Checks(), opts}) == 4
+
+
+@pytest.mark.parametrize("fn", [tj.simulate, climb, climb_batch], ids=lambda f: f.__name__)
+def test_entry_points_take_at_most_12_parameters(fn):
+    named = [p for p in inspect.signature(fn).parameters.values() if p.kind is not p.VAR_KEYWORD]
+    assert len(named) <= 12, [p.name for p in named]
