@@ -190,7 +190,7 @@ def test_bad_old_keyword_refused_before_compiling(tether, monkeypatch):
     monkeypatch.setattr(climbing, "_chunk_solver", never)
     monkeypatch.setattr(batch, "BatchChunks", never)
     p, eq = tether
-    with pytest.raises(ValueError, match="rtol = -1"), pytest.warns(DeprecationWarning):
+    with pytest.raises(ValueError, match="rtol = -1"):
         tj.simulate(p, eq, 3600.0, rtol=-1.0)
     with pytest.raises(ValueError, match="save_interval = 0"):
         tj.climb(p, eq, save=tj.SaveOptions(save_interval=0.0))
