@@ -96,8 +96,8 @@ def test_old_keyword_maps_onto_its_object(entry, key):
     assert old == new
     assert getattr(new[list(CLASSES).index(group)], key) == value
     # everything else is the default
-    assert [o for g, o in zip(CLASSES, new) if g != group] == [
-        o for g, o in zip(CLASSES, resolve_options(entry)) if g != group
+    assert [o for g, o in zip(CLASSES, new, strict=True) if g != group] == [
+        o for g, o in zip(CLASSES, resolve_options(entry), strict=True) if g != group
     ]
 
 

@@ -103,7 +103,6 @@ if TYPE_CHECKING:  # what IDEs and type checkers see; at run time each name is i
     )
     from .integrate.checkpoints import CheckpointError
     from .integrate.chunks import Interrupted
-    from .integrate.options import Checks, RunOptions, SaveOptions, SolveOptions
     from .integrate.diagnosis import (
         EnergyDriftError,
         MaxStepsError,
@@ -112,6 +111,7 @@ if TYPE_CHECKING:  # what IDEs and type checkers see; at run time each name is i
         SimulationError,
         StateBoundError,
     )
+    from .integrate.options import Checks, RunOptions, SaveOptions, SolveOptions
     from .integrate.state import SimState, initial_state
     from .modal.analysis import (
         ModalError,

@@ -18,6 +18,7 @@ from .common import (
     params_from_args,
     perturbations_from_args,
     positive,
+    run_options,
     tolerance_arg,
 )
 
@@ -123,19 +124,17 @@ def check_limit_options(args) -> None:
 def _check_least_size(args, params) -> None:
     """The limits, for a run as long as the residual time (every climb is longer): refused before
     the equilibrium is solved; :func:`tether_jax.climb` checks the whole run before compiling it."""
-    import inspect
-
+    from ..integrate.options import resolve_options
     from ..simulation.climb_limits import check_climb_size
     from ..simulation.climb_setup import snapshot_nodes
-    from ..simulation.climbing import climb
 
-    defaults = inspect.signature(climb).parameters
+    save = resolve_options("climb")[1]  # tj.climb's default save and snapshot intervals
     n_nodes = params.n_segments + 1
     check_climb_size(
         args.residual_hours * 3600.0,
         args.chunk_hours * 3600.0,
-        defaults["save_interval"].default,
-        defaults["snapshot_interval"].default,
+        save.save_interval,
+        save.snapshot_interval,
         n_nodes,
         len(snapshot_nodes(n_nodes, None)),
         1,
@@ -231,17 +230,9 @@ def cmd_climb(args) -> int:
             climber,
             coupling=coupling,
             residual_time=args.residual_hours * 3600.0,
-            solver=args.solver,
-            rtol=args.rtol,
-            atol=args.atol,
-            fixed_dt=args.fixed_dt,
-            chunk_duration=args.chunk_hours * 3600.0,
-            max_steps=args.max_steps,
-            checkpoint_dir=args.checkpoint,
-            progress=None if not args.json else False,
-            energy_tolerance=None if args.no_energy_check else args.energy_tolerance,
-            max_chunks=args.max_chunks,
-            max_memory_bytes=args.max_memory_gb * 1e9,
+            **run_options(
+                args, save={}, checks={"energy_tolerance": None if args.no_energy_check else args.energy_tolerance}
+            ),
         )
         record = c.summary()
         record.update(

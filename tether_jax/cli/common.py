@@ -212,3 +212,28 @@ def exit_status(exc: BaseException) -> tuple[int, str]:
     )
 
 
+
+
+def run_options(args, save: dict, checks: dict) -> dict:
+    """The option objects of ``tj.simulate`` / ``tj.climb`` from a command's parsed args, one
+    builder for both commands: the solver options (--solver, --rtol, --atol, --fixed-dt,
+    --max-steps), the chunking (--chunk-hours, plus ``save``: the command's own save fields) and
+    the run (--checkpoint, --json: no progress bar, --max-chunks, --max-memory-gb); ``checks``:
+    the command's :class:`tether_jax.Checks` fields. Returns the keywords ``solve``, ``save``,
+    ``run`` and ``checks``."""
+    # imported here for import cost: --help and bad usage never load the solvers
+    from ..integrate.options import Checks, RunOptions, SaveOptions, SolveOptions
+
+    return {
+        "solve": SolveOptions(
+            solver=args.solver, rtol=args.rtol, atol=args.atol, fixed_dt=args.fixed_dt, max_steps=args.max_steps
+        ),
+        "save": SaveOptions(chunk_duration=args.chunk_hours * 3600.0, **save),
+        "run": RunOptions(
+            checkpoint_dir=args.checkpoint,
+            progress=None if not args.json else False,
+            max_chunks=args.max_chunks,
+            max_memory_bytes=args.max_memory_gb * 1e9,
+        ),
+        "checks": Checks(**checks),
+    }

@@ -16,6 +16,7 @@ from .common import (
     params_from_args,
     perturbations_from_args,
     positive,
+    run_options,
     tolerance_arg,
 )
 
@@ -170,21 +171,15 @@ def cmd_simulate(args) -> int:
             args.hours * 3600.0,
             displacement=displacement,
             counterweight_offset=args.counterweight_offset,
-            solver=args.solver,
-            rtol=args.rtol,
-            atol=args.atol,
-            fixed_dt=args.fixed_dt,
-            chunk_duration=args.chunk_hours * 3600.0,
-            saves_per_chunk=args.saves_per_chunk,
-            node_stride=args.node_stride,
-            max_steps=args.max_steps,
-            checkpoint_dir=args.checkpoint,
-            progress=None if not args.json else False,
-            energy_check=None if args.no_energy_check else "auto",
-            energy_tolerance=args.energy_tolerance,
-            max_displacement=max_disp,
-            max_chunks=args.max_chunks,
-            max_memory_bytes=args.max_memory_gb * 1e9,
+            **run_options(
+                args,
+                save={"saves_per_chunk": args.saves_per_chunk, "node_stride": args.node_stride},
+                checks={
+                    "energy_check": None if args.no_energy_check else "auto",
+                    "energy_tolerance": args.energy_tolerance,
+                    "max_displacement": max_disp,
+                },
+            ),
         )
         energy = np.asarray(sim.energy)
         # H(t) - H(0) - (tidal work): zero for an exact undamped solve, with or without tides.
