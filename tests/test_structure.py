@@ -39,8 +39,6 @@ LONG_MODULES_LEFT = {"equilibrium.uniform", "modal.analysis"}
 LONG_FUNCTIONS_LEFT = {
     "design.climb.design_climb",
     "equilibrium.uniform.infeasibility_error",
-    "simulation.batch.climb_batch",
-    "simulation.climbing.climb",
     "simulation.objective._outputs",
 }
 

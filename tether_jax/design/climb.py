@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..integrate.options import as_options
 from ..physics.climber import Climber
 from ..physics.control import ShapedSpeedProfile, SpeedProfile
 from ..physics.params import TetherParams
@@ -158,7 +159,9 @@ def resimulate_climb(params: TetherParams, climber: Climber, problem: ClimbProbl
     )
     kw.update(climb_kwargs)
     t0 = time.perf_counter()
-    c = climb(params, eq, Climber(profile, mass=climber.mass), residual_time=problem.residual_time, **kw)
+    c = climb(
+        params, eq, Climber(profile, mass=climber.mass), residual_time=problem.residual_time, **as_options(kw)
+    )
     wall = time.perf_counter() - t0
     t_arr = float(profile.end_time)
     parked = c.ts >= t_arr

@@ -34,6 +34,7 @@ _EXPORTS = {
     "StateBoundError": "diagnosis",
     "TetherDeviation": "state",
     "UnrolledDopri5": "solvers",
+    "as_options": "options",
     "UnrolledDopri8": "solvers",
     "UnrolledTsit5": "solvers",
     "atomic_write": "checkpoints",

@@ -39,6 +39,7 @@ __all__ = [
     "RunOptions",
     "SaveOptions",
     "SolveOptions",
+    "as_options",
     "resolve_options",
 ]
 
@@ -283,3 +284,19 @@ def _warn_old(entry: str, old: dict) -> None:
         DeprecationWarning,
         stacklevel=4,
     )
+
+
+def as_options(kw: dict) -> dict:
+    """The keywords ``kw`` with the old option spellings (``rtol=``, ``chunk_duration=`` ...)
+    gathered into their objects (merged into a ``solve=``/``save=``/... object already there), the
+    other keywords as they are; no warning. For the package's own pass-throughs whose APIs take
+    a climb's keywords as a dict (the climb sweep's ``climb_options``, ``design_climb``'s
+    ``climb_kwargs``); the value check is the objects' own.
+    """
+    out = {k: v for k, v in kw.items() if k not in OLD_KEYWORDS}
+    for group, cls in _CLASSES.items():
+        mine = {k: v for k, v in kw.items() if OLD_KEYWORDS.get(k) == group}
+        if mine:
+            base = out.get(group)
+            out[group] = cls(**mine) if base is None else dataclasses.replace(base, **mine)
+    return out

@@ -20,11 +20,13 @@ import time
 import numpy as np
 
 from ..equilibrium.uniform import solve_equilibrium
+from ..integrate.options import RunOptions, SaveOptions, as_options
 from ..physics.climber import Climber
 from ..physics.control import SpeedProfile
 from ..physics.elevator import Coupling
 from ..physics.params import TetherParams
 from ..simulation.climb_result import HOUR, Climb
+from ..simulation.climb_setup import paper_climber
 from ..simulation.climbing import climb
 from . import climb_plots as cplots
 
@@ -91,14 +93,18 @@ def run_case(params: TetherParams, case: Case, out, *, log=print, progress=None,
     c = climb(
         params,
         eq,
-        speed=case.speed,
+        paper_climber(eq, params, speed=case.speed),
         coupling=Coupling(r_min=case.r_min, reaction=case.reaction, parking=case.parking),
-        atol=case.atol,
-        snapshot_interval=1800.0,
-        checkpoint_dir=out / "checkpoints" / f"{case.tag}_n{params.n_segments}",
-        progress=progress,
-        on_chunk=tick,
-        **kw,
+        **as_options(
+            {
+                "atol": case.atol,
+                "snapshot_interval": 1800.0,
+                "checkpoint_dir": out / "checkpoints" / f"{case.tag}_n{params.n_segments}",
+                "progress": progress,
+                "on_chunk": tick,
+                **kw,
+            }
+        ),
     )
     c.save(path)
     log(f"[climb] {case.tag}: {c.stats['steps']} steps in {c.stats['wall_time_s']:.0f} s")
@@ -118,9 +124,8 @@ def tracking_study(params: TetherParams, out, log=print) -> dict:
             eq,
             Climber(prof),
             residual_time=1000.0,
-            save_interval=5.0,
-            chunk_duration=7200.0,
-            progress=False,
+            save=SaveOptions(save_interval=5.0, chunk_duration=7200.0),
+            run=RunOptions(progress=False),
         )
         log(
             f"[climb] Fig. 15 at {speed:g} m/s: largest speed error {cases[f'{speed:g} m/s'].speed_error():.3g} m/s"

@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..equilibrium.uniform import solve_equilibrium
+from ..integrate.options import RunOptions, SaveOptions
 from ..modal.analysis import modal_analysis
 from ..physics.params import TetherParams
 from ..physics.tides import DEFAULT_EPOCH, Tides
@@ -187,11 +188,9 @@ def run_case(params: TetherParams, latitude: float, days: float, checkpoint_dir,
         params,
         eq,
         days * 86400.0,
-        chunk_duration=3600.0,
-        saves_per_chunk=6,  # every 10 min: Nyquist at 20 min, the semidiurnal lines well inside
-        node_stride=max(1, (n_nodes - 1) // 10),
-        checkpoint_dir=checkpoint_dir,
-        progress=None,
+        # saves every 10 min: Nyquist at 20 min, the semidiurnal lines well inside
+        save=SaveOptions(chunk_duration=3600.0, saves_per_chunk=6, node_stride=max(1, (n_nodes - 1) // 10)),
+        run=RunOptions(checkpoint_dir=checkpoint_dir, progress=None),
     )
     wall = time.perf_counter() - t0
     ts = np.asarray(sim.ts)

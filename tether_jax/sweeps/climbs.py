@@ -20,6 +20,7 @@ import functools
 import numpy as np
 
 from .._base.validate import check_nonnegative, positive_float
+from ..integrate.options import as_options
 from ..physics.climber import stack_climbers
 from ..physics.control import PIGains
 from ..physics.elevator import Coupling, check_r_min
@@ -171,8 +172,8 @@ def sweep_climbs(
     if chosen:
         p, e, c, cp, r = (list(x) for x in zip(*batch_inputs, strict=True))
         batch = climb_batch(
-            p, e, c, cp, residual_time=r, t1=t1, devices=devices, max_memory_bytes=max_memory_bytes,
-            **climb_options,
+            p, e, c, cp, residual_time=r, t1=t1, devices=devices,
+            **as_options({**climb_options, "max_memory_bytes": max_memory_bytes}),
         )  # fmt: skip
         for j, i in enumerate(chosen):
             status[i], messages[i] = batch.status[j], batch.messages[j]
