@@ -35,7 +35,10 @@ for label, tides in (("tides off", None), ("tides on", tj.Tides.at(EPOCH))):
     p = tj.TetherParams(n_segments=1000, tides=tides)
     eq = tj.solve_equilibrium(p, 30.0)
     t0 = time.time()
-    c = tj.climb(p, eq, speed=50.0, progress=True, checkpoint_dir=OUT / label.replace(" ", "_"))
+    c = tj.climb(
+        p, eq, tj.paper_climber(eq, p, speed=50.0),
+        run=tj.RunOptions(progress=True, checkpoint_dir=OUT / label.replace(" ", "_")),
+    )
     s = c.summary()
     s.update(
         wall_total_s=time.time() - t0,
@@ -51,7 +54,11 @@ p = tj.TetherParams(n_segments=1000, tides=tj.Tides.at(EPOCH))
 eq = tj.solve_equilibrium(p, 30.0)
 t0 = time.time()
 free = tj.simulate(
-    p, eq, float(on.ts[-1]), chunk_duration=6 * 3600.0, saves_per_chunk=360, checkpoint_dir=OUT / "free", progress=True
+    p,
+    eq,
+    float(on.ts[-1]),
+    save=tj.SaveOptions(chunk_duration=6 * 3600.0, saves_per_chunk=360),
+    run=tj.RunOptions(checkpoint_dir=OUT / "free", progress=True),
 )
 cw_free = np.asarray(free.counterweight_displacement)
 ts_free = np.asarray(free.ts)
