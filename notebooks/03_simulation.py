@@ -29,7 +29,7 @@ modes = tj.modal_analysis(params, eq, 2)
 shape = np.real(np.asarray(modes.shapes[1]))
 start = 100.0 * shape / np.max(np.linalg.norm(shape, axis=1))
 ckpt = tempfile.mkdtemp(prefix="tether_ckpt_")
-sim = tj.simulate(params, eq, 48 * 3600.0, displacement=start, checkpoint_dir=ckpt)
+sim = tj.simulate(params, eq, 48 * 3600.0, displacement=start, run=tj.RunOptions(checkpoint_dir=ckpt))
 print(
     sim.stats["steps"],
     "steps,",
@@ -56,6 +56,6 @@ ax.legend()
 # ## Resume: the same call with the same folder reads the finished chunks back
 
 # %%
-again = tj.simulate(params, eq, 48 * 3600.0, displacement=start, checkpoint_dir=ckpt)
+again = tj.simulate(params, eq, 48 * 3600.0, displacement=start, run=tj.RunOptions(checkpoint_dir=ckpt))
 assert np.array_equal(np.asarray(again.displacements), np.asarray(sim.displacements))
 print("resumed from", ckpt, "identical:", True)
