@@ -56,7 +56,7 @@ def test_a_descent_below_the_surface_fails_its_chunk(tether20, energy_tolerance)
         throw=False,
         energy_tolerance=energy_tolerance,
     )
-    assert c.result != "successful" and "below the Earth's surface" in c.result, c.result
+    assert c.result != "successful" and "below the Earth's surface" in c.message, c.message
     # No stored track save has the climber underground: the failed chunk is not kept.
     radius = np.linalg.norm(c.track["positions"][:, 0], axis=-1)
     assert np.all(radius >= float(p.earth.radius))

@@ -289,7 +289,7 @@ def test_max_steps_error_says_when(tether10):
     with pytest.raises(MaxStepsError, match=r"max_steps = 5 reached at t = [0-9.e+]+ s .*before t = 3600"):
         simulate(p, eq, HOUR, counterweight_offset=1000.0, max_steps=5, chunk_duration=HOUR)
     sim = simulate(p, eq, HOUR, counterweight_offset=1000.0, max_steps=5, chunk_duration=HOUR, throw=False)
-    assert sim.result != "successful" and "max_steps" in sim.result
+    assert sim.result != "successful" and "max_steps" in sim.message
     assert sim.stats["chunks_done"] == 0 and len(sim.ts) == 1
 
 

@@ -68,6 +68,7 @@ _EXPORTS = {
     "mode_periods": "modal.analysis",
     "TetherParams": "physics.params",
     "Simulation": "simulation.free",
+    "RunResult": "simulation.outcome",
     "simulate": "simulation.free",
     "SimState": "integrate.state",
     "TaperEquilibrium": "equilibrium.taper",
@@ -145,6 +146,7 @@ if TYPE_CHECKING:  # what IDEs and type checkers see; at run time each name is i
         climb_outputs,
         climb_value_and_grad,
     )
+    from .simulation.outcome import RunResult
     from .sweeps import CaseList, Grid, load_sweep, save_sweep, sweep
     from .sweeps.runs import equilibrium_sweep
 

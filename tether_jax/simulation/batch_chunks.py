@@ -21,9 +21,7 @@ import numpy as np
 
 from ..integrate.batching import run_batched
 from ..integrate.checkpoints import Checkpoints
-from ..integrate.diagnosis import EnergyDriftError, MaxStepsError, NonFiniteError, StateBoundError
 from ..integrate.state import pack
-from .batch_result import CASE_CODES
 from .climb_chunk import (
     FINAL_FIELDS,
     SCALAR_FIELDS,
@@ -35,6 +33,7 @@ from .climb_chunk import (
 )
 from .climb_setup import FIELD_UNITS, climb_failure, energy_balance
 from .free import chunk_times
+from .outcome import result_code
 
 __all__ = ["CLIMB_BATCH_FORMAT", "BatchChunks", "open_store"]
 
@@ -49,18 +48,6 @@ _CASE_ARRAYS = (
     "case_message",
     "case_failed_at",
 )
-
-
-def _code(err) -> int:
-    if isinstance(err, MaxStepsError) and "max_steps" in str(err):
-        return CASE_CODES.index("max_steps_reached")
-    if isinstance(err, NonFiniteError):
-        return CASE_CODES.index("non_finite")
-    if isinstance(err, EnergyDriftError):
-        return CASE_CODES.index("energy_drift")
-    if isinstance(err, StateBoundError):
-        return CASE_CODES.index("state_bound")
-    return CASE_CODES.index("solver_failed")
 
 
 def _chunk_case(case, shared):
@@ -259,6 +246,6 @@ def _mark_failures(record, cases, bounds, ok, hit_max, opts, t_goal) -> None:
         else:
             failure = bounds[c].check(one)
         if failure is not None:
-            cases["status"][c] = _code(failure)
+            cases["status"][c] = result_code(failure)
             cases["message"][c] = str(failure)[:1024]
             cases["failed_at"][c] = record["t_start"]

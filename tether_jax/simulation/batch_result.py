@@ -1,21 +1,33 @@
-"""The result of a batch of climbs: :class:`ClimbBatch` (NumPy arrays, the case first; issue 11)."""
+"""The result of a batch of climbs: :class:`ClimbBatch` (jax arrays, the case first; issue 11)."""
 
 from __future__ import annotations
 
 import equinox as eqx
+import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array
 
 from .climb_chunk import TRACK_FIELDS
 from .climb_result import Climb
+from .outcome import RESULT_NAMES, RunResult, Stats, result_item, result_name
 
 __all__ = ["CASE_CODES", "ClimbBatch", "assemble"]
 
-#: The result code of each case of a batch, by index.
-CASE_CODES = ("successful", "max_steps_reached", "non_finite", "energy_drift", "state_bound", "solver_failed")
+#: The result code of each case of a batch, by index: the names of :class:`RunResult`
+#: (the batch checkpoints store the index).
+CASE_CODES = RESULT_NAMES
+
+
+def _arrays(x):
+    return jnp.asarray(x)
+
+
+def _track(track):
+    return {k: jnp.asarray(v) for k, v in track.items()}
 
 
 class ClimbBatch(eqx.Module):
-    """The climbs of a batch (NumPy arrays, the case first; SI units).
+    """The climbs of a batch (jax arrays, the case first; SI units; a pytree).
 
     Attributes:
         ts: (T,) the shared track save times, t = 0 first (s).
@@ -29,48 +41,55 @@ class ClimbBatch(eqx.Module):
         end_times: (B,) where each case's own run ends (s): arrival plus its
             residual time, or ``t1``.
         latitudes_deg: (B,).
-        status: (B,) the result codes (:data:`CASE_CODES`); messages: (B,)
-            the failure's message ("" when successful).
+        result: (B,) a :class:`~tether_jax.simulation.outcome.RunResult` item, one value per case
+            (``batch.result == RunResult.successful`` is a (B,) mask); :attr:`status` its names.
+        messages: (B,) the failures' messages ("" when successful; static strings).
         failed_at: (B,) the start of the chunk where a case failed (its data
             end there; NaN when successful) (s).
         steps, rejected_steps: (B,) per case.
-        stats: chunks, wall/solve time (s), solver, tolerances, native, devices.
+        stats: a :class:`~tether_jax.simulation.outcome.Stats` (a mapping): chunks, wall/solve time (s),
+            solver, tolerances, native, devices.
     """
 
-    ts: np.ndarray
-    track: dict
-    snapshot_ts: np.ndarray
-    snapshot_nodes: np.ndarray
-    snapshot_reference: np.ndarray
-    snapshots: np.ndarray
-    anchors: np.ndarray
-    verticals: np.ndarray
-    start_times: np.ndarray
-    arrival_times: np.ndarray
-    end_times: np.ndarray
-    latitudes_deg: np.ndarray
-    status: np.ndarray
-    messages: np.ndarray
-    failed_at: np.ndarray
-    steps: np.ndarray
-    rejected_steps: np.ndarray
-    stats: dict = eqx.field(static=True)
+    ts: Array = eqx.field(converter=_arrays)
+    track: dict[str, Array] = eqx.field(converter=_track)
+    snapshot_ts: Array = eqx.field(converter=_arrays)
+    snapshot_nodes: Array = eqx.field(converter=_arrays)
+    snapshot_reference: Array = eqx.field(converter=_arrays)
+    snapshots: Array = eqx.field(converter=_arrays)
+    anchors: Array = eqx.field(converter=_arrays)
+    verticals: Array = eqx.field(converter=_arrays)
+    start_times: Array = eqx.field(converter=_arrays)
+    arrival_times: Array = eqx.field(converter=_arrays)
+    end_times: Array = eqx.field(converter=_arrays)
+    latitudes_deg: Array = eqx.field(converter=_arrays)
+    result: RunResult = eqx.field(converter=result_item)
+    failed_at: Array = eqx.field(converter=_arrays)
+    steps: Array = eqx.field(converter=_arrays)
+    rejected_steps: Array = eqx.field(converter=_arrays)
+    stats: Stats = eqx.field(converter=Stats.of)
+    messages: tuple[str, ...] = eqx.field(static=True, converter=lambda m: tuple(str(x) for x in m))
 
     @property
     def size(self) -> int:
         return int(self.end_times.shape[0])
 
     @property
+    def status(self) -> np.ndarray:
+        """(B,) the cases' result names (:data:`CASE_CODES`), a NumPy object array of str."""
+        return np.asarray(result_name(self.result), dtype=object).reshape(self.size)
+
+    @property
     def successful(self) -> np.ndarray:
-        return self.status == "successful"
+        return np.asarray(self.result == RunResult.successful).reshape(self.size)
 
     def case(self, i: int) -> Climb:
         """Case ``i`` as a :class:`Climb`, cut at its own end time (and at its failure, if it failed)."""
         end = float(self.end_times[i])
-        if np.isfinite(self.failed_at[i]):
+        if np.isfinite(float(self.failed_at[i])):
             end = min(end, float(self.failed_at[i]))
-        keep = self.ts <= end * (1 + 1e-12)
-        keep_snap = self.snapshot_ts <= end * (1 + 1e-12)
+        keep = np.asarray(self.ts) <= end * (1 + 1e-12)
+        keep_snap = np.asarray(self.snapshot_ts) <= end * (1 + 1e-12)
         stats = {
             "steps": int(self.steps[i]),
             "rejected_steps": int(self.rejected_steps[i]),
@@ -78,7 +97,6 @@ class ClimbBatch(eqx.Module):
             "batch_wall_time_s": float(self.stats["wall_time_s"]),
             **{k: self.stats[k] for k in ("solver", "rtol", "atol", "native")},
         }
-        result = "successful" if self.status[i] == "successful" else str(self.messages[i])
         return Climb(
             ts=self.ts[keep],
             track={k: v[i][keep] for k, v in self.track.items()},
@@ -93,7 +111,8 @@ class ClimbBatch(eqx.Module):
             latitude_deg=float(self.latitudes_deg[i]),
             final_state=None,
             stats=stats,
-            result=result,
+            result=result_item(np.asarray(self.result._value)[i]),
+            message=self.messages[i],
         )
 
 
@@ -110,7 +129,6 @@ def assemble(records, first, y0, args, snap_nodes, equilibria, climbers_l, ends,
     snapshots = np.concatenate([dx0] + [r["snapshots"] for r in records], axis=1)
     steps = np.sum([r["case_steps"] for r in records], axis=0) if records else np.zeros(size, int)
     rejected = np.sum([r["case_rejected"] for r in records], axis=0) if records else np.zeros(size, int)
-    status = np.array([CASE_CODES[s] for s in cases["status"]], dtype=object)
     return ClimbBatch(
         ts=ts,
         track=track,
@@ -124,8 +142,8 @@ def assemble(records, first, y0, args, snap_nodes, equilibria, climbers_l, ends,
         arrival_times=np.stack([np.atleast_1d(np.asarray(c.profile.end_time, float)) for c in climbers_l]),
         end_times=np.asarray(ends, float),
         latitudes_deg=np.array([float(eq.latitude_deg) for eq in equilibria]),
-        status=status,
-        messages=np.asarray(cases["message"], dtype=object),
+        result=np.asarray(cases["status"], np.int32),
+        messages=[str(m) for m in cases["message"]],
         failed_at=np.asarray(cases["failed_at"], float),
         steps=np.asarray(steps, int),
         rejected_steps=np.asarray(rejected, int),

@@ -29,10 +29,14 @@ warning in the summary's ``notes``.
 from __future__ import annotations
 
 import equinox as eqx
+import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float, Int
 
 from ..integrate.checkpoints import atomic_write
+from ..physics.climber import ClimbState
 from .climb_chunk import TRACK_FIELDS, first_track, state_from_record
+from .outcome import RunResult, Stats, result_item, result_name, result_of
 
 __all__ = ["Climb", "dominant_period"]
 
@@ -53,8 +57,20 @@ _ARRAY_FIELDS = (
 )
 
 
+def _arrays(x):
+    return jnp.asarray(x)
+
+
+def _track(track):
+    return {k: jnp.asarray(v) for k, v in track.items()}
+
+
+def _float64(x):
+    return jnp.asarray(x, jnp.float64)
+
+
 class Climb(eqx.Module):
-    """A simulated climb (SI units; numpy arrays).
+    """A simulated climb (SI units; jax arrays, a pytree: NumPy only in :meth:`save` and :meth:`summary`).
 
     Attributes:
         ts: (T,) track save times, t = 0 first (s).
@@ -75,30 +91,41 @@ class Climb(eqx.Module):
         anchor: (3,) the anchor (m).
         vertical: (3,) the vertical unit vector.
         start_times, arrival_times: (K,) (s).
-        latitude_deg: the anchor's latitude.
-        final_state: the state at the end (a ClimbState).
-        stats: steps, rejected_steps, chunks, wall/compile/solve time (s), solver, tolerances.
-        result: "successful", or the failure's message (with throw=False).
+        latitude_deg: () the anchor's latitude.
+        final_state: the state at the end (a ClimbState; None for a climb read by :meth:`load`
+            or cut from a batch).
+        stats: a :class:`~tether_jax.simulation.outcome.Stats` (a mapping): steps,
+            rejected_steps, chunks, wall/compile/solve time (s), solver, tolerances, native.
+        result: a :class:`~tether_jax.simulation.outcome.RunResult` item (``RunResult.successful``,
+            or the failure's item with throw=False); it compares equal to its name.
+        message: "" when successful, else the failure's message.
     """
 
-    ts: np.ndarray
-    track: dict
-    snapshot_ts: np.ndarray
-    snapshot_nodes: np.ndarray
-    snapshot_reference: np.ndarray
-    snapshots: np.ndarray
-    anchor: np.ndarray
-    vertical: np.ndarray
-    start_times: np.ndarray
-    arrival_times: np.ndarray
-    latitude_deg: float
-    final_state: object
-    stats: dict = eqx.field(static=True)
-    result: str = eqx.field(static=True)
+    ts: Float[Array, " T"] = eqx.field(converter=_arrays)
+    track: dict[str, Array] = eqx.field(converter=_track)
+    snapshot_ts: Float[Array, " S"] = eqx.field(converter=_arrays)
+    snapshot_nodes: Int[Array, " M"] = eqx.field(converter=_arrays)
+    snapshot_reference: Float[Array, "M 3"] = eqx.field(converter=_arrays)
+    snapshots: Float[Array, "S M 3"] = eqx.field(converter=_arrays)
+    anchor: Float[Array, " 3"] = eqx.field(converter=_arrays)
+    vertical: Float[Array, " 3"] = eqx.field(converter=_arrays)
+    start_times: Float[Array, " K"] = eqx.field(converter=_arrays)
+    arrival_times: Float[Array, " K"] = eqx.field(converter=_arrays)
+    latitude_deg: Float[Array, ""] = eqx.field(converter=_float64)
+    final_state: ClimbState | None
+    stats: Stats = eqx.field(converter=Stats.of)
+    result: RunResult = eqx.field(converter=result_item)
+    message: str = eqx.field(default="", static=True)
+
+    @property
+    def result_name(self) -> str:
+        """The name of :attr:`result`: "successful", "max_steps_reached", ..."""
+        return result_name(self.result)
 
     @classmethod
-    def from_records(cls, records, y0, args, snap_nodes, equilibrium, climbers, coupling, stats, result):
-        """Assemble the chunk records of :func:`tether_jax.simulation.climbing.climb` (the initial state first)."""
+    def from_records(cls, records, y0, args, snap_nodes, equilibrium, climbers, coupling, stats, failure=None):
+        """Assemble the chunk records of :func:`tether_jax.simulation.climbing.climb` (the initial state
+        first); ``failure``: the exception that stopped the run, or None."""
         first = first_track(y0, args)
         track = {}
         for key in TRACK_FIELDS:
@@ -123,21 +150,28 @@ class Climb(eqx.Module):
             latitude_deg=float(equilibrium.latitude_deg),
             final_state=final,
             stats=stats,
-            result=result,
+            result=result_of(failure),
+            message="" if failure is None else str(failure),
         )
 
     # ------------------------------------------------------------ files
     def save(self, path) -> None:
-        """Write the climb to an ``.npz`` file (atomically; :meth:`load` reads it back)."""
+        """Write the climb to an ``.npz`` file (atomically; :meth:`load` reads it back).
+
+        The meta's ``result`` is "successful" or the failure's message, as before
+        :class:`RunResult`; ``result_name`` is the item's name.
+        """
         import json
 
-        arrays = {f"track_{k}": v for k, v in self.track.items()}
+        arrays = {f"track_{k}": np.asarray(v) for k, v in self.track.items()}
         for name in _ARRAY_FIELDS:
             arrays[name] = np.asarray(getattr(self, name))
+        name = self.result_name
         meta = {
-            "latitude_deg": self.latitude_deg,
-            "stats": self.stats,
-            "result": self.result,
+            "latitude_deg": float(self.latitude_deg),
+            "stats": dict(self.stats),
+            "result": name if name == "successful" else self.message,
+            "result_name": name,
             "format": "tether_jax climb/1",
             "units": "SI (s, m, m/s, N, J)",
         }
@@ -151,19 +185,26 @@ class Climb(eqx.Module):
 
     @classmethod
     def load(cls, path) -> Climb:
-        """Read a climb written by :meth:`save` (its ``final_state`` is not stored: None)."""
+        """Read a climb written by :meth:`save` (its ``final_state`` is not stored: None).
+
+        A file written before :class:`RunResult` has no ``result_name``: a failure
+        there reads as ``solver_failed``, with its message.
+        """
         import json
 
         with np.load(path) as z:
             meta = json.loads(str(z["meta"]))
             track = {k[len("track_") :]: np.array(z[k]) for k in z.files if k.startswith("track_")}
             fields = {name: np.array(z[name]) for name in _ARRAY_FIELDS}
+        legacy = meta["result"]
+        name = meta.get("result_name", "successful" if legacy == "successful" else "solver_failed")
         return cls(
             track=track,
             latitude_deg=meta["latitude_deg"],
             final_state=None,
             stats=meta["stats"],
-            result=meta["result"],
+            result=name,
+            message="" if name == "successful" else legacy,
             **fields,
         )
 
@@ -171,12 +212,12 @@ class Climb(eqx.Module):
     @property
     def counterweight_lateral(self) -> np.ndarray:
         """(T,) the counterweight's lateral (east, y) displacement (m)."""
-        return self.track["counterweight_displacement"][:, 1]
+        return np.asarray(self.track["counterweight_displacement"])[:, 1]
 
     @property
     def counterweight_vertical(self) -> np.ndarray:
         """(T,) the counterweight's vertical displacement (m)."""
-        return self.track["counterweight_displacement"] @ self.vertical
+        return np.asarray(self.track["counterweight_displacement"]) @ np.asarray(self.vertical)
 
     @property
     def end_time(self) -> float:
@@ -186,8 +227,9 @@ class Climb(eqx.Module):
     @property
     def arrived(self) -> np.ndarray:
         """(K,) whether each climber reached the end of its profile before the run ended."""
-        slack = 1e-9 * max(1.0, float(np.max(np.abs(self.arrival_times))))
-        return self.arrival_times <= self.end_time + slack
+        arrivals = np.asarray(self.arrival_times)
+        slack = 1e-9 * max(1.0, float(np.max(np.abs(arrivals))))
+        return arrivals <= self.end_time + slack
 
     @property
     def finished(self) -> bool:
@@ -197,7 +239,7 @@ class Climb(eqx.Module):
     @property
     def climb_times(self) -> np.ndarray:
         """(K,) arrival minus start time of each climber (s); NaN for one that has not arrived."""
-        return np.where(self.arrived, self.arrival_times - self.start_times, np.nan)
+        return np.where(self.arrived, np.asarray(self.arrival_times) - np.asarray(self.start_times), np.nan)
 
     @property
     def residual_window(self) -> float:
@@ -211,14 +253,15 @@ class Climb(eqx.Module):
         """(T,) mask of the track saves after the last arrival (none if the climb has not finished)."""
         if not self.finished:
             return np.zeros(self.ts.shape, bool)
-        return self.ts >= float(np.max(self.arrival_times))
+        return np.asarray(self.ts) >= float(np.max(self.arrival_times))
 
     @property
     def energy_balance(self) -> np.ndarray:
         """(T,) E(t) - E(0) - (drive + damping + tidal work): zero for an exactly conservative coupling (J)."""
-        e = self.track["energy"]
-        work = np.sum(self.track["drive_work"], axis=-1) + self.track["damping_work"]
-        work = work + self.track.get("tidal_work", 0.0)
+        track = {k: np.asarray(v) for k, v in self.track.items()}
+        e = track["energy"]
+        work = np.sum(track["drive_work"], axis=-1) + track["damping_work"]
+        work = work + track.get("tidal_work", 0.0)
         return (e - e[0]) - (work - work[0])
 
     # ------------------------------------------------------------ the studies' numbers
@@ -251,7 +294,7 @@ class Climb(eqx.Module):
 
     def _period_estimate(self, which) -> float:
         mask = self.parked
-        return dominant_period(self.ts[mask], self._series(which)[mask])
+        return dominant_period(np.asarray(self.ts)[mask], self._series(which)[mask])
 
     def residual_note(self, which: str = "lateral") -> str | None:
         """Why the residual amplitude or period of ``which`` is missing or a lower bound (None: neither)."""
@@ -285,8 +328,9 @@ class Climb(eqx.Module):
 
     def speed_error(self) -> float:
         """Largest |V_e - V| while the climbers move (m/s)."""
-        moving = (self.ts[:, None] > self.start_times[None]) & (self.ts[:, None] < self.arrival_times[None])
-        err = np.abs(self.track["relative_speed"] - self.track["target_speed"])
+        ts, starts, arrivals = (np.asarray(x) for x in (self.ts, self.start_times, self.arrival_times))
+        moving = (ts[:, None] > starts[None]) & (ts[:, None] < arrivals[None])
+        err = np.abs(np.asarray(self.track["relative_speed"]) - np.asarray(self.track["target_speed"]))
         return float(np.max(np.where(moving, err, 0.0)))
 
     def summary(self) -> dict:
@@ -303,7 +347,7 @@ class Climb(eqx.Module):
 
         notes = [n for n in dict.fromkeys(self.residual_note(w) for w in ("lateral", "vertical")) if n]
         return {
-            "latitude_deg": self.latitude_deg,
+            "latitude_deg": float(self.latitude_deg),
             "status": "finished" if self.finished else "not finished",
             "climb_time_h": number(np.max(self.climb_times), HOUR),
             "residual_window_h": self.residual_window / HOUR,

@@ -237,7 +237,7 @@ def climb(
         climbers,
         coupling,
         stats,
-        "successful" if failure is None else str(failure),
+        failure,
     )
 
 

@@ -48,6 +48,7 @@ from ..integrate.state import SimState, TetherDeviation, component_major, flat_f
 from ..native.dispatch import choose_solvers
 from ..physics.dynamics import make_reference, perturbation_energy
 from ..physics.params import TetherParams
+from .outcome import RunResult, Stats, result_item, result_name, result_of
 
 __all__ = ["CHECKPOINT_FORMAT", "MAX_STEPS_LIMIT", "Simulation", "estimate_memory", "simulate"]
 
@@ -74,9 +75,13 @@ class Simulation(eqx.Module):
         tidal_work: (T,) with tides, the work of the tidal forces since t = 0
             (J): undamped, energy - tidal_work stays at energy[0]; None without tides.
         final_state: the full state at t1.
-        stats: steps, accepted_steps, rejected_steps, rhs_evaluations, chunks,
-            chunks_resumed (int); wall_time_s, compile_time_s (float, this call).
-        result: "successful" (failures raise; with throw=False a message).
+        stats: a :class:`~tether_jax.simulation.outcome.Stats` (a mapping): steps,
+            accepted_steps, rejected_steps, rhs_evaluations, chunks, chunks_done
+            (int); wall_time_s, compile_time_s, solve_time_s (float, this call); native.
+        result: a :class:`~tether_jax.simulation.outcome.RunResult` item:
+            ``RunResult.successful`` (failures raise; with throw=False the
+            failure's item). It also compares equal to its name (``"successful"``).
+        message: "" when successful, else the failure's message (when, where, why).
     """
 
     ts: Float[Array, " T"]
@@ -86,9 +91,15 @@ class Simulation(eqx.Module):
     velocities: Float[Array, "T K 3"]
     energy: Float[Array, " T"]
     final_state: SimState
-    stats: dict = eqx.field(static=True)
-    result: str = eqx.field(static=True)
+    stats: Stats = eqx.field(converter=Stats.of)
+    result: RunResult = eqx.field(converter=result_item)
     tidal_work: Float[Array, " T"] | None = None
+    message: str = eqx.field(default="", static=True)
+
+    @property
+    def result_name(self) -> str:
+        """The name of :attr:`result`: "successful", "max_steps_reached", ... (as the JSON writes it)."""
+        return result_name(self.result)
 
     @property
     def positions(self) -> Float[Array, "T K 3"]:
@@ -247,7 +258,7 @@ def simulate(
         on_chunk: called as ``on_chunk(index, record)`` after each chunk is
             finished (and written); for logging, or to interrupt a run.
         throw: raise :class:`SimulationError` on failure; else return what was
-            finished with ``result`` giving the message (never labelled successful).
+            finished with ``result`` the failure's item and ``message`` its message (never successful).
         native: step with the native CPU kernel of :mod:`tether_jax.native.kernel` (the
             same tableau and vector field in C++; 2-3x faster per step at
             n = 1000). None: when it is available (it needs a C++ compiler and
@@ -351,7 +362,7 @@ def simulate(
         plan.n_chunks,
         wall_total,
         timing["compile"],
-        "successful" if failure is None else str(failure),
+        failure,
         native,
     )
 
@@ -461,7 +472,7 @@ def _assemble(
     n_chunks,
     wall,
     compile_time,
-    result,
+    failure,
     native,
 ):
     dev0 = y0.tether
@@ -505,7 +516,8 @@ def _assemble(
         final_state=final,
         tidal_work=None if tidal_work is None else jnp.asarray(tidal_work),
         stats=stats,
-        result=result,
+        result=result_of(failure),
+        message="" if failure is None else str(failure),
     )
 
 
