@@ -191,8 +191,7 @@ def climb(
         "rejected_steps": sum(r["rejected_steps"] for r in records),
         **climb_stats(records, n_chunks, start, opts, native, compile_s=timing["compile"]),
     }
-    result = "successful" if failure is None else str(failure)
-    return Climb.from_records(records, y0, args, snap_nodes, equilibrium, climbers, coupling, stats, result)
+    return Climb.from_records(records, y0, args, snap_nodes, equilibrium, climbers, coupling, stats, failure)
 
 
 def paper_climber_shim(params, equilibrium, climbers, deprecated: dict):
