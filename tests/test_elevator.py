@@ -10,7 +10,13 @@ import pytest
 
 import tether_jax as tj
 from tether_jax.physics import elevator as el
-from tether_jax.physics.climber import climb_field, climb_geometry, point_at_distance, stack_climbers
+from tether_jax.physics.climber import (
+    ClimbArgs,
+    climb_field,
+    climb_geometry,
+    point_at_distance,
+    stack_climbers,
+)
 from tether_jax.physics.dynamics import make_reference
 from tether_jax.simulation.climb_setup import initial_climb_state, paper_climber
 
@@ -134,7 +140,7 @@ def _field_terms(p, eq, r_e):
     y = initial_climb_state(p, eq, climbers, coupling, settle=False)
     y = eqx.tree_at(lambda s: s.elevator.positions, y, jnp.asarray(r_e)[None])
     system = eq.system(p)
-    args = (system, make_reference(system, eq.positions), climb_geometry(eq), climbers, coupling)
+    args = ClimbArgs(system, make_reference(system, eq.positions), climb_geometry(eq), climbers, coupling)
     dy, terms = climb_field(100.0, y, args)
     masses = np.asarray(system.masses)[:, None]
     return np.asarray(dy.tether.velocities) * masses, np.asarray(dy.elevator.velocities)[0] * 1000.0, terms

@@ -20,7 +20,7 @@ from tether_jax.integrate import state as st
 from tether_jax.native import dispatch
 from tether_jax.native import kernel as native
 from tether_jax.physics.constants import J2_EARTH
-from tether_jax.physics.dynamics import make_reference
+from tether_jax.physics.dynamics import FreeArgs, make_reference
 from tether_jax.physics.tides import Tides
 from tether_jax.simulation import free as sim
 
@@ -58,7 +58,7 @@ def _problem(n=12, damping_time=0.0, slack=True, seed=0, j2=0.0, tides=False):
         st.TetherDeviation(jnp.asarray(dx), jnp.asarray(v)), jnp.asarray(7.0) if tides else None
     )
     y, unpack = st.pack(state)
-    args = (system, reference, reference.component_major())
+    args = FreeArgs(system, reference, reference.component_major())
     return p, eq, system, reference, state, y, unpack, args
 
 

@@ -15,6 +15,7 @@ import tether_jax as tj
 from tether_jax.integrate import methods as integrate
 from tether_jax.integrate import state as st
 from tether_jax.native import kernel as native
+from tether_jax.physics.climber import ClimbArgs
 from tether_jax.physics.dynamics import make_reference
 
 needs_native = pytest.mark.skipif(
@@ -70,7 +71,7 @@ def _climb_problem(parking="friction", reaction=True, damping_time=0.0, n_climbe
     )
     system = eq.system(p)
     reference = make_reference(system, eq.positions)
-    args = (system, reference.component_major(), climb_geometry(eq).component_major(), climbers, coupling)
+    args = ClimbArgs(system, reference, climb_geometry(eq), climbers, coupling).component_major()
     flat, unpack = st.pack(y)
     return flat, unpack, args
 

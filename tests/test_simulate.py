@@ -17,6 +17,7 @@ from tether_jax import CheckpointError, MaxStepsError, NonFiniteError, SimState,
 from tether_jax.integrate.methods import rhs_evaluations
 from tether_jax.integrate.state import state_field
 from tether_jax.physics import dynamics as dy
+from tether_jax.physics.dynamics import FreeArgs
 
 LAT = 20.0
 HOUR = 3600.0
@@ -45,7 +46,7 @@ def _flat_jacobian(p, eq):
 
     def f(y):
         s = SimState(TetherDeviation(y[: 3 * n].reshape(n, 3), y[3 * n :].reshape(n, 3)))
-        out = state_field(0.0, s, (system, ref))
+        out = state_field(0.0, s, FreeArgs(system, ref))
         return jnp.concatenate([out.tether.displacements.ravel(), out.tether.velocities.ravel()])
 
     zero = jnp.zeros(6 * n)

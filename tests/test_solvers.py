@@ -20,6 +20,7 @@ from tether_jax.integrate import state as sim
 from tether_jax.integrate.solvers import UnrolledDopri5, UnrolledDopri8, UnrolledTsit5
 from tether_jax.physics import dynamics as dy
 from tether_jax.physics import forces
+from tether_jax.physics.dynamics import FreeArgs
 
 
 def _kepler(t, y, args):
@@ -149,8 +150,8 @@ def test_component_major_field_equals_node_major(tether12):
     length = np.linalg.norm(np.asarray(ref.differences[5]) + dx[5] - dx[4])
     assert length < float(system.rest_lengths[5])  # slack, really
 
-    aos = sim.state_field(0.0, state, (system, ref)).tether
-    cm = sim.component_major_field(0.0, sim.component_major(state), (system, ref.component_major())).tether
+    aos = sim.state_field(0.0, state, FreeArgs(system, ref)).tether
+    cm = sim.component_major_field(0.0, sim.component_major(state), FreeArgs(system, ref.component_major())).tether
     # (The field's output holds d/dt of the state: velocities, then accelerations.)
     np.testing.assert_array_equal(np.asarray(cm.displacements).T, v)
     scale = np.max(np.abs(np.asarray(aos.velocities)))
@@ -160,8 +161,8 @@ def test_component_major_field_equals_node_major(tether12):
 
     # The flat vector the solver sees: the packed layout, built row by row.
     flat, unpack = sim.pack(state)
-    out = sim.flat_field(unpack)(0.0, flat, (system, ref, ref.component_major()))
-    expect = sim.pack(sim.state_field(0.0, state, (system, ref)))[0]
+    out = sim.flat_field(unpack)(0.0, flat, FreeArgs(system, ref, ref.component_major()))
+    expect = sim.pack(sim.state_field(0.0, state, FreeArgs(system, ref)))[0]
     np.testing.assert_allclose(np.asarray(out), np.asarray(expect), rtol=0, atol=1e-12 * scale)
 
 

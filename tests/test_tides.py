@@ -19,7 +19,7 @@ import pytest
 import tether_jax as tj
 from tether_jax.integrate.state import SimState, TetherDeviation, initial_state, state_field
 from tether_jax.physics import ephemeris, forces
-from tether_jax.physics.dynamics import make_reference
+from tether_jax.physics.dynamics import FreeArgs, make_reference
 from tether_jax.physics.tides import Tides
 
 TIDES = Tides.at("2026-03-20T00:00")
@@ -146,8 +146,8 @@ def test_field_with_tides_adds_exactly_the_tidal_acceleration(tethered):
     y = initial_state(eq, counterweight_offset=np.array([100.0, -50.0, 30.0]))
     y = SimState(y.tether, jnp.zeros(()))
     t = 3600.0
-    with_tides = state_field(t, y, (system, ref))
-    without = state_field(t, SimState(y.tether), (system.without_tides(), ref))
+    with_tides = state_field(t, y, FreeArgs(system, ref))
+    without = state_field(t, SimState(y.tether), FreeArgs(system.without_tides(), ref))
     r = np.asarray(eq.positions) + np.asarray(y.tether.displacements)
     a_tide = np.asarray(TIDES.acceleration(jnp.asarray(r), t, p.earth))
     np.testing.assert_allclose(
@@ -162,7 +162,7 @@ def test_field_with_tides_adds_exactly_the_tidal_acceleration(tethered):
         float(np.sum(np.asarray(eq.masses)[:, None] * a_tide * v))
     )
     # without tides the field ignores t
-    a = state_field(0.0, SimState(y.tether), (system.without_tides(), ref))
+    a = state_field(0.0, SimState(y.tether), FreeArgs(system.without_tides(), ref))
     np.testing.assert_array_equal(np.asarray(a.tether.velocities), np.asarray(without.tether.velocities))
 
 

@@ -13,6 +13,7 @@ _EXPORTS = {
     "Checkpoints": "checkpoints",
     "ENERGY_CHECKS": "diagnosis",
     "EnergyDriftError": "diagnosis",
+    "FreeArgs": "state",
     "Interrupted": "chunks",
     "MAX_STEPS_LIMIT": "setup",
     "METHODS": "methods",

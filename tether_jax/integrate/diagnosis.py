@@ -21,6 +21,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
+from ..physics.dynamics import FreeArgs
 from .methods import SOLVERS
 from .state import SimState, TetherDeviation, state_field
 
@@ -248,7 +249,7 @@ def _nodes_text(nodes, n_nodes):
 
 
 def _field_np(system, reference, y: SimState):
-    return np.asarray(state_field(0.0, y, (system, reference)).tether.velocities)
+    return np.asarray(state_field(0.0, y, FreeArgs(system, reference)).tether.velocities)
 
 
 def state_from_record(record) -> SimState:

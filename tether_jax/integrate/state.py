@@ -25,9 +25,10 @@ from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float
 
 from ..equilibrium.uniform import Equilibrium
-from ..physics.dynamics import TetherDeviation, displacement_accelerations, tidal_power
+from ..physics.dynamics import FreeArgs, TetherDeviation, displacement_accelerations, tidal_power
 
 __all__ = [
+    "FreeArgs",
     "SimState",
     "TetherDeviation",
     "check_field",
@@ -61,10 +62,9 @@ def _derivative(t, y: SimState, system, reference, axis) -> SimState:
     return SimState(TetherDeviation(dev.velocities, acc), work)
 
 
-def state_field(t, y: SimState, args) -> SimState:
-    """d/dt of the state (diffrax signature); ``args = (system, reference)``."""
-    system, reference = args
-    return _derivative(t, y, system, reference, -1)
+def state_field(t, y: SimState, args: FreeArgs) -> SimState:
+    """d/dt of the state (diffrax signature); ``args``: a :class:`FreeArgs` (node-major reference)."""
+    return _derivative(t, y, args.system, args.reference, -1)
 
 
 # ---------------------------------------------------------------- initial conditions
@@ -131,15 +131,14 @@ def pack(state):
     return ravel_pytree(component_major(state))
 
 
-def component_major_field(t, y: SimState, args) -> SimState:
+def component_major_field(t, y: SimState, args: FreeArgs) -> SimState:
     """:func:`state_field` for a state whose (N, 3) leaves are stored as (3, N).
 
-    ``args = (system, reference)`` with a component-major reference
+    ``args``: a :class:`FreeArgs` whose ``reference`` is component-major
     (``Reference.component_major()``, transposed once outside the solve rather
     than at every evaluation).
     """
-    system, reference = args
-    return _derivative(t, y, system, reference, 0)
+    return _derivative(t, y, args.system, args.reference, 0)
 
 
 def flat_rows(tree):
@@ -157,11 +156,10 @@ def flat_rows(tree):
 def flat_field(unpack, field=component_major_field):
     """``field`` on the flat vector of :func:`pack` (diffrax signature).
 
-    ``args = (system, reference, component-major reference)``.
+    ``args``: a :class:`FreeArgs` with ``reference_cm`` (the field reads that one).
     """
 
-    def flat(t, y_flat, args):
-        system, _, reference_cm = args
-        return flat_rows(field(t, unpack(y_flat), (system, reference_cm)))
+    def flat(t, y_flat, args: FreeArgs):
+        return flat_rows(field(t, unpack(y_flat), FreeArgs(args.system, args.reference_cm)))
 
     return flat

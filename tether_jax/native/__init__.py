@@ -8,12 +8,23 @@ from .._base.lazy import lazy_exports
 
 #: public name -> the submodule that defines it
 _EXPORTS = {
+    "ByType": "contract",
+    "CARRIED": "contract",
+    "CLIMB": "contract",
+    "FREE": "contract",
     "NATIVE_CLIMB_SOLVERS": "dispatch",
     "NATIVE_SOLVERS": "dispatch",
+    "OUTSIDE": "contract",
+    "OneOf": "contract",
+    "Only": "contract",
+    "PARAMS": "contract",
+    "Table": "contract",
     "available": "kernel",
     "choose_solvers": "dispatch",
+    "native_choice": "dispatch",
     "native_climb_solver": "kernel",
     "native_solver": "kernel",
+    "supports": "contract",
     "unavailable_reason": "kernel",
 }
 

@@ -53,6 +53,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..integrate.solvers import UnrolledERK, result_if_finite, rk_stages, solver_class
+from ..physics.climber import FRICTION_TIME
 
 __all__ = ["available", "native_climb_solver", "native_solver", "unavailable_reason"]
 
@@ -222,20 +223,43 @@ def _bodies(tab: diffrax.ButcherTableau, system, t0, h):
     return jnp.ravel(positions).astype(jnp.float64), mu.astype(jnp.float64), int(mu.shape[0])
 
 
-def _kernel_inputs(args):
-    system, _, reference_cm = args
-    return (
-        jnp.ravel(reference_cm.positions),
-        jnp.ravel(reference_cm.differences),
-        system.stiffness,
-        system.rest_lengths,
-        system.damping,
-        1.0 / system.masses,
-        jnp.asarray(system.earth.mu, jnp.float64),
-        jnp.asarray(system.earth.omega, jnp.float64),
-        jnp.asarray(0.0 if system.earth.j2 is None else system.earth.j2, jnp.float64),
-        jnp.asarray(system.earth.radius, jnp.float64),
-    )
+#: the tether inputs of both kernels, in their C++ argument order (rk_step.cc:
+#: rref, dref, stiffness, rest, damping, inv_masses, mu, omega, j2, radius),
+#: named by the fields of tether_jax.native.contract's table they come from
+TETHER_INPUTS = (
+    "reference.positions",
+    "reference.differences",
+    "system.stiffness",
+    "system.rest_lengths",
+    "system.damping",
+    "system.masses",
+    "system.earth.mu",
+    "system.earth.omega",
+    "system.earth.j2",
+    "system.earth.radius",
+)
+
+
+def tether_inputs(system, reference_cm) -> dict:
+    """The tether's kernel inputs by field name (a component-major reference)."""
+    f64 = jnp.float64
+    earth = system.earth
+    return {
+        "reference.positions": jnp.ravel(reference_cm.positions),
+        "reference.differences": jnp.ravel(reference_cm.differences),
+        "system.stiffness": system.stiffness,
+        "system.rest_lengths": system.rest_lengths,
+        "system.damping": system.damping,
+        "system.masses": 1.0 / system.masses,  # the kernel takes the inverse masses
+        "system.earth.mu": jnp.asarray(earth.mu, f64),
+        "system.earth.omega": jnp.asarray(earth.omega, f64),
+        "system.earth.j2": jnp.asarray(0.0 if earth.j2 is None else earth.j2, f64),
+        "system.earth.radius": jnp.asarray(earth.radius, f64),
+    }
+
+
+def _ordered(inputs: dict, names) -> list:
+    return [inputs[name] for name in names]
 
 
 def _step_outputs(y0, stages: int):
@@ -247,7 +271,7 @@ def _step_outputs(y0, stages: int):
 
 def _stages_native(tab, t0, y0, f0, h, have_f0, args):
     a, b_sol, b_err = _tableau_arrays(tab)
-    bodies, mu_bodies, n_bodies = _bodies(tab, args[0], t0, h)
+    bodies, mu_bodies, n_bodies = _bodies(tab, args.system, t0, h)
     s = a.shape[0]
     f64 = jnp.float64
     call = jax.ffi.ffi_call(TARGET, _step_outputs(y0, s), vmap_method="sequential")
@@ -256,7 +280,7 @@ def _stages_native(tab, t0, y0, f0, h, have_f0, args):
         f0,
         jnp.asarray(h, f64),
         jnp.asarray(have_f0, f64),
-        *_kernel_inputs(args),
+        *_ordered(tether_inputs(args.system, args.reference_cm), TETHER_INPUTS),
         bodies,
         mu_bodies,
         jnp.asarray(a),
@@ -267,38 +291,57 @@ def _stages_native(tab, t0, y0, f0, h, have_f0, args):
     )
 
 
-def _climb_inputs(args):
-    """The climb kernel's inputs after the tether's: the climbers (9 x K), the coupling, tangents, anchor."""
-    from ..physics.climber import FRICTION_TIME
+#: the climbers' rows of the climb kernel's (9 x K) table, in rk_step.cc's order
+CLIMBER_ROWS = (
+    "climbers.mass",
+    "climbers.direction",
+    "climbers.profile.start_time",
+    "climbers.profile.accel_time",
+    "climbers.profile.cruise_time",
+    "climbers.profile.decel_time",
+    "climbers.profile.cruise_speed",
+    "climbers.gains.kp",
+    "climbers.gains.ki",
+)
+#: the coupling vector's entries (r_min, reaction, feed_forward, tau)
+COUPLING_ROWS = ("coupling.r_min", "coupling.reaction", "coupling.feed_forward", "friction_time")
 
-    system, reference_cm, geometry_cm, climbers, coupling = args
-    prof = climbers.profile
-    rows = (
-        climbers.mass,
-        climbers.direction,
-        prof.start_time,
-        prof.accel_time,
-        prof.cruise_time,
-        prof.decel_time,
-        prof.cruise_speed,
-        climbers.gains.kp,
-        climbers.gains.ki,
-    )
+
+def climb_inputs(args) -> dict:
+    """The climb kernel's inputs after the tether's, by field name (``args`` a component-major ClimbArgs)."""
+    climbers, coupling, prof = args.climbers, args.coupling, args.climbers.profile
+    return {
+        "climbers.mass": climbers.mass,
+        "climbers.direction": climbers.direction,
+        # accel_time, cruise_time: derived from distance and accel_distance, in JAX
+        "climbers.profile.start_time": prof.start_time,
+        "climbers.profile.accel_time": prof.accel_time,
+        "climbers.profile.cruise_time": prof.cruise_time,
+        "climbers.profile.decel_time": prof.decel_time,
+        "climbers.profile.cruise_speed": prof.cruise_speed,
+        "climbers.gains.kp": climbers.gains.kp,
+        "climbers.gains.ki": climbers.gains.ki,
+        "coupling.r_min": coupling.r_min,
+        "coupling.reaction": coupling.reaction,
+        "coupling.feed_forward": coupling.feed_forward,
+        "friction_time": FRICTION_TIME,
+        "geometry.tangents": jnp.ravel(args.geometry.tangents),
+        "system.anchor": jnp.asarray(args.system.anchor, jnp.float64),
+    }
+
+
+def _climb_arrays(args):
+    """The climb kernel's arguments after the tether's: the climbers (9 x K), the coupling, tangents, anchor."""
     f64 = jnp.float64
-    table = jnp.stack([jnp.atleast_1d(jnp.asarray(r, f64)) for r in rows])
-    couple = jnp.stack(
-        [
-            jnp.asarray(x, f64)
-            for x in (coupling.r_min, coupling.reaction, coupling.feed_forward, FRICTION_TIME)
-        ]
-    )
-    return table.ravel(), couple, jnp.ravel(geometry_cm.tangents), jnp.asarray(system.anchor, f64)
+    named = climb_inputs(args)
+    table = jnp.stack([jnp.atleast_1d(jnp.asarray(r, f64)) for r in _ordered(named, CLIMBER_ROWS)])
+    couple = jnp.stack([jnp.asarray(x, f64) for x in _ordered(named, COUPLING_ROWS)])
+    return table.ravel(), couple, named["geometry.tangents"], named["system.anchor"]
 
 
 def _stages_native_climb(tab, t0, y0, f0, h, have_f0, args):
-    """The climb's step by the kernel: args = (system, reference_cm, geometry_cm, climbers, coupling)."""
+    """The climb's step by the kernel: ``args`` a component-major ClimbArgs."""
     a, b_sol, b_err = _tableau_arrays(tab)
-    system, reference_cm, _, _, coupling = args
     s = a.shape[0]
     f64 = jnp.float64
     times = t0 + jnp.asarray(np.concatenate([[0.0], np.asarray(tab.c, np.float64)])) * h
@@ -308,14 +351,14 @@ def _stages_native_climb(tab, t0, y0, f0, h, have_f0, args):
         f0,
         jnp.asarray(h, f64),
         jnp.asarray(have_f0, f64),
-        *_kernel_inputs((system, None, reference_cm)),
+        *_ordered(tether_inputs(args.system, args.reference), TETHER_INPUTS),
         times.astype(f64),
-        *_climb_inputs(args),
+        *_climb_arrays(args),
         jnp.asarray(a),
         jnp.asarray(b_sol),
         jnp.asarray(b_err),
         ssal=np.int64(1 if tab.ssal else 0),
-        friction=np.int64(1 if coupling.parking == "friction" else 0),
+        friction=np.int64(1 if args.coupling.parking == "friction" else 0),
     )
 
 

@@ -9,6 +9,7 @@ from .._base.lazy import lazy_exports
 #: public name -> the submodule that defines it
 _EXPORTS = {
     "AU": "ephemeris",
+    "ClimbArgs": "climber",
     "ClimbGeometry": "climber",
     "ClimbState": "climber",
     "Climber": "climber",
@@ -17,6 +18,7 @@ _EXPORTS = {
     "Earth": "constants",
     "ElevatorState": "climber",
     "FRICTION_TIME": "climber",
+    "FreeArgs": "dynamics",
     "J2000_JD": "ephemeris",
     "MU_MOON": "ephemeris",
     "MU_SUN": "ephemeris",
@@ -50,6 +52,7 @@ _EXPORTS = {
     "effective_potential_increment": "forces",
     "external_acceleration": "dynamics",
     "frame_acceleration": "forces",
+    "frame_terms": "dynamics",
     "gmst": "ephemeris",
     "gravity": "forces",
     "gravity_potential": "forces",
@@ -60,6 +63,7 @@ _EXPORTS = {
     "moon_ecliptic": "ephemeris",
     "moon_position": "ephemeris",
     "net_spring_force": "forces",
+    "node_acceleration": "dynamics",
     "node_tangents": "elevator",
     "norm_increment": "forces",
     "perturbation_energy": "dynamics",

@@ -44,15 +44,17 @@ from .dynamics import (
     TetherSystem,
     displacement_accelerations,
     external_acceleration,
+    node_acceleration,
     perturbation_energy,
     tidal_power,
 )
-from .elevator import contact_spring, coupling_forces, gather_node, node_tangents
+from .elevator import Coupling, contact_spring, coupling_forces, gather_node, node_tangents
 
 if TYPE_CHECKING:  # annotations only: physics imports nothing above it
     from ..equilibrium.uniform import Equilibrium
 
 __all__ = [
+    "ClimbArgs",
     "ClimbGeometry",
     "ClimbState",
     "Climber",
@@ -169,6 +171,37 @@ class ClimbGeometry(eqx.Module):
 
     def component_major(self) -> ClimbGeometry:
         return ClimbGeometry(self.tangents.T, self.arc, self.vertical, self.contact)
+
+
+class ClimbArgs(eqx.Module):
+    """The climb field's ``args`` (diffrax's third argument), by name.
+
+    Attributes:
+        system: the tether.
+        reference: its reference configuration (the equilibrium).
+        geometry: the equilibrium's :class:`ClimbGeometry`.
+        climbers: the climbers, stacked (:func:`stack_climbers`).
+        coupling: the elevator-tether coupling law.
+
+    The reference and geometry are in the layout of the field that reads them
+    (node-major, or component-major after :meth:`component_major`).
+    """
+
+    system: TetherSystem
+    reference: Reference
+    geometry: ClimbGeometry
+    climbers: Climber
+    coupling: Coupling
+
+    def component_major(self) -> ClimbArgs:
+        """The same args with the reference and geometry in the (3, N) layout (``axis=0``)."""
+        return ClimbArgs(
+            self.system,
+            self.reference.component_major(),
+            self.geometry.component_major(),
+            self.climbers,
+            self.coupling,
+        )
 
 
 def climb_geometry(equilibrium: Equilibrium) -> ClimbGeometry:
@@ -310,11 +343,10 @@ def climb_terms(
         # a_rel . t = -V_e / tau, with a_rel the elevator's acceleration minus
         # the contact point's; everything is linear in that force.
         m_a, m_b = system.masses[ka], system.masses[k]
-        acc_a = (gather_node(f, ka, axis) + da0) / m_a + forces.frame_acceleration(r_a, v_a, system.earth)
-        acc_b = (gather_node(f, k, axis) + db0) / m_b + forces.frame_acceleration(r_b, v_b, system.earth)
-        if tide_e is not None:  # the nodes' tides, as the tether's field adds them
-            acc_a = acc_a + external_acceleration(system, r_a, t)
-            acc_b = acc_b + external_acceleration(system, r_b, t)
+        # The two nodes' accelerations without the push, by the tether's own
+        # function (frame terms and tides included, as the field adds them).
+        acc_a = node_acceleration(system, gather_node(f, ka, axis) + da0, m_a, r_a, v_a, t)
+        acc_b = node_acceleration(system, gather_node(f, k, axis) + db0, m_b, r_b, v_b, t)
         acc_rel = jnp.dot(free_e - (1.0 - xi) * jnp.where(has_a, acc_a, 0.0) - xi * acc_b, tan)
         inv_mass = 1.0 / climber.mass + jnp.where(has_a, (1.0 - xi) ** 2 / m_a, 0.0) + xi**2 / m_b
         hold = (-rel_speed / FRICTION_TIME - acc_rel) / inv_mass
@@ -389,13 +421,14 @@ def _loads(t, system, geometry, climbers, coupling, elevator, axis):
     return load
 
 
-def climb_field(t, y: ClimbState, args, axis: int = -1):
+def climb_field(t, y: ClimbState, args: ClimbArgs, axis: int = -1):
     """d/dt of the climb's state (diffrax signature) and the climbers' terms.
 
-    ``args = (system, reference, geometry, climbers, coupling)``, with the
-    reference and geometry in the ``axis`` layout. Returns ``(dy, terms)``.
+    ``args``: a :class:`ClimbArgs`, its reference and geometry in the ``axis``
+    layout. Returns ``(dy, terms)``.
     """
-    system, reference, geometry, climbers, coupling = args
+    system, reference, geometry = args.system, args.reference, args.geometry
+    climbers, coupling = args.climbers, args.coupling
     dev, elevator = y.tether, y.elevator
     load = _loads(t, system, geometry, climbers, coupling, elevator, axis)
     acc, terms = displacement_accelerations(

@@ -86,6 +86,20 @@ def external_acceleration(system: TetherSystem, r, t, axis: int = -1):
     return system.tides.acceleration(r, t, system.earth, axis)
 
 
+def frame_terms(system: TetherSystem, r, velocities, t, axis: int = -1):
+    """The accelerations every mass point has besides F/m (m/s^2): the frame's
+    (-2 omega x v - omega x (omega x r)) plus the tides at time t (with tides only)."""
+    frame = forces.frame_acceleration(r, velocities, system.earth, axis)
+    external = external_acceleration(system, r, t, axis)
+    return frame if external is None else frame + external
+
+
+def node_acceleration(system: TetherSystem, force, mass, r, velocity, t):
+    """r'' of one tether node (3-vectors): ``force / mass`` plus :func:`frame_terms`,
+    exactly what :func:`displacement_accelerations` gives the node with that net force."""
+    return force / mass + frame_terms(system, r, velocity, t)
+
+
 def tidal_power(system: TetherSystem, r, velocities, t, axis: int = -1) -> Float[Array, ""]:
     """sum_i m_i a_tide(r_i, t) . v_i (W): the rate of change of the Jacobi integral due to the tides."""
     a = external_acceleration(system, r, t, axis)
@@ -120,10 +134,7 @@ def _accelerations_from(system: TetherSystem, r, d, velocities, axis: int = -1, 
     if load is not None:
         extra, aux = load(r, velocities, d, d_dot, f_spring, f)
         f = f + extra
-    frame = forces.frame_acceleration(r, velocities, system.earth, axis)
-    external = external_acceleration(system, r, t, axis)
-    if external is not None:
-        frame = frame + external
+    frame = frame_terms(system, r, velocities, t, axis)
     # Assembled component by component: XLA then fuses each row into the output
     # instead of materialising a (3, N) intermediate (measured, docs/simulation.md).
     rows = [
@@ -267,3 +278,21 @@ def perturbation_energy(
         m * forces.effective_potential_increment(reference.positions, displacements, system.earth)
     )
     return kinetic + elastic + potential
+
+
+class FreeArgs(eqx.Module):
+    """The free tether's vector-field ``args`` (diffrax's third argument), by name.
+
+    Attributes:
+        system: the tether.
+        reference: the reference configuration (the equilibrium), in the
+            layout of the field that reads it (node-major, or component-major
+            for :func:`tether_jax.integrate.state.component_major_field`).
+        reference_cm: the same reference component-major, transposed once
+            outside the solve (the flat field and the native kernel read it);
+            None where no one does.
+    """
+
+    system: TetherSystem
+    reference: Reference
+    reference_cm: Reference | None = None

@@ -131,7 +131,9 @@ def climb_batch(
     params_l, climbers_l, couplings_l, residual_l = _validated(
         params, equilibria, climbers, couplings, residual_time
     )
-    solvers, native = climb_solvers(native, params_l[0])
+    solvers, native, native_reason = climb_solvers(
+        native, equilibria[0].system(params_l[0]), climbers_l[0], couplings_l[0]
+    )
     arrivals = [float(np.max(np.asarray(cl.profile.end_time))) for cl in climbers_l]
     ends = np.array([a + r if t1 is None else float(t1) for a, r in zip(arrivals, residual_l, strict=True)])
     from .._base.validate import positive_float
@@ -206,6 +208,7 @@ def climb_batch(
         "rtol": opts.rtol,
         "atol": opts.atol,
         "native": native,
+        "native_reason": native_reason,
         "devices": len(jax.devices()) if devices is None else len(list(devices)),
         "processes": jax.process_count(),
     }

@@ -15,17 +15,17 @@ import numpy as np
 
 from ..integrate.methods import SOLVERS
 from ..integrate.state import TetherDeviation, component_major, flat_rows, pack
-from ..native import kernel as _native
-from ..native.dispatch import NATIVE_CLIMB_SOLVERS
+from ..native.dispatch import NATIVE_CLIMB_SOLVERS, native_choice
 from ..physics.climber import (
+    ClimbArgs,
     Climber,
     ClimbState,
     ElevatorState,
     climb_energy,
     climb_field,
 )
-from ..physics.control import SpeedProfile
-from ..physics.params import TetherParams
+from ..physics.dynamics import TetherSystem
+from ..physics.elevator import Coupling
 
 __all__ = ["FINAL_FIELDS", "SCALAR_FIELDS", "TRACK_FIELDS", "climb_chunk", "climb_solvers", "compiled_climb_chunk", "final_arrays", "first_track", "state_from_record", "step_controller", "track_fn"]
 
@@ -66,7 +66,7 @@ SCALAR_FIELDS = ("index", "t_start", "t_end", "steps", "accepted_steps", "reject
 
 
 
-def track_fn(unpack, args):
+def track_fn(unpack, args: ClimbArgs):
     """The track's save function: a pytree (the traced ``args`` its leaves), not a closure over
     them: diffrax's caches keep the function, and a closure kept the tracers alive (issue 22)."""
     return jax.tree_util.Partial(_track, unpack, args)
@@ -76,9 +76,8 @@ def _track(unpack, args, t, y_flat, _):
     y = component_major(unpack(y_flat))
     _, terms = climb_field(t, y, args, axis=-1)
     dx, v = y.tether.displacements, y.tether.velocities
-    system, reference, geometry, climbers, coupling = args
     lateral = jnp.abs(dx[:, 1])
-    vertical = jnp.abs(dx @ geometry.vertical)
+    vertical = jnp.abs(dx @ args.geometry.vertical)
     return {
         "positions": y.elevator.positions,
         "velocities": y.elevator.velocities,
@@ -98,7 +97,7 @@ def _track(unpack, args, t, y_flat, _):
         "max_lateral_node": jnp.argmax(lateral).astype(jnp.float64),
         "max_vertical": jnp.max(vertical),
         "max_vertical_node": jnp.argmax(vertical).astype(jnp.float64),
-        "energy": climb_energy(system, reference, geometry, climbers, coupling, y),
+        "energy": climb_energy(args.system, args.reference, args.geometry, args.climbers, args.coupling, y),
         "damping_work": y.damping_work,
         "tidal_work": jnp.zeros(()) if y.tidal_work is None else y.tidal_work,
     }
@@ -140,8 +139,7 @@ def climb_chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controll
     (:mod:`tether_jax.simulation.batch`: under ``vmap`` that compiles 5x faster).
     """
     y0_flat, unpack = pack(y0)
-    system, reference, geometry, climbers, coupling = args
-    args_cm = (system, reference.component_major(), geometry.component_major(), climbers, coupling)
+    args_cm = args.component_major()
 
     def field(t, y_flat, a):
         return flat_rows(climb_field(t, unpack(y_flat), a, axis=0)[0])
@@ -174,34 +172,17 @@ def climb_chunk(y0, t0, t1, ts, snap_ts, dt0, args, snap_nodes, solver, controll
     return saved, snaps, sol.ts[2][0], component_major(unpack(last[0])), ok, hit_max, stats
 
 
-def climb_solvers(native, params: TetherParams, climbers: Climber | None = None):
-    """(solver table, native) for the climb's ``native`` option.
+def climb_solvers(native, system: TetherSystem, climbers: Climber, coupling: Coupling):
+    """(solver table, native, reason) for the climb's ``native`` option.
 
-    The kernel has the half-sine :class:`SpeedProfile` built in: climbers with
-    another profile (:class:`tether_jax.physics.control.ShapedSpeedProfile`) use the
-    pure-JAX solvers.
+    The kernel's contract (:func:`tether_jax.native.contract.supports`) decides:
+    it has no tides, and only the half-sine :class:`SpeedProfile` built in
+    (climbers with a :class:`tether_jax.physics.control.ShapedSpeedProfile` use
+    the pure-JAX solvers). ``reason``: why the pure-JAX solvers run (None when
+    the kernel does); ``native = True`` with a refused input is a ValueError.
     """
-    if native not in (None, True, False):
-        raise ValueError(f"native = {native!r} is invalid: valid values are None, True, False")
-    tides = getattr(params, "tides", None) is not None
-    if native and tides:
-        raise ValueError(
-            "native = True is invalid with tides: the climb kernel has none; use native=None or False"
-        )
-    other = climbers is not None and type(climbers.profile) is not SpeedProfile
-    if native and other:
-        raise ValueError(
-            f"native = True is invalid with a {type(climbers.profile).__name__}: the climb kernel has only "
-            "the half-sine SpeedProfile built in; use native=None or False"
-        )
-    if other:
-        return SOLVERS, False
-    if native and not _native.available():
-        raise ValueError(
-            f"native = True, but the native kernel is unavailable: {_native.unavailable_reason()}"
-        )
-    use = bool(native) or (native is None and not tides and _native.available())
-    return (NATIVE_CLIMB_SOLVERS if use else SOLVERS), use
+    use, reason = native_choice(native, system, climbers, coupling)
+    return (NATIVE_CLIMB_SOLVERS if use else SOLVERS), use, reason
 
 
 class _SplitNorm(eqx.Module):

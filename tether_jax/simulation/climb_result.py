@@ -117,7 +117,7 @@ class Climb(eqx.Module):
             snapshot_reference=np.asarray(equilibrium.positions)[snap_nodes],
             snapshots=snapshots,
             anchor=np.asarray(equilibrium.anchor),
-            vertical=np.asarray(args[2].vertical),
+            vertical=np.asarray(args.geometry.vertical),
             start_times=np.atleast_1d(np.asarray(climbers.profile.start_time, dtype=float)),
             arrival_times=np.atleast_1d(np.asarray(climbers.profile.end_time, dtype=float)),
             latitude_deg=float(equilibrium.latitude_deg),

@@ -25,6 +25,7 @@ from ..integrate.diagnosis import (
 from ..integrate.methods import SOLVERS
 from ..integrate.state import TetherDeviation
 from ..physics.climber import (
+    ClimbArgs,
     Climber,
     ClimbState,
     ElevatorState,
@@ -125,9 +126,9 @@ def initial_climb_state(
 
 
 def climb_args(params: TetherParams, equilibrium: Equilibrium, climbers: Climber, coupling: Coupling):
-    """The vector field's ``args``: (system, reference, geometry, climbers, coupling), node-major."""
+    """The vector field's ``args``: a :class:`ClimbArgs`, node-major."""
     system = equilibrium.system(params)
-    return (
+    return ClimbArgs(
         system,
         make_reference(system, equilibrium.positions),
         climb_geometry(equilibrium),

@@ -158,7 +158,7 @@ def climb(
     ensure_feasible(params, equilibrium, "climb")
     check_r_min(coupling, params)
     climbers = stack_climbers(climbers)
-    solvers, native = climb_solvers(native, params, climbers)
+    solvers, native, native_reason = climb_solvers(native, equilibrium.system(params), climbers, coupling)
     check_climbers(params, equilibrium, climbers)
     residual_time = choose_residual_time(residual_time)
     arrival = float(np.max(np.asarray(climbers.profile.end_time)))
@@ -227,6 +227,7 @@ def climb(
         "rtol": opts.rtol,
         "atol": opts.atol,
         "native": native,
+        "native_reason": native_reason,
     }
     return Climb.from_records(
         records,

@@ -33,7 +33,7 @@ from jaxtyping import Array, Float, Int
 from ..equilibrium.uniform import Equilibrium
 from ..integrate.checkpoints import Checkpoints, fingerprint
 from ..integrate.diagnosis import diagnose, state_from_record
-from ..integrate.methods import rhs_evaluations
+from ..integrate.methods import SOLVERS, rhs_evaluations
 from ..integrate.setup import (  # noqa: F401  (chunk_times, estimate_memory, saved_nodes: re-exported)
     MAX_STEPS_LIMIT,
     RunPlan,
@@ -45,8 +45,8 @@ from ..integrate.setup import (  # noqa: F401  (chunk_times, estimate_memory, sa
     start_state,
 )
 from ..integrate.state import SimState, TetherDeviation, component_major, flat_field, pack
-from ..native.dispatch import choose_solvers
-from ..physics.dynamics import make_reference, perturbation_energy
+from ..native.dispatch import NATIVE_SOLVERS, native_choice
+from ..physics.dynamics import FreeArgs, make_reference, perturbation_energy
 from ..physics.params import TetherParams
 
 __all__ = ["CHECKPOINT_FORMAT", "MAX_STEPS_LIMIT", "Simulation", "estimate_memory", "simulate"]
@@ -122,7 +122,7 @@ class Simulation(eqx.Module):
 # ---------------------------------------------------------------- compiled chunk
 def _save(unpack, node_indices, t, y_flat, args):
     del t
-    system, reference = args[0], args[1]
+    system, reference = args.system, args.reference
     y = component_major(unpack(y_flat))
     dev = y.tether
     saved = (
@@ -152,7 +152,7 @@ def _solve_chunk(y0, t0, t1, ts, dt0, system, reference, node_indices, solver, c
         t1,
         dt0,
         y0_flat,
-        args=(system, reference, reference.component_major()),
+        args=FreeArgs(system, reference, reference.component_major()),
         saveat=saveat,
         stepsize_controller=controller,
         max_steps=max_steps,
@@ -291,9 +291,10 @@ def simulate(
         fixed_dt=fixed_dt, chunk_duration=chunk_duration, saves_per_chunk=saves_per_chunk,
         node_stride=node_stride, max_steps=max_steps, max_chunks=max_chunks, max_memory_bytes=max_memory_bytes,
     )  # fmt: skip
-    solvers, native = choose_solvers(native)
-    y0 = start_state(params, equilibrium, y0, displacement, velocity, counterweight_offset)
     system = equilibrium.system(params)
+    native, native_reason = native_choice(native, system)
+    solvers = NATIVE_SOLVERS if native else SOLVERS
+    y0 = start_state(params, equilibrium, y0, displacement, velocity, counterweight_offset)
     reference = make_reference(system, equilibrium.positions)
     e0 = float(_energy_jit(system, reference, y0))
     bounds = physics_bounds(
@@ -353,6 +354,7 @@ def simulate(
         timing["compile"],
         "successful" if failure is None else str(failure),
         native,
+        native_reason,
     )
 
 
@@ -463,6 +465,7 @@ def _assemble(
     compile_time,
     result,
     native,
+    native_reason=None,
 ):
     dev0 = y0.tether
     d0 = np.asarray(dev0.displacements)[node_indices][None]
@@ -494,6 +497,7 @@ def _assemble(
         "compile_time_s": compile_time,
         "solve_time_s": sum(r["wall_time_s"] for r in records),
         "native": bool(native),
+        "native_reason": native_reason,
     }
     return Simulation(
         ts=jnp.asarray(ts),

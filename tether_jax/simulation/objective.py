@@ -60,7 +60,7 @@ from jaxtyping import Array, Bool, Float
 from ..equilibrium.uniform import solve_equilibrium
 from ..integrate.state import component_major, flat_rows, pack
 from ..physics import forces
-from ..physics.climber import Climber, ClimbGeometry, climb_field
+from ..physics.climber import ClimbArgs, Climber, ClimbGeometry, climb_field
 from ..physics.constants import OMEGA_EARTH
 from ..physics.dynamics import make_reference
 from ..physics.elevator import Coupling
@@ -313,7 +313,7 @@ def _outputs(params, climber, problem, solver):
 
     def args_for(k):
         geo = ClimbGeometry(geometry.tangents, geometry.arc, geometry.vertical, jnp.reshape(k, (1,)))
-        return (system, reference_cm, geo.component_major(), climbers, coupling)
+        return ClimbArgs(system, reference_cm, geo.component_major(), climbers, coupling)
 
     profile = climber.profile
     t_arr = profile.end_time
