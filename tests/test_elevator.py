@@ -185,3 +185,45 @@ def test_forces_are_nearly_continuous_across_a_node(tether_at_30):
     )
     assert elev_jump < 3 * bend + 1e-6
     assert node_jump < 3 * bend + 1e-6
+
+
+@pytest.mark.parametrize("tides", [False, True])
+def test_friction_holds_a_parked_climber_by_its_stated_rule(tides):
+    """Friction parking (eq. 21, relaxed): the elevator's tangential acceleration relative to the
+    contact point, from the field's own node and elevator accelerations, is -V_rel / FRICTION_TIME.
+
+    Checked at a random perturbed state (tides too): the friction branch's node accelerations
+    (dynamics.node_acceleration) must be the tether field's for this to close.
+    """
+    from tether_jax.physics.climber import FRICTION_TIME
+    from tether_jax.physics.tides import Tides
+
+    p = tj.TetherParams(n_segments=12, tides=Tides.at("2026-03-20T00:00") if tides else None)
+    eq = tj.solve_equilibrium(p, 20.0)
+    prof = tj.SpeedProfile(distance=1e6, start_time=1e6)  # parked at t = 100 s
+    climbers = stack_climbers(tj.Climber(prof, start_distance=2.3e7))
+    coupling = el.Coupling(parking="friction")
+    y = initial_climb_state(p, eq, climbers, coupling, settle=False)
+    rng = np.random.default_rng(7)
+    n = eq.positions.shape[0]
+    y = eqx.tree_at(
+        lambda s: (s.tether.displacements, s.tether.velocities, s.elevator.velocities),
+        y,
+        (
+            jnp.asarray(rng.normal(scale=20.0, size=(n, 3))),
+            jnp.asarray(rng.normal(scale=0.2, size=(n, 3))),
+            jnp.asarray(rng.normal(scale=0.5, size=(1, 3))),
+        ),
+    )
+    system = eq.system(p)
+    args = ClimbArgs(system, make_reference(system, eq.positions), climb_geometry(eq), climbers, coupling)
+    dy, terms = climb_field(100.0, y, args)
+    k, xi = int(terms["contact"][0]), float(terms["xi"][0])
+    assert k > 0 and 0.0 < xi < 1.0  # between two tether nodes
+    r = np.asarray(eq.positions) + np.asarray(y.tether.displacements)
+    tan = (r[k] - r[k - 1]) / np.linalg.norm(r[k] - r[k - 1])
+    acc = np.asarray(dy.tether.velocities)
+    a_rel = np.asarray(dy.elevator.velocities)[0] - (1 - xi) * acc[k - 1] - xi * acc[k]
+    expect = -float(terms["relative_speed"][0]) / FRICTION_TIME
+    scale = np.linalg.norm(np.asarray(dy.elevator.velocities)[0])
+    assert abs(np.dot(a_rel, tan) - expect) < 1e-9 * scale + 1e-12
