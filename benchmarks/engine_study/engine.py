@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -75,16 +76,16 @@ class Parts:
 
 def make_field(parts: Parts, args):
     """field(t, yt, z, contact) with the climbers' contact springs held fixed, and contact(t, yt, z)."""
-    system, reference, geometry, climbers, coupling = args
+    geometry = args.geometry
 
     def field(t, yt, z, contact):
         geo = type(geometry)(geometry.tangents, geometry.arc, geometry.vertical, contact)
-        dy, _ = I.climb_field(t, parts.join(yt, z), (system, reference, geo, climbers, coupling), axis=-1)
+        dy, _ = I.climb_field(t, parts.join(yt, z), eqx.tree_at(lambda a: a.geometry, args, geo), axis=-1)
         return parts.split(dy)
 
     def terms(t, yt, z, contact=None):
         geo = type(geometry)(geometry.tangents, geometry.arc, geometry.vertical, contact)
-        return I.climb_field(t, parts.join(yt, z), (system, reference, geo, climbers, coupling), axis=-1)[1]
+        return I.climb_field(t, parts.join(yt, z), eqx.tree_at(lambda a: a.geometry, args, geo), axis=-1)[1]
 
     return field, terms
 
@@ -360,7 +361,7 @@ def run(
     step = make_stepper(
         field,
         terms,
-        args[2].arc,
+        args.geometry.arc,
         method,
         w_t,
         w_z,
@@ -370,7 +371,8 @@ def run(
         reuse=reuse,
         extras=extras,
     )
-    system, reference, geometry, climbers, coupling_ = args
+    system, reference, geometry = args.system, args.reference, args.geometry
+    climbers, coupling_ = args.climbers, args.coupling
     vertical = geometry.vertical
 
     def probe(yt0, yt1, h, th):
