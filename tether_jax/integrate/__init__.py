@@ -15,6 +15,7 @@ _EXPORTS = {
     "ENERGY_CHECKS": "diagnosis",
     "ENTRY_POINTS": "options",
     "EnergyDriftError": "diagnosis",
+    "FreeArgs": "state",
     "Interrupted": "chunks",
     "MAX_STEPS_LIMIT": "setup",
     "METHODS": "methods",

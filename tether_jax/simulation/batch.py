@@ -120,7 +120,9 @@ def climb_batch(
     params_l, climbers_l, couplings_l, residual_l = _validated(
         params, equilibria, climbers, couplings, residual_time
     )
-    solvers, native = climb_solvers(solve.native, params_l[0])
+    solvers, native, native_reason = climb_solvers(
+        solve.native, equilibria[0].system(params_l[0]), climbers_l[0], couplings_l[0]
+    )
     arrivals = [float(np.max(np.asarray(cl.profile.end_time))) for cl in climbers_l]
     ends = np.array([a + r if t1 is None else float(t1) for a, r in zip(arrivals, residual_l, strict=True)])
     t_run = positive_float("t1", float(np.max(ends)), "s")
@@ -168,8 +170,9 @@ def climb_batch(
     )
     stats = {
         **climb_stats(
-            records, n_chunks, start, opts, native, first_s=records[0]["wall_time_s"] if records else 0.0
-        ),
+            records, n_chunks, start, opts, native, first_s=records[0]["wall_time_s"] if records else 0.0,
+            native_reason=native_reason,
+        ),  # fmt: skip
         "devices": len(jax.devices()) if devices is None else len(list(devices)),
         "processes": jax.process_count(),
     }

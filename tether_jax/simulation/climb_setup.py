@@ -27,6 +27,7 @@ from ..integrate.methods import SOLVERS
 from ..integrate.options import SaveOptions, SolveOptions
 from ..integrate.state import TetherDeviation
 from ..physics.climber import (
+    ClimbArgs,
     Climber,
     ClimbState,
     ElevatorState,
@@ -128,9 +129,9 @@ def initial_climb_state(
 
 
 def climb_args(params: TetherParams, equilibrium: Equilibrium, climbers: Climber, coupling: Coupling):
-    """The vector field's ``args``: (system, reference, geometry, climbers, coupling), node-major."""
+    """The vector field's ``args``: a :class:`ClimbArgs`, node-major."""
     system = equilibrium.system(params)
-    return (
+    return ClimbArgs(
         system,
         make_reference(system, equilibrium.positions),
         climb_geometry(equilibrium),
@@ -262,7 +263,9 @@ def plan_climb(
     return opts, snap_nodes
 
 
-def climb_stats(records, n_chunks: int, start: float, opts, native: bool, compile_s=None, first_s=None) -> dict:
+def climb_stats(
+    records, n_chunks: int, start: float, opts, native: bool, compile_s=None, first_s=None, native_reason=None
+) -> dict:
     """The statistics a climb (``compile_s``) and a batch of climbs (``first_s``) share, in their
     order of before (``start``: the run's perf_counter)."""
     stats = {"chunks": n_chunks, "chunks_done": len(records), "wall_time_s": time.perf_counter() - start}
@@ -271,7 +274,7 @@ def climb_stats(records, n_chunks: int, start: float, opts, native: bool, compil
     stats["solve_time_s"] = sum(r["wall_time_s"] for r in records)
     if first_s is not None:
         stats["first_chunk_s"] = first_s
-    stats.update(solver=opts.solver, rtol=opts.rtol, atol=opts.atol, native=native)
+    stats.update(solver=opts.solver, rtol=opts.rtol, atol=opts.atol, native=native, native_reason=native_reason)
     return stats
 
 

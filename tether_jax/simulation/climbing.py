@@ -147,7 +147,7 @@ def climb(
     ensure_feasible(params, equilibrium, "climb")
     check_r_min(coupling, params)
     climbers = stack_climbers(climbers)
-    solvers, native = climb_solvers(solve.native, params, climbers)
+    solvers, native, native_reason = climb_solvers(solve.native, equilibrium.system(params), climbers, coupling)
     check_climbers(params, equilibrium, climbers)
     residual_time = choose_residual_time(residual_time)
     arrival = float(np.max(np.asarray(climbers.profile.end_time)))
@@ -189,7 +189,7 @@ def climb(
         "steps": sum(r["steps"] for r in records),
         "accepted_steps": sum(r["accepted_steps"] for r in records),
         "rejected_steps": sum(r["rejected_steps"] for r in records),
-        **climb_stats(records, n_chunks, start, opts, native, compile_s=timing["compile"]),
+        **climb_stats(records, n_chunks, start, opts, native, compile_s=timing["compile"], native_reason=native_reason),
     }
     return Climb.from_records(records, y0, args, snap_nodes, equilibrium, climbers, coupling, stats, failure)
 

@@ -172,7 +172,7 @@ class Stats(eqx.Module, Mapping):
         wall_time_s: this call's wall time (s); batch_wall_time_s: the batch's (one case of a batch).
         compile_time_s, solve_time_s, first_chunk_s: compile, solve and first chunk time (s).
         solver: the solver's name; rtol, atol: its tolerances.
-        native: whether the native kernel stepped.
+        native: whether the native kernel stepped; native_reason: why not (absent when it did).
         devices, processes: the devices and processes of a batch.
     """
 
@@ -191,6 +191,7 @@ class Stats(eqx.Module, Mapping):
     rtol: jax.Array | None = eqx.field(default=None, converter=_float)
     atol: jax.Array | None = eqx.field(default=None, converter=_float)
     native: bool | None = eqx.field(default=None, static=True)
+    native_reason: str | None = eqx.field(default=None, static=True)
     devices: jax.Array | None = eqx.field(default=None, converter=_int)
     processes: jax.Array | None = eqx.field(default=None, converter=_int)
 
