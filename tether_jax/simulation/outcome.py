@@ -74,6 +74,15 @@ class _Item(EnumerationItem):
 
     __hash__ = None
 
+    def __repr__(self):
+        try:
+            names = _names(self)
+        except Exception:  # a traced item has no concrete name
+            return super().__repr__()
+        return f"RunResult.{names}" if isinstance(names, str) else f"RunResult{names.tolist()}"
+
+    __str__ = __repr__
+
 
 # Make the class's items _Item (same value, same enumeration): isinstance, where and promote are unchanged.
 for _name, _item in list(RunResult._name_to_item.items()):
