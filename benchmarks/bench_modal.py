@@ -83,23 +83,24 @@ def _bench_one(n: int) -> dict:
     import scipy.linalg
 
     import tether_jax as tj
-    from tether_jax.modal import analysis as modal
+    from tether_jax.modal import eigen as modal_eigen
+    from tether_jax.modal import jacobian as modal_jacobian
 
     params = tj.TetherParams(n_segments=n)
     eq = tj.solve_equilibrium(params, 30.0)
     system = eq.system(params)
-    blocks_fn = lambda: jax.block_until_ready(modal.jacobian_blocks(system, eq.positions))
+    blocks_fn = lambda: jax.block_until_ready(modal_jacobian.jacobian_blocks(system, eq.positions))
     t0 = time.perf_counter()
     blocks_fn()
     t_compile = time.perf_counter() - t0
     t_jvp, blocks = _best(blocks_fn)
     t_csr, jac = _best(blocks.to_scipy)
-    bal = modal.balancing(system.masses, modal.BALANCE_FREQUENCY * float(params.earth.omega))
-    t_eigs, (lam, _) = _best(lambda: modal._eigs_nearest_zero(jac, 2 * N_MODES + 8, bal), repeats=2)
+    bal = modal_eigen.balancing(system.masses, modal_eigen.BALANCE_FREQUENCY * float(params.earth.omega))
+    t_eigs, (lam, _) = _best(lambda: modal_eigen.eigs_nearest_zero(jac, 2 * N_MODES + 8, bal), repeats=2)
     ours = np.sort(lam[lam.imag > 0].imag)[:N_MODES]
     row = dict(n=n, compile=t_compile, jvp=t_jvp, csr=t_csr, eigs=t_eigs)
     if n <= JACFWD_MAX:
-        dense_fn = lambda: modal.jacobian_dense(system, eq.positions).block_until_ready()
+        dense_fn = lambda: modal_jacobian.jacobian_dense(system, eq.positions).block_until_ready()
         dense_fn()
         row["jacfwd"], _ = _best(dense_fn, 2)
     args = [np.asarray(a) for a in (eq.positions, eq.anchor, eq.masses, eq.stiffness, eq.rest_lengths)]

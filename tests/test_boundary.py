@@ -23,7 +23,8 @@ import tether_jax as tj
 from tether_jax._base.outputs import strict_json
 from tether_jax.cli import main
 from tether_jax.integrate import checkpoints as ck
-from tether_jax.modal.analysis import ModalWarning, modal_analysis
+from tether_jax.modal.analysis import modal_analysis
+from tether_jax.modal.eigen import ModalWarning
 
 
 def run_main(capsys, *argv):
@@ -458,7 +459,7 @@ def test_fewer_modes_than_asked_are_said(capsys):
 
 
 def test_extreme_damping_modal_fails_in_one_line(capsys):
-    """The stated criterion (modal.check_resolvable, docs/modal.md), not what LAPACK returns.
+    """The stated criterion (modal.eigen.check_resolvable, docs/modal.md), not what LAPACK returns.
 
     The balanced state matrix's norm over the frame rate is computed here
     independently (SciPy, from the Jacobian); above RESOLUTION / eps the
@@ -467,20 +468,21 @@ def test_extreme_damping_modal_fails_in_one_line(capsys):
     """
     import scipy.sparse
 
-    from tether_jax.modal import analysis as modal
+    from tether_jax.modal import eigen as modal_eigen
+    from tether_jax.modal import jacobian as modal_jacobian
 
     def ratio(eta):
         p = tj.TetherParams(n_segments=50, damping_time=eta)
         eq = tj.solve_equilibrium(p, 10.0)
         system = eq.system(p).without_tides()
-        jac = modal.jacobian_blocks(system, eq.positions).to_scipy()
+        jac = modal_jacobian.jacobian_blocks(system, eq.positions).to_scipy()
         omega = float(system.earth.omega)
         sm = np.repeat(np.sqrt(np.asarray(system.masses)), 3)  # D = diag(4 omega sqrt(m), sqrt(m))
         d = np.concatenate([4 * omega * sm, sm])
         jb = scipy.sparse.diags(d) @ jac @ scipy.sparse.diags(1 / d)
         return abs(jb).sum(axis=1).max() / omega
 
-    limit = modal.RESOLUTION / np.finfo(float).eps
+    limit = modal_eigen.RESOLUTION / np.finfo(float).eps
     assert ratio(1e300) > limit > ratio(1e8)
     rc, _, err = run_main(
         capsys, "modal", "--latitude", "10", "--segments", "50", "--damping-time", "1e300", "--modes", "7"

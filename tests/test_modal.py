@@ -21,6 +21,8 @@ import scipy.optimize
 from tether_jax import TetherParams, solve_equilibrium
 from tether_jax.cli import main
 from tether_jax.modal import analysis as modal
+from tether_jax.modal import jacobian as modal_jacobian
+from tether_jax.modal import periods as modal_periods
 
 # ---------------------------------------------------------------- fixtures
 
@@ -35,7 +37,7 @@ def damped_case():
 @pytest.fixture(scope="module")
 def dense_jac(damped_case):
     _, eq, system = damped_case
-    return np.asarray(modal.jacobian_dense(system, eq.positions))
+    return np.asarray(modal_jacobian.jacobian_dense(system, eq.positions))
 
 
 # ---------------------------------------------------------------- Jacobian
@@ -43,7 +45,7 @@ def dense_jac(damped_case):
 
 def test_compressed_jacobian_equals_jacfwd(damped_case, dense_jac):
     _, eq, system = damped_case
-    blocks = modal.jacobian_blocks(system, eq.positions)
+    blocks = modal_jacobian.jacobian_blocks(system, eq.positions)
     np.testing.assert_allclose(blocks.to_dense(), dense_jac, rtol=0, atol=1e-15 * np.max(np.abs(dense_jac)))
     # Structure: [[0, I], [K_p, K_v]] and nothing outside the block tridiagonal.
     n = eq.positions.shape[0]
@@ -58,8 +60,8 @@ def test_compressed_jacobian_equals_jacfwd(damped_case, dense_jac):
 def test_jacfwd_matches_central_differences(damped_case, dense_jac):
     _, eq, system = damped_case
     n = eq.positions.shape[0]
-    x0 = np.asarray(modal.equilibrium_state(eq.positions))
-    f = jax.jit(lambda x: modal.flat_vector_field(x, system))
+    x0 = np.asarray(modal_jacobian.equilibrium_state(eq.positions))
+    f = jax.jit(lambda x: modal_jacobian.flat_vector_field(x, system))
     # Steps: 100 m in position (segments are ~8000 km), 1e-3 m/s in velocity.
     steps = np.concatenate([np.full(3 * n, 100.0), np.full(3 * n, 1e-3)])
     fd = np.empty_like(dense_jac)
@@ -138,7 +140,7 @@ def test_shift_invert_matches_dense_eig():
     eq = solve_equilibrium(params, 20.0)
     fast = modal.modal_analysis(params, eq, 8)
     # Independent dense reference: every eigenvalue of the full Jacobian.
-    jac = np.asarray(modal.jacobian_dense(eq.system(params), eq.positions))
+    jac = np.asarray(modal_jacobian.jacobian_dense(eq.system(params), eq.positions))
     lam, vec = scipy.linalg.eig(jac)
     osc = lam.imag > 1e-8 * np.abs(lam)
     order = np.argsort(lam[osc].imag)[:8]
@@ -206,7 +208,7 @@ def test_southern_mirror_has_the_same_modes(undamped_20):
 def test_equator_decouples_in_plane_and_out_of_plane():
     params = TetherParams(n_segments=30)
     eq = solve_equilibrium(params, 0.0)
-    jac = np.asarray(modal.jacobian_dense(eq.system(params), eq.positions))
+    jac = np.asarray(modal_jacobian.jacobian_dense(eq.system(params), eq.positions))
     z = np.zeros(jac.shape[0], bool)
     z[2::3] = True  # z components of positions and velocities
     # The equatorial equilibrium is planar to round-off (z ~ 1e-21 m), so the
@@ -321,7 +323,7 @@ def test_period_gradients_match_finite_differences():
     def periods(u):
         theta = u * scale
         p = eqx.tree_at(lambda q: [getattr(q, k) for k in names], base, [theta[i] for i in range(5)])
-        return modal.mode_periods(p, theta[5], 5)
+        return modal_periods.mode_periods(p, theta[5], 5)
 
     u0 = jnp.ones(6)
     jac_fwd = np.asarray(jax.jacfwd(periods)(u0))
@@ -340,18 +342,18 @@ def test_period_gradients_match_finite_differences():
 
 def test_period_latitude_derivative_vanishes_at_the_equator_and_vmaps():
     params = TetherParams(n_segments=16)
-    grad = jax.grad(lambda lat: modal.mode_periods(params, lat, 4)[0])
+    grad = jax.grad(lambda lat: modal_periods.mode_periods(params, lat, 4)[0])
     # North-south mirror symmetry: every period is even in the latitude.
     assert abs(float(grad(0.0))) < 1e-9 * abs(float(grad(10.0)))
     lats = jnp.array([0.0, 10.0])
-    batched = jax.jit(jax.vmap(lambda lat: modal.mode_periods(params, lat, 4)))(lats)
-    single = np.stack([modal.mode_periods(params, float(lat), 4) for lat in lats])
+    batched = jax.jit(jax.vmap(lambda lat: modal_periods.mode_periods(params, lat, 4)))(lats)
+    single = np.stack([modal_periods.mode_periods(params, float(lat), 4) for lat in lats])
     np.testing.assert_allclose(batched, single, rtol=1e-9)
 
 
 def test_mode_periods_agree_with_modal_analysis(undamped_20):
     params, eq, res = undamped_20
-    np.testing.assert_allclose(modal.mode_periods(params, 20.0, 5), res.periods_h[:5], rtol=1e-10)
+    np.testing.assert_allclose(modal_periods.mode_periods(params, 20.0, 5), res.periods_h[:5], rtol=1e-10)
 
 
 def test_modal_table_rows():

@@ -356,7 +356,7 @@ def test_climb_and_simulate_refuse_an_equilibrium_of_other_params(tether20, othe
     with pytest.raises(ValueError, match=f"solved for other parameters .*params.{field}"):
         tj.simulate(q, eq, t1=10.0, progress=False)
     # Parameters that do not enter the equilibrium may differ.
-    from tether_jax.equilibrium.uniform import params_mismatch
+    from tether_jax.equilibrium.feasibility import params_mismatch
 
     assert params_mismatch(tj.TetherParams(n_segments=N, damping_time=0.5), eq) is None
 

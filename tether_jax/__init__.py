@@ -52,20 +52,20 @@ _EXPORTS = {
     "tether_forces": "physics.dynamics",
     "vector_field": "physics.dynamics",
     "Coupling": "physics.elevator",
-    "Equilibrium": "equilibrium.uniform",
-    "EquilibriumError": "equilibrium.uniform",
-    "EquilibriumStatus": "equilibrium.uniform",
-    "LatitudeError": "equilibrium.uniform",
-    "NoEquilibriumError": "equilibrium.uniform",
-    "closure_residual": "equilibrium.uniform",
-    "max_latitude": "equilibrium.uniform",
+    "Equilibrium": "equilibrium.chain",
+    "EquilibriumError": "equilibrium.chain",
+    "EquilibriumStatus": "equilibrium.chain",
+    "LatitudeError": "equilibrium.chain",
+    "NoEquilibriumError": "equilibrium.chain",
+    "closure_residual": "equilibrium.chain",
+    "max_latitude": "equilibrium.feasibility",
     "solve_equilibrium": "equilibrium.uniform",
-    "ModalError": "modal.analysis",
+    "ModalError": "modal.eigen",
     "ModalResult": "modal.analysis",
-    "ModalWarning": "modal.analysis",
+    "ModalWarning": "modal.eigen",
     "modal_analysis": "modal.analysis",
     "modal_table": "modal.analysis",
-    "mode_periods": "modal.analysis",
+    "mode_periods": "modal.periods",
     "TetherParams": "physics.params",
     "Simulation": "simulation.free",
     "simulate": "simulation.free",
@@ -86,17 +86,17 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:  # what IDEs and type checkers see; at run time each name is imported on first use
-    from .equilibrium.taper import TaperEquilibrium, solve_taper
-    from .equilibrium.uniform import (
+    from .equilibrium.chain import (
         Equilibrium,
         EquilibriumError,
         EquilibriumStatus,
         LatitudeError,
         NoEquilibriumError,
         closure_residual,
-        max_latitude,
-        solve_equilibrium,
     )
+    from .equilibrium.feasibility import max_latitude
+    from .equilibrium.taper import TaperEquilibrium, solve_taper
+    from .equilibrium.uniform import solve_equilibrium
     from .integrate.checkpoints import CheckpointError
     from .integrate.chunks import Interrupted
     from .integrate.diagnosis import (
@@ -108,14 +108,9 @@ if TYPE_CHECKING:  # what IDEs and type checkers see; at run time each name is i
         StateBoundError,
     )
     from .integrate.state import SimState, initial_state
-    from .modal.analysis import (
-        ModalError,
-        ModalResult,
-        ModalWarning,
-        modal_analysis,
-        modal_table,
-        mode_periods,
-    )
+    from .modal.analysis import ModalResult, modal_analysis, modal_table
+    from .modal.eigen import ModalError, ModalWarning
+    from .modal.periods import mode_periods
     from .physics.climber import Climber
     from .physics.constants import J2_EARTH, Earth
     from .physics.control import PIGains, ShapedSpeedProfile, SpeedProfile

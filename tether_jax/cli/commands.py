@@ -69,7 +69,7 @@ def cmd_equilibrium(args) -> int:
 
 
 def cmd_max_latitude(args) -> int:
-    from ..equilibrium.uniform import max_latitude
+    from ..equilibrium.feasibility import max_latitude
 
     params = params_from_args(args)
     record = {

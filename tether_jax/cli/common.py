@@ -186,9 +186,9 @@ def exit_status(exc: BaseException) -> tuple[int, str]:
     unexpected (then with a hint to rerun with --debug).
     """
     # imported here for import cost: --help and bad usage never load the solvers
-    from ..equilibrium.uniform import EquilibriumError
+    from ..equilibrium.chain import EquilibriumError
     from ..integrate.diagnosis import SimulationError
-    from ..modal.analysis import ModalError
+    from ..modal.eigen import ModalError
 
     if isinstance(exc, KeyboardInterrupt):
         text = one_line(exc)

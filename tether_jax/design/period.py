@@ -30,8 +30,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._base.validate import check_int, check_positive, check_range
-from ..equilibrium.uniform import NoEquilibriumError, solve_equilibrium
-from ..modal.analysis import modal_analysis, mode_periods
+from ..equilibrium.chain import NoEquilibriumError
+from ..equilibrium.uniform import solve_equilibrium
+from ..modal.analysis import modal_analysis
+from ..modal.periods import mode_periods
 from ..physics.params import TetherParams
 from .optimize import minimize
 

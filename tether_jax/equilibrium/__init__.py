@@ -8,18 +8,18 @@ from .._base.lazy import lazy_exports
 
 #: public name -> the submodule that defines it
 _EXPORTS = {
-    "Equilibrium": "uniform",
-    "EquilibriumError": "uniform",
-    "EquilibriumStatus": "uniform",
-    "LatitudeError": "uniform",
-    "NoEquilibriumError": "uniform",
-    "RESIDUAL_TOL": "uniform",
+    "Equilibrium": "chain",
+    "EquilibriumError": "chain",
+    "EquilibriumStatus": "chain",
+    "LatitudeError": "chain",
+    "NoEquilibriumError": "chain",
+    "RESIDUAL_TOL": "chain",
     "TaperEquilibrium": "taper",
     "climber_weights": "taper",
-    "closure_residual": "uniform",
-    "ensure_feasible": "uniform",
-    "infeasibility_error": "uniform",
-    "max_latitude": "uniform",
+    "closure_residual": "chain",
+    "ensure_feasible": "feasibility",
+    "infeasibility_error": "feasibility",
+    "max_latitude": "feasibility",
     "solve_equilibrium": "uniform",
     "solve_taper": "taper",
 }

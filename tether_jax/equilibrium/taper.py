@@ -41,7 +41,7 @@ from .._base.validate import check_nonnegative, check_positive, check_range, is_
 from ..physics import forces
 from ..physics.dynamics import TetherSystem, static_residual
 from ..physics.params import TetherParams
-from .uniform import (
+from .chain import (
     RESIDUAL_TOL,
     EquilibriumError,
     anchor_point,

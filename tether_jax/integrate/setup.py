@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._base.validate import count, positive_float
-from ..equilibrium.uniform import ensure_feasible
+from ..equilibrium.feasibility import ensure_feasible
 from .diagnosis import ENERGY_CHECKS, PhysicsBounds
 from .methods import SOLVERS
 from .state import SimState, check_field, initial_state

@@ -24,7 +24,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 from jaxtyping import Array, Float
 
-from ..equilibrium.uniform import Equilibrium
+from ..equilibrium.chain import Equilibrium
 from ..physics.dynamics import TetherDeviation, displacement_accelerations, tidal_power
 
 __all__ = [

@@ -8,19 +8,19 @@ from .._base.lazy import lazy_exports
 
 #: public name -> the submodule that defines it
 _EXPORTS = {
-    "BlockJacobian": "analysis",
+    "BlockJacobian": "jacobian",
     "MODE_KINDS": "analysis",
-    "ModalError": "analysis",
+    "ModalError": "eigen",
     "ModalResult": "analysis",
-    "ModalWarning": "analysis",
+    "ModalWarning": "eigen",
     "analyse_system": "analysis",
     "classify_mode": "analysis",
-    "flat_vector_field": "analysis",
-    "jacobian_blocks": "analysis",
-    "jacobian_dense": "analysis",
+    "flat_vector_field": "jacobian",
+    "jacobian_blocks": "jacobian",
+    "jacobian_dense": "jacobian",
     "modal_analysis": "analysis",
     "modal_table": "analysis",
-    "mode_periods": "analysis",
+    "mode_periods": "periods",
     "modes_from_jacobian": "analysis",
 }
 

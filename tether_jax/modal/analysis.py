@@ -26,7 +26,7 @@ equilibrium by first-order eigenvalue perturbation,
 ``d lambda = w^T (dJ) v / (w^T v)`` with the left eigenvector ``w``, where
 ``(dJ) v`` is a JVP of the Jacobian-vector product, so no dense ``dJ`` exists.
 
-Checks: the equilibrium must be feasible (:func:`tether_jax.equilibrium.uniform.ensure_feasible`),
+Checks: the equilibrium must be feasible (:func:`tether_jax.equilibrium.feasibility.ensure_feasible`),
 the Jacobian finite and resolvable in float64 (:func:`check_resolvable`: the
 balanced state matrix's norm at most ``RESOLUTION / eps`` times the frame's
 rotation rate, else the slow eigenvalues are rounding noise), and a failed
@@ -42,38 +42,39 @@ tides are a time-dependent forcing and are left out of the linearisation
 
 from __future__ import annotations
 
-import functools
 import warnings
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
 import scipy.sparse
-import scipy.sparse.linalg
-from jaxtyping import Array, Float
 
-from .._base.validate import check_int, check_range
-from ..equilibrium.uniform import Equilibrium, ensure_feasible, solve_equilibrium
-from ..physics.dynamics import TetherState, TetherSystem, vector_field
+from .._base.validate import check_int
+from ..equilibrium.chain import Equilibrium
+from ..equilibrium.feasibility import ensure_feasible
+from ..equilibrium.uniform import solve_equilibrium
+from ..physics.dynamics import TetherSystem
 from ..physics.params import TetherParams
+from .eigen import (
+    BALANCE_FREQUENCY,
+    ModalError,
+    ModalWarning,
+    balancing,
+    check_resolvable,
+    eigs_nearest_zero,
+    select_oscillatory,
+)
+from .jacobian import jacobian_blocks
 
 __all__ = [
-    "BlockJacobian",
-    "ModalError",
-    "ModalResult",
-    "ModalWarning",
     "MODE_KINDS",
-    "flat_vector_field",
-    "jacobian_dense",
-    "jacobian_blocks",
-    "modal_analysis",
+    "ModalResult",
     "analyse_system",
-    "modes_from_jacobian",
-    "mode_periods",
-    "modal_table",
     "classify_mode",
+    "modal_analysis",
+    "modal_table",
+    "modes_from_jacobian",
 ]
 
 MAX_MODES = 50
@@ -85,254 +86,6 @@ MODE_KINDS = (
     "longitudinal",
 )
 SECONDS_PER_HOUR = 3600.0
-
-
-class ModalError(RuntimeError):
-    """The eigen-solve of the linearised tether failed; the message says why."""
-
-
-class ModalWarning(UserWarning):
-    """Fewer oscillatory modes were found than were asked for."""
-
-
-# ---------------------------------------------------------------- Jacobian
-def flat_vector_field(x: Float[Array, " 6N"], system: TetherSystem) -> Float[Array, " 6N"]:
-    """:func:`vector_field` on the flat state ``(positions.ravel(), velocities.ravel())``."""
-    n = system.n_nodes
-    state = TetherState(x[: 3 * n].reshape(n, 3), x[3 * n :].reshape(n, 3))
-    out = vector_field(0.0, state, system)
-    return jnp.concatenate([out.positions.ravel(), out.velocities.ravel()])
-
-
-def equilibrium_state(positions: Float[Array, "N 3"]) -> Float[Array, " 6N"]:
-    """Flat state at rest at the given positions."""
-    return jnp.concatenate([positions.ravel(), jnp.zeros(positions.size, positions.dtype)])
-
-
-@jax.jit
-def jacobian_dense(system: TetherSystem, positions: Float[Array, "N 3"]) -> Float[Array, "6N 6N"]:
-    """Reference Jacobian of the flat vector field by ``jax.jacfwd`` (dense)."""
-    return jax.jacfwd(flat_vector_field)(equilibrium_state(positions), system)
-
-
-class BlockJacobian(eqx.Module):
-    """The Jacobian ``[[0, I], [K_p, K_v]]`` as the block diagonals of K_p and K_v.
-
-    ``*_diag[i] = d acc_i / d x_i`` (N, 3, 3); ``*_lower[i] = d acc_{i+1} / d x_i``
-    and ``*_upper[i] = d acc_i / d x_{i+1}`` (N - 1, 3, 3). Units 1/s^2 (p), 1/s (v).
-    """
-
-    kp_diag: Float[Array, "N 3 3"]
-    kp_lower: Float[Array, "N-1 3 3"]
-    kp_upper: Float[Array, "N-1 3 3"]
-    kv_diag: Float[Array, "N 3 3"]
-    kv_lower: Float[Array, "N-1 3 3"]
-    kv_upper: Float[Array, "N-1 3 3"]
-
-    @property
-    def n_nodes(self) -> int:
-        return self.kp_diag.shape[0]
-
-    def to_scipy(self) -> scipy.sparse.csr_matrix:
-        """The 6N x 6N Jacobian as a SciPy CSR matrix (float64)."""
-        n = self.n_nodes
-        rows, cols, vals = [], [], []
-        b, a = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")  # block row b, column a
-        for col_off, diag, lower, upper in (
-            (0, self.kp_diag, self.kp_lower, self.kp_upper),
-            (3 * n, self.kv_diag, self.kv_lower, self.kv_upper),
-        ):
-            for blocks, ri, ci in (
-                (diag, np.arange(n), np.arange(n)),
-                (lower, np.arange(1, n), np.arange(n - 1)),
-                (upper, np.arange(n - 1), np.arange(1, n)),
-            ):
-                blocks = np.asarray(blocks)
-                rows.append((3 * n + 3 * ri[:, None, None] + b[None]).ravel())
-                cols.append((col_off + 3 * ci[:, None, None] + a[None]).ravel())
-                vals.append(blocks.ravel())
-        rows.append(np.arange(3 * n))
-        cols.append(3 * n + np.arange(3 * n))
-        vals.append(np.ones(3 * n))
-        mat = scipy.sparse.coo_matrix(
-            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(6 * n, 6 * n)
-        )
-        return mat.tocsr()
-
-    def to_dense(self) -> np.ndarray:
-        return self.to_scipy().toarray()
-
-
-def _colour_seeds(n: int, dtype) -> Float[Array, "9 N 3"]:
-    """Seed c marks component c % 3 of every node with node % 3 == c // 3."""
-    node = np.arange(n)
-    seeds = np.zeros((9, n, 3))
-    for c in range(9):
-        seeds[c, node[node % 3 == c // 3], c % 3] = 1.0
-    return jnp.asarray(seeds, dtype)
-
-
-def _decompress(out: Float[Array, "9 N 3"]):
-    """Recover the three block diagonals from the 9 compressed products.
-
-    ``out[c, i, b] = sum_j J[(i, b), (j, c % 3)]`` over the j in {i-1, i, i+1}
-    with ``j % 3 == c // 3``: exactly one such j, so each entry is one term.
-    """
-    n = out.shape[1]
-    i = jnp.arange(n)
-    comp = jnp.arange(3)
-
-    def blocks(j_of_i, rows):
-        colour = 3 * (j_of_i[:, None] % 3) + comp[None, :]  # (rows, 3): colour of column (j, a)
-        # block[r, b, a] = out[colour[r, a], rows[r], b]
-        return out[colour[:, None, :], rows[:, None, None], comp[None, :, None]]
-
-    diag = blocks(i, i)
-    lower = blocks(i[:-1], i[1:])  # d acc_{i+1} / d x_i
-    upper = blocks(i[1:], i[:-1])  # d acc_i / d x_{i+1}
-    return diag, lower, upper
-
-
-@jax.jit
-def jacobian_blocks(system: TetherSystem, positions: Float[Array, "N 3"]) -> BlockJacobian:
-    """The Jacobian at rest at ``positions`` from 18 compressed JVPs (exact)."""
-    n = positions.shape[0]
-    x0 = equilibrium_state(positions)
-    seeds = _colour_seeds(n, positions.dtype).reshape(9, 3 * n)
-    zeros = jnp.zeros_like(seeds)
-    tangents = jnp.concatenate(
-        [jnp.concatenate([seeds, zeros], axis=1), jnp.concatenate([zeros, seeds], axis=1)], axis=0
-    )
-    f = lambda x: flat_vector_field(x, system)
-    products = jax.vmap(lambda t: jax.jvp(f, (x0,), (t,))[1])(tangents)  # (18, 6N)
-    acc = products[:, 3 * n :].reshape(18, n, 3)
-    kp = _decompress(acc[:9])
-    kv = _decompress(acc[9:])
-    return BlockJacobian(*kp, *kv)
-
-
-# ---------------------------------------------------------------- eigen-solution
-#: The balancing frequency, in units of the frame's rotation rate (see :func:`balancing`).
-BALANCE_FREQUENCY = 4.0
-
-
-def balancing(masses, frequency) -> np.ndarray:
-    """Diagonal similarity D for the eigen-solve: D J D^-1 has the same eigenvalues.
-
-    In SI units J is badly scaled: K_p ~ 0.1 1/s^2 against eigenvalues
-    ~ 1e-5 1/s, and node masses span three decades (the counterweight). With
-    ``D = diag(frequency sqrt(m), sqrt(m))`` on (positions, velocities) the
-    undamped part becomes ``[[0, W I], [M^-1/2 K M^-1/2 / W, G]]``: symmetric
-    stiffness, skew Coriolis, no mass ratio, so the slow eigenvalues (those
-    near ``frequency``) are well conditioned. Eigenvalues are unchanged.
-    """
-    sm = np.repeat(np.sqrt(np.asarray(masses, float)), 3)
-    return np.concatenate([frequency * sm, sm])
-
-
-#: The accuracy, as a fraction of the frame's rotation rate Omega, to which the modal analysis
-#: must know the eigenvalues nearest zero (see :func:`check_resolvable`).
-RESOLUTION = 1e-4
-
-
-def check_resolvable(jac: scipy.sparse.csr_matrix, balance, omega: float, damped: bool) -> float:
-    """Raise :class:`ModalError` if float64 cannot resolve the slow modes of ``jac``; else the ratio.
-
-    The criterion (independent of the eigen-solver and of the LAPACK build): any
-    backward-stable eigen-solve of the balanced matrix ``J~ = D J D^-1`` (the
-    one the solve sees, :func:`balancing`) returns eigenvalues with errors of
-    order ``eps ||J~||`` (``||.||``: the largest absolute row sum). The slow
-    modes live on the frame's time scale ``Omega``; they are resolved only if
-    ``eps ||J~|| <= RESOLUTION * Omega``, i.e. ``||J~|| / Omega <= RESOLUTION / eps``
-    (about 4.5e11). Undamped tethers stay far below (about 2e7 at n = 1000);
-    Kelvin-Voigt damping adds rates ``~ damping_time * k / m`` and crosses the
-    limit near damping_time = 1e10 s at n = 50 (a tether overdamped in every
-    mode). Above the limit whether an eigenvalue is oscillatory cannot be told
-    from rounding, so the analysis fails with this reason rather than report
-    whatever the eigen-solver returns. Below it an overdamped tether reports
-    its modes with no oscillation: fewer (or no) modes and a :class:`ModalWarning`.
-
-    Returns:
-        ``||J~|| / Omega``.
-    """
-    jb = scipy.sparse.diags(balance) @ jac @ scipy.sparse.diags(1.0 / balance)
-    norm = float(abs(jb).sum(axis=1).max())
-    ratio = norm / omega
-    limit = RESOLUTION / np.finfo(float).eps
-    if not ratio <= limit:
-        why = (
-            ": the Kelvin-Voigt damping rates dominate the state matrix (damping far beyond the modal "
-            "time scales, every mode overdamped): reduce damping_time"
-            if damped
-            else ""
-        )
-        raise ModalError(
-            f"the eigen-solve cannot resolve the slow modes in float64: the balanced state matrix has "
-            f"norm {norm:.3g} 1/s, {ratio:.3g} times the frame's rotation rate {omega:.3g} 1/s, beyond "
-            f"the limit {limit:.3g} (eigenvalues known only to eps * norm = {np.finfo(float).eps * norm:.3g} "
-            f"1/s, more than {RESOLUTION:g} Omega){why}"
-        )
-    return ratio
-
-
-def _eigs_nearest_zero(jac: scipy.sparse.csr_matrix, k: int, balance=None):
-    """The k eigenpairs of ``jac`` nearest zero by ARPACK shift-invert.
-
-    With ``balance`` (a vector d), the solve runs on D J D^-1 and the returned
-    right eigenvectors are those of J.
-    """
-    n = jac.shape[0]
-    if balance is not None:
-        jac = scipy.sparse.diags(balance) @ jac @ scipy.sparse.diags(1.0 / balance)
-    try:
-        if k >= n - 1:  # ARPACK needs k < n - 1: tiny systems go dense
-            lam, vec = scipy.linalg.eig(jac.toarray())
-            order = np.argsort(np.abs(lam))[:k]
-            lam, vec = lam[order], vec[:, order]
-        else:
-            v0 = np.ones(n) / np.sqrt(n)
-            lam, vec = scipy.sparse.linalg.eigs(jac.tocsc(), k=k, sigma=0.0, which="LM", v0=v0, tol=0.0)
-    except (RuntimeError, ValueError, np.linalg.LinAlgError, scipy.sparse.linalg.ArpackError) as err:
-        # ArpackNoConvergence is an ArpackError; a singular J fails splu ("failed to factorize").
-        raise ModalError(
-            f"the eigen-solve for the {k} eigenvalues nearest zero failed ({type(err).__name__}: "
-            f"{' '.join(str(err).split())[:200]}): the linearisation is singular or too badly scaled "
-            "(a zero-stiffness spring, or damping far beyond the modal time scales)"
-        ) from None
-    if balance is not None:
-        vec = vec / balance[:, None]
-    return lam, vec
-
-
-def _left_vectors(jac: scipy.sparse.csr_matrix, lam: np.ndarray, balance=None) -> np.ndarray:
-    """Left eigenvectors w (J^T w = lambda w) by two steps of inverse iteration."""
-    n = jac.shape[0]
-    if balance is not None:
-        jac = scipy.sparse.diags(balance) @ jac @ scipy.sparse.diags(1.0 / balance)
-    jt = jac.T.tocsc().astype(complex)
-    eye = scipy.sparse.identity(n, dtype=complex, format="csc")
-    rng = np.random.default_rng(0)
-    out = np.empty((n, lam.size), complex)
-    for m, lm in enumerate(lam):
-        # A shift a hair off the eigenvalue keeps the factorisation regular.
-        shift = lm * (1.0 + 1e-12) + 1e-300
-        lu = scipy.sparse.linalg.splu((jt - shift * eye).tocsc())
-        w = rng.standard_normal(n) + 1j * rng.standard_normal(n)
-        for _ in range(2):
-            w = lu.solve(w)
-            w /= np.linalg.norm(w)
-        out[:, m] = w
-    if balance is not None:
-        out = out * balance[:, None]  # w^T J = lambda w^T for w = D w~
-    return out
-
-
-def _select_oscillatory(lam, vec, n_modes, osc_rtol=1e-8):
-    """Eigenpairs with Im > 0 (one of each conjugate pair), longest period first."""
-    keep = lam.imag > osc_rtol * np.abs(lam)
-    lam, vec = lam[keep], vec[:, keep]
-    order = np.argsort(lam.imag)
-    return lam[order][:n_modes], vec[:, order][:, :n_modes]
 
 
 class ModalResult(eqx.Module):
@@ -531,11 +284,11 @@ def modes_from_jacobian(
     if dense:
         lam_all, vec_all = scipy.linalg.eig(jac.toarray())
     else:
-        lam_all, vec_all = _eigs_nearest_zero(jac, min(2 * n_modes + 8, jac.shape[0] - 2), bal)
-    lam, vec = _select_oscillatory(lam_all, vec_all, n_modes)
+        lam_all, vec_all = eigs_nearest_zero(jac, min(2 * n_modes + 8, jac.shape[0] - 2), bal)
+    lam, vec = select_oscillatory(lam_all, vec_all, n_modes)
     if lam.size < n_modes and not dense:
-        lam_all, vec_all = _eigs_nearest_zero(jac, min(4 * n_modes + 20, jac.shape[0] - 2), bal)
-        lam, vec = _select_oscillatory(lam_all, vec_all, n_modes)
+        lam_all, vec_all = eigs_nearest_zero(jac, min(4 * n_modes + 20, jac.shape[0] - 2), bal)
+        lam, vec = select_oscillatory(lam_all, vec_all, n_modes)
     warning = None
     if lam.size < n_modes:
         why = (
@@ -582,94 +335,6 @@ def _result(anchor, masses, positions, lam, vec, lam_all, stability_rtol, n_requ
         n_requested=n_requested,
     )
 
-
-# ---------------------------------------------------------------- differentiable periods
-def _eig_callback(n_modes, masses, omega, kp_d, kp_l, kp_u, kv_d, kv_l, kv_u):
-    jac = BlockJacobian(*(np.asarray(a) for a in (kp_d, kp_l, kp_u, kv_d, kv_l, kv_u))).to_scipy()
-    bal = balancing(masses, BALANCE_FREQUENCY * float(omega))
-    lam, vec = _eigs_nearest_zero(jac, min(2 * n_modes + 8, jac.shape[0] - 2), bal)
-    lam, vec = _select_oscillatory(lam, vec, n_modes)
-    if lam.size < n_modes:
-        raise RuntimeError(f"mode_periods: only {lam.size} oscillatory modes found, asked for {n_modes}")
-    w = _left_vectors(jac, lam, bal)
-    return lam, vec.T, w.T
-
-
-def _eigenpairs(blocks: BlockJacobian, system: TetherSystem, n_modes: int):
-    n = blocks.n_nodes
-    shapes = (
-        jax.ShapeDtypeStruct((n_modes,), jnp.complex128),
-        jax.ShapeDtypeStruct((n_modes, 6 * n), jnp.complex128),
-        jax.ShapeDtypeStruct((n_modes, 6 * n), jnp.complex128),
-    )
-    leaves = (
-        system.masses,
-        system.earth.omega,
-        blocks.kp_diag,
-        blocks.kp_lower,
-        blocks.kp_upper,
-        blocks.kv_diag,
-        blocks.kv_lower,
-        blocks.kv_upper,
-    )
-    return jax.pure_callback(
-        functools.partial(_eig_callback, n_modes), shapes, *leaves, vmap_method="sequential"
-    )
-
-
-def _linearisation_point(params: TetherParams, latitude_deg):
-    eq = solve_equilibrium(params, latitude_deg, throw=False)
-    return eq.system(params).without_tides(), eq.positions
-
-
-@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
-def _eigenvalues(params: TetherParams, latitude_deg, n_modes: int):
-    system, positions = _linearisation_point(params, latitude_deg)
-    lam, _, _ = _eigenpairs(jacobian_blocks(system, positions), system, n_modes)
-    return lam
-
-
-@_eigenvalues.defjvp
-def _eigenvalues_jvp(n_modes, primals, tangents):
-    params, latitude_deg = primals
-    system, positions = _linearisation_point(params, latitude_deg)
-    lam, v, w = _eigenpairs(jacobian_blocks(system, positions), system, n_modes)
-    v = jax.lax.stop_gradient(v)
-    w = jax.lax.stop_gradient(w)
-
-    def jv(p, lat, vr):
-        # J(theta) v_r for a fixed real vector v_r: one JVP of the vector field.
-        sys_, pos = _linearisation_point(p, lat)
-        f = lambda x: flat_vector_field(x, sys_)
-        return jax.jvp(f, (equilibrium_state(pos),), (vr,))[1]
-
-    def djv(vr):
-        return jax.jvp(lambda p, lat: jv(p, lat, vr), primals, tangents)[1]
-
-    vecs = jnp.concatenate([v.real, v.imag], axis=0)  # (2 m, 6N)
-    dj = jax.vmap(djv)(vecs)
-    dj_v = dj[:n_modes] + 1j * dj[n_modes:]
-    dlam = jnp.sum(w * dj_v, axis=1) / jnp.sum(w * v, axis=1)
-    return lam, dlam
-
-
-def mode_periods(params: TetherParams, latitude_deg, n_modes: int = 7) -> Float[Array, " n_modes"]:
-    """Periods (h) of the ``n_modes`` slowest oscillatory modes, longest first.
-
-    Differentiable (forward and reverse mode) with respect to every float leaf
-    of ``params`` and ``latitude_deg``, through the equilibrium, by
-    first-order eigenvalue perturbation (simple eigenvalues assumed).
-    Jit-able: the eigen-solve is a host callback. An infeasible equilibrium
-    raises (its physical reason for concrete inputs, an ``eqx.error_if`` under ``jit``).
-    """
-    check_int("n_modes", n_modes, 1, min(MAX_MODES, 3 * (params.n_segments + 1) - 1))
-    check_range("latitude_deg", latitude_deg, -90.0, 90.0, "deg")
-    lat = jnp.asarray(latitude_deg, jnp.float64)
-    # The linearisation point must be a feasible equilibrium (checked without a gradient).
-    eq = solve_equilibrium(jax.lax.stop_gradient(params), jax.lax.stop_gradient(lat), throw=False)
-    ensure_feasible(params, eq, "mode_periods")
-    lam = _eigenvalues(params, lat, n_modes)
-    return eq.status.error_if(2 * jnp.pi / jnp.imag(lam) / SECONDS_PER_HOUR, ~eq.feasible)
 
 
 # ---------------------------------------------------------------- tables

@@ -50,7 +50,7 @@ from .dynamics import (
 from .elevator import contact_spring, coupling_forces, gather_node, node_tangents
 
 if TYPE_CHECKING:  # annotations only: physics imports nothing above it
-    from ..equilibrium.uniform import Equilibrium
+    from ..equilibrium.chain import Equilibrium
 
 __all__ = [
     "ClimbGeometry",

@@ -37,7 +37,8 @@ from collections.abc import Callable, Sequence
 import jax
 import numpy as np
 
-from ..equilibrium.uniform import Equilibrium, ensure_feasible
+from ..equilibrium.chain import Equilibrium
+from ..equilibrium.feasibility import ensure_feasible
 from ..integrate.checkpoints import fingerprint
 from ..integrate.chunks import run_chunks
 from ..physics.climber import Climber, stack_climbers

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._base.validate import count, positive_float
-from ..equilibrium.uniform import Equilibrium
+from ..equilibrium.chain import Equilibrium
 from ..integrate.diagnosis import (
     EnergyDriftError,
     MaxStepsError,

@@ -24,7 +24,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._base.validate import positive_float
-from ..equilibrium.uniform import Equilibrium, ensure_feasible
+from ..equilibrium.chain import Equilibrium
+from ..equilibrium.feasibility import ensure_feasible
 from ..integrate.checkpoints import Checkpoints, fingerprint
 from ..integrate.chunks import run_chunks
 from ..physics.climber import (

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ..equilibrium.uniform import Equilibrium
+from ..equilibrium.chain import Equilibrium
 from ..integrate.checkpoints import Checkpoints, fingerprint
 from ..integrate.diagnosis import diagnose, state_from_record
 from ..integrate.methods import rhs_evaluations

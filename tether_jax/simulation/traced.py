@@ -12,7 +12,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..equilibrium.uniform import Equilibrium
+from ..equilibrium.chain import Equilibrium
 from ..integrate.state import TetherDeviation
 from ..physics import forces
 from ..physics.climber import Climber, ClimbGeometry, ClimbState, ElevatorState

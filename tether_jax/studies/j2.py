@@ -22,8 +22,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._base.outputs import strict_json
-from ..equilibrium.uniform import max_latitude, solve_equilibrium
-from ..modal.analysis import modal_analysis, mode_periods
+from ..equilibrium.feasibility import max_latitude
+from ..equilibrium.uniform import solve_equilibrium
+from ..modal.analysis import modal_analysis
+from ..modal.periods import mode_periods
 from ..physics.constants import J2_EARTH, Earth
 from ..physics.params import TetherParams
 from . import plots

@@ -149,7 +149,7 @@ def sensitivity(params, latitude_deg=0.0, n_modes=N_MODES) -> np.ndarray:
     import jax
     import jax.numpy as jnp
 
-    from ..modal.analysis import mode_periods
+    from ..modal.periods import mode_periods
 
     base = np.array([float(getattr(params, f)) for f in SENSITIVITY_FIELDS])
 

@@ -16,7 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._base.validate import check_positive
-from ..equilibrium.uniform import max_latitude, solve_equilibrium
+from ..equilibrium.feasibility import max_latitude
+from ..equilibrium.uniform import solve_equilibrium
 from ..physics.params import TetherParams
 from . import plots
 

@@ -153,7 +153,7 @@ def linear_response(
     import scipy.sparse
     import scipy.sparse.linalg
 
-    from ..modal.analysis import jacobian_blocks
+    from ..modal.jacobian import jacobian_blocks
 
     system = eq.system(params).without_tides()
     jac = jacobian_blocks(system, eq.positions).to_scipy().tocsc()

@@ -20,7 +20,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..integrate.batching import run_batched
-from ..modal.analysis import MODE_KINDS, SECONDS_PER_HOUR, ModalError, jacobian_blocks, modes_from_jacobian
+from ..modal.analysis import MODE_KINDS, SECONDS_PER_HOUR, modes_from_jacobian
+from ..modal.eigen import ModalError
+from ..modal.jacobian import jacobian_blocks
 from ..physics.params import TetherParams
 from .cases import DEFAULT_MAX_CASES, DEFAULT_MAX_MEMORY_BYTES
 from .dataset import Labelled
@@ -59,7 +61,7 @@ def _modal_host(
     damping,
 ):
     """One case's eigen-solve on the host (a pure_callback): fixed-shape NumPy outputs, never raises."""
-    from ..modal.analysis import BlockJacobian
+    from ..modal.jacobian import BlockJacobian
 
     n = np.asarray(masses).shape[0]
     out = {

@@ -26,7 +26,9 @@ import jax
 import numpy as np
 
 from .._base.validate import check_range
-from ..equilibrium.uniform import RESIDUAL_TOL, EquilibriumStatus, infeasibility_error, solve_equilibrium
+from ..equilibrium.chain import RESIDUAL_TOL, EquilibriumStatus
+from ..equilibrium.feasibility import infeasibility_error
+from ..equilibrium.uniform import solve_equilibrium
 from ..integrate.batching import run_batched
 from ..physics.params import TetherParams
 from .cases import DEFAULT_MAX_CASES, DEFAULT_MAX_MEMORY_BYTES, as_cases, check_size, check_uses, split
