@@ -35,13 +35,10 @@ LAYERS = {
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 100
 #: what issue 19 has still to split (each entry fails the test once it is split: then remove it)
-LONG_MODULES_LEFT = {"equilibrium.uniform", "modal.analysis"}
+LONG_MODULES_LEFT: set[str] = set()
 LONG_FUNCTIONS_LEFT = {
-    "design.climb.design_climb",
-    "equilibrium.uniform.infeasibility_error",
     "simulation.batch.climb_batch",
     "simulation.climbing.climb",
-    "simulation.objective._outputs",
 }
 
 #: the 61 public names of tether_jax before the move into subpackages (issue 19)

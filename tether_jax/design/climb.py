@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -245,8 +246,33 @@ def design_climb(
         ``n_segments``), constraints, iterations, evaluations, wall_s, the
         coefficients, the history, and ``resimulated`` (at ``resimulate_segments``).
     """
-    from scipy.optimize import minimize
+    _check_design(mode, harmonics, bound, maxiter)
+    start = time.perf_counter()
+    params, climber, problem = climb_case(
+        n_segments, latitude, speed=speed, mass=mass, harmonics=harmonics, adjoint=mode, **(case or {})
+    )
+    opt = _optimise(params, climber, problem, harmonics, bound, maxiter)
+    best = _with_coefficients(climber, opt.x)
+    resolved = resimulate_climb(params, best, problem)
+    report = {
+        "study": "climb",
+        "n_segments": int(n_segments),
+        "latitude_deg": float(latitude),
+        "speed_m_s": float(speed),
+        "mass_kg": float(mass),
+        "harmonics": int(harmonics),
+        "mode": mode,
+        **_optimum_report(opt, best, problem, harmonics, bound, resolved["residual_rms"]),
+        "resolved": {k: v for k, v in resolved.items() if k != "series"},
+    }
+    if resimulate_segments is not None:
+        report["resimulated"] = _resimulated(climber, best, problem, opt.x, int(resimulate_segments))
+    report["wall_s"] = time.perf_counter() - start
+    return report
 
+
+def _check_design(mode: str, harmonics: int, bound: float, maxiter) -> None:
+    """The design's own arguments, before any compilation (climb_case checks the climb's)."""
     if mode not in ("forward", "reverse"):
         raise ValueError(f"mode = {mode!r} is invalid: valid values are 'forward', 'reverse'")
     if not (bound > 0 and 2 * harmonics * bound < 0.9):
@@ -256,10 +282,24 @@ def design_climb(
         )
     if int(maxiter) != maxiter or maxiter < 1:
         raise ValueError(f"maxiter = {maxiter!r} is invalid: an integer >= 1")
-    start = time.perf_counter()
-    params, climber, problem = climb_case(
-        n_segments, latitude, speed=speed, mass=mass, harmonics=harmonics, adjoint=mode, **(case or {})
-    )
+
+
+class _Optimum(NamedTuple):
+    """What L-BFGS-B found: its result, the optimum x, the objectives and outputs at x0 and x, the history."""
+
+    result: object
+    x: np.ndarray
+    j0: float
+    out0: object
+    j_final: float
+    out: object
+    history: list
+
+
+def _optimise(params, climber, problem, harmonics: int, bound: float, maxiter) -> _Optimum:
+    """L-BFGS-B on the objective scaled by its value at the paper's profile (x = 0), in the box |x| <= bound."""
+    from scipy.optimize import minimize
+
     history: list[dict] = []
     cache: dict = {}
 
@@ -290,24 +330,23 @@ def design_climb(
     )
     x = np.asarray(result.x)
     j_final, _, out = evaluate(x)
-    best = _with_coefficients(climber, x)
-    resolved = resimulate_climb(params, best, problem)
+    return _Optimum(result, x, j0, out0, j_final, out, history)
+
+
+def _optimum_report(
+    opt: _Optimum, best: Climber, problem, harmonics: int, bound: float, resolved_rms
+) -> dict:
+    """The report's entries on the optimum: objectives, coefficients, constraints, convergence, settings."""
+    result, x, out, out0 = opt.result, opt.x, opt.out, opt.out0
     u = np.linspace(0.0, 1.0, 2001)
     factor = 1.0 + np.asarray(best.profile.modulation(u))
-    report = {
-        "study": "climb",
-        "n_segments": int(n_segments),
-        "latitude_deg": float(latitude),
-        "speed_m_s": float(speed),
-        "mass_kg": float(mass),
-        "harmonics": int(harmonics),
-        "mode": mode,
+    return {
         "objective": "residual_rms (m): sqrt(2) x RMS of the counterweight's lateral and vertical displacement "
         "about their means over the parked window, in quadrature",
-        "objective_initial": j0,
-        "objective_final": j_final,
-        "objective_resolved": resolved["residual_rms"],
-        "improvement": 1.0 - j_final / j0,
+        "objective_initial": opt.j0,
+        "objective_final": opt.j_final,
+        "objective_resolved": resolved_rms,
+        "improvement": 1.0 - opt.j_final / opt.j0,
         "sine": x[:harmonics].tolist(),
         "cosine": x[harmonics:].tolist(),
         "constraints": {
@@ -328,7 +367,7 @@ def design_climb(
         "convergence": "converged"
         if result.success
         else f"L-BFGS-B stopped after {int(result.nit)} iterations: {result.message}",
-        "history": history,
+        "history": opt.history,
         "settings": {
             "solver": problem.solver,
             "rtol": problem.rtol,
@@ -336,17 +375,17 @@ def design_climb(
             "residual_time_h": problem.residual_time / HOUR,
             "saves": problem.saves,
         },
-        "resolved": {k: v for k, v in resolved.items() if k != "series"},
     }
-    if resimulate_segments is not None:
-        big = TetherParams(n_segments=int(resimulate_segments))
-        flat = _with_coefficients(climber, np.zeros_like(x))
-        report["resimulated"] = {
-            "n_segments": int(resimulate_segments),
-            "paper": resimulate_climb(big, flat, problem, solver="dopri8", rtol=1e-8, atol=1.0),
-            "optimum": resimulate_climb(big, best, problem, solver="dopri8", rtol=1e-8, atol=1.0),
-        }
-        sim = report["resimulated"]
-        sim["improvement"] = 1.0 - sim["optimum"]["residual_rms"] / sim["paper"]["residual_rms"]
-    report["wall_s"] = time.perf_counter() - start
-    return report
+
+
+def _resimulated(climber: Climber, best: Climber, problem, x, n_segments: int) -> dict:
+    """The paper's profile and the optimum re-simulated from scratch at ``n_segments`` (Dopri8, rtol 1e-8, atol 1 m)."""
+    big = TetherParams(n_segments=n_segments)
+    flat = _with_coefficients(climber, np.zeros_like(x))
+    sim = {
+        "n_segments": n_segments,
+        "paper": resimulate_climb(big, flat, problem, solver="dopri8", rtol=1e-8, atol=1.0),
+        "optimum": resimulate_climb(big, best, problem, solver="dopri8", rtol=1e-8, atol=1.0),
+    }
+    sim["improvement"] = 1.0 - sim["optimum"]["residual_rms"] / sim["paper"]["residual_rms"]
+    return sim

@@ -245,93 +245,92 @@ def _distance_leaf(climber: Climber):
     return profile.base.distance if hasattr(profile, "base") else profile.distance
 
 
-def _outputs(params, climber, problem, solver):
-    coupling = problem.coupling
-    eq = solve_equilibrium(params, problem.latitude_deg, throw=False)
-    system = eq.system(params)
-    geometry = traced_geometry(eq)
-    if problem.to_geo:
-        distance = distance_to_radius(eq, params.earth.geo_radius) - climber.start_distance
-        climber = eqx.tree_at(_distance_leaf, climber, distance)
-    climbers = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], climber)
-    y0, k0 = start_state(eq, system, climber, coupling, params.tides is not None)
-    n_nodes = eq.positions.shape[0]
-    reference = make_reference(system, eq.positions)
-    reference_cm = reference.component_major()
-    y0_flat, unpack = pack(y0)
-    controller = step_controller(y0, n_nodes, problem.rtol, problem.atol, problem.atol * OMEGA_EARTH, 1.0, [])
-    if problem.adjoint == "forward":
-        adjoint = diffrax.ForwardMode()
-    else:
-        adjoint = diffrax.RecursiveCheckpointAdjoint(checkpoints=problem.checkpoints)
-    vertical = geometry.vertical
-    tangents = geometry.tangents  # node-major (N-1, 3)
+class _Run:
+    """The pieces of one traced climb (closures on its equilibrium, start state and solver settings).
 
-    def field(t, y_flat, a):
-        return flat_rows(climb_field(t, unpack(y_flat), a, axis=0)[0])
+    Built inside the trace: its attributes are traced values, as the closures
+    of one function were before; :func:`_outputs` composes them.
+    """
 
-    def lateral(t, y_flat, _):
-        dx = component_major(unpack(y_flat)).tether.displacements
+    def __init__(self, params, climber, problem, solver):
+        self.problem, self.solver, self.coupling = problem, solver, problem.coupling
+        eq = solve_equilibrium(params, problem.latitude_deg, throw=False)
+        self.eq = eq
+        self.system = system = eq.system(params)
+        self.geometry = traced_geometry(eq)
+        if problem.to_geo:
+            distance = distance_to_radius(eq, params.earth.geo_radius) - climber.start_distance
+            climber = eqx.tree_at(_distance_leaf, climber, distance)
+        self.climber = climber
+        self.climbers = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], climber)
+        y0, self.k0 = start_state(eq, system, climber, self.coupling, params.tides is not None)
+        self.n_nodes = n_nodes = eq.positions.shape[0]
+        self.reference_cm = make_reference(system, eq.positions).component_major()
+        self.y0_flat, self.unpack = pack(y0)
+        self.controller = step_controller(
+            y0, n_nodes, problem.rtol, problem.atol, problem.atol * OMEGA_EARTH, 1.0, []
+        )
+        if problem.adjoint == "forward":
+            self.adjoint = diffrax.ForwardMode()
+        else:
+            self.adjoint = diffrax.RecursiveCheckpointAdjoint(checkpoints=problem.checkpoints)
+
+    def field(self, t, y_flat, a):
+        return flat_rows(climb_field(t, self.unpack(y_flat), a, axis=0)[0])
+
+    def lateral(self, t, y_flat, _):
+        dx = component_major(self.unpack(y_flat)).tether.displacements
         return jnp.max(jnp.abs(dx[:, 1]))
 
-    def parked_save(t, y_flat, _):
-        dx = component_major(unpack(y_flat)).tether.displacements
-        return jnp.max(jnp.abs(dx[:, 1])), dx[-1, 1], jnp.dot(dx[-1], vertical)
+    def parked_save(self, t, y_flat, _):
+        dx = component_major(self.unpack(y_flat)).tether.displacements
+        return jnp.max(jnp.abs(dx[:, 1])), dx[-1, 1], jnp.dot(dx[-1], self.geometry.vertical)
 
-    def node_at(y, node):
-        i = jnp.clip(node, 0, n_nodes - 2)
-        return reference_cm.positions[:, i] + y.tether.displacements[:, i], i
+    def node_at(self, y, node):
+        i = jnp.clip(node, 0, self.n_nodes - 2)
+        return self.reference_cm.positions[:, i] + y.tether.displacements[:, i], i
 
-    def passed(y_flat, node):
+    def passed(self, y_flat, node):
         """(r_e - r_node) . tau_node: positive once the climber has passed tether node ``node``."""
-        y = unpack(y_flat)
-        r_node, i = node_at(y, node)
-        return jnp.dot(y.elevator.positions[:, 0] - r_node, tangents[i])
+        y = self.unpack(y_flat)
+        r_node, i = self.node_at(y, node)
+        return jnp.dot(y.elevator.positions[:, 0] - r_node, self.geometry.tangents[i])
 
-    def gap(y_flat, node):
+    def gap(self, y_flat, node):
         """|r_e - r_node| - R_min (node -1: the anchor): where the capped kink law (16) changes."""
-        y = unpack(y_flat)
-        r_node = jnp.where(node < 0, system.anchor, node_at(y, node)[0])
-        return forces.safe_norm(y.elevator.positions[:, 0] - r_node) - coupling.r_min
+        y = self.unpack(y_flat)
+        r_node = jnp.where(node < 0, self.system.anchor, self.node_at(y, node)[0])
+        return forces.safe_norm(y.elevator.positions[:, 0] - r_node) - self.coupling.r_min
 
-    def solve(t0, t1, y, args, saveat, event=None):
+    def solve(self, t0, t1, y, args, saveat, event=None):
         return diffrax.diffeqsolve(
-            diffrax.ODETerm(field),
-            solver,
+            diffrax.ODETerm(self.field),
+            self.solver,
             t0,
             t1,
             None,
             y,
             args=args,
             saveat=saveat,
-            stepsize_controller=controller,
-            max_steps=problem.max_steps,
-            adjoint=adjoint,
+            stepsize_controller=self.controller,
+            max_steps=self.problem.max_steps,
+            adjoint=self.adjoint,
             event=event,
             throw=False,
         )
 
-    def args_for(k):
-        geo = ClimbGeometry(geometry.tangents, geometry.arc, geometry.vertical, jnp.reshape(k, (1,)))
-        return (system, reference_cm, geo.component_major(), climbers, coupling)
+    def args_for(self, k):
+        g = self.geometry
+        geo = ClimbGeometry(g.tangents, g.arc, g.vertical, jnp.reshape(k, (1,)))
+        return (self.system, self.reference_cm, geo.component_major(), self.climbers, self.coupling)
 
-    profile = climber.profile
-    t_arr = profile.end_time
-    sg = jax.lax.stop_gradient
-    # The climb ends one float below the arrival (its last stages still see the
-    # drive), with the derivative of t_arr itself.
-    below = t_arr - (sg(t_arr) - jnp.nextafter(sg(t_arr), 0.0))
-    t_start = jnp.asarray(jnp.nextafter(0.0, 1.0))
-    root_finder = optx.Newton(rtol=0.0, atol=1e-9 * (1.0 + sg(t_arr)))
-    u = jnp.linspace(0.0, 1.0, problem.saves)
-    climb_ts = u * below  # the climb's saves (each stretch saves those it holds)
-
-    def stretch_event(k, phase):
+    def stretch_event(self, k, phase, root_finder):
         # Phase 0: away from both nodes; 1: within R_min of the upper node k;
         # 2: within R_min of the lower node k - 1. Inactive conditions are
         # constants (they never change sign), so a stretch cannot end at once
         # on the condition that started it.
         on = lambda p, x, off: jnp.where(phase == p, x, off)  # noqa: E731
+        passed, gap = self.passed, self.gap
         return diffrax.Event(
             (
                 lambda t, y, args, **kw: on(1, passed(y, k), -1.0),  # passes node k: next spring
@@ -342,6 +341,14 @@ def _outputs(params, climber, problem, solver):
             root_finder=root_finder,
             direction=(True, False, False, True),
         )
+
+
+def _climb_stretches(run: _Run, below, t_start, climb_ts, root_finder):
+    """The climb to one float below the arrival, stretch by stretch (a ``lax.scan``).
+
+    Returns (y at the arrival, the last contact spring, ok, per-stretch maxima
+    of the lateral deflection at the climb's saves, per-stretch step counts).
+    """
 
     @jax.checkpoint
     def segment(carry, _):
@@ -354,9 +361,9 @@ def _outputs(params, climber, problem, solver):
         # Saving at every climb time clipped into [t, t1] keeps the shapes fixed;
         # the times outside the stretch are masked out below.
         saveat = diffrax.SaveAt(
-            subs=[diffrax.SubSaveAt(ts=jnp.clip(climb_ts, t, t1), fn=lateral), diffrax.SubSaveAt(t1=True)]
+            subs=[diffrax.SubSaveAt(ts=jnp.clip(climb_ts, t, t1), fn=run.lateral), diffrax.SubSaveAt(t1=True)]
         )
-        sol = solve(t, t1, y, args_for(k), saveat, stretch_event(k, phase))
+        sol = run.solve(t, t1, y, run.args_for(k), saveat, run.stretch_event(k, phase, root_finder))
         up, back, enter, leave = sol.event_mask if sol.event_mask is not None else (False,) * 4
         fine = (sol.result == diffrax.RESULTS.successful) | (sol.result == diffrax.RESULTS.event_occurred)
         t_next, y_next = sol.ts[1][0], sol.ys[1][0]
@@ -371,16 +378,35 @@ def _outputs(params, climber, problem, solver):
             sol.stats["num_steps"],
         )
 
-    phase0 = jnp.where(gap(y0_flat, k0 - 1) < 0, 2, jnp.where(gap(y0_flat, k0) < 0, 1, 0))
+    y0_flat, k0 = run.y0_flat, run.k0
+    phase0 = jnp.where(run.gap(y0_flat, k0 - 1) < 0, 2, jnp.where(run.gap(y0_flat, k0) < 0, 1, 0))
     carry0 = (t_start, y0_flat, k0, phase0, jnp.asarray(False), jnp.asarray(True))
     (t_last, y_arr, k_last, _, done, ok_climb), (climb_max, climb_steps) = jax.lax.scan(
-        segment, carry0, None, length=3 * (n_nodes - 1) + 1
+        segment, carry0, None, length=3 * (run.n_nodes - 1) + 1
     )
     ok_climb = ok_climb & done  # the last stretch ended at the arrival, not at a node
+    return y_arr, k_last, ok_climb, climb_max, climb_steps
+
+
+def _outputs(params, climber, problem, solver):
+    run = _Run(params, climber, problem, solver)
+    profile = run.climber.profile
+    t_arr = profile.end_time
+    sg = jax.lax.stop_gradient
+    # The climb ends one float below the arrival (its last stages still see the
+    # drive), with the derivative of t_arr itself.
+    below = t_arr - (sg(t_arr) - jnp.nextafter(sg(t_arr), 0.0))
+    t_start = jnp.asarray(jnp.nextafter(0.0, 1.0))
+    root_finder = optx.Newton(rtol=0.0, atol=1e-9 * (1.0 + sg(t_arr)))
+    u = jnp.linspace(0.0, 1.0, problem.saves)
+    climb_ts = u * below  # the climb's saves (each stretch saves those it holds)
+    y_arr, k_last, ok_climb, climb_max, climb_steps = _climb_stretches(
+        run, below, t_start, climb_ts, root_finder
+    )
 
     t_end = t_arr + problem.residual_time
     ts_park = t_arr + u * (t_end - t_arr)
-    sol = solve(t_arr, t_end, y_arr, args_for(k_last), diffrax.SaveAt(ts=ts_park, fn=parked_save))
+    sol = run.solve(t_arr, t_end, y_arr, run.args_for(k_last), diffrax.SaveAt(ts=ts_park, fn=run.parked_save))
     park_lat, cw_lat, cw_vert = sol.ys
     ok_park = sol.result == diffrax.RESULTS.successful
     # Each climb save from the stretch that holds it (a boundary save from
@@ -389,7 +415,7 @@ def _outputs(params, climber, problem, solver):
     series = jnp.concatenate([climb_lat, park_lat])
     top = jnp.max(series)
     margin = peak_margin(series, top)
-    ok = ok_climb & ok_park & eq.feasible & jnp.all(jnp.isfinite(series))
+    ok = ok_climb & ok_park & run.eq.feasible & jnp.all(jnp.isfinite(series))
     nan = jnp.asarray(jnp.nan)
 
     def guard(x):
@@ -408,7 +434,7 @@ def _outputs(params, climber, problem, solver):
         counterweight_vertical=cw_vert,
         parked_ts=ts_park,
         steps=jnp.sum(climb_steps) + sol.stats["num_steps"],
-        switches=k_last - k0,
+        switches=k_last - run.k0,
         successful=ok,
     )
 
