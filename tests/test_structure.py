@@ -35,12 +35,8 @@ LAYERS = {
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 100
 #: what issue 19 has still to split (each entry fails the test once it is split: then remove it)
-LONG_MODULES_LEFT = {"equilibrium.uniform", "modal.analysis"}
-LONG_FUNCTIONS_LEFT = {
-    "design.climb.design_climb",
-    "equilibrium.uniform.infeasibility_error",
-    "simulation.objective._outputs",
-}
+LONG_MODULES_LEFT: set[str] = set()
+LONG_FUNCTIONS_LEFT: set[str] = set()
 
 #: the 61 public names of tether_jax before the move into subpackages (issue 19)
 PUBLIC_NAMES = """

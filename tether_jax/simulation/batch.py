@@ -37,7 +37,8 @@ import jax
 import numpy as np
 
 from .._base.validate import positive_float
-from ..equilibrium.uniform import Equilibrium, ensure_feasible
+from ..equilibrium.chain import Equilibrium
+from ..equilibrium.feasibility import ensure_feasible
 from ..integrate.checkpoints import fingerprint
 from ..integrate.chunks import run_chunks
 from ..integrate.options import Checks, RunOptions, SaveOptions, SolveOptions, resolve_options
