@@ -46,7 +46,7 @@ def fast_climb20(tether20):
 def test_a_climb_visits_every_segment_once_in_order(fast_climb20, tether20):
     p, eq = tether20
     c = fast_climb20
-    k = c.track["contact"][:, 0].astype(int)
+    k = np.asarray(c.track["contact"][:, 0]).astype(int)  # a Climb holds jax arrays (issue 19)
     assert np.all(np.diff(k) >= 0), "the contact spring went back during a monotone climb"
     # It reaches the spring where the tether crosses the GEO radius, and every one below it.
     r = np.linalg.norm(np.asarray(eq.positions), axis=1)
@@ -67,7 +67,7 @@ def test_a_descent_goes_back_through_the_segments(tether20):
     c = climb(
         p, eq, Climber(prof, start_distance=start, direction=-1.0), residual_time=2 * HOUR, progress=False
     )
-    k = c.track["contact"][:, 0].astype(int)
+    k = np.asarray(c.track["contact"][:, 0]).astype(int)  # a Climb holds jax arrays (issue 19)
     assert np.all(np.diff(k) <= 0) and k[0] > k[-1]
     assert c.track["distance"][-1, 0] == pytest.approx(start - 25e6, rel=1e-3)
 
