@@ -222,8 +222,23 @@ def _bodies(tab: diffrax.ButcherTableau, system, t0, h):
     return jnp.ravel(positions).astype(jnp.float64), mu.astype(jnp.float64), int(mu.shape[0])
 
 
+#: the TetherSystem terms of MODEL.md 10 the kernels do not carry (the pure-JAX step does)
+UNSUPPORTED_TERMS = ("dampers", "anchor_motion")
+
+
+def refuse_unsupported(system) -> None:
+    """ValueError when ``system`` has a term the kernels lack (harvesting dampers, anchor motion)."""
+    extra = [name for name in UNSUPPORTED_TERMS if getattr(system, name, None) is not None]
+    if extra:
+        raise ValueError(
+            f"the native kernel carries no {' or '.join(extra)} (MODEL.md 10): step with native=False, "
+            "the pure-JAX solvers"
+        )
+
+
 def _kernel_inputs(args):
     system, _, reference_cm = args
+    refuse_unsupported(system)
     return (
         jnp.ravel(reference_cm.positions),
         jnp.ravel(reference_cm.differences),

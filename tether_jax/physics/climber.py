@@ -38,6 +38,7 @@ from jaxtyping import Array, Float, Int
 from .._base.validate import check_nonnegative, check_positive, is_concrete
 from . import forces
 from .control import PIGains, SpeedProfile, drive_force
+from .dampers import damper_power, spring_damping
 from .dynamics import (
     Reference,
     TetherDeviation,
@@ -136,12 +137,18 @@ class ElevatorState(eqx.Module):
 
 class ClimbState(eqx.Module):
     """The integrated state of a climb: the tether's deviation, the elevators, the damping's work (J),
-    and with tides (else None) the work of the tidal forces on tether and elevators (J)."""
+    and with tides (else None) the work of the tidal forces on tether and elevators (J).
+
+    ``damper_work``: with harvesting dampers (``system.dampers``; else None), the
+    work they have done on the tether (J, <= 0; :mod:`tether_jax.physics.dampers`),
+    kept apart from the Kelvin-Voigt ``damping_work``.
+    """
 
     tether: TetherDeviation
     elevator: ElevatorState
     damping_work: Float[Array, ""]
     tidal_work: Float[Array, ""] | None = None
+    damper_work: Float[Array, ""] | None = None
 
 
 class ClimbGeometry(eqx.Module):
@@ -278,7 +285,7 @@ def climb_terms(
     fixed (else found from the state).
     """
     k, ka, has_a, r_a, v_a, r_b, v_b = _contact(system, r, vel, geometry, r_e, axis, contact)
-    stiffness, rest, damping = system.stiffness[k], system.rest_lengths[k], system.damping[k]
+    stiffness, rest, damping = system.stiffness[k], system.rest_lengths[k], spring_damping(system)[k]
     c = r_b - r_a
     chord = forces.safe_norm(c)
     tan = c / chord
@@ -384,6 +391,8 @@ def _loads(t, system, geometry, climbers, coupling, elevator, axis):
         terms["damping_power"] = -jnp.sum(
             jnp.where(length >= system.rest_lengths, system.damping * rate**2, 0.0)
         )
+        if system.dampers is not None:
+            terms["damper_power"] = damper_power(system.dampers, rate, length >= system.rest_lengths)
         return extra, terms
 
     return load
@@ -412,7 +421,8 @@ def climb_field(t, y: ClimbState, args, axis: int = -1):
     if y.tidal_work is not None:
         r = reference.positions + dev.displacements
         d_tides = tidal_power(system, r, dev.velocities, t, axis) + jnp.sum(terms["tidal_power"])
-    dy = ClimbState(TetherDeviation(dev.velocities, acc), d_elevator, terms["damping_power"], d_tides)
+    d_dampers = None if y.damper_work is None else terms.get("damper_power", jnp.zeros(()))
+    dy = ClimbState(TetherDeviation(dev.velocities, acc), d_elevator, terms["damping_power"], d_tides, d_dampers)
     return dy, terms
 
 

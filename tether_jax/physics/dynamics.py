@@ -22,6 +22,7 @@ from jaxtyping import Array, Float
 
 from . import forces
 from .constants import Earth
+from .dampers import Dampers, spring_damping
 from .tides import Tides
 
 
@@ -52,6 +53,8 @@ class TetherSystem(eqx.Module):
 
     Spring j (0-based index j) joins node j-1 to node j; node -1 is the anchor.
     ``tides``: the lunisolar forcing (None: none, the paper's model).
+    ``dampers``: harvesting dampers (:mod:`tether_jax.physics.dampers`; None: none),
+    put on with :func:`tether_jax.physics.dampers.with_dampers` (which adds their mass).
     """
 
     anchor: Float[Array, "3"]
@@ -61,6 +64,7 @@ class TetherSystem(eqx.Module):
     damping: Float[Array, " N"]
     earth: Earth
     tides: Tides | None = None
+    dampers: Dampers | None = None
 
     @property
     def n_nodes(self) -> int:
@@ -69,8 +73,9 @@ class TetherSystem(eqx.Module):
     def without_tides(self) -> TetherSystem:
         """The same system without the tidal forcing (for the static and modal analyses)."""
         return TetherSystem(
-            self.anchor, self.masses, self.stiffness, self.rest_lengths, self.damping, self.earth
-        )
+            self.anchor, self.masses, self.stiffness, self.rest_lengths, self.damping, self.earth,
+            dampers=self.dampers,
+        )  # fmt: skip
 
 
 def external_acceleration(system: TetherSystem, r, t, axis: int = -1):
@@ -95,7 +100,8 @@ def tidal_power(system: TetherSystem, r, velocities, t, axis: int = -1) -> Float
 def _forces_from(system: TetherSystem, r, d, d_dot, axis: int = -1):
     """(spring forces, node forces): each spring's force on its lower node, and the
     spring, damping and gravity forces on every node (eq. 5)."""
-    f_spring = forces.spring_forces(d, d_dot, system.stiffness, system.rest_lengths, system.damping, axis)
+    damping = spring_damping(system)  # system.damping itself without dampers
+    f_spring = forces.spring_forces(d, d_dot, system.stiffness, system.rest_lengths, damping, axis)
     f_grav = jnp.expand_dims(system.masses, axis) * forces.gravity(r, system.earth, axis)
     return f_spring, forces.net_spring_force(f_spring, axis) + f_grav
 

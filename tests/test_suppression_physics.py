@@ -1,0 +1,187 @@
+"""The suppression means of MODEL.md 10 as physics terms (issue 21 item 1), at small n.
+
+Each is checked by an independent criterion: the damper force against the
+gradient of its Rayleigh dissipation function, Newton's third law, a slack
+spring, the Jacobi balance of a short climb closing with the new energy books.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import tether_jax as tj
+from tether_jax.physics import forces
+from tether_jax.physics.climber import climb_energy, climb_field
+from tether_jax.physics.dampers import Dampers, harvested_energy, with_dampers
+from tether_jax.physics.dynamics import displacement_accelerations, make_reference, tether_forces
+from tether_jax.simulation.climb_setup import climb_args, initial_climb_state, paper_climber
+
+N_SEG = 10
+
+
+@pytest.fixture(scope="module")
+def tether():
+    p = tj.TetherParams(n_segments=N_SEG)
+    eq = tj.solve_equilibrium(p, 30.0)
+    return p, eq, eq.system(p)
+
+
+def _motion(eq, seed=0, scale=1.0):
+    rng = np.random.default_rng(seed)
+    n = eq.positions.shape[0]
+    return jnp.asarray(scale * rng.normal(size=(n, 3))), jnp.asarray(rng.normal(size=(n, 3)))
+
+
+# ---------------------------------------------------------------- dampers
+def test_zero_dampers_change_nothing(tether):
+    """c = 0 everywhere: the accelerations are today's to the last bit."""
+    _, eq, system = tether
+    dx, v = _motion(eq)
+    ref = make_reference(system, eq.positions)
+    damped = with_dampers(system, Dampers(jnp.zeros(system.masses.shape[0])))
+    a0 = displacement_accelerations(system, ref, dx, v)
+    a1 = displacement_accelerations(damped, ref, dx, v)
+    assert np.array_equal(np.asarray(a0), np.asarray(a1))
+
+
+def test_damper_force_is_minus_the_gradient_of_the_rayleigh_function(tether):
+    """The dampers' node forces equal -dR/dv, R = sum_j c_j (d_j' . d_j/|d_j|)^2 / 2 over taut springs."""
+    _, eq, system = tether
+    n = system.masses.shape[0]
+    c = jnp.asarray(np.random.default_rng(1).uniform(1e3, 1e4, n))
+    damped = eqx.tree_at(
+        lambda s: s.dampers, system, Dampers(c, mass_per_coefficient=0.0), is_leaf=lambda x: x is None
+    )
+    pos = eq.positions
+    _, v = _motion(eq, 2)
+    d = forces.chain_differences(system.anchor, pos)
+    taut = np.asarray(forces.safe_norm(d) >= system.rest_lengths)
+    assert taut.all()
+
+    def rayleigh(vel):
+        d_dot = forces.chain_differences(jnp.zeros(3), vel)
+        rate = jnp.sum(d_dot * d, axis=-1) / jnp.linalg.norm(d, axis=-1)
+        return 0.5 * jnp.sum(c * rate**2)
+
+    extra = tether_forces(damped, pos, v) - tether_forces(system, pos, v)
+    expect = -jax.grad(rayleigh)(v)
+    np.testing.assert_allclose(
+        np.asarray(extra), np.asarray(expect), rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(expect)))
+    )
+    # Its power is -2 R: what damper_power books.
+    assert float(jnp.sum(extra * v)) == pytest.approx(-2.0 * float(rayleigh(v)), rel=1e-9)
+
+
+def test_damper_on_one_spring_is_equal_and_opposite_and_zero_when_slack(tether):
+    _, eq, system = tether
+    j = 4  # spring 4 joins nodes 3 and 4
+    dampers = Dampers.on(system.masses.shape[0], [j], 5e3, mass_per_coefficient=0.0)
+    damped = eqx.tree_at(lambda s: s.dampers, system, dampers, is_leaf=lambda x: x is None)
+    _, v = _motion(eq, 3)
+    extra = np.asarray(tether_forces(damped, eq.positions, v) - tether_forces(system, eq.positions, v))
+    others = np.delete(extra, [j - 1, j], axis=0)
+    assert np.all(others == 0.0)
+    assert np.linalg.norm(extra[j]) > 0
+    np.testing.assert_allclose(extra[j - 1], -extra[j], rtol=1e-12, atol=0)
+    # Slack: bring node j down to within its rest length of node j-1: no damper force at all.
+    pos = np.array(eq.positions)
+    d = pos[j] - pos[j - 1]
+    pos[j] = pos[j - 1] + 0.9 * float(system.rest_lengths[j]) * d / np.linalg.norm(d)
+    slack = tether_forces(damped, jnp.asarray(pos), v) - tether_forces(system, jnp.asarray(pos), v)
+    assert np.all(np.asarray(slack) == 0.0)
+
+
+def test_damper_mass_is_shared_by_the_two_nodes_of_each_spring(tether):
+    _, _, system = tether
+    n = system.masses.shape[0]
+    dampers = Dampers.on(n, [0, 3, n - 1], [2e3, 4e3, 6e3], mass_per_coefficient=2e-3)
+    added = np.asarray(with_dampers(system, dampers).masses - system.masses)
+    expect = np.zeros(n)
+    expect[0] += 2.0  # spring 0: the anchor carries the other half
+    expect[[2, 3]] += 4.0
+    expect[[n - 2, n - 1]] += 6.0
+    np.testing.assert_allclose(added, expect, rtol=1e-12)
+    assert float(dampers.total_mass) == pytest.approx(24.0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, word",
+    [
+        ({"coefficients": [1.0, -2.0]}, "Dampers.coefficients = -2.0"),
+        ({"coefficients": [1.0], "efficiency": 1.5}, "Dampers.efficiency = 1.5"),
+        ({"coefficients": [1.0], "mass_per_coefficient": -1.0}, "Dampers.mass_per_coefficient = -1.0"),
+    ],
+)
+def test_bad_dampers_are_refused_with_one_line(kwargs, word):
+    with pytest.raises(ValueError, match="valid range") as err:
+        Dampers(**kwargs)
+    assert word in str(err.value) and "\n" not in str(err.value)
+
+
+def test_native_kernel_refuses_dampers(tether):
+    from tether_jax.native.kernel import refuse_unsupported
+
+    _, _, system = tether
+    refuse_unsupported(system)  # today's system passes
+    damped = with_dampers(system, Dampers(jnp.ones(system.masses.shape[0])))
+    with pytest.raises(ValueError, match="native kernel carries no dampers"):
+        refuse_unsupported(damped)
+
+
+# ---------------------------------------------------------------- the climb's energy books
+def _solve(field, y0, args, t1):
+    term = diffrax.ODETerm(lambda t, y, a: field(t, y, a)[0])
+    sol = diffrax.diffeqsolve(
+        term, diffrax.Dopri8(), 0.0, t1, 1.0, y0, args=args,
+        stepsize_controller=diffrax.PIDController(rtol=1e-11, atol=1e-6), max_steps=200_000,
+    )  # fmt: skip
+    assert sol.result == diffrax.RESULTS.successful
+    return jax.tree_util.tree_map(lambda x: x[-1], sol.ys)
+
+
+def parked_climb(p, eq, system, *, seed=4, t1=600.0):
+    """A climber parked (its profile starts after t1) on a tether set moving: (args, y0, y1)."""
+    climber = paper_climber(eq, p, start_time=1e7, mass=1.0)  # light: a small kink
+    coupling = tj.Coupling()
+    y0 = initial_climb_state(p, eq, tj.physics.stack_climbers(climber), coupling)
+    _, v = _motion(eq, seed)
+    v = v.at[:3].set(0.0)  # the climber's end of the tether starts at rest: its kink stays small
+    y0 = eqx.tree_at(lambda y: y.tether.velocities, y0, v)
+    args = (system,) + climb_args(p, eq, tj.physics.stack_climbers(climber), coupling)[1:]
+    return args, y0
+
+
+def _balance(args, y0, y1):
+    e0, e1 = climb_energy(*args, y0), climb_energy(*args, y1)
+    work = float(jnp.sum(y1.elevator.drive_work)) + float(y1.damping_work)
+    for leaf in ("damper_work",):
+        if getattr(y1, leaf) is not None:
+            work += float(getattr(y1, leaf))
+    return float(e1 - e0) - work
+
+
+def test_climb_jacobi_balance_closes_with_the_damper_work(tether):
+    p, eq, system = tether
+    n = system.masses.shape[0]
+    dampers = Dampers.on(n, [1, 5, 9], 2e4)
+    damped = with_dampers(system, dampers)
+    args, y0 = parked_climb(p, eq, damped)
+    y0 = dataclasses.replace(y0, damper_work=jnp.zeros(()))
+    y1 = _solve(climb_field, y0, args, 600.0)
+    work = float(y1.damper_work)
+    balance = _balance(args, y0, y1)
+    print(
+        f"damper work {work:.4g} J, harvested {float(harvested_energy(dampers, work)):.4g} J, balance {balance:.3g} J"
+    )
+    assert work < 0 and abs(work) > 1e3
+    assert abs(balance) < 1e-6 * abs(work)
+    # Without the damper book the balance is off by the damper work (the book is needed and right).
+    assert abs(balance + work) == pytest.approx(abs(work), rel=1e-6)
+    assert float(harvested_energy(dampers, work)) == pytest.approx(-0.5 * work)
