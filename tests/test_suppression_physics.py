@@ -185,3 +185,91 @@ def test_climb_jacobi_balance_closes_with_the_damper_work(tether):
     # Without the damper book the balance is off by the damper work (the book is needed and right).
     assert abs(balance + work) == pytest.approx(abs(work), rel=1e-6)
     assert float(harvested_energy(dampers, work)) == pytest.approx(-0.5 * work)
+
+
+# ---------------------------------------------------------------- climber motion
+from tether_jax.physics.profiles import ReversingSpeedProfile  # noqa: E402
+
+BASE = tj.SpeedProfile(
+    distance=200e3, cruise_speed=50.0, accel_distance=25e3, decel_time=1000.0, start_time=30.0
+)
+
+
+def _quad(f, a, b, pieces=200, order=20):
+    """Gauss-Legendre on ``pieces`` equal pieces of [a, b] (the profile's joints fall on piece ends)."""
+    x, w = np.polynomial.legendre.leggauss(order)
+    edges = jnp.linspace(a, b, pieces + 1)
+    mid, half = 0.5 * (edges[1:] + edges[:-1]), 0.5 * (edges[1:] - edges[:-1])
+    t = (mid[:, None] + half[:, None] * jnp.asarray(x)[None]).ravel()
+    return jnp.sum(jax.vmap(f)(t).reshape(pieces, order) * (half[:, None] * jnp.asarray(w)[None]))
+
+
+def _reversing(stretch=0.05):
+    return ReversingSpeedProfile(BASE, jnp.array([0.0, 0.3, -0.1]), jnp.array([0.8, 0.0, 0.2]), stretch)
+
+
+def test_zero_coefficients_are_the_base_profile():
+    flat = ReversingSpeedProfile.flat(BASE, 3)
+    t = jnp.linspace(0.0, 6000.0, 601)
+    np.testing.assert_allclose(
+        np.asarray(jax.vmap(flat.speed)(t)), np.asarray(jax.vmap(BASE.speed)(t)), atol=1e-12
+    )
+    np.testing.assert_allclose(
+        np.asarray(jax.vmap(flat.travelled)(t)),
+        np.asarray(jax.vmap(BASE.travelled)(t)),
+        rtol=1e-13,
+        atol=1e-9,
+    )
+    assert float(flat.end_time) == float(BASE.end_time)
+
+
+def test_reversing_profile_covers_the_distance_and_its_gradient_is_zero():
+    prof = _reversing()
+    t0, t1 = float(prof.start_time), float(prof.end_time)
+    assert float(prof.travel_time) == pytest.approx(1.05 * float(BASE.travel_time), rel=1e-15)
+    v = np.asarray(jax.vmap(prof.speed)(jnp.linspace(t0, t1, 4001)))
+    assert v.min() < -1.0  # it backs up
+    distance = float(_quad(prof.speed, t0, t1))
+    assert distance == pytest.approx(200e3, rel=1e-10)
+    # H(t) is the integral of V (the closed form against the quadrature), mid-trip.
+    tm = t0 + 0.37 * (t1 - t0)
+    assert float(prof.travelled(tm)) == pytest.approx(float(_quad(prof.speed, t0, tm, pieces=1000)), rel=1e-6)
+
+    def dist(sine, cosine):
+        p = ReversingSpeedProfile(BASE, sine, cosine, prof.stretch)
+        return _quad(p.speed, t0, t1)
+
+    g = jax.grad(dist, argnums=(0, 1))(prof.sine, prof.cosine)
+    scale = 50.0 * t1  # v_c T, the distance per unit coefficient
+    assert np.max(np.abs(np.concatenate([np.asarray(x) for x in g]))) < 1e-9 * scale
+    # ... while the distance covered by mid-trip does depend on them (the check can fail).
+    mid = jax.grad(lambda s: ReversingSpeedProfile(BASE, s, prof.cosine, prof.stretch).travelled(tm))(
+        prof.sine
+    )
+    assert np.max(np.abs(np.asarray(mid))) > 1e-2 * scale
+
+
+def test_trip_time_bound_is_refused_with_one_line():
+    ReversingSpeedProfile.flat(BASE, 2, stretch=0.1)  # at the bound: fine
+    with pytest.raises(
+        ValueError, match=r"ReversingSpeedProfile.stretch = 0.2 is invalid: valid range is \[0.0, 0.1\]"
+    ):
+        ReversingSpeedProfile.flat(BASE, 2, stretch=0.2)
+    ReversingSpeedProfile.flat(BASE, 2, stretch=0.2, max_trip_increase=0.25)
+    with pytest.raises(ValueError, match="max_trip_increase = -0.1"):
+        ReversingSpeedProfile.flat(BASE, 2, max_trip_increase=-0.1)
+
+
+def test_reversing_profile_drives_the_climb_field(tether):
+    """The climb's field takes it as any profile: the drive's target is its V(t), on the pure-JAX path."""
+    from tether_jax.simulation.climb_chunk import climb_solvers
+
+    p, eq, system = tether
+    climber = tj.Climber(profile=_reversing(), mass=1000.0, start_distance=100.0)
+    climbers = tj.physics.stack_climbers(climber)
+    assert climb_solvers(None, p, climbers)[1] is False
+    y0 = initial_climb_state(p, eq, climbers, tj.Coupling())
+    args = climb_args(p, eq, climbers, tj.Coupling())
+    t = 2000.0
+    _, terms = climb_field(t, y0, args)
+    assert float(terms["target_speed"][0]) == pytest.approx(float(climber.profile.speed(t)), rel=1e-14)
