@@ -17,6 +17,7 @@ from tether_jax import CheckpointError, MaxStepsError, NonFiniteError, SimState,
 from tether_jax.integrate.methods import rhs_evaluations
 from tether_jax.integrate.state import state_field
 from tether_jax.physics import dynamics as dy
+from tether_jax.physics.dynamics import FreeArgs
 
 LAT = 20.0
 HOUR = 3600.0
@@ -45,7 +46,7 @@ def _flat_jacobian(p, eq):
 
     def f(y):
         s = SimState(TetherDeviation(y[: 3 * n].reshape(n, 3), y[3 * n :].reshape(n, 3)))
-        out = state_field(0.0, s, (system, ref))
+        out = state_field(0.0, s, FreeArgs(system, ref))
         return jnp.concatenate([out.tether.displacements.ravel(), out.tether.velocities.ravel()])
 
     zero = jnp.zeros(6 * n)
@@ -289,7 +290,7 @@ def test_max_steps_error_says_when(tether10):
     with pytest.raises(MaxStepsError, match=r"max_steps = 5 reached at t = [0-9.e+]+ s .*before t = 3600"):
         simulate(p, eq, HOUR, counterweight_offset=1000.0, max_steps=5, chunk_duration=HOUR)
     sim = simulate(p, eq, HOUR, counterweight_offset=1000.0, max_steps=5, chunk_duration=HOUR, throw=False)
-    assert sim.result != "successful" and "max_steps" in sim.result
+    assert sim.result != "successful" and "max_steps" in sim.message
     assert sim.stats["chunks_done"] == 0 and len(sim.ts) == 1
 
 

@@ -126,13 +126,13 @@ def test_bad_dampers_are_refused_with_one_line(kwargs, word):
 
 
 def test_native_kernel_refuses_dampers(tether):
-    from tether_jax.native.kernel import refuse_unsupported
+    from tether_jax.native.contract import supports
 
     _, _, system = tether
-    refuse_unsupported(system)  # today's system passes
+    assert supports(system) == (True, None)  # today's system passes
     damped = with_dampers(system, Dampers(jnp.ones(system.masses.shape[0])))
-    with pytest.raises(ValueError, match="native kernel carries no dampers"):
-        refuse_unsupported(damped)
+    ok, reason = supports(damped)
+    assert not ok and reason.startswith("system.dampers = Dampers")
 
 
 # ---------------------------------------------------------------- the climb's energy books
@@ -154,12 +154,13 @@ def parked_climb(p, eq, system, *, seed=4, t1=600.0):
     _, v = _motion(eq, seed)
     v = v.at[:3].set(0.0)  # the climber's end of the tether starts at rest: its kink stays small
     y0 = eqx.tree_at(lambda y: y.tether.velocities, y0, v)
-    args = (system,) + climb_args(p, eq, tj.physics.stack_climbers(climber), coupling)[1:]
+    args = dataclasses.replace(climb_args(p, eq, tj.physics.stack_climbers(climber), coupling), system=system)
     return args, y0
 
 
 def _balance(args, y0, y1):
-    e0, e1 = climb_energy(*args, y0), climb_energy(*args, y1)
+    parts = (args.system, args.reference, args.geometry, args.climbers, args.coupling)
+    e0, e1 = climb_energy(*parts, y0), climb_energy(*parts, y1)
     work = float(jnp.sum(y1.elevator.drive_work)) + float(y1.damping_work)
     for leaf in ("damper_work",):
         if getattr(y1, leaf) is not None:
@@ -267,7 +268,8 @@ def test_reversing_profile_drives_the_climb_field(tether):
     p, eq, system = tether
     climber = tj.Climber(profile=_reversing(), mass=1000.0, start_distance=100.0)
     climbers = tj.physics.stack_climbers(climber)
-    assert climb_solvers(None, p, climbers)[1] is False
+    _, use, reason = climb_solvers(None, system, climbers, tj.Coupling())
+    assert use is False and reason.startswith("climbers.profile = ReversingSpeedProfile")
     y0 = initial_climb_state(p, eq, climbers, tj.Coupling())
     args = climb_args(p, eq, climbers, tj.Coupling())
     t = 2000.0

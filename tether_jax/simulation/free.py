@@ -19,9 +19,7 @@ Units: SI (s, m, m/s, J).
 
 from __future__ import annotations
 
-import os
 import time
-from collections.abc import Callable
 
 import diffrax
 import equinox as eqx
@@ -30,10 +28,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ..equilibrium.uniform import Equilibrium
+from ..equilibrium.chain import Equilibrium
 from ..integrate.checkpoints import Checkpoints, fingerprint
 from ..integrate.diagnosis import diagnose, state_from_record
-from ..integrate.methods import rhs_evaluations
+from ..integrate.methods import SOLVERS, rhs_evaluations
+from ..integrate.options import Checks, RunOptions, SaveOptions, SolveOptions, resolve_options
 from ..integrate.setup import (  # noqa: F401  (chunk_times, estimate_memory, saved_nodes: re-exported)
     MAX_STEPS_LIMIT,
     RunPlan,
@@ -45,11 +44,23 @@ from ..integrate.setup import (  # noqa: F401  (chunk_times, estimate_memory, sa
     start_state,
 )
 from ..integrate.state import SimState, TetherDeviation, component_major, flat_field, pack
-from ..native.dispatch import choose_solvers
-from ..physics.dynamics import make_reference, perturbation_energy
+from ..native.dispatch import NATIVE_SOLVERS, native_choice
+from ..physics.dynamics import FreeArgs, make_reference, perturbation_energy
 from ..physics.params import TetherParams
+from .outcome import RunResult, Stats, result_item, result_name, result_of
 
-__all__ = ["CHECKPOINT_FORMAT", "MAX_STEPS_LIMIT", "Simulation", "estimate_memory", "simulate"]
+# The option objects are re-exported here (their home is integrate/options.py) for tether_jax.simulation.free.
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "MAX_STEPS_LIMIT",
+    "Checks",
+    "RunOptions",
+    "SaveOptions",
+    "Simulation",
+    "SolveOptions",
+    "estimate_memory",
+    "simulate",
+]
 
 # /2: the manifest holds each chunk's SHA-256; the fingerprint includes the native/pure-JAX choice.
 CHECKPOINT_FORMAT = "tether_jax.simulate/2"
@@ -74,9 +85,13 @@ class Simulation(eqx.Module):
         tidal_work: (T,) with tides, the work of the tidal forces since t = 0
             (J): undamped, energy - tidal_work stays at energy[0]; None without tides.
         final_state: the full state at t1.
-        stats: steps, accepted_steps, rejected_steps, rhs_evaluations, chunks,
-            chunks_resumed (int); wall_time_s, compile_time_s (float, this call).
-        result: "successful" (failures raise; with throw=False a message).
+        stats: a :class:`~tether_jax.simulation.outcome.Stats` (a mapping): steps,
+            accepted_steps, rejected_steps, rhs_evaluations, chunks, chunks_done
+            (int); wall_time_s, compile_time_s, solve_time_s (float, this call); native.
+        result: a :class:`~tether_jax.simulation.outcome.RunResult` item:
+            ``RunResult.successful`` (failures raise; with throw=False the
+            failure's item). It also compares equal to its name (``"successful"``).
+        message: "" when successful, else the failure's message (when, where, why).
     """
 
     ts: Float[Array, " T"]
@@ -86,9 +101,15 @@ class Simulation(eqx.Module):
     velocities: Float[Array, "T K 3"]
     energy: Float[Array, " T"]
     final_state: SimState
-    stats: dict = eqx.field(static=True)
-    result: str = eqx.field(static=True)
+    stats: Stats = eqx.field(converter=Stats.of)
+    result: RunResult = eqx.field(converter=result_item)
     tidal_work: Float[Array, " T"] | None = None
+    message: str = eqx.field(default="", static=True)
+
+    @property
+    def result_name(self) -> str:
+        """The name of :attr:`result`: "successful", "max_steps_reached", ... (as the JSON writes it)."""
+        return result_name(self.result)
 
     @property
     def positions(self) -> Float[Array, "T K 3"]:
@@ -122,7 +143,7 @@ class Simulation(eqx.Module):
 # ---------------------------------------------------------------- compiled chunk
 def _save(unpack, node_indices, t, y_flat, args):
     del t
-    system, reference = args[0], args[1]
+    system, reference = args.system, args.reference
     y = component_major(unpack(y_flat))
     dev = y.tether
     saved = (
@@ -152,7 +173,7 @@ def _solve_chunk(y0, t0, t1, ts, dt0, system, reference, node_indices, solver, c
         t1,
         dt0,
         y0_flat,
-        args=(system, reference, reference.component_major()),
+        args=FreeArgs(system, reference, reference.component_major()),
         saveat=saveat,
         stepsize_controller=controller,
         max_steps=max_steps,
@@ -184,28 +205,11 @@ def simulate(
     displacement=None,
     velocity=None,
     counterweight_offset=None,
-    solver: str = "dopri8",
-    rtol: float = 1e-8,
-    atol: float = 1e-6,
-    velocity_atol: float | None = None,
-    dt0: float | None = None,
-    fixed_dt: float = 0.05,
-    chunk_duration: float = 3600.0,
-    saves_per_chunk: int = 60,
-    node_stride: int | None = None,
-    max_steps: int | None = None,
-    checkpoint_dir: str | os.PathLike | None = None,
-    progress: bool | None = None,
-    on_chunk: Callable[[int, dict], None] | None = None,
-    throw: bool = True,
-    native: bool | None = None,
-    physics_checks: bool = True,
-    energy_check: str | None = "auto",
-    energy_tolerance: float = 1e-3,
-    energy_floor: float = 1.0,
-    max_displacement: float | None = None,
-    max_chunks: int = 10_000,
-    max_memory_bytes: float = 2 * 2**30,
+    solve: SolveOptions | None = None,
+    save: SaveOptions | None = None,
+    run: RunOptions | None = None,
+    checks: Checks | None = None,
+    **deprecated,
 ) -> Simulation:
     """Integrate the free tether from its equilibrium (plus a perturbation) over [0, t1] s.
 
@@ -216,60 +220,72 @@ def simulate(
         y0: a full initial :class:`SimState`; otherwise built by
             :func:`initial_state` from ``displacement``, ``velocity`` and
             ``counterweight_offset`` (all optional; none = at rest at equilibrium).
-        solver: "dopri8" (default), "tsit5", "dopri5" (adaptive, PID step control) or
-            "rk4_fixed" (classical RK4 at the constant step ``fixed_dt``, the paper's scheme).
-            Dopri8 is the default because at these tolerances it took 2.6 times less
-            time than Tsit5 at n = 1000 (benchmarks/RESULTS.md).
-        rtol, atol: error tolerances of the adaptive solvers; the error norm is
-            the RMS over all displacement (m) and velocity (m/s) components,
-            each scaled by its own ``atol_i + rtol |y_i|``. ``atol`` is the
-            displacement's (m). (With tides the integrated tidal work rides on
-            the steps the tether needs; it is not in the error norm.)
-        velocity_atol: the velocities' absolute tolerance (m/s); None uses
-            ``atol * omega_E``. A mode of angular frequency w carries as much
-            energy in a velocity error dv as in a displacement error w dv; the
-            slow pendular and bending modes that matter here have w of order
-            omega_E (periods of 4-150 h), so an equal m/s tolerance would let
-            their kinetic energy drift 1e4 times more than their potential.
-        dt0: first step (s); None lets diffrax choose.
-        fixed_dt: the constant step of "rk4_fixed" (s); the paper's is 0.05 s.
-        chunk_duration: the span is split into ceil(t1 / chunk_duration) equal
-            chunks (s); each is one compiled solve, a progress tick and a checkpoint.
-        saves_per_chunk: equally spaced save times per chunk (the chunk's end included).
-        node_stride: save every k-th tether node and the counterweight; None
-            saves all nodes when N <= 101, else about 100 nodes.
-        max_steps: step limit per chunk; None allows a mean step of 1 ms (the
-            constant steps plus 16 for "rk4_fixed"), at most ``MAX_STEPS_LIMIT``.
-        checkpoint_dir: write each chunk's output there (atomically) and resume
-            from the last finished chunk when called again with the same inputs.
-        progress: a tqdm bar over chunks; None shows it on a terminal when there
-            is more than one chunk.
-        on_chunk: called as ``on_chunk(index, record)`` after each chunk is
-            finished (and written); for logging, or to interrupt a run.
-        throw: raise :class:`SimulationError` on failure; else return what was
-            finished with ``result`` giving the message (never labelled successful).
-        native: step with the native CPU kernel of :mod:`tether_jax.native.kernel` (the
-            same tableau and vector field in C++; 2-3x faster per step at
-            n = 1000). None: when it is available (it needs a C++ compiler and
-            the CPU backend); True: require it (error if unavailable); False:
-            the pure-JAX solvers. Results agree to round-off either way;
-            ``stats["native"]`` says which ran (and is part of the checkpoint
-            fingerprint). The kernel carries J2 and the tides (their body
-            positions computed in JAX once per step).
-        physics_checks: check every chunk against physics (below) and the
-            initial state against the state bounds. False only to study a failure.
-        energy_check: "conserved" (|H(t) - H(0)| bounded), "dissipative"
-            (H(t) - H(0) bounded above), None (no energy check), or "auto":
-            conserved when ``params.damping_time`` is 0, else dissipative.
-        energy_tolerance: the energy bound, as a fraction of the perturbation
-            energy |H(0) - H_eq| (default 1e-3) ...
-        energy_floor: ... plus this many joules (default 1 J; a start at rest has none).
-        max_displacement: no node may move farther than this from its
-            equilibrium (m); None: 0.1 L (10,000 km for the paper's tether).
-            No node may go inside the Earth either.
-        max_chunks: the most chunks a run may have (t1 / chunk_duration).
-        max_memory_bytes: the most memory the saved output may take (estimated
-            up front by :func:`estimate_memory`; default 2 GiB).
+        solve: a :class:`tether_jax.SolveOptions` (default ``SolveOptions()``,
+            its ``atol`` 1e-6 here):
+
+            - ``solver``: "dopri8" (default), "tsit5", "dopri5" (adaptive, PID step
+              control) or "rk4_fixed" (classical RK4 at the constant step ``fixed_dt``,
+              the paper's scheme). Dopri8 is the default because at these tolerances
+              it took 2.6 times less time than Tsit5 at n = 1000 (benchmarks/RESULTS.md).
+            - ``rtol``, ``atol``: error tolerances of the adaptive solvers; the error
+              norm is the RMS over all displacement (m) and velocity (m/s) components,
+              each scaled by its own ``atol_i + rtol |y_i|``. ``atol`` is the
+              displacement's (m). (With tides the integrated tidal work rides on
+              the steps the tether needs; it is not in the error norm.)
+            - ``velocity_atol``: the velocities' absolute tolerance (m/s); None uses
+              ``atol * omega_E``. A mode of angular frequency w carries as much
+              energy in a velocity error dv as in a displacement error w dv; the
+              slow pendular and bending modes that matter here have w of order
+              omega_E (periods of 4-150 h), so an equal m/s tolerance would let
+              their kinetic energy drift 1e4 times more than their potential.
+            - ``dt0``: first step (s); None lets diffrax choose. ``fixed_dt``: the
+              constant step of "rk4_fixed" (s); the paper's is 0.05 s.
+            - ``max_steps``: step limit per chunk; None allows a mean step of 1 ms
+              (the constant steps plus 16 for "rk4_fixed"), at most ``MAX_STEPS_LIMIT``.
+            - ``native``: step with the native CPU kernel of :mod:`tether_jax.native.kernel`
+              (the same tableau and vector field in C++; 2-3x faster per step at
+              n = 1000). None: when it is available (it needs a C++ compiler and
+              the CPU backend); True: require it (error if unavailable); False:
+              the pure-JAX solvers. Results agree to round-off either way;
+              ``stats["native"]`` says which ran (and is part of the checkpoint
+              fingerprint). The kernel carries J2 and the tides (their body
+              positions computed in JAX once per step).
+        save: a :class:`tether_jax.SaveOptions`: ``chunk_duration`` (default 1 h:
+            the span is split into ceil(t1 / chunk_duration) equal chunks, each one
+            compiled solve, a progress tick and a checkpoint), ``saves_per_chunk``
+            (default 60 equally spaced save times per chunk, the chunk's end
+            included), ``node_stride`` (save every k-th tether node and the
+            counterweight; None saves all nodes when N <= 101, else about 100).
+        run: a :class:`tether_jax.RunOptions`:
+
+            - ``checkpoint_dir``: write each chunk's output there (atomically) and
+              resume from the last finished chunk when called again with the same inputs.
+            - ``progress``: a tqdm bar over chunks; None shows it on a terminal when
+              there is more than one chunk.
+            - ``on_chunk``: called as ``on_chunk(index, record)`` after each chunk is
+              finished (and written); for logging, or to interrupt a run.
+            - ``throw``: raise :class:`SimulationError` on failure (default); False
+              returns what was finished with ``result`` the failure's item and
+              ``message`` its message (never labelled successful).
+            - ``max_chunks`` (default 10,000), ``max_memory_bytes`` (the most memory
+              the saved output may take, estimated up front by :func:`estimate_memory`;
+              default 2 GiB).
+        checks: a :class:`tether_jax.Checks`:
+
+            - ``physics_checks``: check every chunk against physics (below) and the
+              initial state against the state bounds. False only to study a failure.
+            - ``energy_check``: "conserved" (|H(t) - H(0)| bounded), "dissipative"
+              (H(t) - H(0) bounded above), None (no energy check), or "auto":
+              conserved when ``params.damping_time`` is 0, else dissipative.
+            - ``energy_tolerance``: the energy bound, as a fraction of the
+              perturbation energy |H(0) - H_eq| (default 1e-3) plus ``energy_floor``
+              joules (default 1 J; a start at rest has none).
+            - ``max_displacement``: no node may move farther than this from its
+              equilibrium (m); None: 0.1 L (10,000 km for the paper's tether).
+              No node may go inside the Earth either.
+        **deprecated: the keywords of before (``rtol=``, ``chunk_duration=``,
+            ``checkpoint_dir=``, ``energy_check=`` ...: every field of the four
+            objects) still work, mapped onto the objects with a DeprecationWarning.
 
     Returns:
         A :class:`Simulation`.
@@ -286,14 +302,12 @@ def simulate(
             message says when, in which chunk, and the cause.
         tether_jax.integrate.chunks.Interrupted: a KeyboardInterrupt, naming the chunk.
     """
-    plan = plan_run(
-        params, equilibrium, t1, solver=solver, rtol=rtol, atol=atol, velocity_atol=velocity_atol, dt0=dt0,
-        fixed_dt=fixed_dt, chunk_duration=chunk_duration, saves_per_chunk=saves_per_chunk,
-        node_stride=node_stride, max_steps=max_steps, max_chunks=max_chunks, max_memory_bytes=max_memory_bytes,
-    )  # fmt: skip
-    solvers, native = choose_solvers(native)
-    y0 = start_state(params, equilibrium, y0, displacement, velocity, counterweight_offset)
+    solve, save, run, checks = resolve_options("simulate", solve, save, run, checks, deprecated)
+    plan = plan_run(params, equilibrium, t1, solve, save, run)
     system = equilibrium.system(params)
+    native, native_reason = native_choice(solve.native, system)
+    solvers = NATIVE_SOLVERS if native else SOLVERS
+    y0 = start_state(params, equilibrium, y0, displacement, velocity, counterweight_offset)
     reference = make_reference(system, equilibrium.positions)
     e0 = float(_energy_jit(system, reference, y0))
     bounds = physics_bounds(
@@ -301,17 +315,17 @@ def simulate(
         equilibrium,
         plan.node_indices,
         e0,
-        energy_check,
-        energy_tolerance,
-        energy_floor,
-        max_displacement,
+        checks.energy_check,
+        checks.energy_tolerance,
+        checks.energy_floor,
+        checks.max_displacement,
     )
-    if physics_checks:
+    if checks.physics_checks:
         bounds.check_initial(y0.tether.displacements)
     store = None
-    if checkpoint_dir is not None:
+    if run.checkpoint_dir is not None:
         store = Checkpoints(
-            checkpoint_dir,
+            run.checkpoint_dir,
             _fingerprint(plan, params, equilibrium, y0, native),
             plan.n_chunks,
             fmt=CHECKPOINT_FORMAT,
@@ -332,13 +346,13 @@ def simulate(
         records,
         plan.n_chunks,
         store=store,
-        check=bounds if physics_checks else None,
-        progress=progress,
+        check=bounds if checks.physics_checks else None,
+        progress=run.progress,
         desc=f"simulate {plan.t1 / 3600:.3g} h",
-        on_chunk=on_chunk,
+        on_chunk=run.on_chunk,
     )
     wall_total = time.perf_counter() - start
-    if failure is not None and throw:
+    if failure is not None and run.throw:
         raise failure
     return _assemble(
         records,
@@ -351,8 +365,9 @@ def simulate(
         plan.n_chunks,
         wall_total,
         timing["compile"],
-        "successful" if failure is None else str(failure),
+        failure,
         native,
+        native_reason,
     )
 
 
@@ -461,8 +476,9 @@ def _assemble(
     n_chunks,
     wall,
     compile_time,
-    result,
+    failure,
     native,
+    native_reason=None,
 ):
     dev0 = y0.tether
     d0 = np.asarray(dev0.displacements)[node_indices][None]
@@ -494,6 +510,7 @@ def _assemble(
         "compile_time_s": compile_time,
         "solve_time_s": sum(r["wall_time_s"] for r in records),
         "native": bool(native),
+        "native_reason": native_reason,
     }
     return Simulation(
         ts=jnp.asarray(ts),
@@ -505,7 +522,8 @@ def _assemble(
         final_state=final,
         tidal_work=None if tidal_work is None else jnp.asarray(tidal_work),
         stats=stats,
-        result=result,
+        result=result_of(failure),
+        message="" if failure is None else str(failure),
     )
 
 
