@@ -31,9 +31,11 @@ import dataclasses
 from ..physics.climber import Climber, ClimbGeometry
 from ..physics.constants import Earth
 from ..physics.control import PIGains, ShapedSpeedProfile, SpeedProfile
+from ..physics.dampers import Dampers
 from ..physics.dynamics import Reference, TetherSystem
 from ..physics.elevator import Coupling
 from ..physics.params import TetherParams
+from ..physics.profiles import ReversingSpeedProfile
 from ..physics.tides import Tides
 
 __all__ = ["CARRIED", "CLIMB", "FREE", "OUTSIDE", "PARAMS", "ByType", "OneOf", "Only", "Table", "supports"]
@@ -104,6 +106,7 @@ def _system(tides) -> Table:
             "damping": CARRIED,
             "earth": EARTH,
             "tides": tides,
+            "dampers": ByType((), refused=(Dampers,)),  # the harvesting dampers (MODEL.md 10): pure JAX only
         },
     )
 
@@ -126,7 +129,7 @@ PROFILE = Table(
 CLIMBER = Table(
     Climber,
     {
-        "profile": ByType((PROFILE,), refused=(ShapedSpeedProfile,)),
+        "profile": ByType((PROFILE,), refused=(ShapedSpeedProfile, ReversingSpeedProfile)),
         "mass": CARRIED,
         "start_distance": OUTSIDE,  # the initial state only
         "direction": CARRIED,
