@@ -47,19 +47,21 @@ def _errors(c, ref):
 def short_span(p, eq) -> list[str]:
     import tether_jax as tj
 
-    kw = dict(t1=SPAN, chunk_duration=SPAN, save_interval=60.0, progress=False, speed=SPEED)
-    ref = tj.climb(p, eq, rtol=1e-11, atol=1e-4, **kw)
+    climber = tj.paper_climber(eq, p, speed=SPEED)
+    save = tj.SaveOptions(chunk_duration=SPAN, save_interval=60.0)
+    run = tj.RunOptions(progress=False)
+    ref = tj.climb(p, eq, climber, t1=SPAN, solve=tj.SolveOptions(rtol=1e-11, atol=1e-4), save=save, run=run)
     rows = []
     runs = [
-        ("ours: Dopri8, rtol 1e-8, atol 1 m", dict(native=None)),
-        ("ours, pure JAX", dict(native=False)),
-        ("paper: RK4, fixed 0.05 s", dict(solver="rk4_fixed", fixed_dt=0.05, native=None)),
+        ("ours: Dopri8, rtol 1e-8, atol 1 m", tj.SolveOptions(native=None)),
+        ("ours, pure JAX", tj.SolveOptions(native=False)),
+        ("paper: RK4, fixed 0.05 s", tj.SolveOptions(solver="rk4_fixed", fixed_dt=0.05, native=None)),
     ]
     walls = {}
-    for label, opts in runs:
-        tj.climb(p, eq, **{**kw, "t1": 600.0, "chunk_duration": SPAN}, **opts)  # compile
+    for label, solve in runs:
+        tj.climb(p, eq, climber, t1=600.0, solve=solve, save=save, run=run)  # compile
         t0 = time.perf_counter()
-        c = tj.climb(p, eq, **kw, **opts)
+        c = tj.climb(p, eq, climber, t1=SPAN, solve=solve, save=save, run=run)
         wall = time.perf_counter() - t0
         walls[label] = wall
         cw, el = _errors(c, ref)
@@ -89,7 +91,13 @@ def whole_case(p, eq, atol, rtol=1e-8, native=None):
     import tether_jax as tj
 
     t0 = time.perf_counter()
-    c = tj.climb(p, eq, speed=SPEED, atol=atol, rtol=rtol, progress=False, native=native)
+    c = tj.climb(
+        p,
+        eq,
+        tj.paper_climber(eq, p, speed=SPEED),
+        solve=tj.SolveOptions(atol=atol, rtol=rtol, native=native),
+        run=tj.RunOptions(progress=False),
+    )
     return c, time.perf_counter() - t0
 
 
@@ -150,11 +158,19 @@ def model_choices(p, eq) -> list[str]:
     import tether_jax as tj
 
     rows, results, balance = [], {}, {}
+    climber = tj.paper_climber(eq, p, speed=SPEED)
     for r_min in RMINS:
         # No energy check: with R_min far above 2 km the capped normal force (20) is not the
         # gradient of the spring energy within R_min of a node, so the balance does not close to
         # the kink energy there (the table reports by how much).
-        c = tj.climb(p, eq, speed=SPEED, coupling=tj.Coupling(r_min=r_min), progress=False, energy_tolerance=None)
+        c = tj.climb(
+            p,
+            eq,
+            climber,
+            coupling=tj.Coupling(r_min=r_min),
+            run=tj.RunOptions(progress=False),
+            checks=tj.Checks(energy_tolerance=None),
+        )
         results[r_min] = c.summary()
         balance[r_min] = float(np.max(np.abs(c.energy_balance)) / np.sum(c.track["drive_work"][-1]))
         print(f"r_min {r_min}: {c.stats['wall_time_s']:.0f} s", flush=True)
@@ -165,7 +181,9 @@ def model_choices(p, eq) -> list[str]:
         rows.append(
             f"| {r_min / 1e3:g} | " + " | ".join(f"{s[k]:.4f}" for k in KEYS) + f" | {change:.1e} | {balance[r_min]:.1e} |"
         )
-    ctrl = tj.climb(p, eq, speed=SPEED, coupling=tj.Coupling(parking="controller"), progress=False).summary()
+    ctrl = tj.climb(
+        p, eq, climber, coupling=tj.Coupling(parking="controller"), run=tj.RunOptions(progress=False)
+    ).summary()
     fric = results.get(2000.0) or results[RMINS[0]]
     diff = max(abs(ctrl[k] - fric[k]) / abs(fric[k]) for k in KEYS[2:])
     return [

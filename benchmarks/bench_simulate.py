@@ -131,10 +131,16 @@ def run_size(n: int) -> dict:
     out: dict = {"n": n}
     out["rhs_jax_us"], out["rhs_numpy_us"] = rhs_costs(system, reference, n)
     print(f"n={n} rhs: jax {out['rhs_jax_us']:.1f} us, numpy {out['rhs_numpy_us']:.1f} us", flush=True)
-    cmp = dict(counterweight_offset=OFFSET, chunk_duration=SPAN, saves_per_chunk=SAVES, node_stride=1)
+    cmp = dict(
+        counterweight_offset=OFFSET,
+        save=tj.SaveOptions(chunk_duration=SPAN, saves_per_chunk=SAVES, node_stride=1),
+    )
+
+    def solve(solver, rtol=RTOL, atol=ATOL, **kw):
+        return tj.SolveOptions(solver=solver, rtol=rtol, atol=atol, **kw)
 
     # One simulated day, chunked by the hour, reduced output.
-    day = simulate(p, eq, DAY, counterweight_offset=OFFSET, rtol=RTOL, atol=ATOL)
+    day = simulate(p, eq, DAY, counterweight_offset=OFFSET, solve=tj.SolveOptions(rtol=RTOL, atol=ATOL))
     st = day.stats
     out["day"] = dict(
         native=st["native"],
@@ -149,18 +155,18 @@ def run_size(n: int) -> dict:
     )
     print(f"n={n} day: {out['day']}", flush=True)
 
-    ref = simulate(p, eq, SPAN, solver="dopri8", rtol=1e-12, atol=1e-10, **cmp)
+    ref = simulate(p, eq, SPAN, solve=solve("dopri8", 1e-12, 1e-10), **cmp)
     ts = np.asarray(ref.ts)
     ref_disp = np.asarray(ref.displacements)
     rhs, y0, atol_vec = scipy_problem(system, reference, n)
     rows = []
     for solver, scipy_method in (("tsit5", "RK45"), ("dopri8", "DOP853")):
-        simulate(p, eq, SPAN, solver=solver, rtol=RTOL, atol=ATOL, **cmp)  # compiles
+        simulate(p, eq, SPAN, solve=solve(solver), **cmp)  # compiles
         # Best of REPEATS, the two codes alternating: this shared machine's speed
         # drifts by tens of percent over minutes, so single timings are unreliable.
         jax_times, scipy_times = [], []
         for _ in range(REPEATS):
-            sim = simulate(p, eq, SPAN, solver=solver, rtol=RTOL, atol=ATOL, **cmp)
+            sim = simulate(p, eq, SPAN, solve=solve(solver), **cmp)
             jax_times.append(sim.stats["solve_time_s"])
             t0 = time.perf_counter()
             sol = solve_ivp(rhs, (0.0, SPAN), y0, method=scipy_method, rtol=RTOL, atol=atol_vec, t_eval=ts)
@@ -184,11 +190,8 @@ def run_size(n: int) -> dict:
         print(f"n={n} span {SPAN} s: {rows[-1]}", flush=True)
         if solver == "dopri8" and row["native"]:
             # The pure-JAX solver too, against the same SciPy timing.
-            simulate(p, eq, SPAN, solver=solver, rtol=RTOL, atol=ATOL, native=False, **cmp)
-            pure = [
-                simulate(p, eq, SPAN, solver=solver, rtol=RTOL, atol=ATOL, native=False, **cmp)
-                for _ in range(REPEATS)
-            ]
+            simulate(p, eq, SPAN, solve=solve(solver, native=False), **cmp)
+            pure = [simulate(p, eq, SPAN, solve=solve(solver, native=False), **cmp) for _ in range(REPEATS)]
             rows.append(
                 dict(
                     row,
@@ -203,10 +206,14 @@ def run_size(n: int) -> dict:
     out["cmp"] = rows
 
     # The paper's scheme: RK4 at 0.05 s, over a short span.
-    kw = dict(counterweight_offset=OFFSET, chunk_duration=RK4_SPAN, saves_per_chunk=2, node_stride=1)
-    simulate(p, eq, RK4_SPAN, solver="rk4_fixed", fixed_dt=0.05, **kw)
-    rk4 = simulate(p, eq, RK4_SPAN, solver="rk4_fixed", fixed_dt=0.05, **kw)
-    ref_rk = simulate(p, eq, RK4_SPAN, solver="dopri8", rtol=1e-12, atol=1e-10, **kw)
+    kw = dict(
+        counterweight_offset=OFFSET,
+        save=tj.SaveOptions(chunk_duration=RK4_SPAN, saves_per_chunk=2, node_stride=1),
+    )
+    rk4_solve = tj.SolveOptions(solver="rk4_fixed", fixed_dt=0.05)
+    simulate(p, eq, RK4_SPAN, solve=rk4_solve, **kw)
+    rk4 = simulate(p, eq, RK4_SPAN, solve=rk4_solve, **kw)
+    ref_rk = simulate(p, eq, RK4_SPAN, solve=solve("dopri8", 1e-12, 1e-10), **kw)
     out["rk4"] = dict(
         steps=rk4.stats["steps"],
         solve_s=rk4.stats["solve_time_s"],

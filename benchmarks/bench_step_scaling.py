@@ -50,12 +50,9 @@ def run_size(n: int) -> dict:
     eq = tj.solve_equilibrium(p, latitude)
     kw = dict(
         counterweight_offset=offset,
-        chunk_duration=SPAN,
-        saves_per_chunk=2,
-        rtol=rtol,
-        atol=atol,
-        progress=False,
-        native=False,  # this benchmark times the pure-JAX step
+        save=tj.SaveOptions(chunk_duration=SPAN, saves_per_chunk=2),
+        solve=tj.SolveOptions(rtol=rtol, atol=atol, native=False),  # this benchmark times the pure-JAX step
+        run=tj.RunOptions(progress=False),
     )
 
     def per_step(solver_cls) -> float:

@@ -8,9 +8,11 @@ the parameter, before anything is compiled. No simulation is run.
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import inspect
 import warnings
+from pathlib import Path
 
 import pytest
 
@@ -221,3 +223,94 @@ def test_options_are_immutable_and_hashable():
 def test_entry_points_take_at_most_12_parameters(fn):
     named = [p for p in inspect.signature(fn).parameters.values() if p.kind is not p.VAR_KEYWORD]
     assert len(named) <= 12, [p.name for p in named]
+
+
+# ---- our own code on the new spelling -------------------------------------------------------------
+
+REPO = Path(tj.__file__).parent.parent
+#: where our own callers live (tests/ is exempt: it keeps the old spelling to exercise the shim)
+OWN_CODE = ("tether_jax", "benchmarks", "notebooks")
+ENTRY_NAMES = {"simulate", "climb", "climb_batch"}
+#: tj.climb's speed=/mass= of before (now tj.paper_climber(..., speed=, mass=))
+CLIMB_ONLY = {"speed", "mass"}
+
+
+def _called(func: ast.expr) -> str | None:
+    if isinstance(func, ast.Name):
+        return func.id
+    return func.attr if isinstance(func, ast.Attribute) else None
+
+
+def _dict_keys(node: ast.expr, dicts: dict[str, set[str]]) -> set[str]:
+    """The string keys of a dict display, a ``dict(...)`` call or a name bound to one in the module,
+    following ``**`` merges inside them."""
+    if isinstance(node, ast.Name):
+        return dicts.get(node.id, set())
+    if isinstance(node, ast.Dict):
+        keys = set()
+        for k, v in zip(node.keys, node.values):
+            if k is None:
+                keys |= _dict_keys(v, dicts)
+            elif isinstance(k, ast.Constant) and isinstance(k.value, str):
+                keys.add(k.value)
+        return keys
+    if isinstance(node, ast.Call) and _called(node.func) == "dict":
+        keys = {k.arg for k in node.keywords if k.arg is not None}
+        for k in node.keywords:
+            if k.arg is None:
+                keys |= _dict_keys(k.value, dicts)
+        return keys
+    return set()
+
+
+def old_keyword_calls(source: str) -> list[tuple[int, str, list[str]]]:
+    """(line, callee, old keywords) of each call named simulate/climb/climb_batch in ``source``
+    that passes a deprecated keyword, directly or in a ``**`` dict built in the same module."""
+    tree = ast.parse(source)
+    dicts: dict[str, set[str]] = {}
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Assign, ast.AnnAssign)) and node.value is not None:
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for t in targets:
+                if isinstance(t, ast.Name):
+                    dicts[t.id] = dicts.get(t.id, set()) | _dict_keys(node.value, {})
+    found = []
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Call) and _called(node.func) in ENTRY_NAMES):
+            continue
+        name = _called(node.func)
+        old = set(OLD_KEYWORDS) | (CLIMB_ONLY if name == "climb" else set())
+        keys = set()
+        for k in node.keywords:
+            keys |= {k.arg} if k.arg is not None else _dict_keys(k.value, dicts)
+        bad = sorted(keys & old)
+        if bad:
+            found.append((node.lineno, name, bad))
+    return found
+
+
+def test_the_old_keyword_finder_finds_them():
+    src = (
+        "kw = dict(progress=False, t1=1.0)\n"
+        "tj.simulate(p, eq, 1.0, rtol=1e-6)\n"
+        "climb(p, eq, **kw)\n"
+        "tj.climb(p, eq, **{**kw, 'chunk_duration': 1.0}, speed=3.0)\n"
+        "tj.simulate(p, eq, 1.0, solve=tj.SolveOptions(rtol=1e-6), speed=1)\n"
+        "other(rtol=1e-6)\n"
+    )
+    assert old_keyword_calls(src) == [
+        (2, "simulate", ["rtol"]),
+        (3, "climb", ["progress"]),
+        (4, "climb", ["chunk_duration", "progress", "speed"]),
+    ]
+
+
+def test_our_code_uses_the_option_objects():
+    """No call of simulate/climb/climb_batch in the package, the benchmarks or the notebooks passes a
+    deprecated keyword (they would warn on every run, and show a newcomer the old API)."""
+    offenders = []
+    for root in OWN_CODE:
+        for path in sorted((REPO / root).rglob("*.py")):
+            for line, name, bad in old_keyword_calls(path.read_text()):
+                offenders.append(f"{path.relative_to(REPO)}:{line}: {name}({', '.join(bad)}=...)")
+    assert not offenders, "old keywords in our own calls:\n" + "\n".join(offenders)

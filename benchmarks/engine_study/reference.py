@@ -19,7 +19,15 @@ from .cases import coupling, setup, summary
 def main(n: int, case: str, native: bool, out: str):
     p, eq, climber, residual = setup(n, case)
     t0 = time.perf_counter()
-    c = tj.climb(p, eq, climber, residual_time=residual, progress=False, native=native, coupling=coupling())
+    c = tj.climb(
+        p,
+        eq,
+        climber,
+        residual_time=residual,
+        coupling=coupling(),
+        solve=tj.SolveOptions(native=native),
+        run=tj.RunOptions(progress=False),
+    )
     wall = time.perf_counter() - t0
     s = summary(
         c.ts,

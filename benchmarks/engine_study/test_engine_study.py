@@ -61,7 +61,9 @@ def test_structured_newton_solve_matches_dense_jacobian(parked):
     prof = tj.SpeedProfile(distance=2.0e5, cruise_speed=50.0, accel_distance=25e3, decel_time=1000.0)
     cl = tj.Climber(profile=prof, start_distance=3.0e7)
     t_end = float(prof.end_time) + 600.0 if parked else 2000.0
-    y = tj.climb(p, eq, cl, t1=t_end, progress=False, native=False).final_state
+    y = tj.climb(
+        p, eq, cl, t1=t_end, solve=tj.SolveOptions(native=False), run=tj.RunOptions(progress=False)
+    ).final_state
     args = I.climb_args(p, eq, I.stack_climbers(cl), I.Coupling())
     parts = E.Parts(y)
     field0, terms = E.make_field(parts, args)
