@@ -86,6 +86,7 @@ def rhs_costs(system, reference, n: int, repeats: int = 1000) -> tuple[float, fl
     import jax.numpy as jnp
 
     from tether_jax.integrate import state as sim
+    from tether_jax.physics.dynamics import FreeArgs
 
     # The vector field exactly as the solver sees it: the flat component-major vector.
     big = n + 1
@@ -93,7 +94,7 @@ def rhs_costs(system, reference, n: int, repeats: int = 1000) -> tuple[float, fl
     state = sim.SimState(sim.TetherDeviation(zeros.at[n, 1].set(OFFSET), zeros))
     y0, unpack = sim.pack(state)
     field = sim.flat_field(unpack)
-    args = (system, reference, reference.component_major())
+    args = FreeArgs(system, reference, reference.component_major())
 
     # The arrays are arguments, as in the solve (not constants folded into the loop).
     loop = jax.jit(lambda y, a: jax.lax.fori_loop(0, repeats, lambda i, y: y + 1e-9 * field(0.0, y, a), y))

@@ -13,6 +13,8 @@ import numpy as np
 from .common import (
     add_output_options,
     add_params,
+    add_solve_options,
+    check_solve_options,
     emit,
     fmt_table,
     params_from_args,
@@ -68,57 +70,22 @@ def register(sub) -> None:
         help="how a parked climber is held (default: the paper's static friction)",
     )
     p.add_argument("--r-min", type=float, default=2000.0, help="proximity tolerance R_min (m), default 2000")
-    p.add_argument("--solver", choices=("dopri8", "tsit5", "dopri5", "rk4_fixed"), default="dopri8")
-    p.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance, default 1e-8")
-    p.add_argument("--atol", type=float, default=1.0, help="absolute tolerance (m), default 1")
-    p.add_argument("--fixed-dt", type=float, default=0.05, help="step of rk4_fixed (s), default 0.05")
-    p.add_argument("--chunk-hours", type=float, default=4.0, help="checkpoint/progress chunk (h), default 4")
-    p.add_argument(
-        "--max-steps", type=int, default=None, help="step limit per chunk (default: from the chunk)"
-    )
-    p.add_argument("--checkpoint", default=None, help="checkpoint folder (beside --out): resume there")
-    add_limit_options(p)
+    add_solve_options(p, atol=1.0, atol_unit="m", chunk_hours=4.0, checks=_add_checks)
     add_output_options(p, None, "the climb")
     add_params(p)
     p.set_defaults(func=cmd_climb)
 
 
-def add_limit_options(p: argparse.ArgumentParser, energy: bool = True) -> None:
-    """The climb's checks and limits: --max-chunks, --max-memory-gb and (``energy``) --energy-tolerance,
-    --no-energy-check (the library's defaults)."""
-    # imported here for import cost: --help never loads the solvers
-    from ..simulation.climb_limits import DEFAULT_MAX_CHUNKS, DEFAULT_MAX_MEMORY_BYTES
-
-    g = p.add_argument_group("checks and limits")
-    if energy:
-        g.add_argument(
-            "--energy-tolerance",
-            type=float,
-            default=1e-3,
-            help="stop when the energy balance exceeds this fraction of the drives' work (plus ten times "
-            "the climbers' kink energy), default 1e-3",
-        )
-        g.add_argument("--no-energy-check", action="store_true", help="do not check the energy balance")
+def _add_checks(g) -> None:
+    """The climb's physical checks: --energy-tolerance, --no-energy-check (the library's default)."""
     g.add_argument(
-        "--max-chunks",
-        type=int,
-        default=DEFAULT_MAX_CHUNKS,
-        help=f"most chunks a climb may have, default {DEFAULT_MAX_CHUNKS}",
-    )
-    g.add_argument(
-        "--max-memory-gb",
+        "--energy-tolerance",
         type=float,
-        default=DEFAULT_MAX_MEMORY_BYTES / 1e9,
-        help=f"most memory the saved output may take, default {DEFAULT_MAX_MEMORY_BYTES / 1e9:.2g}",
+        default=1e-3,
+        help="stop when the energy balance exceeds this fraction of the drives' work (plus ten times "
+        "the climbers' kink energy), default 1e-3",
     )
-
-
-def check_limit_options(args) -> None:
-    """--max-chunks and --max-memory-gb (and --energy-tolerance where the command has it) in range."""
-    positive("--max-memory-gb", args.max_memory_gb)
-    positive("--max-chunks", args.max_chunks, integer=True)
-    if getattr(args, "energy_tolerance", None) is not None:
-        positive("--energy-tolerance", args.energy_tolerance)
+    g.add_argument("--no-energy-check", action="store_true", help="do not check the energy balance")
 
 
 def _check_least_size(args, params) -> None:
@@ -184,16 +151,13 @@ def cmd_climb(args) -> int:
         ("--accel-km", args.accel_km),
         ("--decel-s", args.decel_s),
         ("--r-min", args.r_min),
-        ("--rtol", args.rtol),
-        ("--atol", args.atol),
-        ("--fixed-dt", args.fixed_dt),
-        ("--chunk-hours", args.chunk_hours),
         ("--distance-km", args.distance_km),
     ):
         positive(name, value)
+    check_solve_options(args)
     if not (np.isfinite(args.residual_hours) and args.residual_hours >= 0):
         raise ValueError(f"--residual-hours = {args.residual_hours} is invalid: valid range is [0, inf)")
-    check_limit_options(args)
+    positive("--energy-tolerance", args.energy_tolerance)
     params = params_from_args(args)
     coupling = Coupling(r_min=args.r_min, reaction=not args.no_reaction, parking=args.parking)
     check_r_min(coupling, params)

@@ -237,3 +237,80 @@ def run_options(args, save: dict, checks: dict) -> dict:
         ),
         "checks": Checks(**checks),
     }
+
+
+#: the solvers of --solver, the default first (tether_jax.integrate.methods.SOLVERS, not imported here:
+#: building the parser never loads the solvers)
+SOLVER_CHOICES = ("dopri8", "tsit5", "dopri5", "rk4_fixed")
+
+
+def add_solve_options(
+    p: argparse.ArgumentParser,
+    *,
+    atol: float,
+    atol_unit: str,
+    chunk_hours: float,
+    save=None,
+    checks=None,
+) -> None:
+    """The solver, chunking, checkpoint and limit options of ``simulate`` and ``climb`` (read back by
+    :func:`run_options`, checked by :func:`check_solve_options`), with the command's own defaults.
+
+    On ``p``: --solver, --rtol, --atol (default ``atol``, in ``atol_unit``), --fixed-dt,
+    --chunk-hours (default ``chunk_hours``), then ``save(p)`` (the command's own save options),
+    then --checkpoint. In the group "checks and limits": ``checks(group)`` (the command's own
+    physical checks), then --max-steps, --max-chunks, --max-memory-gb (the library's defaults).
+    """
+    # imported here for import cost: the defaults' module, not the solvers
+    from ..simulation.climb_limits import DEFAULT_MAX_CHUNKS, DEFAULT_MAX_MEMORY_BYTES
+
+    p.add_argument("--solver", choices=SOLVER_CHOICES, default=SOLVER_CHOICES[0])
+    p.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance, default 1e-8")
+    short = f"{atol:g}".replace("e-0", "e-")  # 1e-6, as the help has always said
+    p.add_argument("--atol", type=float, default=atol, help=f"absolute tolerance ({atol_unit}), default {short}")
+    p.add_argument(
+        "--fixed-dt", type=float, default=0.05, help="step of rk4_fixed (s), default 0.05 (the paper's)"
+    )
+    p.add_argument(
+        "--chunk-hours",
+        type=float,
+        default=chunk_hours,
+        help=f"checkpoint/progress chunk (h), default {chunk_hours:g}",
+    )
+    if save is not None:
+        save(p)
+    p.add_argument(
+        "--checkpoint", default=None, help="checkpoint folder (beside --out): resume there if interrupted"
+    )
+    g = p.add_argument_group("checks and limits (every limit the run can hit)")
+    if checks is not None:
+        checks(g)
+    g.add_argument(
+        "--max-steps", type=int, default=None, help="step limit per chunk (default: from the chunk)"
+    )
+    g.add_argument(
+        "--max-chunks",
+        type=int,
+        default=DEFAULT_MAX_CHUNKS,
+        help=f"most chunks a run may have, default {DEFAULT_MAX_CHUNKS}",
+    )
+    g.add_argument(
+        "--max-memory-gb",
+        type=float,
+        default=DEFAULT_MAX_MEMORY_BYTES / 1e9,
+        help=f"most memory the saved output may take, default {DEFAULT_MAX_MEMORY_BYTES / 1e9:.2g}",
+    )
+
+
+def check_solve_options(args) -> None:
+    """The values of :func:`add_solve_options`' options in range (one line naming the first bad one)."""
+    for name, value in (
+        ("--rtol", args.rtol),
+        ("--atol", args.atol),
+        ("--fixed-dt", args.fixed_dt),
+        ("--chunk-hours", args.chunk_hours),
+        ("--max-memory-gb", args.max_memory_gb),
+    ):
+        positive(name, value)
+    positive("--max-steps", args.max_steps, integer=True)
+    positive("--max-chunks", args.max_chunks, integer=True)

@@ -11,6 +11,8 @@ from .common import (
     PARAM_OPTIONS,
     add_output_options,
     add_params,
+    add_solve_options,
+    check_solve_options,
     emit,
     fmt_table,
     params_from_args,
@@ -38,22 +40,22 @@ def register(sub) -> None:
     p.add_argument(
         "--counterweight-offset", type=float, default=None, help="displace the counterweight east (m)"
     )
-    p.add_argument("--solver", choices=("tsit5", "dopri5", "dopri8", "rk4_fixed"), default="dopri8")
-    p.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance, default 1e-8")
-    p.add_argument("--atol", type=float, default=1e-6, help="absolute tolerance (m, m/s), default 1e-6")
-    p.add_argument(
-        "--fixed-dt", type=float, default=0.05, help="step of rk4_fixed (s), default 0.05 (the paper's)"
-    )
-    p.add_argument("--chunk-hours", type=float, default=1.0, help="checkpoint/progress chunk (h), default 1")
+    add_solve_options(p, atol=1e-6, atol_unit="m, m/s", chunk_hours=1.0, save=_add_save, checks=_add_checks)
+    add_output_options(p, None, "the simulation")
+    add_params(p)
+    p.set_defaults(func=cmd_simulate)
+
+
+def _add_save(p: argparse.ArgumentParser) -> None:
+    """What ``simulate`` saves: --saves-per-chunk, --node-stride."""
     p.add_argument("--saves-per-chunk", type=int, default=60, help="save times per chunk, default 60")
     p.add_argument(
         "--node-stride", type=int, default=None, help="save every k-th node (and the counterweight)"
     )
-    p.add_argument(
-        "--checkpoint", default=None, help="checkpoint folder (beside --out): resume there if interrupted"
-    )
-    add_output_options(p, None, "the simulation")
-    g = p.add_argument_group("checks and limits (every limit the run can hit)")
+
+
+def _add_checks(g) -> None:
+    """``simulate``'s physical checks: --energy-tolerance, --no-energy-check, --max-displacement."""
     g.add_argument(
         "--energy-tolerance",
         type=float,
@@ -68,18 +70,6 @@ def register(sub) -> None:
         default=None,
         help="stop when any node moves farther than this from its equilibrium (m), default 0.1 L",
     )
-    g.add_argument(
-        "--max-steps", type=int, default=None, help="step limit per chunk (default: from the chunk)"
-    )
-    g.add_argument("--max-chunks", type=int, default=10_000, help="most chunks a run may have, default 10000")
-    g.add_argument(
-        "--max-memory-gb",
-        type=float,
-        default=2 * 2**30 / 1e9,
-        help="most memory the saved output may take, default 2.1",
-    )
-    add_params(p)
-    p.set_defaults(func=cmd_simulate)
 
 
 
@@ -123,23 +113,11 @@ def cmd_simulate(args) -> int:
     from ..equilibrium.uniform import solve_equilibrium
     from ..simulation.free import simulate
 
-    for name, value in (
-        ("--hours", args.hours),
-        ("--rtol", args.rtol),
-        ("--atol", args.atol),
-        ("--fixed-dt", args.fixed_dt),
-        ("--chunk-hours", args.chunk_hours),
-        ("--energy-tolerance", args.energy_tolerance),
-        ("--max-displacement", args.max_displacement),
-        ("--max-memory-gb", args.max_memory_gb),
-    ):
-        positive(name, value)
-    for name, value in (
-        ("--max-steps", args.max_steps),
-        ("--max-chunks", args.max_chunks),
-        ("--saves-per-chunk", args.saves_per_chunk),
-    ):
-        positive(name, value, integer=True)
+    positive("--hours", args.hours)
+    check_solve_options(args)
+    positive("--energy-tolerance", args.energy_tolerance)
+    positive("--max-displacement", args.max_displacement)
+    positive("--saves-per-chunk", args.saves_per_chunk, integer=True)
     if args.perturb_mode is not None and args.perturb_mode < 1:
         raise ValueError(f"--perturb-mode = {args.perturb_mode} is invalid: modes are numbered from 1")
     if args.amplitude is not None and args.perturb_mode is None:
