@@ -257,3 +257,36 @@ def test_type_checking_block_lists_every_public_name():
                 if isinstance(imp, ast.ImportFrom):
                     names |= {a.asname or a.name for a in imp.names}
     assert set(tj.__all__) <= names
+
+
+def _picture_rooms() -> dict[str, str]:
+    """docs/architecture.md's picture of the layers: room -> its text (the lines from its
+    ``N  room/`` line to the next room's)."""
+    import re
+
+    text = (PKG.parent / "docs" / "architecture.md").read_text()
+    picture = text.split("```\n", 2)[1]
+    rooms: dict[str, str] = {}
+    current: list[str] = []
+    for line in picture.splitlines():
+        heads = re.findall(r"(?:^\s*\d+\s+|\|\s+)(\w+)/", line)
+        if heads:
+            current = heads
+        for room in current:
+            rooms[room] = rooms.get(room, "") + line + "\n"
+    return rooms
+
+
+def test_architecture_picture_names_every_module():
+    """Every module of every subpackage is named in its room of docs/architecture.md's picture."""
+    import re
+
+    rooms = _picture_rooms()
+    assert set(rooms) == set(LAYERS), sorted(set(rooms) ^ set(LAYERS))
+    missing = []
+    for path in sorted(PKG.glob("*/*.py")):
+        if path.stem in ("__init__", "__main__"):
+            continue
+        if not re.search(rf"\b{path.stem}\b", rooms[path.parent.name]):
+            missing.append(f"{path.parent.name}/{path.stem}")
+    assert not missing, f"not in docs/architecture.md's picture: {missing}"
