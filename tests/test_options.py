@@ -229,7 +229,7 @@ def test_entry_points_take_at_most_12_parameters(fn):
 
 REPO = Path(tj.__file__).parent.parent
 #: where our own callers live (tests/ is exempt: it keeps the old spelling to exercise the shim)
-OWN_CODE = ("tether_jax", "benchmarks", "notebooks")
+OWN_CODE = ("tether_jax", "benchmarks", "notebooks", "docs")
 ENTRY_NAMES = {"simulate", "climb", "climb_batch"}
 #: tj.climb's speed=/mass= of before (now tj.paper_climber(..., speed=, mass=))
 CLIMB_ONLY = {"speed", "mass"}
@@ -248,7 +248,7 @@ def _dict_keys(node: ast.expr, dicts: dict[str, set[str]]) -> set[str]:
         return dicts.get(node.id, set())
     if isinstance(node, ast.Dict):
         keys = set()
-        for k, v in zip(node.keys, node.values):
+        for k, v in zip(node.keys, node.values, strict=True):
             if k is None:
                 keys |= _dict_keys(v, dicts)
             elif isinstance(k, ast.Constant) and isinstance(k.value, str):
