@@ -172,7 +172,7 @@ def test_rosw_structured_w_solve_matches_dense():
 
 
 def test_rosw_short_climb_matches_dopri8():
-    """A 200 km climb + 1 h parked at n = 10, dt = 20 s (the n = 10 tether's node-scale waves, periods ~1000 s, are resolved, not stiff): the counterweight's track and the max lateral
+    """A 200 km climb + 1 h parked at n = 10, dt = 10 s (the n = 10 tether's node-scale waves, periods ~1000 s, are resolved, not stiff): the counterweight's track and the max lateral
     deflection agree with tj.climb (Dopri8) to 1e-3 of their size."""
     from . import rosw as R
 
@@ -181,7 +181,7 @@ def test_rosw_short_climb_matches_dopri8():
     prof = tj.SpeedProfile(distance=2.0e5, cruise_speed=50.0, accel_distance=25e3, decel_time=1000.0)
     cl = tj.Climber(profile=prof, start_distance=3.0e7)
     c = tj.climb(p, eq, cl, residual_time=3600.0, run=tj.RunOptions(progress=False), solve=tj.SolveOptions(native=False))
-    res = R.run(p, eq, cl, 3600.0, 20.0, save_ts=np.asarray(c.ts), chunk_steps=64)
+    res = R.run(p, eq, cl, 3600.0, 10.0, save_ts=np.asarray(c.ts), chunk_steps=64)
     assert res["failed_at"] is None
     cw_ref = np.asarray(c.track["counterweight_displacement"])
     assert res["cw"].shape == cw_ref.shape
