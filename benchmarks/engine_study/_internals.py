@@ -4,13 +4,18 @@ Repointed to the subpackages of issue 19 (docs/architecture.md); nothing else in
 benchmarks/engine_study/ imports package internals.
 """
 
-from tether_jax.physics.climber import ClimbState, ElevatorState, climb_energy, climb_field, stack_climbers  # noqa: F401
-from tether_jax.physics.dynamics import TetherDeviation  # noqa: F401
-from tether_jax.physics.elevator import Coupling  # noqa: F401
-from tether_jax.simulation.climb_result import dominant_period  # noqa: F401
-from tether_jax.simulation.climb_setup import climb_args, initial_climb_state, paper_climber  # noqa: F401
-from tether_jax.physics.climber import climb_terms  # noqa: F401, E402
-from tether_jax.physics.dynamics import _forces_from, displacement_accelerations  # noqa: F401, E402
-from tether_jax.physics.forces import chain_differences  # noqa: F401, E402
-from tether_jax.physics.dampers import spring_damping  # noqa: F401, E402
-from tether_jax.physics.forces import spring_forces  # noqa: F401, E402
+# ruff: noqa: F401
+from tether_jax.physics.climber import (
+    ClimbState,
+    ElevatorState,
+    climb_energy,
+    climb_field,
+    climb_terms,
+    stack_climbers,
+)
+from tether_jax.physics.dampers import spring_damping
+from tether_jax.physics.dynamics import TetherDeviation, _forces_from, displacement_accelerations
+from tether_jax.physics.elevator import Coupling
+from tether_jax.physics.forces import chain_differences, spring_forces
+from tether_jax.simulation.climb_result import dominant_period
+from tether_jax.simulation.climb_setup import climb_args, initial_climb_state, paper_climber

@@ -135,14 +135,19 @@ def local_jacobian(args, t, yt, z, k):
         r_a = jnp.where(k > 0, r[ka], system.anchor)
         v_a = jnp.where(k > 0, vel[ka], 0.0)
         fk = I.spring_forces(
-            (r[k] - r_a)[None], (vel[k] - v_a)[None], system.stiffness[k][None], system.rest_lengths[k][None],
+            (r[k] - r_a)[None],
+            (vel[k] - v_a)[None],
+            system.stiffness[k][None],
+            system.rest_lengths[k][None],
             I.spring_damping(system)[k][None],
         )[0]
         dfk = fk - fs0[k]
         fs = fs0.at[k].set(fk)
         f = f0.at[ka].add(has_a * dfk).at[k].add(-dfk)
         o = I.climb_terms(t, system, geometry, climber, coupling, r, vel, fs, f, c[:3], c[3:6], c[6], -1, k)
-        return jnp.concatenate([has_a * o["node_a"] / m_a, o["node_b"] / m_b, o["acceleration"], o["d_integral"][None]])
+        return jnp.concatenate(
+            [has_a * o["node_a"] / m_a, o["node_b"] / m_b, o["acceleration"], o["d_integral"][None]]
+        )
 
     u0 = jnp.concatenate([d0[ka], d0[k], v0[ka], v0[k], z[:NC]])
     return jax.jacfwd(terms)(u0)

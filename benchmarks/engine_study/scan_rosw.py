@@ -20,10 +20,22 @@ def main(n, case, ref_path, dts, out, chunk_steps=200):
     ref = np.load(ref_path)
     rows = []
     for dt in dts:
-        res = rosw.run(p, eq, climber, residual, dt, save_ts=ref["ts"], chunk_steps=chunk_steps, coupling=coupling())
-        row = dict(n=n, case=case, method=res["method"], dt=dt, steps=res["steps"], wall_s=res["wall_s"],
-                   compile_s=res["compile_s"], us_per_step=1e6 * res["wall_s"] / res["steps"],
-                   crossings=res["crossings"], failed_at=res["failed_at"], chunk_steps=chunk_steps)
+        res = rosw.run(
+            p, eq, climber, residual, dt, save_ts=ref["ts"], chunk_steps=chunk_steps, coupling=coupling()
+        )
+        row = dict(
+            n=n,
+            case=case,
+            method=res["method"],
+            dt=dt,
+            steps=res["steps"],
+            wall_s=res["wall_s"],
+            compile_s=res["compile_s"],
+            us_per_step=1e6 * res["wall_s"] / res["steps"],
+            crossings=res["crossings"],
+            failed_at=res["failed_at"],
+            chunk_steps=chunk_steps,
+        )
         if res["failed_at"] is None:
             row.update(compare(res, ref))
         rows.append(row)

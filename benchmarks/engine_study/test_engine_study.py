@@ -133,7 +133,9 @@ def _rosw_setup(n=10):
     eq = tj.solve_equilibrium(p, 30.0)
     prof = tj.SpeedProfile(distance=2.0e5, cruise_speed=50.0, accel_distance=25e3, decel_time=1000.0)
     cl = tj.Climber(profile=prof, start_distance=3.0e7)
-    y = tj.climb(p, eq, cl, t1=2000.0, run=tj.RunOptions(progress=False), solve=tj.SolveOptions(native=False)).final_state
+    y = tj.climb(
+        p, eq, cl, t1=2000.0, run=tj.RunOptions(progress=False), solve=tj.SolveOptions(native=False)
+    ).final_state
     args = I.climb_args(p, eq, I.stack_climbers(cl), I.Coupling())
     parts = E.Parts(y)
     field, terms = E.make_field(parts, args)
@@ -180,7 +182,14 @@ def test_rosw_short_climb_matches_dopri8():
     eq = tj.solve_equilibrium(p, 30.0)
     prof = tj.SpeedProfile(distance=2.0e5, cruise_speed=50.0, accel_distance=25e3, decel_time=1000.0)
     cl = tj.Climber(profile=prof, start_distance=3.0e7)
-    c = tj.climb(p, eq, cl, residual_time=3600.0, run=tj.RunOptions(progress=False), solve=tj.SolveOptions(native=False))
+    c = tj.climb(
+        p,
+        eq,
+        cl,
+        residual_time=3600.0,
+        run=tj.RunOptions(progress=False),
+        solve=tj.SolveOptions(native=False),
+    )
     res = R.run(p, eq, cl, 3600.0, 10.0, save_ts=np.asarray(c.ts), chunk_steps=64)
     assert res["failed_at"] is None
     cw_ref = np.asarray(c.track["counterweight_displacement"])
