@@ -275,3 +275,171 @@ def test_reversing_profile_drives_the_climb_field(tether):
     t = 2000.0
     _, terms = climb_field(t, y0, args)
     assert float(terms["target_speed"][0]) == pytest.approx(float(climber.profile.speed(t)), rel=1e-14)
+
+
+# ---------------------------------------------------------------- anchor motion
+from tether_jax.physics.anchor import AnchorMotion, anchor_kinematics, anchor_offset  # noqa: E402
+
+
+def _anchor_motion(t1=600.0):
+    """East and north offsets of ~100 m and ~1.5 m/s over [0, t1]."""
+    return AnchorMotion(
+        jnp.array([60.0, 25.0]), jnp.array([30.0, 0.0]), jnp.array([0.0, -20.0]), jnp.array([40.0, 10.0]),
+        start_time=0.0, end_time=t1,
+    )  # fmt: skip
+
+
+def _moving(system, motion):
+    return eqx.tree_at(lambda s: s.anchor_motion, system, motion, is_leaf=lambda x: x is None)
+
+
+def test_moving_anchor_stays_on_the_sphere_and_matches_its_offsets(tether):
+    _, _, system = tether
+    moving = _moving(system, _anchor_motion())
+    radius = float(jnp.linalg.norm(system.anchor))
+    for t in np.linspace(0.0, 600.0, 13):
+        delta, vel, _ = anchor_kinematics(moving, t)
+        r0 = np.asarray(system.anchor, float) + np.asarray(delta)
+        assert abs(np.linalg.norm(r0) - radius) < 1e-8  # |r_0(t)| = R_E (to the round-off of 6e6 m)
+        # The velocity is tangent to the sphere and of speed sqrt(e'^2 + n'^2) (NumPy, by the offsets' jvp).
+        (e, n), (de, dn) = moving.anchor_motion.offsets_and_rates(t)
+        assert abs(np.dot(np.asarray(vel), r0)) < 1e-9 * radius
+        # (to n tan(theta0) / R_E ~ 1e-5: the east step is taken at the anchor's latitude, as MODEL.md 10 writes it)
+        assert np.linalg.norm(np.asarray(vel)) == pytest.approx(float(np.hypot(de, dn)), rel=1e-4, abs=1e-12)
+        # Independent: the formula of MODEL.md 10 in NumPy (the anchor is at longitude 0).
+        lat = np.arctan2(float(system.anchor[2]), float(system.anchor[0]))
+        la, lo = lat + float(n) / radius, float(e) / (radius * np.cos(lat))
+        expect = radius * np.array([np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)])
+        np.testing.assert_allclose(r0, expect, rtol=0, atol=1e-7)
+    # Zero and at rest at t = 0 and after the window.
+    for t in (0.0, 600.0, 900.0):
+        delta, vel, _ = anchor_kinematics(moving, t)
+        assert np.all(np.asarray(delta) == 0.0) or np.max(np.abs(np.asarray(delta))) < 1e-20
+        assert np.max(np.abs(np.asarray(vel))) < 1e-12
+    assert float(jnp.linalg.norm(anchor_offset(moving, 300.0))) > 10.0  # it does move
+
+
+def test_still_anchor_changes_nothing(tether):
+    """Zero offsets: the accelerations and the energy are today's to the last bit."""
+    _, eq, system = tether
+    dx, v = _motion(eq, 5)
+    ref = make_reference(system, eq.positions)
+    still = _moving(system, AnchorMotion.still(3, end_time=600.0))
+    for t in (0.0, 123.0):
+        a0 = displacement_accelerations(system, ref, dx, v, t=t)
+        a1 = displacement_accelerations(still, ref, dx, v, t=t)
+        assert np.array_equal(np.asarray(a0), np.asarray(a1))
+    from tether_jax.physics.dynamics import perturbation_energy
+
+    assert float(perturbation_energy(still, ref, dx, v, 50.0)) == float(perturbation_energy(system, ref, dx, v))
+
+
+@pytest.mark.parametrize(
+    "kwargs, word",
+    [
+        ({"east_sine": [2e4]}, "AnchorMotion offset max(|e|, |n|) = "),
+        ({"east_sine": [200.0], "end_time": 100.0}, "AnchorMotion speed max sqrt(e'^2 + n'^2) = "),
+        ({"east_sine": [2e3], "max_offset": 1e3}, "valid range is [0, 1000] m (max_offset"),
+        ({"start_time": -1.0}, "AnchorMotion.start_time = -1.0"),
+        ({"start_time": 5.0, "end_time": 5.0}, "AnchorMotion.end_time = 5.0"),
+    ],
+)
+def test_bad_anchor_motion_is_refused_with_one_line(kwargs, word):
+    base = {"east_sine": [0.0], "east_cosine": [0.0], "north_sine": [0.0], "north_cosine": [0.0], "end_time": 1e5}
+    with pytest.raises(ValueError, match="is invalid") as err:
+        AnchorMotion(**(base | kwargs))
+    assert word in str(err.value) and "\n" not in str(err.value)
+
+
+def test_native_kernel_refuses_anchor_motion(tether):
+    from tether_jax.native.contract import supports
+
+    _, _, system = tether
+    ok, reason = supports(_moving(system, _anchor_motion()))
+    assert not ok and reason.startswith("system.anchor_motion = AnchorMotion")
+
+
+def _anchor_books(y0):
+    return dataclasses.replace(y0, anchor_work=jnp.zeros(()))
+
+
+def _balance_at(args, y0, y1, t1):
+    parts = (args.system, args.reference, args.geometry, args.climbers, args.coupling)
+    e0, e1 = climb_energy(*parts, y0, t=0.0), climb_energy(*parts, y1, t=t1)
+    work = float(jnp.sum(y1.elevator.drive_work)) + float(y1.damping_work)
+    for leaf in ("damper_work", "anchor_work"):
+        if getattr(y1, leaf) is not None:
+            work += float(getattr(y1, leaf))
+    return float(e1 - e0) - work
+
+
+def test_climb_jacobi_balance_closes_with_the_anchor_work(tether):
+    """The climber parked on spring 0 (its node a is the moving anchor); dampers on too."""
+    p, eq, system = tether
+    t1 = 600.0
+    moving = _moving(with_dampers(system, Dampers.on(system.masses.shape[0], [0, 5], 2e4)), _anchor_motion(t1))
+    args, y0 = parked_climb(p, eq, moving)
+    assert int(climb_field(0.0, y0, args)[1]["contact"][0]) == 0
+    y0 = dataclasses.replace(_anchor_books(y0), damper_work=jnp.zeros(()))
+    y1 = _solve(climb_field, y0, args, t1)
+    work = float(y1.anchor_work)
+    balance = _balance_at(args, y0, y1, t1)
+    print(f"anchor work {work:.4g} J, damper work {float(y1.damper_work):.4g} J, balance {balance:.3g} J")
+    assert abs(work) > 1e2  # (a closed anchor loop on a near-static tether: its net work is small)
+    assert abs(balance) < 1e-5 * abs(work)
+    # Without the anchor book the balance is off by the anchor work.
+    assert abs(balance + work) == pytest.approx(abs(work), rel=1e-6)
+
+
+def test_anchor_work_is_the_quadrature_of_spring_0_force_times_anchor_velocity(tether):
+    """Climber on spring 2 (so the force on the anchor is spring 0's): NumPy Simpson from saved states."""
+    p, eq, system = tether
+    t1 = 600.0
+    motion = _anchor_motion(t1)
+    moving = _moving(system, motion)
+    arc = np.asarray(tj.physics.arc_positions(eq))
+    climber = paper_climber(eq, p, start_time=1e7, mass=1.0, start_distance=float(arc[1]) + 1e3)
+    climbers = tj.physics.stack_climbers(climber)
+    coupling = tj.Coupling()
+    y0 = _anchor_books(initial_climb_state(p, eq, climbers, coupling))
+    y0 = eqx.tree_at(lambda y: y.tether.velocities, y0, _motion(eq, 6)[1].at[:3].set(0.0))
+    args = dataclasses.replace(climb_args(p, eq, climbers, coupling), system=moving)
+    assert int(climb_field(0.0, y0, args)[1]["contact"][0]) == 2
+    ts = np.linspace(0.0, t1, 1201)
+    term = diffrax.ODETerm(lambda t, y, a: climb_field(t, y, a)[0])
+    sol = diffrax.diffeqsolve(
+        term, diffrax.Dopri8(), 0.0, t1, 1.0, y0, args=args, saveat=diffrax.SaveAt(ts=jnp.asarray(ts)),
+        stepsize_controller=diffrax.PIDController(rtol=1e-11, atol=1e-6), max_steps=200_000,
+    )  # fmt: skip
+    dx0 = np.asarray(sol.ys.tether.displacements[:, 0])
+    v0 = np.asarray(sol.ys.tether.velocities[:, 0])
+    # NumPy: r_0(t) from MODEL.md 10 and r_0'(t) by its chain rule, from the offsets and their rates.
+    anchor = np.asarray(system.anchor, float)
+    radius = np.linalg.norm(anchor)
+    lat = np.arctan2(anchor[2], anchor[0])
+
+    (es, ns), (des, dns) = (np.asarray(x) for x in jax.vmap(motion.offsets_and_rates)(jnp.asarray(ts)))
+
+    def r0_and_rate(i):
+        e, n, de, dn = es[i], ns[i], des[i], dns[i]
+        la, lo = lat + n / radius, e / (radius * np.cos(lat))
+        dla, dlo = dn / radius, de / (radius * np.cos(lat))
+        cla, sla, clo, slo = np.cos(la), np.sin(la), np.cos(lo), np.sin(lo)
+        pos = radius * np.array([cla * clo, cla * slo, sla])
+        rate = radius * np.array([-sla * clo * dla - cla * slo * dlo, -sla * slo * dla + cla * clo * dlo, cla * dla])
+        return pos, rate
+
+    power = np.empty_like(ts)
+    k, rest = float(system.stiffness[0]), float(system.rest_lengths[0])
+    c = float(system.damping[0])
+    for i in range(len(ts)):
+        a, rv = r0_and_rate(i)
+        d = (np.asarray(eq.positions[0]) - anchor) + dx0[i] - (a - anchor)
+        length = np.linalg.norm(d)
+        tension = k * (length - rest) + c * np.dot(v0[i] - rv, d) / length if length >= rest else 0.0
+        power[i] = -tension * np.dot(d / length, rv)  # the force on the anchor is +T d/|d|
+    quad = (ts[1] - ts[0]) / 3 * (power[0] + power[-1] + 4 * power[1:-1:2].sum() + 2 * power[2:-1:2].sum())
+    work = float(sol.ys.anchor_work[-1])
+    print(f"anchor work {work:.6g} J, NumPy quadrature {quad:.6g} J")
+    assert abs(work) > 1e2
+    assert work == pytest.approx(quad, rel=1e-5)

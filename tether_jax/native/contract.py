@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from ..physics.anchor import AnchorMotion
 from ..physics.climber import Climber, ClimbGeometry
 from ..physics.constants import Earth
 from ..physics.control import PIGains, ShapedSpeedProfile, SpeedProfile
@@ -107,6 +108,7 @@ def _system(tides) -> Table:
             "earth": EARTH,
             "tides": tides,
             "dampers": ByType((), refused=(Dampers,)),  # the harvesting dampers (MODEL.md 10): pure JAX only
+            "anchor_motion": ByType((), refused=(AnchorMotion,)),  # the moving anchor (MODEL.md 10): pure JAX only
         },
     )
 

@@ -9,6 +9,7 @@ from .._base.lazy import lazy_exports
 #: public name -> the submodule that defines it
 _EXPORTS = {
     "AU": "ephemeris",
+    "AnchorMotion": "anchor",
     "ClimbArgs": "climber",
     "ClimbGeometry": "climber",
     "ClimbState": "climber",
@@ -17,6 +18,8 @@ _EXPORTS = {
     "DEFAULT_EFFICIENCY": "dampers",
     "DEFAULT_EPOCH": "tides",
     "DEFAULT_MASS_PER_COEFFICIENT": "dampers",
+    "DEFAULT_MAX_ANCHOR_OFFSET": "anchor",
+    "DEFAULT_MAX_ANCHOR_SPEED": "anchor",
     "DEFAULT_MAX_TRIP_INCREASE": "profiles",
     "Dampers": "dampers",
     "Earth": "constants",
@@ -37,6 +40,9 @@ _EXPORTS = {
     "TetherSystem": "dynamics",
     "Tides": "tides",
     "accelerations": "dynamics",
+    "anchor_kinematics": "anchor",
+    "anchor_offset": "anchor",
+    "anchor_state": "dynamics",
     "arc_positions": "climber",
     "centrifugal": "forces",
     "chain_differences": "forces",

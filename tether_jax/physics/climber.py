@@ -37,6 +37,7 @@ from jaxtyping import Array, Float, Int
 
 from .._base.validate import check_nonnegative, check_positive, is_concrete
 from . import forces
+from .anchor import anchor_kinematics
 from .control import PIGains, SpeedProfile, drive_force
 from .dampers import damper_power, spring_damping
 from .dynamics import (
@@ -144,6 +145,10 @@ class ClimbState(eqx.Module):
     ``damper_work``: with harvesting dampers (``system.dampers``; else None), the
     work they have done on the tether (J, <= 0; :mod:`tether_jax.physics.dampers`),
     kept apart from the Kelvin-Voigt ``damping_work``.
+
+    ``anchor_work``: with anchor motion (``system.anchor_motion``; else None),
+    the work the moving anchor has done on the tether and elevators (J,
+    :mod:`tether_jax.physics.anchor`).
     """
 
     tether: TetherDeviation
@@ -151,6 +156,7 @@ class ClimbState(eqx.Module):
     damping_work: Float[Array, ""]
     tidal_work: Float[Array, ""] | None = None
     damper_work: Float[Array, ""] | None = None
+    anchor_work: Float[Array, ""] | None = None
 
 
 class ClimbGeometry(eqx.Module):
@@ -291,16 +297,28 @@ def _vec(x, axis):
     return x.T if axis == 0 else x
 
 
-def _contact(system, r, vel, geometry, r_e, axis, contact=None):
-    """Contact spring k (``contact`` if given), its end nodes (positions, velocities) and whether node a is a tether node."""
+def _anchor(system, t):
+    """(r_0(t), r_0'(t), r_0''(t)): the anchor's position, velocity and acceleration (fixed: r_0, 0, 0)."""
+    if system.anchor_motion is None:
+        return system.anchor, 0.0, 0.0
+    delta, velocity, acceleration = anchor_kinematics(system, t)
+    return system.anchor + delta, velocity, acceleration
+
+
+def _contact(system, r, vel, geometry, r_e, axis, contact=None, t=None):
+    """Contact spring k (``contact`` if given), its end nodes (positions, velocities) and whether node a is a tether node.
+
+    On spring 0, node a is the anchor, at r_0(t) with r_0'(t) when it moves (``t`` needed then).
+    """
     node = 1 if axis == 0 else 0
     n = r.shape[node]
     nodes = lax.slice_in_dim(r, 0, n - 1, axis=node)
     k = contact_spring(r_e, nodes, geometry.tangents, axis) if contact is None else contact
     has_a = k > 0
     ka = jnp.maximum(k - 1, 0)
-    r_a = jnp.where(has_a, gather_node(r, ka, axis), system.anchor)
-    v_a = jnp.where(has_a, gather_node(vel, ka, axis), 0.0)
+    anchor, anchor_velocity, _ = _anchor(system, t)
+    r_a = jnp.where(has_a, gather_node(r, ka, axis), anchor)
+    v_a = jnp.where(has_a, gather_node(vel, ka, axis), anchor_velocity)
     return k, ka, has_a, r_a, v_a, gather_node(r, k, axis), gather_node(vel, k, axis)
 
 
@@ -317,7 +335,7 @@ def climb_terms(
     and the drive's reaction). ``contact``: the contact spring, if it is held
     fixed (else found from the state).
     """
-    k, ka, has_a, r_a, v_a, r_b, v_b = _contact(system, r, vel, geometry, r_e, axis, contact)
+    k, ka, has_a, r_a, v_a, r_b, v_b = _contact(system, r, vel, geometry, r_e, axis, contact, t)
     stiffness, rest, damping = system.stiffness[k], system.rest_lengths[k], spring_damping(system)[k]
     c = r_b - r_a
     chord = forces.safe_norm(c)
@@ -354,7 +372,8 @@ def climb_terms(
         # function (frame terms and tides included, as the field adds them).
         acc_a = node_acceleration(system, gather_node(f, ka, axis) + da0, m_a, r_a, v_a, t)
         acc_b = node_acceleration(system, gather_node(f, k, axis) + db0, m_b, r_b, v_b, t)
-        acc_rel = jnp.dot(free_e - (1.0 - xi) * jnp.where(has_a, acc_a, 0.0) - xi * acc_b, tan)
+        acc_anchor = _anchor(system, t)[2]  # r_0''(t) (0: fixed)
+        acc_rel = jnp.dot(free_e - (1.0 - xi) * jnp.where(has_a, acc_a, acc_anchor) - xi * acc_b, tan)
         inv_mass = 1.0 / climber.mass + jnp.where(has_a, (1.0 - xi) ** 2 / m_a, 0.0) + xi**2 / m_b
         hold = (-rel_speed / FRICTION_TIME - acc_rel) / inv_mass
         drive = jnp.where(moving, drive, hold)
@@ -425,9 +444,25 @@ def _loads(t, system, geometry, climbers, coupling, elevator, axis):
         )
         if system.dampers is not None:
             terms["damper_power"] = damper_power(system.dampers, rate, length >= system.rest_lengths)
+        if system.anchor_motion is not None:
+            terms["anchor_power"] = _anchor_power(t, system, f_spring, terms, axis)
         return extra, terms
 
     return load
+
+
+def _anchor_power(t, system, f_spring, terms, axis):
+    """-(force on the anchor) . r_0'(t) (W): the moving anchor's power on tether and elevators.
+
+    The force on the anchor is spring 0's (on its lower end) plus, for each
+    climber on spring 0, its ``node_a`` change (the series spring replacing
+    spring 0 there, the normal force's and the drive reaction's shares).
+    """
+    _, velocity, _ = _anchor(system, t)
+    on_anchor = lax.index_in_dim(f_spring, 0, 1 if axis == 0 else 0, keepdims=False)
+    on_zero = (terms["contact"] == 0)[:, None]
+    on_anchor = on_anchor + jnp.sum(jnp.where(on_zero, terms["node_a"], 0.0), axis=0)
+    return -jnp.dot(on_anchor, velocity)
 
 
 def climb_field(t, y: ClimbState, args: ClimbArgs, axis: int = -1):
@@ -455,24 +490,29 @@ def climb_field(t, y: ClimbState, args: ClimbArgs, axis: int = -1):
         r = reference.positions + dev.displacements
         d_tides = tidal_power(system, r, dev.velocities, t, axis) + jnp.sum(terms["tidal_power"])
     d_dampers = None if y.damper_work is None else terms.get("damper_power", jnp.zeros(()))
-    dy = ClimbState(TetherDeviation(dev.velocities, acc), d_elevator, terms["damping_power"], d_tides, d_dampers)
+    d_anchor = None if y.anchor_work is None else terms.get("anchor_power", jnp.zeros(()))
+    dy = ClimbState(
+        TetherDeviation(dev.velocities, acc), d_elevator, terms["damping_power"], d_tides, d_dampers, d_anchor
+    )
     return dy, terms
 
 
-def climb_energy(system: TetherSystem, reference: Reference, geometry: ClimbGeometry, climbers, coupling, y):
+def climb_energy(
+    system: TetherSystem, reference: Reference, geometry: ClimbGeometry, climbers, coupling, y, t=None
+):
     """The Jacobi integral of tether plus elevators, less the tether's at equilibrium (J).
 
-    Node-major layout. The contact spring's elastic energy is the series
+    Node-major layout; ``t`` (s) is needed with anchor motion (spring 0 ends at r_0(t)). The contact spring's elastic energy is the series
     spring's, K (|q1| + |q2| - L)_+^2 / 2; each elevator adds m_e |v_e|^2 / 2 +
     m_e U(r_e). With no damping, its change equals the drive work (up to the
     coupling law's second-order terms in the kink and the R_min cap).
     """
     dev, elevator = y.tether, y.elevator
-    base = perturbation_energy(system, reference, dev.displacements, dev.velocities)
+    base = perturbation_energy(system, reference, dev.displacements, dev.velocities, t)
     r = reference.positions + dev.displacements
 
     def one(climber, r_e, v_e):
-        k, _, _, r_a, _, r_b, _ = _contact(system, r, dev.velocities, geometry, r_e, -1)
+        k, _, _, r_a, _, r_b, _ = _contact(system, r, dev.velocities, geometry, r_e, -1, t=t)
         series = forces.safe_norm(r_e - r_a) + forces.safe_norm(r_b - r_e) - system.rest_lengths[k]
         chord = forces.safe_norm(r_b - r_a) - system.rest_lengths[k]
         stiff = system.stiffness[k]

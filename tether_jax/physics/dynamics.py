@@ -21,6 +21,7 @@ from jax import lax
 from jaxtyping import Array, Float
 
 from . import forces
+from .anchor import AnchorMotion, anchor_kinematics
 from .constants import Earth
 from .dampers import Dampers, spring_damping
 from .tides import Tides
@@ -55,6 +56,9 @@ class TetherSystem(eqx.Module):
     ``tides``: the lunisolar forcing (None: none, the paper's model).
     ``dampers``: harvesting dampers (:mod:`tether_jax.physics.dampers`; None: none),
     put on with :func:`tether_jax.physics.dampers.with_dampers` (which adds their mass).
+    ``anchor_motion``: the anchor's open-loop motion (:mod:`tether_jax.physics.anchor`;
+    None: fixed). With it, the vector field and the energies need the time t,
+    and ``anchor`` is the anchor's position at rest (t = 0).
     """
 
     anchor: Float[Array, "3"]
@@ -65,6 +69,7 @@ class TetherSystem(eqx.Module):
     earth: Earth
     tides: Tides | None = None
     dampers: Dampers | None = None
+    anchor_motion: AnchorMotion | None = None
 
     @property
     def n_nodes(self) -> int:
@@ -74,7 +79,7 @@ class TetherSystem(eqx.Module):
         """The same system without the tidal forcing (for the static and modal analyses)."""
         return TetherSystem(
             self.anchor, self.masses, self.stiffness, self.rest_lengths, self.damping, self.earth,
-            dampers=self.dampers,
+            dampers=self.dampers, anchor_motion=self.anchor_motion,
         )  # fmt: skip
 
 
@@ -111,6 +116,18 @@ def tidal_power(system: TetherSystem, r, velocities, t, axis: int = -1) -> Float
     return jnp.sum(system.masses * forces.dot(a, velocities, axis))
 
 
+def anchor_state(system: TetherSystem, t, dtype=jnp.float64):
+    """(delta_0(t), r_0'(t)): the anchor's offset from ``system.anchor`` and its velocity (m, m/s).
+
+    Both are exact zeros without ``system.anchor_motion`` (today's fixed anchor).
+    """
+    if system.anchor_motion is None:
+        zero = jnp.zeros(3, dtype)
+        return zero, zero
+    delta, velocity, _ = anchor_kinematics(system, t)
+    return delta, velocity
+
+
 def _forces_from(system: TetherSystem, r, d, d_dot, axis: int = -1):
     """(spring forces, node forces): each spring's force on its lower node, and the
     spring, damping and gravity forces on every node (eq. 5)."""
@@ -133,8 +150,9 @@ def _accelerations_from(system: TetherSystem, r, d, velocities, axis: int = -1, 
     ``load(r, velocities, d, d_dot, f_spring, f) -> (extra, aux)`` with the spring
     vectors and rates, the spring forces and the node forces above, and the result is ``(accelerations, aux)``.
     """
-    # The anchor is fixed in the rotating frame: its velocity is zero.
-    d_dot = forces.chain_differences(jnp.zeros(3, velocities.dtype), velocities, axis)
+    # The anchor is fixed in the rotating frame (velocity zero) unless it moves (MODEL.md 10).
+    _, anchor_velocity = anchor_state(system, t, velocities.dtype)
+    d_dot = forces.chain_differences(anchor_velocity, velocities, axis)
     f_spring, f = _forces_from(system, r, d, d_dot, axis)
     aux = None
     if load is not None:
@@ -165,9 +183,8 @@ def accelerations(
     system: TetherSystem, positions: Float[Array, "N 3"], velocities: Float[Array, "N 3"], t=None
 ) -> Float[Array, "N 3"]:
     """r'' in the rotating frame: F/m - 2 omega x r' - omega x (omega x r) (eq. 4, 5), plus the tides at t (s)."""
-    return _accelerations_from(
-        system, positions, forces.chain_differences(system.anchor, positions), velocities, t=t
-    )
+    anchor = system.anchor + anchor_state(system, t, positions.dtype)[0]
+    return _accelerations_from(system, positions, forces.chain_differences(anchor, positions), velocities, t=t)
 
 
 def vector_field(t, state: TetherState, system: TetherSystem) -> TetherState:
@@ -248,8 +265,9 @@ def displacement_accelerations(
     (see :meth:`Reference.component_major`). ``load``: external node forces,
     as in :func:`_accelerations_from` (the result is then ``(accelerations, aux)``).
     """
-    zero = jnp.zeros(3, displacements.dtype)
-    d = reference.differences + forces.chain_differences(zero, displacements, axis)
+    # Spring 0 is node 0 - r_0(t): its offset delta_0(t) enters as the anchor's displacement.
+    delta_0, _ = anchor_state(system, t, displacements.dtype)
+    d = reference.differences + forces.chain_differences(delta_0, displacements, axis)
     return _accelerations_from(system, reference.positions + displacements, d, velocities, axis, t, load)
 
 
@@ -258,16 +276,18 @@ def perturbation_energy(
     reference: Reference,
     displacements: Float[Array, "N 3"],
     velocities: Float[Array, "N 3"],
+    t=None,
 ) -> Float[Array, ""]:
     """H(r_ref + dx, v) - H(r_ref, 0): the Jacobi integral of MODEL.md 3 relative to the reference (J).
 
     Each term is a difference taken in closed form, so a 1e2 J perturbation is
-    resolved next to a 1e13 J total.
+    resolved next to a 1e13 J total. With ``system.anchor_motion``, spring 0's
+    elastic energy is that of node 0 - r_0(t) (``t`` needed).
     """
     m = system.masses
     kinetic = 0.5 * jnp.sum(m * jnp.sum(velocities**2, axis=-1))
-    zero = jnp.zeros(3, displacements.dtype)
-    delta = forces.chain_differences(zero, displacements)
+    delta_0, _ = anchor_state(system, t, displacements.dtype)
+    delta = forces.chain_differences(delta_0, displacements)
     dlen, len_ref, _ = forces.norm_increment(reference.differences, delta)
     s_ref = len_ref - system.rest_lengths
     s_new = s_ref + dlen
