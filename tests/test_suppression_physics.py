@@ -443,3 +443,36 @@ def test_anchor_work_is_the_quadrature_of_spring_0_force_times_anchor_velocity(t
     print(f"anchor work {work:.6g} J, NumPy quadrature {quad:.6g} J")
     assert abs(work) > 1e2
     assert work == pytest.approx(quad, rel=1e-5)
+
+
+# ---------------------------------------------------------------- reachable from tj.climb
+def test_tj_climb_takes_suppression_and_its_energy_balance_counts_their_work(tether):
+    p, eq, system = tether
+    t1 = 1200.0
+    n = system.masses.shape[0]
+    dampers = Dampers.on(n, [1, 5], 2e4)
+    motion = _anchor_motion(t1)
+    sup = tj.physics.Suppression(dampers=dampers, anchor_motion=motion)
+    climber = paper_climber(eq, p, start_time=0.0)
+    out = tj.climb(
+        p, eq, climber, t1=t1, suppression=sup, solve=tj.SolveOptions(rtol=1e-9, atol=1e-3),
+        save=tj.SaveOptions(chunk_duration=600.0, save_interval=60.0),
+    )  # fmt: skip
+    assert out.result_name == "successful"
+    assert out.stats["native"] is False
+    track = {k: np.asarray(v) for k, v in out.track.items()}
+    damper, anchor = track["damper_work"][-1], track["anchor_work"][-1]
+    assert damper < 0 and abs(anchor) > 0
+    # The climbing 1000 kg climber's coupling law leaves a balance of the order of its kink energy
+    # (~5e6 J here, docs/climb.md), far above these books: the precise Jacobi balance with the books
+    # is the parked-climber test above; here the run's own energy check (Checks) passed with them.
+    assert np.all(np.isfinite(np.asarray(out.energy_balance)))
+    s = out.summary()
+    assert s["damper_mass_kg"] == pytest.approx(float(dampers.total_mass))
+    assert s["harvested_energy_J"] == pytest.approx(-0.5 * damper)
+    assert s["drive_work_J"] == pytest.approx(float(np.sum(track["drive_work"][-1])))
+    offset, speed = motion.max_offset_and_speed()
+    assert s["anchor_max_offset_km"] == pytest.approx(offset / 1e3) and 0 < offset <= 1e4
+    assert 0 < s["anchor_max_speed_m_s"] <= 2.0
+    with pytest.raises(ValueError, match="suppression must be"):
+        tj.climb(p, eq, climber, t1=t1, suppression=dampers)

@@ -38,6 +38,7 @@ _EXPORTS = {
     "TetherParams": "params",
     "TetherState": "dynamics",
     "TetherSystem": "dynamics",
+    "Suppression": "suppression",
     "Tides": "tides",
     "accelerations": "dynamics",
     "anchor_kinematics": "anchor",

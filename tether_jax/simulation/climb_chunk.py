@@ -51,6 +51,8 @@ TRACK_FIELDS = (
     "energy",
     "damping_work",
     "tidal_work",
+    "damper_work",
+    "anchor_work",
 )
 FINAL_FIELDS = (
     "final_displacements",
@@ -61,6 +63,8 @@ FINAL_FIELDS = (
     "final_drive_work",
     "final_damping_work",
     "final_tidal_work",
+    "final_damper_work",
+    "final_anchor_work",
 )
 SCALAR_FIELDS = ("index", "t_start", "t_end", "steps", "accepted_steps", "rejected_steps", "wall_time_s")
 
@@ -97,9 +101,11 @@ def _track(unpack, args, t, y_flat, _):
         "max_lateral_node": jnp.argmax(lateral).astype(jnp.float64),
         "max_vertical": jnp.max(vertical),
         "max_vertical_node": jnp.argmax(vertical).astype(jnp.float64),
-        "energy": climb_energy(args.system, args.reference, args.geometry, args.climbers, args.coupling, y),
+        "energy": climb_energy(args.system, args.reference, args.geometry, args.climbers, args.coupling, y, t),
         "damping_work": y.damping_work,
         "tidal_work": jnp.zeros(()) if y.tidal_work is None else y.tidal_work,
+        "damper_work": jnp.zeros(()) if y.damper_work is None else y.damper_work,
+        "anchor_work": jnp.zeros(()) if y.anchor_work is None else y.anchor_work,
     }
 
 
@@ -216,12 +222,16 @@ def step_controller(y0, n_nodes, rtol, atol, velocity_atol, work_atol, jump_ts):
         ),
         jnp.asarray(work_atol),
         None if y0.tidal_work is None else jnp.asarray(work_atol),
+        None if y0.damper_work is None else jnp.asarray(work_atol),
+        None if y0.anchor_work is None else jnp.asarray(work_atol),
     )
     rtol_tree = ClimbState(
         TetherDeviation(full(rtol, (n_nodes, 3)), full(rtol, (n_nodes, 3))),
         ElevatorState(full(0.0, (k, 3)), full(rtol, (k, 3)), full(rtol, (k,)), full(rtol, (k,))),
         jnp.asarray(rtol),
         None if y0.tidal_work is None else jnp.asarray(rtol),
+        None if y0.damper_work is None else jnp.asarray(rtol),
+        None if y0.anchor_work is None else jnp.asarray(rtol),
     )
     pid = diffrax.PIDController(
         rtol=pack(rtol_tree)[0], atol=pack(atol_tree)[0], norm=_SplitNorm(6 * n_nodes)
@@ -242,11 +252,16 @@ def final_arrays(y: ClimbState) -> dict:
         "final_drive_work": np.asarray(y.elevator.drive_work),
         "final_damping_work": np.asarray(y.damping_work),
         "final_tidal_work": np.asarray(0.0 if y.tidal_work is None else y.tidal_work),
+        "final_damper_work": np.asarray(0.0 if y.damper_work is None else y.damper_work),
+        "final_anchor_work": np.asarray(0.0 if y.anchor_work is None else y.anchor_work),
     }
 
 
-def state_from_record(r: dict, tides: bool = False) -> ClimbState:
-    """The state at the end of a chunk's record (``tides``: the state carries the tides' work)."""
+def state_from_record(r: dict, tides: bool = False, like: ClimbState | None = None) -> ClimbState:
+    """The state at the end of a chunk's record (``tides``: the state carries the tides' work;
+    ``like``: the damper and anchor books are carried where this state has them)."""
+    dampers = like is not None and like.damper_work is not None
+    anchor = like is not None and like.anchor_work is not None
     j = jnp.asarray
     return ClimbState(
         TetherDeviation(j(r["final_displacements"]), j(r["final_velocities"])),
@@ -258,6 +273,8 @@ def state_from_record(r: dict, tides: bool = False) -> ClimbState:
         ),
         j(r["final_damping_work"]),
         j(r["final_tidal_work"]) if tides else None,
+        j(r["final_damper_work"]) if dampers else None,
+        j(r["final_anchor_work"]) if anchor else None,
     )
 
 

@@ -116,6 +116,8 @@ class Climb(eqx.Module):
     stats: Stats = eqx.field(converter=Stats.of)
     result: RunResult = eqx.field(converter=result_item)
     message: str = eqx.field(default="", static=True)
+    #: the dampers and anchor motion the climb ran with (None: neither; not kept by :meth:`save`)
+    suppression: object = None
 
     @property
     def result_name(self) -> str:
@@ -123,7 +125,19 @@ class Climb(eqx.Module):
         return result_name(self.result)
 
     @classmethod
-    def from_records(cls, records, y0, args, snap_nodes, equilibrium, climbers, coupling, stats, failure=None):
+    def from_records(
+        cls,
+        records,
+        y0,
+        args,
+        snap_nodes,
+        equilibrium,
+        climbers,
+        coupling,
+        stats,
+        failure=None,
+        suppression=None,
+    ):
         """Assemble the chunk records of :func:`tether_jax.simulation.climbing.climb` (the initial state
         first); ``failure``: the exception that stopped the run, or None."""
         first = first_track(y0, args)
@@ -135,7 +149,7 @@ class Climb(eqx.Module):
         dx0 = np.asarray(y0.tether.displacements)[snap_nodes][None]
         snapshot_ts = np.concatenate([[0.0]] + [r["snapshot_ts"] for r in records])
         snapshots = np.concatenate([dx0] + [r["snapshots"] for r in records])
-        final = state_from_record(records[-1], y0.tidal_work is not None) if records else y0
+        final = state_from_record(records[-1], y0.tidal_work is not None, y0) if records else y0
         return cls(
             ts=ts,
             track=track,
@@ -152,6 +166,7 @@ class Climb(eqx.Module):
             stats=stats,
             result=result_of(failure),
             message="" if failure is None else str(failure),
+            suppression=suppression,
         )
 
     # ------------------------------------------------------------ files
@@ -261,7 +276,12 @@ class Climb(eqx.Module):
         track = {k: np.asarray(v) for k, v in self.track.items()}
         e = track["energy"]
         work = np.sum(track["drive_work"], axis=-1) + track["damping_work"]
-        work = work + track.get("tidal_work", 0.0)
+        work = (
+            work
+            + track.get("tidal_work", 0.0)
+            + track.get("damper_work", 0.0)
+            + track.get("anchor_work", 0.0)
+        )
         return (e - e[0]) - (work - work[0])
 
     # ------------------------------------------------------------ the studies' numbers
@@ -361,7 +381,25 @@ class Climb(eqx.Module):
             "steps": int(self.stats["steps"]),
             "wall_s": float(self.stats["wall_time_s"]),
             "notes": notes,
+            **self._suppression_summary(),
         }
+
+    def _suppression_summary(self) -> dict:
+        """With dampers or anchor motion: their mass, harvested energy, the drives' work, the anchor's extremes."""
+        sup = self.suppression
+        if sup is None or (sup.dampers is None and sup.anchor_motion is None):
+            return {}
+        track = {k: np.asarray(v) for k, v in self.track.items()}
+        out = {"drive_work_J": float(np.sum(track["drive_work"][-1]))}
+        if sup.dampers is not None:
+            out["damper_mass_kg"] = float(sup.dampers.total_mass)
+            out["harvested_energy_J"] = float(-sup.dampers.efficiency * track["damper_work"][-1])
+        if sup.anchor_motion is not None:
+            offset, speed = sup.anchor_motion.max_offset_and_speed()
+            out["anchor_max_offset_km"] = offset / 1e3
+            out["anchor_max_speed_m_s"] = speed
+            out["anchor_work_J"] = float(track["anchor_work"][-1])
+        return out
 
 
 def dominant_period(

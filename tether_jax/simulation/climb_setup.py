@@ -84,6 +84,7 @@ def initial_climb_state(
     coupling: Coupling,
     *,
     settle: bool = True,
+    suppression=None,
 ) -> ClimbState:
     """The tether at equilibrium and the climbers at rest at their start points.
 
@@ -92,6 +93,8 @@ def initial_climb_state(
     the centrifugal force), so it starts at rest in its local equilibrium;
     False starts it on the straight tether (the paper's "begins from rest"),
     which sets off a transverse bead oscillation of metres.
+    ``suppression``: a :class:`tether_jax.physics.suppression.Suppression` (or None):
+    the books of its means (damper and anchor work) start at zero.
     """
     system = equilibrium.system(params)
     pos, k_list = [], []
@@ -125,12 +128,17 @@ def initial_climb_state(
         jnp.asarray(np.array(pos)), jnp.zeros((n_cl, 3)), jnp.zeros(n_cl), jnp.zeros(n_cl)
     )
     tides = jnp.zeros(()) if params.tides is not None else None
-    return ClimbState(TetherDeviation(zeros, zeros), elevator, jnp.zeros(()), tides)
+    y0 = ClimbState(TetherDeviation(zeros, zeros), elevator, jnp.zeros(()), tides)
+    return y0 if suppression is None else suppression.books(y0)
 
 
-def climb_args(params: TetherParams, equilibrium: Equilibrium, climbers: Climber, coupling: Coupling):
-    """The vector field's ``args``: a :class:`ClimbArgs`, node-major."""
+def climb_args(
+    params: TetherParams, equilibrium: Equilibrium, climbers: Climber, coupling: Coupling, suppression=None
+):
+    """The vector field's ``args``: a :class:`ClimbArgs`, node-major (``suppression`` put on the tether)."""
     system = equilibrium.system(params)
+    if suppression is not None:
+        system = suppression.apply(system)
     return ClimbArgs(
         system,
         make_reference(system, equilibrium.positions),
@@ -160,6 +168,7 @@ def snapshot_nodes(n_nodes: int, node_stride: int | None) -> np.ndarray:
 def energy_balance(record: dict, energy0) -> np.ndarray:
     """E(t) - E(0) less the drives' and the damping's work, per track save (J)."""
     work = np.sum(record["drive_work"], axis=-1) + record["damping_work"] + record["tidal_work"]
+    work = work + record.get("damper_work", 0.0) + record.get("anchor_work", 0.0)
     return record["energy"] - np.asarray(energy0)[..., None] - work
 
 
@@ -340,6 +349,8 @@ class ClimbBounds(eqx.Module):
                 np.abs(record["drive_work"]).sum(axis=-1)
                 + np.abs(record["damping_work"])
                 + np.abs(record["tidal_work"])
+                + np.abs(record.get("damper_work", 0.0))
+                + np.abs(record.get("anchor_work", 0.0))
             )
             bound = self.energy_tolerance * work + self.energy_floor
             bad = ~(np.abs(balance) <= bound)

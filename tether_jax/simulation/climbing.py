@@ -35,6 +35,7 @@ from ..physics.climber import (
 )
 from ..physics.elevator import Coupling, check_r_min
 from ..physics.params import TetherParams
+from ..physics.suppression import Suppression
 from .climb_chunk import (
     FINAL_FIELDS,
     SCALAR_FIELDS,
@@ -82,6 +83,7 @@ def climb(
     save: SaveOptions | None = None,
     run: RunOptions | None = None,
     checks: Checks | None = None,
+    suppression: Suppression | None = None,
     **deprecated,
 ) -> Climb:
     """Simulate elevators climbing (or descending) the tether from its equilibrium (MODEL.md 6-8).
@@ -133,6 +135,9 @@ def climb(
             energy (docs/climb.md). ``max_displacement``: stop when a node moves
             farther than this from its equilibrium (m); default 0.1 L. A climber
             farther from its chord than a segment's length stops the run too.
+        suppression: a :class:`tether_jax.physics.suppression.Suppression`: harvesting
+            dampers and anchor motion (MODEL.md 10; None: neither). Their work is
+            in the energy balance; the native kernel does not carry them (pure JAX).
         **deprecated: the keywords of before (``rtol=``, ``chunk_duration=``,
             ``checkpoint_dir=``, ``energy_tolerance=`` ..., and ``speed=``/``mass=``
             of the paper's climber) still work, with a DeprecationWarning.
@@ -147,8 +152,11 @@ def climb(
         raise ValueError(f"coupling must be a tether_jax.physics.elevator.Coupling, got {type(coupling).__name__}")
     ensure_feasible(params, equilibrium, "climb")
     check_r_min(coupling, params)
+    if suppression is not None and not isinstance(suppression, Suppression):
+        raise ValueError(f"suppression must be a tether_jax.physics.Suppression, got {type(suppression).__name__}")
     climbers = stack_climbers(climbers)
-    solvers, native, native_reason = climb_solvers(solve.native, equilibrium.system(params), climbers, coupling)
+    system = equilibrium.system(params) if suppression is None else suppression.apply(equilibrium.system(params))
+    solvers, native, native_reason = climb_solvers(solve.native, system, climbers, coupling)
     check_climbers(params, equilibrium, climbers)
     residual_time = choose_residual_time(residual_time)
     arrival = float(np.max(np.asarray(climbers.profile.end_time)))
@@ -157,12 +165,13 @@ def climb(
     opts, snap_nodes = plan_climb(params, n_nodes, int(np.size(climbers.mass)), t1, solvers, solve, save, run)
     n_chunks = opts.chunks(t1)[0]
 
-    y0 = initial_climb_state(params, equilibrium, climbers, coupling, settle=settle)
-    args = climb_args(params, equilibrium, climbers, coupling)
+    y0 = initial_climb_state(params, equilibrium, climbers, coupling, settle=settle, suppression=suppression)
+    args = climb_args(params, equilibrium, climbers, coupling, suppression)
     controller = opts.controller(y0, n_nodes, jump_times(climbers, coupling))
 
     choices = (settle, native, solve.solver, solve.dt0, solve.fixed_dt)
-    fp = _fingerprint(params, equilibrium, climbers, coupling, y0, choices, opts, t1, snap_nodes)
+    what = climbers if suppression is None else (climbers, suppression)  # (today's fingerprint unchanged)
+    fp = _fingerprint(params, equilibrium, what, coupling, y0, choices, opts, t1, snap_nodes)
     store = _store(run.checkpoint_dir, n_chunks, fp)
     records = store.load() if store is not None else []
     timing = {"compile": 0.0}
@@ -170,7 +179,7 @@ def climb(
     solve_chunk = _chunk_solver(
         opts, t1, solve.solver, y0, args, controller, snap_nodes, energy0, len(records), timing
     )
-    y_start = y0 if not records else state_from_record(records[-1], y0.tidal_work is not None)
+    y_start = y0 if not records else state_from_record(records[-1], y0.tidal_work is not None, y0)
     start = time.perf_counter()
     bounds = ClimbBounds.make(params, equilibrium, climbers, checks.energy_tolerance, checks.max_displacement)
     records, failure = run_chunks(
@@ -192,7 +201,9 @@ def climb(
         "rejected_steps": sum(r["rejected_steps"] for r in records),
         **climb_stats(records, n_chunks, start, opts, native, compile_s=timing["compile"], native_reason=native_reason),
     }
-    return Climb.from_records(records, y0, args, snap_nodes, equilibrium, climbers, coupling, stats, failure)
+    return Climb.from_records(
+        records, y0, args, snap_nodes, equilibrium, climbers, coupling, stats, failure, suppression
+    )
 
 
 def paper_climber_shim(params, equilibrium, climbers, deprecated: dict):
