@@ -8,6 +8,7 @@ from .._base.lazy import lazy_exports
 
 #: public name -> the submodule that defines it
 _EXPORTS = {
+    "BOOK_FIELDS": "climb_chunk",
     "BatchChunks": "batch_chunks",
     "CASE_CODES": "batch",
     "CHECKPOINT_FORMAT": "free",
@@ -59,6 +60,7 @@ _EXPORTS = {
     "paper_climber": "climb_setup",
     "peak_margin": "traced",
     "plan_climb": "climb_setup",
+    "record_keys": "climb_chunk",
     "result_name": "outcome",
     "result_of": "outcome",
     "rms_amplitude": "traced",

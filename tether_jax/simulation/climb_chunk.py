@@ -27,7 +27,7 @@ from ..physics.climber import (
 from ..physics.dynamics import TetherSystem
 from ..physics.elevator import Coupling
 
-__all__ = ["FINAL_FIELDS", "SCALAR_FIELDS", "TRACK_FIELDS", "climb_chunk", "climb_solvers", "compiled_climb_chunk", "final_arrays", "first_track", "state_from_record", "step_controller", "track_fn"]
+__all__ = ["BOOK_FIELDS", "FINAL_FIELDS", "SCALAR_FIELDS", "TRACK_FIELDS", "climb_chunk", "climb_solvers", "compiled_climb_chunk", "final_arrays", "first_track", "state_from_record", "step_controller", "track_fn", "record_keys"]
 
 TRACK_FIELDS = (
     "positions",
@@ -51,9 +51,10 @@ TRACK_FIELDS = (
     "energy",
     "damping_work",
     "tidal_work",
-    "damper_work",
-    "anchor_work",
 )
+#: the suppression's energy books (MODEL.md 10), in a climb's track and record only when its
+#: state carries them (so that the records and checkpoints of a climb without them are as before)
+BOOK_FIELDS = ("damper_work", "anchor_work")
 FINAL_FIELDS = (
     "final_displacements",
     "final_velocities",
@@ -63,8 +64,6 @@ FINAL_FIELDS = (
     "final_drive_work",
     "final_damping_work",
     "final_tidal_work",
-    "final_damper_work",
-    "final_anchor_work",
 )
 SCALAR_FIELDS = ("index", "t_start", "t_end", "steps", "accepted_steps", "rejected_steps", "wall_time_s")
 
@@ -104,8 +103,7 @@ def _track(unpack, args, t, y_flat, _):
         "energy": climb_energy(args.system, args.reference, args.geometry, args.climbers, args.coupling, y, t),
         "damping_work": y.damping_work,
         "tidal_work": jnp.zeros(()) if y.tidal_work is None else y.tidal_work,
-        "damper_work": jnp.zeros(()) if y.damper_work is None else y.damper_work,
-        "anchor_work": jnp.zeros(()) if y.anchor_work is None else y.anchor_work,
+        **{key: getattr(y, key) for key in BOOK_FIELDS if getattr(y, key) is not None},
     }
 
 
@@ -252,9 +250,14 @@ def final_arrays(y: ClimbState) -> dict:
         "final_drive_work": np.asarray(y.elevator.drive_work),
         "final_damping_work": np.asarray(y.damping_work),
         "final_tidal_work": np.asarray(0.0 if y.tidal_work is None else y.tidal_work),
-        "final_damper_work": np.asarray(0.0 if y.damper_work is None else y.damper_work),
-        "final_anchor_work": np.asarray(0.0 if y.anchor_work is None else y.anchor_work),
+        **{f"final_{key}": np.asarray(getattr(y, key)) for key in BOOK_FIELDS if getattr(y, key) is not None},
     }
+
+
+def record_keys(y0: ClimbState) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(track keys, final keys) of a climb from ``y0``: the books it carries added to the fields of before."""
+    books = tuple(key for key in BOOK_FIELDS if getattr(y0, key) is not None)
+    return TRACK_FIELDS + books, FINAL_FIELDS + tuple(f"final_{key}" for key in books)
 
 
 def state_from_record(r: dict, tides: bool = False, like: ClimbState | None = None) -> ClimbState:

@@ -35,7 +35,7 @@ from jaxtyping import Array, Float, Int
 
 from ..integrate.checkpoints import atomic_write
 from ..physics.climber import ClimbState
-from .climb_chunk import TRACK_FIELDS, first_track, state_from_record
+from .climb_chunk import first_track, record_keys, state_from_record
 from .outcome import RunResult, Stats, result_item, result_name, result_of
 
 __all__ = ["Climb", "dominant_period"]
@@ -142,7 +142,7 @@ class Climb(eqx.Module):
         first); ``failure``: the exception that stopped the run, or None."""
         first = first_track(y0, args)
         track = {}
-        for key in TRACK_FIELDS:
+        for key in record_keys(y0)[0]:
             parts = [np.asarray(first[key])[None]] + [r[key] for r in records]
             track[key] = np.concatenate(parts)
         ts = np.concatenate([[0.0]] + [r["ts"] for r in records])

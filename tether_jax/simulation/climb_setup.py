@@ -40,7 +40,7 @@ from ..physics.control import SpeedProfile
 from ..physics.dynamics import make_reference
 from ..physics.elevator import Coupling, coupling_forces, static_offset
 from ..physics.params import TetherParams
-from .climb_chunk import FINAL_FIELDS, TRACK_FIELDS, step_controller
+from .climb_chunk import BOOK_FIELDS, FINAL_FIELDS, TRACK_FIELDS, step_controller
 from .climb_limits import check_climb_size
 from .free import saved_nodes
 
@@ -432,7 +432,9 @@ def climb_failure(record, hit_max, max_steps, solver, t_goal) -> SimulationError
         from ..integrate.diagnosis import max_steps_error
 
         return max_steps_error(record, max_steps, solver, where, t_goal)
-    bad = [key for key in TRACK_FIELDS + FINAL_FIELDS if not np.all(np.isfinite(record[key]))]
+    books = BOOK_FIELDS + tuple(f"final_{key}" for key in BOOK_FIELDS)
+    keys = TRACK_FIELDS + FINAL_FIELDS + tuple(key for key in books if key in record)
+    bad = [key for key in keys if not np.all(np.isfinite(record[key]))]
     if bad:
         return NonFiniteError(
             f"the climb's state became non-finite (NaN/inf) by t = {t_stop:.6g} s {where} ({', '.join(bad[:4])}); "

@@ -37,13 +37,12 @@ from ..physics.elevator import Coupling, check_r_min
 from ..physics.params import TetherParams
 from ..physics.suppression import Suppression
 from .climb_chunk import (
-    FINAL_FIELDS,
     SCALAR_FIELDS,
-    TRACK_FIELDS,
     climb_solvers,
     compiled_climb_chunk,
     final_arrays,
     first_track,
+    record_keys,
     state_from_record,
 )
 from .climb_result import Climb
@@ -172,7 +171,7 @@ def climb(
     choices = (settle, native, solve.solver, solve.dt0, solve.fixed_dt)
     what = climbers if suppression is None else (climbers, suppression)  # (today's fingerprint unchanged)
     fp = _fingerprint(params, equilibrium, what, coupling, y0, choices, opts, t1, snap_nodes)
-    store = _store(run.checkpoint_dir, n_chunks, fp)
+    store = _store(run.checkpoint_dir, n_chunks, fp, y0)
     records = store.load() if store is not None else []
     timing = {"compile": 0.0}
     energy0 = float(first_track(y0, args)["energy"])  # the Jacobi integral at t = 0
@@ -250,15 +249,16 @@ def _fingerprint(params, equilibrium, climbers, coupling, y0, choices, opts, t1,
     )
 
 
-def _store(checkpoint_dir, n_chunks: int, fp: str) -> Checkpoints | None:
+def _store(checkpoint_dir, n_chunks: int, fp: str, y0) -> Checkpoints | None:
     if checkpoint_dir is None:
         return None
+    track_keys, final_keys = record_keys(y0)
     return Checkpoints(
         checkpoint_dir,
         fp,
         n_chunks,
         fmt=CLIMB_FORMAT,
-        array_keys=("ts", "snapshot_ts", "snapshots") + TRACK_FIELDS + FINAL_FIELDS,
+        array_keys=("ts", "snapshot_ts", "snapshots") + track_keys + final_keys,
         scalar_keys=SCALAR_FIELDS,
         units=FIELD_UNITS,
     )
@@ -289,7 +289,8 @@ def _chunk_solver(opts, t1, solver, y0, args, controller, snap_nodes, energy0, f
             "snapshot_ts": snap_ts,
             "snapshots": np.asarray(snap),
         }
-        record.update({key: np.asarray(track[key]) for key in TRACK_FIELDS})
+        track_keys, final_keys = record_keys(y)
+        record.update({key: np.asarray(track[key]) for key in track_keys})
         record.update(final_arrays(y_end))
         record.update(
             steps=int(stats["num_steps"]),
@@ -298,7 +299,7 @@ def _chunk_solver(opts, t1, solver, y0, args, controller, snap_nodes, energy0, f
             wall_time_s=time.perf_counter() - c0,
         )
         record["energy_balance"] = energy_balance(record, energy0)
-        if bool(ok) and all(np.all(np.isfinite(record[key])) for key in TRACK_FIELDS + FINAL_FIELDS):
+        if bool(ok) and all(np.all(np.isfinite(record[key])) for key in track_keys + final_keys):
             return record, y_end, None
         return record, y_end, climb_failure(record, bool(hit_max), opts.max_steps, solver, tb)
 
