@@ -27,7 +27,7 @@ from ..physics.climber import (
 from ..physics.dynamics import TetherSystem
 from ..physics.elevator import Coupling
 
-__all__ = ["FINAL_FIELDS", "SCALAR_FIELDS", "TRACK_FIELDS", "climb_chunk", "climb_solvers", "compiled_climb_chunk", "final_arrays", "first_track", "state_from_record", "step_controller", "track_fn"]
+__all__ = ["BOOK_FIELDS", "FINAL_FIELDS", "SCALAR_FIELDS", "TRACK_FIELDS", "climb_chunk", "climb_solvers", "compiled_climb_chunk", "final_arrays", "first_track", "state_from_record", "step_controller", "track_fn", "record_keys"]
 
 TRACK_FIELDS = (
     "positions",
@@ -52,6 +52,9 @@ TRACK_FIELDS = (
     "damping_work",
     "tidal_work",
 )
+#: the suppression's energy books (MODEL.md 10), in a climb's track and record only when its
+#: state carries them (so that the records and checkpoints of a climb without them are as before)
+BOOK_FIELDS = ("damper_work", "anchor_work")
 FINAL_FIELDS = (
     "final_displacements",
     "final_velocities",
@@ -97,9 +100,10 @@ def _track(unpack, args, t, y_flat, _):
         "max_lateral_node": jnp.argmax(lateral).astype(jnp.float64),
         "max_vertical": jnp.max(vertical),
         "max_vertical_node": jnp.argmax(vertical).astype(jnp.float64),
-        "energy": climb_energy(args.system, args.reference, args.geometry, args.climbers, args.coupling, y),
+        "energy": climb_energy(args.system, args.reference, args.geometry, args.climbers, args.coupling, y, t),
         "damping_work": y.damping_work,
         "tidal_work": jnp.zeros(()) if y.tidal_work is None else y.tidal_work,
+        **{key: getattr(y, key) for key in BOOK_FIELDS if getattr(y, key) is not None},
     }
 
 
@@ -216,12 +220,16 @@ def step_controller(y0, n_nodes, rtol, atol, velocity_atol, work_atol, jump_ts):
         ),
         jnp.asarray(work_atol),
         None if y0.tidal_work is None else jnp.asarray(work_atol),
+        None if y0.damper_work is None else jnp.asarray(work_atol),
+        None if y0.anchor_work is None else jnp.asarray(work_atol),
     )
     rtol_tree = ClimbState(
         TetherDeviation(full(rtol, (n_nodes, 3)), full(rtol, (n_nodes, 3))),
         ElevatorState(full(0.0, (k, 3)), full(rtol, (k, 3)), full(rtol, (k,)), full(rtol, (k,))),
         jnp.asarray(rtol),
         None if y0.tidal_work is None else jnp.asarray(rtol),
+        None if y0.damper_work is None else jnp.asarray(rtol),
+        None if y0.anchor_work is None else jnp.asarray(rtol),
     )
     pid = diffrax.PIDController(
         rtol=pack(rtol_tree)[0], atol=pack(atol_tree)[0], norm=_SplitNorm(6 * n_nodes)
@@ -242,11 +250,21 @@ def final_arrays(y: ClimbState) -> dict:
         "final_drive_work": np.asarray(y.elevator.drive_work),
         "final_damping_work": np.asarray(y.damping_work),
         "final_tidal_work": np.asarray(0.0 if y.tidal_work is None else y.tidal_work),
+        **{f"final_{key}": np.asarray(getattr(y, key)) for key in BOOK_FIELDS if getattr(y, key) is not None},
     }
 
 
-def state_from_record(r: dict, tides: bool = False) -> ClimbState:
-    """The state at the end of a chunk's record (``tides``: the state carries the tides' work)."""
+def record_keys(y0: ClimbState) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(track keys, final keys) of a climb from ``y0``: the books it carries added to the fields of before."""
+    books = tuple(key for key in BOOK_FIELDS if getattr(y0, key) is not None)
+    return TRACK_FIELDS + books, FINAL_FIELDS + tuple(f"final_{key}" for key in books)
+
+
+def state_from_record(r: dict, tides: bool = False, like: ClimbState | None = None) -> ClimbState:
+    """The state at the end of a chunk's record (``tides``: the state carries the tides' work;
+    ``like``: the damper and anchor books are carried where this state has them)."""
+    dampers = like is not None and like.damper_work is not None
+    anchor = like is not None and like.anchor_work is not None
     j = jnp.asarray
     return ClimbState(
         TetherDeviation(j(r["final_displacements"]), j(r["final_velocities"])),
@@ -258,6 +276,8 @@ def state_from_record(r: dict, tides: bool = False) -> ClimbState:
         ),
         j(r["final_damping_work"]),
         j(r["final_tidal_work"]) if tides else None,
+        j(r["final_damper_work"]) if dampers else None,
+        j(r["final_anchor_work"]) if anchor else None,
     )
 
 
