@@ -52,6 +52,10 @@ _EXPORTS = {
     "tether_forces": "physics.dynamics",
     "vector_field": "physics.dynamics",
     "Coupling": "physics.elevator",
+    "AnchorMotion": "physics.anchor",
+    "Dampers": "physics.dampers",
+    "ReversingSpeedProfile": "physics.profiles",
+    "Suppression": "physics.suppression",
     "Equilibrium": "equilibrium.chain",
     "EquilibriumError": "equilibrium.chain",
     "EquilibriumStatus": "equilibrium.chain",
@@ -117,9 +121,11 @@ if TYPE_CHECKING:  # what IDEs and type checkers see; at run time each name is i
     from .modal.analysis import ModalResult, modal_analysis, modal_table
     from .modal.eigen import ModalError, ModalWarning
     from .modal.periods import mode_periods
+    from .physics.anchor import AnchorMotion
     from .physics.climber import Climber
     from .physics.constants import J2_EARTH, Earth
     from .physics.control import PIGains, ShapedSpeedProfile, SpeedProfile
+    from .physics.dampers import Dampers
     from .physics.dynamics import (
         TetherDeviation,
         TetherState,
@@ -133,6 +139,8 @@ if TYPE_CHECKING:  # what IDEs and type checkers see; at run time each name is i
     )
     from .physics.elevator import Coupling
     from .physics.params import TetherParams
+    from .physics.profiles import ReversingSpeedProfile
+    from .physics.suppression import Suppression
     from .physics.tides import Tides
     from .simulation.batch import ClimbBatch
     from .simulation.climb_result import Climb
