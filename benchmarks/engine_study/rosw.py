@@ -214,9 +214,12 @@ def dense_w(blocks, jl, g, ka, k, n, m):
 # --- the step grid from the speed profile ---------------------------------------------------------
 
 
-def plan(climber, arc, dt, t1, min_frac=0.1):
+def plan(climber, arc, dt, t1, min_frac=0.1, ramp_dt=None):
     """(t (steps,), h (steps,), contact (steps,)): a grid of steps <= dt with boundaries at the arrival
-    and at every node crossing predicted by the profile's distance; the contact from each step's middle."""
+    and at every node crossing predicted by the profile's distance; the contact from each step's middle.
+
+    ramp_dt: if given, steps <= ramp_dt in the acceleration [start, start + T_a] and the deceleration
+    [arrival - T_d, arrival] (boundaries at the ramps' ends too)."""
     prof = climber.profile
     start, direction = float(climber.start_distance), float(climber.direction)
     t_start, arrival = float(prof.start_time), float(prof.end_time)
@@ -229,8 +232,24 @@ def plan(climber, arc, dt, t1, min_frac=0.1):
     crossings = np.interp(nodes, dist[order], tt[order])
     events = np.unique(np.concatenate([crossings, [arrival]]))
     grid = np.concatenate([np.arange(0.0, t1, dt), [t1]])
-    # drop regular points within min_frac dt of an event (no slivers), then merge
-    near = np.min(np.abs(grid[:, None] - events[None, :]), axis=1) < min_frac * dt
+    local = np.full(grid.shape, float(dt))
+    if ramp_dt is not None:
+        ramps = [(t_start, t_start + float(prof.accel_time)), (arrival - float(prof.decel_time), arrival)]
+        inside = np.zeros(grid.shape, bool)
+        for a, b in ramps:
+            inside |= (grid > a - min_frac * dt) & (grid < b + min_frac * dt)
+        grid, local = (
+            grid[~inside | (grid == 0.0) | (grid == t1)],
+            local[~inside | (grid == 0.0) | (grid == t1)],
+        )
+        for a, b in ramps:
+            pts = np.linspace(a, b, int(np.ceil((b - a) / ramp_dt)) + 1)
+            grid, local = (
+                np.concatenate([grid, pts]),
+                np.concatenate([local, np.full(pts.shape, float(ramp_dt))]),
+            )
+    # drop regular points within min_frac (local) dt of an event (no slivers), then merge
+    near = np.min(np.abs(grid[:, None] - events[None, :]), axis=1) < min_frac * local
     keep = grid[~near | (grid == 0.0) | (grid == t1)]
     b = np.unique(np.concatenate([keep, events]))
     b = b[(b >= 0) & (b <= t1)]
@@ -244,8 +263,38 @@ def plan(climber, arc, dt, t1, min_frac=0.1):
 # --- the driver -----------------------------------------------------------------------------------
 
 
-def run(params, eq, climber, residual_time, dt, save_ts=None, chunk_steps=200, coupling=None, refresh=True):
-    """Integrate the climb with ROS2 and the frozen structured W (h0 = dt). Returns a dict like engine.run."""
+class Ros2:
+    """ROS2 as a climb stepper: ``step(f, solve, t, h, yt, z) -> (yt1, z1, err)`` (no embedded estimate: err 0)."""
+
+    name = "ros2-w"
+    gamma = GAMMA
+
+    @staticmethod
+    def step(f, solve, t, h, yt, z):
+        inner = 1.0 - 1e-9
+        k1t, k1z = solve(*f(t + 1e-9 * h, yt, z))
+        f2t, f2z = f(t + h * inner, yt + h * k1t, z + h * k1z)
+        k2t, k2z = solve(f2t - 2.0 * k1t, f2z - 2.0 * k1z)
+        return yt + h * (1.5 * k1t + 0.5 * k2t), z + h * (1.5 * k1z + 0.5 * k2z), jnp.zeros(())
+
+
+def run(
+    params,
+    eq,
+    climber,
+    residual_time,
+    dt,
+    save_ts=None,
+    chunk_steps=200,
+    coupling=None,
+    refresh=True,
+    ramp_dt=None,
+    method=Ros2,
+):
+    """Integrate the climb with ``method`` (default ROS2) and the frozen structured W (h0 = dt).
+
+    ramp_dt: steps <= ramp_dt in the speed ramps (plan). Returns a dict like engine.run, plus ``err``
+    (the method's embedded error estimate per step, 0 for ROS2)."""
     coupling = I.Coupling() if coupling is None else coupling
     climber = I.stack_climbers(climber)
     y0 = I.initial_climb_state(params, eq, climber, coupling)
@@ -257,15 +306,14 @@ def run(params, eq, climber, residual_time, dt, save_ts=None, chunk_steps=200, c
     one = jax.tree_util.tree_map(lambda x: x[0], climber)
     arrival = float(np.max(np.asarray(climber.profile.end_time)))
     t1 = arrival + residual_time
-    ts, hs, contacts, n_cross = plan(one, args.geometry.arc, dt, t1)
+    ts, hs, contacts, n_cross = plan(one, args.geometry.arc, dt, t1, ramp_dt=ramp_dt)
     if save_ts is None:
         save_ts = np.concatenate([[0.0], ts + hs])
     theta, mask = E.sample_table(ts, hs, save_ts)
-    g = GAMMA * dt
+    g = method.gamma * dt
     seeds = _seeds3(n)
     system, reference, geometry = args.system, args.reference, args.geometry
     vertical = geometry.vertical
-    inner = 1.0 - 1e-9
 
     def step(t, h, yt, z, k, tf, kx):
         ka = jnp.maximum(k - 1, 0)
@@ -273,10 +321,7 @@ def run(params, eq, climber, residual_time, dt, save_ts=None, chunk_steps=200, c
         border = step_border(tf, g, jl, ka, k, n)
         solve = lambda rt, rz: w_solve(tf, kx, g, border, ka, k, rt, rz)  # noqa: E731
         f = lambda tt, a, b: field(tt, a, b, k[None])  # noqa: E731
-        k1t, k1z = solve(*f(t + 1e-9 * h, yt, z))
-        f2t, f2z = f(t + h * inner, yt + h * k1t, z + h * k1z)
-        k2t, k2z = solve(f2t - 2.0 * k1t, f2z - 2.0 * k1z)
-        return yt + h * (1.5 * k1t + 0.5 * k2t), z + h * (1.5 * k1z + 0.5 * k2z)
+        return method.step(f, solve, t, h, yt, z)
 
     def probe(yt0, yt1, h, th):
         x0, v0, x1, v1 = yt0[:, :3], yt0[:, 3:], yt1[:, :3], yt1[:, 3:]
@@ -304,11 +349,12 @@ def run(params, eq, climber, residual_time, dt, save_ts=None, chunk_steps=200, c
         def body(carry, xs):
             yt, z = carry
             t, h, k, th = xs
-            yt1, z1 = step(t, h, yt, z, k, tf, kx)
+            yt1, z1, err = step(t, h, yt, z, k, tf, kx)
             cw, lat, ver = probe(yt, yt1, h, th)
             dist, e, work = books(t + h, yt1, z1)
             bad = ~(jnp.all(jnp.isfinite(yt1)) & jnp.all(jnp.isfinite(z1)))
-            return (yt1, z1), dict(cw=cw, lat=lat, ver=ver, dist=dist, energy=e, work=work, bad=bad)
+            out = dict(cw=cw, lat=lat, ver=ver, dist=dist, energy=e, work=work, bad=bad, err=err)
+            return (yt1, z1), out
 
         return lax.scan(body, (yt, z), (t_c, h_c, k_c, th_c))
 
@@ -354,8 +400,10 @@ def run(params, eq, climber, residual_time, dt, save_ts=None, chunk_steps=200, c
     save_t = (ts[:done, None] + theta[:done] * hs[:done, None])[msk]
     order = np.argsort(save_t)
     return dict(
-        method="ros2-w",
+        method=method.name,
         dt=dt,
+        ramp_dt=ramp_dt,
+        err=o["err"],
         steps=nsteps,
         wall_s=wall,
         compile_s=compile_s,

@@ -200,3 +200,54 @@ def test_rosw_short_climb_matches_dopri8():
     assert np.max(np.abs(res["cw"] - cw_ref)) < 1e-3 * scale
     ml = np.max(np.asarray(c.track["max_lateral"]))
     assert abs(np.max(res["max_lateral"]) - ml) < 1e-3 * ml
+
+
+# --- the order-3 Rosenbrock-W step (ros3w.py, ROS34PW2) ---------------------------------------------
+
+
+def _ros3_r(z):
+    from . import ros3w as R
+
+    y1, e = R.ros3_step(lambda t, y: z * y, lambda r: r / (1.0 - R.GAMMA * z), 0.0, 1.0, 1.0)
+    return float(y1), float(y1 - e)
+
+
+def test_ros3_tableau_is_order_3_embedded_2_and_l_stable_on_the_scalar_linear_ode():
+    """Exact W: R(z) - e^z = O(z^4) (local error ratio 16 on halving z), the embedded R_hat(z) - e^z = O(z^3)
+    (ratio 8), R(-inf) = 0; the tableau's own identities: stiffly accurate (b = last row of alpha + Gamma)."""
+    from . import ros3w as R
+
+    for zs in ((-0.02, -0.01, -0.005), (0.02, 0.01, 0.005)):
+        e = [abs(_ros3_r(z)[0] - np.exp(z)) for z in zs]
+        eh = [abs(_ros3_r(z)[1] - np.exp(z)) for z in zs]
+        assert all(14.0 < e[i] / e[i + 1] < 18.0 for i in range(2)), e
+        assert all(7.0 < eh[i] / eh[i + 1] < 9.0 for i in range(2)), eh
+    assert abs(_ros3_r(-1e8)[0]) < 1e-6
+    np.testing.assert_allclose(R._B, (R._ALPHA + R._GAMMA_M)[-1], rtol=0, atol=1e-16)
+    np.testing.assert_allclose(R.M, R.A[-1] + np.eye(4)[-1], atol=1e-13)  # y1 = Y_4 + u_4 (stiffly accurate)
+
+
+def test_ros3_keeps_order_3_and_embedded_order_2_with_an_inexact_w():
+    """A W-method: global order 3 (ratio ~8) and the embedded solution order 2 (ratio ~4) on a forced
+    nonlinear oscillator with W from a wrong, frozen matrix (0.5 J(y0) + skew), as the ROS2 test."""
+    from . import ros3w as R
+
+    def f(t, y):
+        return jnp.array([y[1], -4.0 * y[0] - 0.5 * y[0] ** 3 - 3.0 * y[1] + jnp.cos(t)])
+
+    y0 = jnp.array([1.0, 0.0])
+    a = 0.5 * jax.jacfwd(lambda y: f(0.0, y))(y0) + jnp.array([[0.0, 0.3], [-0.3, 0.0]])
+
+    def integrate(n, embedded=False):
+        h = 2.0 / n
+        w_inv = jnp.linalg.inv(jnp.eye(2) - R.GAMMA * h * a)
+        y = y0
+        for i in range(n):
+            y1, e = R.ros3_step(f, lambda r, w=w_inv: w @ r, i * h, h, y)
+            y = y1 - e if embedded else y1
+        return y
+
+    fine = integrate(1024)
+    for emb, lo, hi in ((False, 7.0, 9.5), (True, 3.5, 4.6)):
+        errs = [float(jnp.max(jnp.abs(integrate(n, emb) - fine))) for n in (16, 32, 64)]
+        assert all(lo < errs[i] / errs[i + 1] < hi for i in range(2)), (emb, errs)
