@@ -7,25 +7,19 @@ from __future__ import annotations
 
 import json
 import sys
-import time
 
 import jax
-import numpy as np
 
 from . import _internals as I
 from . import blocktri as bt
 from . import engine as E
+from .bench_solve import timeit as best_time
 from .cases import setup
 
 
 def timeit(fn, *a, reps=5):
-    jax.block_until_ready(fn(*a))
-    best = np.inf
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*a))
-        best = min(best, time.perf_counter() - t0)
-    return 1e3 * best
+    """Best of ``reps`` calls, in ms (bench_solve.timeit's, scaled)."""
+    return 1e3 * best_time(fn, *a, reps=reps)
 
 
 def main(n):
