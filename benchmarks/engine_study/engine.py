@@ -435,7 +435,6 @@ def run(
     wall = time.perf_counter() - c0 - compile_s
     o = {key: np.concatenate([x[key] for x in outs]) for key in outs[0]}
     save_t = (ts[:, None] + theta * hs[:, None])[mask]
-    order = np.argsort(save_t)
     return dict(
         method=method,
         dt=dt,
@@ -443,13 +442,7 @@ def run(
         wall_s=wall,
         compile_s=compile_s,
         t_end=ts + hs,
-        save_ts=np.concatenate([[0.0], save_t[order]]),
-        cw=np.concatenate([np.zeros((1, 3)), o["cw"][mask][order]]),
-        max_lateral=np.concatenate([[0.0], o["lat"][mask][order]]),
-        max_vertical=np.concatenate([[0.0], o["ver"][mask][order]]),
-        distance=o["dist"][:, 0],
-        energy=o["energy"] - float(e0),
-        work=o["work"],
+        **saved_track(o, mask, save_t, e0),
         max_newton_correction=float(np.max(o["corr"])),
         newton_iters=o["iters"],
         newton_correction=o["corr"],
@@ -457,4 +450,19 @@ def run(
         vertical=np.asarray(vertical),
         arrival=arrival,
         n_nodes=n,
+    )
+
+
+def saved_track(o, mask, save_t, e0) -> dict:
+    """The track of a run's per-step outputs ``o`` at its save times ``save_t`` (those
+    ``mask`` selects), in time order, the initial state first; energy relative to ``e0``."""
+    order = np.argsort(save_t)
+    return dict(
+        save_ts=np.concatenate([[0.0], save_t[order]]),
+        cw=np.concatenate([np.zeros((1, 3)), o["cw"][mask][order]]),
+        max_lateral=np.concatenate([[0.0], o["lat"][mask][order]]),
+        max_vertical=np.concatenate([[0.0], o["ver"][mask][order]]),
+        distance=o["dist"][:, 0],
+        energy=o["energy"] - float(e0),
+        work=o["work"],
     )

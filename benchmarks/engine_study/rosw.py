@@ -398,7 +398,6 @@ def run(
     done = o["cw"].shape[0]
     msk = mask[:done]
     save_t = (ts[:done, None] + theta[:done] * hs[:done, None])[msk]
-    order = np.argsort(save_t)
     return dict(
         method=method.name,
         dt=dt,
@@ -408,13 +407,7 @@ def run(
         wall_s=wall,
         compile_s=compile_s,
         t_end=(ts + hs)[:done],
-        save_ts=np.concatenate([[0.0], save_t[order]]),
-        cw=np.concatenate([np.zeros((1, 3)), o["cw"][msk][order]]),
-        max_lateral=np.concatenate([[0.0], o["lat"][msk][order]]),
-        max_vertical=np.concatenate([[0.0], o["ver"][msk][order]]),
-        distance=o["dist"][:, 0],
-        energy=o["energy"] - float(e0),
-        work=o["work"],
+        **E.saved_track(o, msk, save_t, e0),
         crossings=n_cross,
         failed_at=failed_at,
         vertical=np.asarray(vertical),
