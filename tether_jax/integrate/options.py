@@ -35,6 +35,8 @@ from .methods import SOLVERS
 __all__ = [
     "ENTRY_POINTS",
     "OLD_KEYWORDS",
+    "ROSW",
+    "SOLVER_NAMES",
     "Checks",
     "RunOptions",
     "SaveOptions",
@@ -43,6 +45,10 @@ __all__ = [
     "resolve_options",
 ]
 
+#: the Rosenbrock-W climb engine's name (tether_jax.simulation.climb_rosw)
+ROSW = "ros2w"
+#: every solver name: the explicit Runge-Kutta methods, then the climbs' Rosenbrock-W engine
+SOLVER_NAMES = (*SOLVERS, ROSW)
 #: the entry points that take the option objects
 ENTRY_POINTS = ("simulate", "climb", "climb_batch")
 #: the most steps one compiled chunk can count (diffrax's int32 step counter)
@@ -64,7 +70,10 @@ class SolveOptions:
 
     Attributes:
         solver: "dopri8" (default), "tsit5", "dopri5" (adaptive, PID step
-            control) or "rk4_fixed" (classical RK4 at the constant ``fixed_dt``).
+            control), "rk4_fixed" (classical RK4 at the constant ``fixed_dt``)
+            or, climbs only, "ros2w" (the Rosenbrock-W engine: ROS2 with a
+            frozen structured W on a planned grid of steps of at most
+            ``max_dt``, :mod:`tether_jax.simulation.climb_rosw`; one climber).
         rtol: relative tolerance of the adaptive solvers.
         atol: absolute tolerance of the displacements (m); None: the entry
             point's default (1e-6 for ``simulate``, 1 m for ``climb``).
@@ -72,6 +81,9 @@ class SolveOptions:
         dt0: first step (s); None lets diffrax choose.
         fixed_dt: the constant step of "rk4_fixed" (s); the paper's 0.05 s.
         max_steps: step limit per chunk; None allows a mean step of 1 ms.
+        max_dt: "ros2w" only: its largest step (s); None: 100 s. Steps also
+            end at every node crossing, the start and arrival and the chunk
+            ends, and are at most 20 s in the speed's ramps.
         native: the native CPU kernel (None: when available; True: require it;
             False: the pure-JAX solvers).
 
@@ -87,9 +99,10 @@ class SolveOptions:
     fixed_dt: float = 0.05
     max_steps: int | None = None
     native: bool | None = None
+    max_dt: float | None = None
 
     def __post_init__(self):
-        _choice("solver", self.solver, tuple(SOLVERS))
+        _choice("solver", self.solver, SOLVER_NAMES)
         positive_float("rtol", self.rtol, "")
         _optional("atol", self.atol, "m")
         _optional("velocity_atol", self.velocity_atol, "m/s")
@@ -98,6 +111,9 @@ class SolveOptions:
         if self.max_steps is not None:
             count("max_steps", self.max_steps, 1, _STEP_LIMIT)
         _choice("native", self.native, (None, True, False))
+        _optional("max_dt", self.max_dt, "s")
+        if self.max_dt is not None and self.solver != ROSW:
+            raise ValueError(f"max_dt = {self.max_dt!r} is invalid for solver = {self.solver!r}: it is ros2w's step")
 
 
 @dataclass(frozen=True)
@@ -267,6 +283,8 @@ def resolve_options(entry: str, solve=None, save=None, run=None, checks=None, ol
                     f"{_CLASS_NAMES[group]}.{k} = {getattr(obj, k)!r} is invalid for {entry}: it has no {k} "
                     f"(leave it at {default!r})"
                 )
+        if group == "solve" and obj.solver == ROSW and entry != "climb":
+            raise ValueError(f"solver = 'ros2w' is invalid for {entry}: it is tether_jax.climb's engine")
         fill = {k: v for k, v in _DEFAULTS[entry].get(group, {}).items() if getattr(obj, k) is None}
         out.append(dataclasses.replace(obj, **fill) if fill else obj)
     if old:

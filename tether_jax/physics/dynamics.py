@@ -137,6 +137,13 @@ def _forces_from(system: TetherSystem, r, d, d_dot, axis: int = -1):
     return f_spring, forces.net_spring_force(f_spring, axis) + f_grav
 
 
+def spring_and_node_forces(system: TetherSystem, r, d, d_dot, axis: int = -1):
+    """(spring forces, node forces) of the free tether at positions ``r``, spring vectors ``d`` and
+    their rates ``d_dot`` (eq. 5): what the climb's coupling terms take (a W-method's local
+    Jacobian, :mod:`tether_jax.simulation.climb_w`)."""
+    return _forces_from(system, r, d, d_dot, axis)
+
+
 def _accelerations_from(system: TetherSystem, r, d, velocities, axis: int = -1, t=None, load=None):
     """r'' in the rotating frame: F/m - 2 omega x r' - omega x (omega x r) (eq. 4, 5), plus the tides.
 

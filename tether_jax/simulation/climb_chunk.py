@@ -27,7 +27,7 @@ from ..physics.climber import (
 from ..physics.dynamics import TetherSystem
 from ..physics.elevator import Coupling
 
-__all__ = ["BOOK_FIELDS", "FINAL_FIELDS", "SCALAR_FIELDS", "TRACK_FIELDS", "climb_chunk", "climb_solvers", "compiled_climb_chunk", "final_arrays", "first_track", "state_from_record", "step_controller", "track_fn", "record_keys"]
+__all__ = ["BOOK_FIELDS", "FINAL_FIELDS", "SCALAR_FIELDS", "TRACK_FIELDS", "climb_chunk", "climb_solvers", "compiled_climb_chunk", "final_arrays", "first_track", "state_from_record", "step_controller", "track_fn", "track_values", "record_keys"]
 
 TRACK_FIELDS = (
     "positions",
@@ -76,7 +76,12 @@ def track_fn(unpack, args: ClimbArgs):
 
 
 def _track(unpack, args, t, y_flat, _):
-    y = component_major(unpack(y_flat))
+    return track_values(args, t, component_major(unpack(y_flat)))
+
+
+def track_values(args: ClimbArgs, t, y: ClimbState) -> dict:
+    """The track quantities (:data:`TRACK_FIELDS`, and the books the state carries) of the node-major
+    state ``y`` at time ``t`` (s)."""
     _, terms = climb_field(t, y, args, axis=-1)
     dx, v = y.tether.displacements, y.tether.velocities
     lateral = jnp.abs(dx[:, 1])

@@ -23,8 +23,7 @@ from ..integrate.diagnosis import (
     SimulationError,
     StateBoundError,
 )
-from ..integrate.methods import SOLVERS
-from ..integrate.options import SaveOptions, SolveOptions
+from ..integrate.options import ROSW, SOLVER_NAMES, SaveOptions, SolveOptions
 from ..integrate.state import TetherDeviation
 from ..physics.climber import (
     ClimbArgs,
@@ -207,9 +206,9 @@ class ClimbSolveOptions(eqx.Module):
         chunk_duration, save_interval, snapshot_interval = (
             save.chunk_duration, save.save_interval, save.snapshot_interval,
         )  # fmt: skip
-        if solver not in SOLVERS:
-            raise ValueError(f"solver = {solver!r} is invalid: valid choices are {', '.join(SOLVERS)}")
-        adaptive = solver != "rk4_fixed"
+        if solver not in SOLVER_NAMES:
+            raise ValueError(f"solver = {solver!r} is invalid: valid choices are {', '.join(SOLVER_NAMES)}")
+        adaptive = solver not in ("rk4_fixed", ROSW)
         rtol = positive_float("rtol", rtol, "")
         atol = positive_float("atol", atol, "m")
         velocity_atol = positive_float(
@@ -223,6 +222,8 @@ class ClimbSolveOptions(eqx.Module):
         if adaptive:
             solver_obj = solvers[solver]()
             dt0_arr = None if dt0 is None else jnp.asarray(positive_float("dt0", dt0, "s"))
+        elif solver == ROSW:  # the Rosenbrock-W engine (climb_rosw) steps without a diffrax solver
+            solver_obj, dt0_arr = None, None
         else:
             solver_obj = solvers["rk4_fixed"]()
             dt0_arr = jnp.asarray(positive_float("fixed_dt", fixed_dt, "s"))

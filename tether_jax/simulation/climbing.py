@@ -28,7 +28,8 @@ from ..equilibrium.chain import Equilibrium
 from ..equilibrium.feasibility import ensure_feasible
 from ..integrate.checkpoints import Checkpoints, fingerprint
 from ..integrate.chunks import run_chunks
-from ..integrate.options import Checks, RunOptions, SaveOptions, SolveOptions, resolve_options
+from ..integrate.methods import SOLVERS
+from ..integrate.options import ROSW, Checks, RunOptions, SaveOptions, SolveOptions, resolve_options
 from ..physics.climber import (
     Climber,
     stack_climbers,
@@ -46,6 +47,7 @@ from .climb_chunk import (
     state_from_record,
 )
 from .climb_result import Climb
+from .climb_rosw import check_rosw, plan_steps, rosw_chunk_solver
 from .climb_setup import (
     FIELD_UNITS,
     PAPER_RESIDUAL_TIME,
@@ -155,7 +157,14 @@ def climb(
         raise ValueError(f"suppression must be a tether_jax.physics.Suppression, got {type(suppression).__name__}")
     climbers = stack_climbers(climbers)
     system = equilibrium.system(params) if suppression is None else suppression.apply(equilibrium.system(params))
-    solvers, native, native_reason = climb_solvers(solve.native, system, climbers, coupling)
+    rosw = solve.solver == ROSW
+    if rosw:  # the Rosenbrock-W engine: pure JAX, one climber (climb_rosw)
+        max_dt = check_rosw(climbers, solve)
+        if solve.native:
+            raise ValueError("native = True is invalid for solver = 'ros2w': the native kernel steps the explicit solvers")
+        solvers, native, native_reason = SOLVERS, False, "solver 'ros2w' is the pure-JAX Rosenbrock-W engine"
+    else:
+        solvers, native, native_reason = climb_solvers(solve.native, system, climbers, coupling)
     check_climbers(params, equilibrium, climbers)
     residual_time = choose_residual_time(residual_time)
     arrival = float(np.max(np.asarray(climbers.profile.end_time)))
@@ -168,16 +177,22 @@ def climb(
     args = climb_args(params, equilibrium, climbers, coupling, suppression)
     controller = opts.controller(y0, n_nodes, jump_times(climbers, coupling))
 
-    choices = (settle, native, solve.solver, solve.dt0, solve.fixed_dt)
+    # (ros2w's max_dt rides with fixed_dt, so that the explicit solvers' fingerprints are as before)
+    choices = (settle, native, solve.solver, solve.dt0, (solve.fixed_dt, max_dt) if rosw else solve.fixed_dt)
     what = climbers if suppression is None else (climbers, suppression)  # (today's fingerprint unchanged)
     fp = _fingerprint(params, equilibrium, what, coupling, y0, choices, opts, t1, snap_nodes)
     store = _store(run.checkpoint_dir, n_chunks, fp, y0)
     records = store.load() if store is not None else []
     timing = {"compile": 0.0}
     energy0 = float(first_track(y0, args)["energy"])  # the Jacobi integral at t = 0
-    solve_chunk = _chunk_solver(
-        opts, t1, solve.solver, y0, args, controller, snap_nodes, energy0, len(records), timing
-    )
+    if rosw:
+        one = jax.tree_util.tree_map(lambda x: x[0], climbers)
+        plan = plan_steps(one, np.asarray(args.geometry.arc), t1, n_chunks, opts.chunks(t1)[1], max_dt)
+        solve_chunk = rosw_chunk_solver(plan, _times(opts, t1), args, snap_nodes, energy0, len(records), timing)
+    else:
+        solve_chunk = _chunk_solver(
+            opts, t1, solve.solver, y0, args, controller, snap_nodes, energy0, len(records), timing
+        )
     y_start = y0 if not records else state_from_record(records[-1], y0.tidal_work is not None, y0)
     start = time.perf_counter()
     bounds = ClimbBounds.make(params, equilibrium, climbers, checks.energy_tolerance, checks.max_displacement)
@@ -200,6 +215,8 @@ def climb(
         "rejected_steps": sum(r["rejected_steps"] for r in records),
         **climb_stats(records, n_chunks, start, opts, native, compile_s=timing["compile"], native_reason=native_reason),
     }
+    if rosw:
+        stats.update(max_dt=max_dt, node_crossings=plan.crossings)
     return Climb.from_records(
         records, y0, args, snap_nodes, equilibrium, climbers, coupling, stats, failure, suppression
     )
@@ -262,6 +279,17 @@ def _store(checkpoint_dir, n_chunks: int, fp: str, y0) -> Checkpoints | None:
         scalar_keys=SCALAR_FIELDS,
         units=FIELD_UNITS,
     )
+
+
+def _times(opts, t1):
+    """``times(k) = (start, end, save times, snapshot times)`` of chunk k (s)."""
+    n_chunks, chunk_len, saves, snaps = opts.chunks(t1)
+
+    def times(k):
+        ta, tb, ts = chunk_times(k, n_chunks, chunk_len, t1, saves)
+        return ta, tb, ts, chunk_times(k, n_chunks, chunk_len, t1, snaps)[2]
+
+    return times
 
 
 def _chunk_solver(opts, t1, solver, y0, args, controller, snap_nodes, energy0, first: int, timing: dict):

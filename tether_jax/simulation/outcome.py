@@ -183,6 +183,8 @@ class Stats(eqx.Module, Mapping):
         solver: the solver's name; rtol, atol: its tolerances.
         native: whether the native kernel stepped; native_reason: why not (absent when it did).
         devices, processes: the devices and processes of a batch.
+        max_dt, node_crossings: "ros2w" only: its largest planned step (s) and the node
+            crossings its step grid ends steps at.
     """
 
     steps: jax.Array | None = eqx.field(default=None, converter=_int)
@@ -203,6 +205,8 @@ class Stats(eqx.Module, Mapping):
     native_reason: str | None = eqx.field(default=None, static=True)
     devices: jax.Array | None = eqx.field(default=None, converter=_int)
     processes: jax.Array | None = eqx.field(default=None, converter=_int)
+    max_dt: jax.Array | None = eqx.field(default=None, converter=_float)
+    node_crossings: jax.Array | None = eqx.field(default=None, converter=_int)
 
     @classmethod
     def of(cls, mapping) -> Stats:

@@ -1,0 +1,241 @@
+"""The climb's structured W = I - g A for the Rosenbrock-W engine (:mod:`tether_jax.simulation.climb_rosw`).
+
+No physics is written here: A approximates the Jacobian of the one climb vector
+field (:func:`tether_jax.physics.climber.climb_field`) from JAX derivatives of
+the physics functions, and a W-method keeps its order with any A
+(:mod:`tether_jax.integrate.rosenbrock`). The state is split into the tether,
+node by node (dx_i, v_i): an (N, 6) array, and the border z (the climber's
+position, velocity and PI integral, then the energy books, which feed nothing
+back: W's rows for them are the identity).
+
+* The free tether: its 3 x 3 block-tridiagonal Kx = d a / d x and Kv = d a / d v
+  from 18 compressed JVPs (colours node % 3), frozen per chunk. The reduced solve
+  of (I - g A) on (x, v) is (I - g Kv - g^2 Kx) dv = rv + g Kx rx, dx = rx + g dv:
+  T = I - g Kv - g^2 Kx is factored once per chunk (block Thomas, 3 x 3).
+* The climber's coupling, per step: ``jax.jacfwd`` of the one climber's coupling
+  terms as a function of its 7 unknowns and the contact spring's two nodes
+  (x, v), the free tether's other forces held (19 directions through O(1) work):
+  a border of 6 node unknowns and the climber's 7, a 13 x 13 Schur complement.
+
+Dropped from A (the W-method tolerates it, the order holds): the friction hold's
+dependence on the neighbours' free node forces, the moving anchor's and the
+tides' time dependence, and the contact spring's free stiffness is counted
+beside the series spring's. One climber (``supports`` refuses more).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from ..integrate.blocktri import ThomasFactor, thomas_factor, thomas_solve, tri_matvec
+from ..integrate.state import TetherDeviation
+from ..physics.climber import ClimbArgs, ClimbState, climb_field, climb_terms
+from ..physics.dampers import spring_damping
+from ..physics.dynamics import displacement_accelerations, spring_and_node_forces
+from ..physics.forces import chain_differences, spring_forces
+
+__all__ = [
+    "NC",
+    "ClimbParts",
+    "StepBorder",
+    "TetherW",
+    "fixed_contact_field",
+    "local_jacobian",
+    "step_border",
+    "tether_w",
+    "w_solve",
+]
+
+#: the climber's unknowns in the border: r_e (3), v_e (3), PI integral (1)
+NC = 7
+
+
+class ClimbParts(eqx.Module):
+    """Split a node-major :class:`ClimbState` into (tether (N, 6), border z) and back."""
+
+    unravel: object = eqx.field(static=True)
+    m: int = eqx.field(static=True)
+
+    @classmethod
+    def of(cls, y0: ClimbState) -> ClimbParts:
+        z0, unravel = ravel_pytree(_rest(y0))
+        return cls(unravel, int(z0.shape[0]))
+
+    def split(self, y: ClimbState):
+        return jnp.concatenate([y.tether.displacements, y.tether.velocities], axis=1), ravel_pytree(_rest(y))[
+            0
+        ]
+
+    def join(self, yt, z) -> ClimbState:
+        el, dw, tw, daw, aw = self.unravel(z)
+        return ClimbState(TetherDeviation(yt[:, :3], yt[:, 3:]), el, dw, tw, daw, aw)
+
+
+def _rest(y: ClimbState):
+    return (y.elevator, y.damping_work, y.tidal_work, y.damper_work, y.anchor_work)
+
+
+def fixed_contact_field(parts: ClimbParts, args: ClimbArgs, contact):
+    """``f((yt, z)) -> (dyt, dz)`` at time t: the climb field with the contact spring held at ``contact``."""
+    geometry = args.geometry
+    geo = type(geometry)(geometry.tangents, geometry.arc, geometry.vertical, jnp.reshape(contact, (1,)))
+    fixed = eqx.tree_at(lambda a: a.geometry, args, geo, is_leaf=lambda x: x is None)
+
+    def f(t, y):
+        dy, _ = climb_field(t, parts.join(*y), fixed, axis=-1)
+        return parts.split(dy)
+
+    return f
+
+
+# --- the frozen tether blocks ---------------------------------------------------------------------
+
+
+class TetherW(eqx.Module):
+    """T = I - g Kv - g^2 Kx factored, and Kx's blocks for the right side."""
+
+    factor: ThomasFactor
+    kx: tuple
+
+
+def _seeds3(n):
+    s = np.zeros((18, n, 6))
+    node = np.arange(n)
+    for c in range(18):
+        s[c, node[node % 3 == c // 6], c % 6] = 1.0
+    return jnp.asarray(s)
+
+
+def tether_blocks(args: ClimbArgs, yt, t):
+    """(lower, diag, upper) of d a / d (x, v) of the free tether, blocks (., 3, 6) [row comp, col comp]."""
+    system, reference = args.system, args.reference
+    n = yt.shape[0]
+
+    def acc(u):
+        return displacement_accelerations(system, reference, u[:, :3], u[:, 3:], -1, t=t)
+
+    out = jax.vmap(lambda s: jax.jvp(acc, (yt,), (s,))[1])(_seeds3(n))  # (18, n, 3)
+    i = jnp.arange(n)
+    comp = jnp.arange(6)
+
+    def blocks(j_of_i, rows):
+        colour = 6 * (j_of_i[:, None] % 3) + comp[None, :]
+        return out[colour[:, None, :], rows[:, None, None], jnp.arange(3)[None, :, None]]  # [r, b, a]
+
+    return blocks(i[:-1], i[1:]), blocks(i, i), blocks(i[1:], i[:-1])
+
+
+def tether_w(args: ClimbArgs, yt, t, g) -> TetherW:
+    """The chunk's frozen tether part of W at the state ``yt`` (time ``t``), ``g = gamma h0``."""
+    lower, diag, upper = tether_blocks(args, yt, t)
+
+    def red(b):
+        return -g * b[..., 3:] - g * g * b[..., :3]
+
+    tf = thomas_factor(red(lower), jnp.eye(3) + red(diag), red(upper))
+    return TetherW(tf, (lower[..., :3], diag[..., :3], upper[..., :3]))
+
+
+# --- the climber's local coupling -----------------------------------------------------------------
+
+
+def local_jacobian(args: ClimbArgs, t, yt, z, k):
+    """d (node a, node b accelerations, climber's a_e, d integral) / d (x_a, x_b, v_a, v_b, c): (10, 19).
+
+    Node a is k - 1 (absent at k = 0: its rows are zero), node b is k. One climber.
+    """
+    system, reference, geometry, coupling = args.system, args.reference, args.geometry, args.coupling
+    climber = jax.tree_util.tree_map(lambda x: x[0], args.climbers)
+    ka = jnp.maximum(k - 1, 0)
+    d0, v0 = yt[:, :3], yt[:, 3:]
+    r0 = reference.positions + d0
+    zero = jnp.zeros(3, yt.dtype)
+    fs0, f0 = spring_and_node_forces(
+        system, r0, reference.differences + chain_differences(zero, d0), chain_differences(zero, v0)
+    )
+    has_a = (k > 0).astype(yt.dtype)
+    m_a, m_b = system.masses[ka], system.masses[k]
+    damping = spring_damping(system)
+
+    def terms(u):
+        xl, vl, c = u[:6].reshape(2, 3), u[6:12].reshape(2, 3), u[12:]
+        r = r0.at[ka].set(jnp.where(k > 0, reference.positions[ka] + xl[0], r0[ka]))
+        r = r.at[k].set(reference.positions[k] + xl[1])
+        vel = v0.at[ka].set(jnp.where(k > 0, vl[0], v0[ka])).at[k].set(vl[1])
+        # the contact spring's own force from the local nodes (so W does not count it twice: the
+        # climber's terms replace it by the series spring), and its share of the node forces a and b
+        r_a = jnp.where(k > 0, r[ka], system.anchor)
+        v_a = jnp.where(k > 0, vel[ka], 0.0)
+        fk = spring_forces(
+            (r[k] - r_a)[None],
+            (vel[k] - v_a)[None],
+            system.stiffness[k][None],
+            system.rest_lengths[k][None],
+            damping[k][None],
+        )[0]
+        dfk = fk - fs0[k]
+        fs = fs0.at[k].set(fk)
+        f = f0.at[ka].add(has_a * dfk).at[k].add(-dfk)
+        o = climb_terms(t, system, geometry, climber, coupling, r, vel, fs, f, c[:3], c[3:6], c[6], -1, k)
+        return jnp.concatenate(
+            [has_a * o["node_a"] / m_a, o["node_b"] / m_b, o["acceleration"], o["d_integral"][None]]
+        )
+
+    u0 = jnp.concatenate([d0[ka], d0[k], v0[ka], v0[k], z[:NC]])
+    return jax.jacfwd(terms)(u0)
+
+
+class StepBorder(eqx.Module):
+    """One step's border of W: Z = T^-1 P^T (n, 3, 6), Bl (6, 13), S^-1 (13, 13), gc Lx (6, 6), gc Gx (7, 6)."""
+
+    z: jax.Array
+    bl: jax.Array
+    s_inv: jax.Array
+    lx: jax.Array
+    gx: jax.Array
+
+
+def step_border(tw: TetherW, g, jl, k, gc=None) -> StepBorder:
+    """The border of W for the contact spring ``k`` and the local Jacobian ``jl``.
+
+    ``g = gamma h0`` is the frozen tether part's, ``gc = gamma h`` (default ``g``) the step's own for
+    the climber's coupling: W = I - g A_tether - gc A_climber, one matrix (a W-method takes any),
+    whose climber part follows the step, so that short steps (the ramps) resolve the controller."""
+    gc = g if gc is None else gc
+    ka = jnp.maximum(k - 1, 0)
+    n = tw.factor.dinv.shape[0]
+    lx, lv, lc = jl[:6, :6], jl[:6, 6:12], jl[:6, 12:]
+    ax, av, ac = jl[6:, :6], jl[6:, 6:12], jl[6:, 12:]  # climber rows v_e' (3) and integral' (1)
+    # the climber's rows of A over (x_S, v_S, c): r_e' = v_e; v_e', I' from the local Jacobian
+    gx = jnp.concatenate([jnp.zeros((3, 6)), ax])
+    gv = jnp.concatenate([jnp.zeros((3, 6)), av])
+    gcc = jnp.concatenate([jnp.zeros((3, NC)).at[:, 3:6].set(jnp.eye(3)), ac])
+    # the x rows are eliminated with the tether's g (dx = rx + g dv): the coupling's x columns carry gc g
+    bl = jnp.concatenate([-(gc * lv + gc * g * lx), -gc * lc], axis=1)  # (6, 13)
+    unit = jnp.zeros((n, 3, 6)).at[ka, :, :3].set(jnp.eye(3)).at[k, :, 3:].add(jnp.eye(3))
+    z = thomas_solve(tw.factor, unit)  # (n, 3, 6)
+    pz = jnp.concatenate([z[ka], z[k]], axis=0)  # (6, 6): P Z
+    d = jnp.block([[jnp.eye(6), jnp.zeros((6, NC))], [-(gc * gv + gc * g * gx), jnp.eye(NC) - gc * gcc]])
+    s = d.at[:6].add(pz @ bl)
+    return StepBorder(z, bl, jnp.linalg.inv(s), gc * lx, gc * gx)
+
+
+def w_solve(tw: TetherW, g, border: StepBorder, k, r):
+    """W^-1 r for ``r = (rt (n, 6) = (rx, rv) per node, rz (m,) = the climber's 7, then the books)``."""
+    rt, rz = r
+    ka = jnp.maximum(k - 1, 0)
+    rx, rv = rt[:, :3], rt[:, 3:]
+    rxs = jnp.concatenate([rx[ka], rx[k]])
+    corr = border.lx @ rxs  # (gc lx) rx_S: the coupling's x columns on the eliminated dx = rx + ...
+    rhs_t = rv + g * tri_matvec(tw.kx, rx)
+    rhs_t = rhs_t.at[ka].add(corr[:3]).at[k].add(corr[3:])
+    rhs_b = jnp.concatenate([jnp.zeros(6, rt.dtype), rz[:NC] + border.gx @ rxs])
+    u = thomas_solve(tw.factor, rhs_t)
+    beta = border.s_inv @ (rhs_b + jnp.concatenate([u[ka], u[k], jnp.zeros(NC, rt.dtype)]))
+    dv = u - jnp.einsum("nas,s->na", border.z, border.bl @ beta)
+    dx = rx + g * dv
+    return jnp.concatenate([dx, dv], axis=1), jnp.concatenate([beta[6:], rz[NC:]])
