@@ -11,6 +11,7 @@ import argparse
 import numpy as np
 
 from .common import (
+    CLIMB_SOLVER_CHOICES,
     add_output_options,
     add_params,
     add_solve_options,
@@ -70,7 +71,9 @@ def register(sub) -> None:
         help="how a parked climber is held (default: the paper's static friction)",
     )
     p.add_argument("--r-min", type=float, default=2000.0, help="proximity tolerance R_min (m), default 2000")
-    add_solve_options(p, atol=1.0, atol_unit="m", chunk_hours=4.0, checks=_add_checks)
+    add_solve_options(
+        p, atol=1.0, atol_unit="m", chunk_hours=4.0, checks=_add_checks, solvers=CLIMB_SOLVER_CHOICES
+    )
     add_output_options(p, None, "the climb")
     add_params(p)
     p.set_defaults(func=cmd_climb)
@@ -203,6 +206,9 @@ def cmd_climb(args) -> int:
             out=saved_path(args),
             compile_s=float(c.stats["compile_time_s"]),
             native=bool(c.stats["native"]),
+            solver=c.stats["solver"],
+            rejected_steps=int(c.stats["rejected_steps"]),
+            max_dt_s=c.stats.get("max_dt"),
             perturbations=perturbations_from_args(params, static=False),
         )
         if out is not None:

@@ -226,7 +226,13 @@ def run_options(args, save: dict, checks: dict) -> dict:
 
     return {
         "solve": SolveOptions(
-            solver=args.solver, rtol=args.rtol, atol=args.atol, fixed_dt=args.fixed_dt, max_steps=args.max_steps
+            solver=args.solver,
+            rtol=args.rtol,
+            atol=args.atol,
+            fixed_dt=args.fixed_dt,
+            max_steps=args.max_steps,
+            # --max-dt (the climb's) is ros2w's step, refused by SolveOptions with another solver
+            max_dt=getattr(args, "max_dt", None) if args.solver == "ros2w" else None,
         ),
         "save": SaveOptions(chunk_duration=args.chunk_hours * 3600.0, **save),
         "run": RunOptions(
@@ -242,6 +248,8 @@ def run_options(args, save: dict, checks: dict) -> dict:
 #: the solvers of --solver, the default first (tether_jax.integrate.methods.SOLVERS, not imported here:
 #: building the parser never loads the solvers)
 SOLVER_CHOICES = ("dopri8", "tsit5", "dopri5", "rk4_fixed")
+#: the climb's --solver: the explicit methods and the Rosenbrock-W engine (tether_jax.simulation.climb_rosw)
+CLIMB_SOLVER_CHOICES = (*SOLVER_CHOICES, "ros2w")
 
 
 def add_solve_options(
@@ -252,6 +260,7 @@ def add_solve_options(
     chunk_hours: float,
     save=None,
     checks=None,
+    solvers=SOLVER_CHOICES,
 ) -> None:
     """The solver, chunking, checkpoint and limit options of ``simulate`` and ``climb`` (read back by
     :func:`run_options`, checked by :func:`check_solve_options`), with the command's own defaults.
@@ -264,7 +273,14 @@ def add_solve_options(
     # imported here for import cost: the defaults' module, not the solvers
     from ..simulation.climb_limits import DEFAULT_MAX_CHUNKS, DEFAULT_MAX_MEMORY_BYTES
 
-    p.add_argument("--solver", choices=SOLVER_CHOICES, default=SOLVER_CHOICES[0])
+    p.add_argument("--solver", choices=solvers, default=solvers[0])
+    if "ros2w" in solvers:
+        p.add_argument(
+            "--max-dt",
+            type=float,
+            default=None,
+            help="ros2w's largest step (s), default 100 (steps also end at node crossings and the arrival)",
+        )
     p.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance, default 1e-8")
     short = f"{atol:g}".replace("e-0", "e-")  # 1e-6, as the help has always said
     p.add_argument("--atol", type=float, default=atol, help=f"absolute tolerance ({atol_unit}), default {short}")
@@ -310,7 +326,10 @@ def check_solve_options(args) -> None:
         ("--fixed-dt", args.fixed_dt),
         ("--chunk-hours", args.chunk_hours),
         ("--max-memory-gb", args.max_memory_gb),
+        ("--max-dt", getattr(args, "max_dt", None)),
     ):
         positive(name, value)
+    if getattr(args, "max_dt", None) is not None and args.solver != "ros2w":
+        raise ValueError(f"--max-dt = {args.max_dt:g} is invalid with --solver {args.solver}: it is ros2w's step")
     positive("--max-steps", args.max_steps, integer=True)
     positive("--max-chunks", args.max_chunks, integer=True)

@@ -15,8 +15,11 @@ drive/friction switch), at every chunk end, and steps of at most
 books' error from 1.6e-2 to 6.8e-4 of the drive's work at n = 1000). Each step
 holds the contact spring of its middle (the profile's distance). W is
 refactored at every chunk's start. The track and snapshots between step ends
-are the cubic Hermite interpolant of the state (both ends' derivatives from
-the field).
+are the linear interpolant of the two ends' states: second order, as the
+method, and a convex combination, so it adds no energy to the node-scale waves
+a step does not resolve (measured: the cubic Hermite interpolant with the
+field's derivatives amplifies them by about h omega^2 and broke the energy
+books by 17 % of the drive's work at n = 1000).
 
 Numerical damping: ROS2 is L-stable, so the node-scale waves a 100 s step
 cannot resolve are damped; the energy books (drive, damping, dampers, anchor,
@@ -34,11 +37,19 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ..integrate.rosenbrock import GAMMA, hermite, plan_grid, ros2_step, sample_steps
+from ..integrate.rosenbrock import GAMMA, plan_grid, ros2_step, sample_steps
 from ..physics.climber import ClimbArgs, ClimbState
 from .climb_chunk import final_arrays, record_keys, track_values
 from .climb_setup import climb_failure, energy_balance
-from .climb_w import ClimbParts, fixed_contact_field, local_jacobian, step_border, tether_w, w_solve
+from .climb_w import (
+    ClimbParts,
+    border_columns,
+    fixed_contact_field,
+    local_jacobian,
+    step_border,
+    tether_w,
+    w_solve,
+)
 
 __all__ = [
     "DEFAULT_DT",
@@ -135,19 +146,22 @@ def rosw_chunk(y: ClimbState, steps, saves, snaps, snap_nodes, args: ClimbArgs, 
     tw = tether_w(args, y0[0], starts[0], g)
 
     def body(carry, xs):
+        y, k_prev, z_prev = carry
         t, h, k = xs
         f = fixed_contact_field(parts, args, k)
-        border = step_border(tw, g, local_jacobian(args, t, carry[0], carry[1], k), k, jnp.minimum(GAMMA * h, g))
-        y1, f0 = ros2_step(f, lambda r: w_solve(tw, g, border, k, r), t, h, carry)
-        return y1, (carry, f0, f(t + h * (1.0 - 1e-9), y1))
+        # W's border columns change only at a node crossing (a W-method may keep them; here exact)
+        z = lax.cond(k == k_prev, lambda: z_prev, lambda: border_columns(tw, k))
+        border = step_border(tw, g, local_jacobian(args, t, y[0], y[1], k), k, jnp.minimum(GAMMA * h, g), z)
+        y1, _ = ros2_step(f, lambda r: w_solve(tw, g, border, k, r), t, h, y)
+        return (y1, k, z), y
 
-    y_end, (ys, f0s, f1s) = lax.scan(body, y0, (starts, lengths, contacts))
+    k0 = contacts[0]
+    (y_end, _, _), ys = lax.scan(body, (y0, k0, border_columns(tw, k0)), (starts, lengths, contacts))
     tm = jax.tree_util.tree_map
     ends = tm(lambda a, e: jnp.concatenate([a[1:], e[None]]), ys, y_end)
 
     def at(j, theta):
-        pick = lambda tree: tm(lambda a: a[j], tree)  # noqa: E731
-        return hermite(pick(ys), pick(f0s), pick(ends), pick(f1s), lengths[j], theta)
+        return tm(lambda a, b: (1.0 - theta) * a[j] + theta * b[j], ys, ends)
 
     track = jax.vmap(lambda j, th, t: track_values(args, t, parts.join(*at(j, th))))(*saves)
     snapshots = jax.vmap(lambda j, th: at(j, th)[0][snap_nodes, :3])(*snaps[:2])
@@ -197,4 +211,3 @@ def rosw_chunk_solver(plan: StepPlan, times, args, snap_nodes, energy0, first: i
         return record, y_end, climb_failure(record, False, b - a, ROSW, tb)
 
     return solve_chunk
-

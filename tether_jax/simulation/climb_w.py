@@ -199,15 +199,24 @@ class StepBorder(eqx.Module):
     gx: jax.Array
 
 
-def step_border(tw: TetherW, g, jl, k, gc=None) -> StepBorder:
+def border_columns(tw: TetherW, k):
+    """Z = T^-1 P^T (n, 3, 6): T's solve of the unit columns at the contact spring ``k``'s two nodes'
+    velocities (k - 1 and k). It changes only with k and T, so a chunk's steps reuse it."""
+    ka = jnp.maximum(k - 1, 0)
+    n = tw.factor.dinv.shape[0]
+    unit = jnp.zeros((n, 3, 6)).at[ka, :, :3].set(jnp.eye(3)).at[k, :, 3:].add(jnp.eye(3))
+    return thomas_solve(tw.factor, unit)
+
+
+def step_border(tw: TetherW, g, jl, k, gc=None, z=None) -> StepBorder:
     """The border of W for the contact spring ``k`` and the local Jacobian ``jl``.
 
     ``g = gamma h0`` is the frozen tether part's, ``gc = gamma h`` (default ``g``) the step's own for
     the climber's coupling: W = I - g A_tether - gc A_climber, one matrix (a W-method takes any),
-    whose climber part follows the step, so that short steps (the ramps) resolve the controller."""
+    whose climber part follows the step, so that short steps (the ramps) resolve the controller.
+    ``z``: :func:`border_columns` of ``k``, if known."""
     gc = g if gc is None else gc
     ka = jnp.maximum(k - 1, 0)
-    n = tw.factor.dinv.shape[0]
     lx, lv, lc = jl[:6, :6], jl[:6, 6:12], jl[:6, 12:]
     ax, av, ac = jl[6:, :6], jl[6:, 6:12], jl[6:, 12:]  # climber rows v_e' (3) and integral' (1)
     # the climber's rows of A over (x_S, v_S, c): r_e' = v_e; v_e', I' from the local Jacobian
@@ -216,8 +225,7 @@ def step_border(tw: TetherW, g, jl, k, gc=None) -> StepBorder:
     gcc = jnp.concatenate([jnp.zeros((3, NC)).at[:, 3:6].set(jnp.eye(3)), ac])
     # the x rows are eliminated with the tether's g (dx = rx + g dv): the coupling's x columns carry gc g
     bl = jnp.concatenate([-(gc * lv + gc * g * lx), -gc * lc], axis=1)  # (6, 13)
-    unit = jnp.zeros((n, 3, 6)).at[ka, :, :3].set(jnp.eye(3)).at[k, :, 3:].add(jnp.eye(3))
-    z = thomas_solve(tw.factor, unit)  # (n, 3, 6)
+    z = border_columns(tw, k) if z is None else z  # (n, 3, 6)
     pz = jnp.concatenate([z[ka], z[k]], axis=0)  # (6, 6): P Z
     d = jnp.block([[jnp.eye(6), jnp.zeros((6, NC))], [-(gc * gv + gc * g * gx), jnp.eye(NC) - gc * gcc]])
     s = d.at[:6].add(pz @ bl)

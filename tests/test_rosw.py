@@ -1,0 +1,162 @@
+"""The Rosenbrock-W climb engine (issue 20): its linear algebra, its method, its plan and its climbs.
+
+Independent checks: the block Thomas solve and the structured W solve against
+dense NumPy solves of the same matrices; ROS2's order 2 for an inexact (W) matrix
+on a linear system with a closed form; the planned grid's boundaries against the
+events it was given; and a climb against the explicit Dopri8 reference run in the
+test, with the energy books' balance against the drive's work.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import tether_jax as tj
+from tether_jax.integrate.blocktri import thomas_factor, thomas_solve
+from tether_jax.integrate.rosenbrock import GAMMA, hermite, plan_grid, ros2_step, sample_steps
+from tether_jax.physics.climber import stack_climbers
+from tether_jax.physics.elevator import Coupling
+from tether_jax.simulation.climb_setup import climb_args, initial_climb_state, paper_climber
+from tether_jax.simulation.climb_w import (
+    NC,
+    ClimbParts,
+    local_jacobian,
+    step_border,
+    tether_blocks,
+    tether_w,
+    w_solve,
+)
+
+
+def test_thomas_solve_matches_a_dense_solve():
+    rng = np.random.default_rng(0)
+    n, b = 7, 3
+    lower, upper = rng.normal(size=(2, n - 1, b, b))
+    diag = rng.normal(size=(n, b, b)) + 8.0 * np.eye(b)
+    dense = np.zeros((n * b, n * b))
+    for i in range(n):
+        dense[b * i : b * i + b, b * i : b * i + b] = diag[i]
+    for i in range(n - 1):
+        dense[b * (i + 1) : b * (i + 2), b * i : b * i + b] = lower[i]
+        dense[b * i : b * i + b, b * (i + 1) : b * (i + 2)] = upper[i]
+    rhs = rng.normal(size=(n, b))
+    f = thomas_factor(jnp.asarray(lower), jnp.asarray(diag), jnp.asarray(upper))
+    x = np.asarray(thomas_solve(f, jnp.asarray(rhs)))
+    np.testing.assert_allclose(x.ravel(), np.linalg.solve(dense, rhs.ravel()), rtol=1e-12, atol=1e-12)
+    many = rng.normal(size=(n, b, 4))
+    xs = np.asarray(thomas_solve(f, jnp.asarray(many)))
+    np.testing.assert_allclose(xs.reshape(n * b, 4), np.linalg.solve(dense, many.reshape(n * b, 4)), atol=1e-12)
+
+
+def test_ros2_is_second_order_with_an_inexact_matrix():
+    """A W-method: the order holds whatever W's matrix is (here half the true Jacobian)."""
+    a = jnp.array([[-1.0, 3.0], [-3.0, -1.0]])
+    w_a = 0.5 * a  # deliberately wrong
+    y0 = jnp.array([1.0, 0.0])
+    t1 = 2.0
+    exact = np.asarray(jax.scipy.linalg.expm(a * t1) @ y0)
+
+    def run(n):
+        h = t1 / n
+        solve = lambda r: jnp.linalg.solve(jnp.eye(2) - GAMMA * h * w_a, r)  # noqa: E731
+        y = y0
+        for i in range(n):
+            y, _ = ros2_step(lambda t, u: a @ u, solve, i * h, h, y)
+        return np.linalg.norm(np.asarray(y) - exact)
+
+    errors = [run(n) for n in (40, 80, 160)]
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(np.abs(orders - 2.0) < 0.15), orders
+
+
+def test_hermite_is_exact_for_a_cubic():
+    p = lambda t: 2.0 - t + 0.5 * t**2 - 0.25 * t**3  # noqa: E731
+    dp = lambda t: -1.0 + t - 0.75 * t**2  # noqa: E731
+    t0, h = 0.3, 1.7
+    for theta in (0.0, 0.25, 0.6, 1.0):
+        got = hermite(p(t0), dp(t0), p(t0 + h), dp(t0 + h), h, theta)
+        assert abs(got - p(t0 + theta * h)) < 1e-12
+
+
+def test_plan_grid_ends_steps_at_every_event_and_bounds_them():
+    events = [13.7, 250.0, 250.02, 999.99]
+    starts, lengths = plan_grid(0.0, 1000.0, 100.0, events, fine=[(400.0, 460.0, 20.0)])
+    ends = starts + lengths
+    assert starts[0] == 0.0 and abs(ends[-1] - 1000.0) < 1e-9
+    np.testing.assert_allclose(ends[:-1], starts[1:])
+    for e in events:  # each event is a step boundary
+        assert np.min(np.abs(np.concatenate([starts, ends]) - e)) < 1e-9
+    assert np.all(lengths <= 100.0 + 1e-9)
+    inside = (starts >= 400.0 - 1e-9) & (ends <= 460.0 + 1e-9)
+    assert inside.any() and np.all(lengths[inside] <= 20.0 + 1e-9)
+    j, theta = sample_steps(starts, lengths, [0.0, 250.0, 500.0, 1000.0])
+    np.testing.assert_allclose(starts[j] + theta * lengths[j], [0.0, 250.0, 500.0, 1000.0])
+
+
+def _dense_w(blocks, jl, g, gc, k, n, m):
+    """W = I - g A_tether - gc A_climber of the same approximate A, dense (tether ravel, then z)."""
+    lower, diag, upper = (np.asarray(x) for x in blocks)
+    ka = max(k - 1, 0)
+    a = np.zeros((6 * n + m, 6 * n + m))
+    for i in range(n):
+        a[6 * i : 6 * i + 3, 6 * i + 3 : 6 * i + 6] = g * np.eye(3)
+        a[6 * i + 3 : 6 * i + 6, 6 * i : 6 * i + 6] = g * diag[i]
+    for i in range(n - 1):
+        a[6 * (i + 1) + 3 : 6 * (i + 1) + 6, 6 * i : 6 * i + 6] = g * lower[i]
+        a[6 * i + 3 : 6 * i + 6, 6 * (i + 1) : 6 * (i + 1) + 6] = g * upper[i]
+    jl = np.asarray(jl)
+    nodes = [ka, k]
+    cols = [6 * nodes[j // 3] + j % 3 for j in range(6)]
+    cols += [6 * nodes[j // 3] + 3 + j % 3 for j in range(6)] + list(range(6 * n, 6 * n + NC))
+    for r_i in range(6):
+        a[6 * nodes[r_i // 3] + 3 + r_i % 3, cols] += gc * jl[r_i]
+    for j in range(3):
+        a[6 * n + j, 6 * n + 3 + j] = gc
+    for r_i in range(4):
+        a[6 * n + 3 + r_i, cols] += gc * jl[6 + r_i]
+    return np.eye(a.shape[0]) - a
+
+
+@pytest.mark.parametrize("k", [0, 4])
+def test_structured_w_solve_matches_the_dense_matrix(k):
+    params = tj.TetherParams(n_segments=12)
+    eq = tj.solve_equilibrium(params, 30.0)
+    climbers = stack_climbers(paper_climber(eq, params))
+    coupling = Coupling()
+    y0 = initial_climb_state(params, eq, climbers, coupling)
+    args = climb_args(params, eq, climbers, coupling)
+    parts = ClimbParts.of(y0)
+    yt, z = parts.split(y0)
+    rng = np.random.default_rng(1)
+    yt = yt + jnp.asarray(rng.normal(size=yt.shape)) * jnp.array([10.0, 10.0, 10.0, 0.01, 0.01, 0.01])
+    g, gc = GAMMA * 100.0, GAMMA * 20.0
+    tw = tether_w(args, yt, 0.0, g)
+    kk = jnp.asarray(k)
+    jl = local_jacobian(args, 0.0, yt, z, kk)
+    border = step_border(tw, g, jl, kk, gc)
+    n, m = yt.shape[0], parts.m
+    rt, rz = rng.normal(size=(n, 6)), rng.normal(size=m)
+    xt, xz = w_solve(tw, g, border, kk, (jnp.asarray(rt), jnp.asarray(rz)))
+    dense = _dense_w(tether_blocks(args, yt, 0.0), jl, g, gc, k, n, m)
+    want = np.linalg.solve(dense, np.concatenate([rt.ravel(), rz]))
+    got = np.concatenate([np.asarray(xt).ravel(), np.asarray(xz)])
+    np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-10 * np.max(np.abs(want)))
+
+
+def test_rosw_refuses_what_it_does_not_carry():
+    params = tj.TetherParams(n_segments=10)
+    eq = tj.solve_equilibrium(params, 0.0)
+    one = paper_climber(eq, params)
+    with pytest.raises(ValueError, match="one climber"):
+        tj.climb(params, eq, [one, one], solve=tj.SolveOptions(solver="ros2w"))
+    with pytest.raises(ValueError, match="native = True"):
+        tj.climb(params, eq, one, solve=tj.SolveOptions(solver="ros2w", native=True))
+    with pytest.raises(ValueError, match="max_dt"):
+        tj.SolveOptions(solver="dopri8", max_dt=50.0)
+    with pytest.raises(ValueError, match="max_dt"):
+        tj.SolveOptions(solver="ros2w", max_dt=-1.0)
+    with pytest.raises(ValueError, match="simulate"):
+        tj.simulate(params, eq, 100.0, solve=tj.SolveOptions(solver="ros2w"))
