@@ -505,14 +505,15 @@ def climb_energy(
     Node-major layout; ``t`` (s) is needed with anchor motion (spring 0 ends at r_0(t)). The contact spring's elastic energy is the series
     spring's, K (|q1| + |q2| - L)_+^2 / 2; each elevator adds m_e |v_e|^2 / 2 +
     m_e U(r_e). With no damping, its change equals the drive work (up to the
-    coupling law's second-order terms in the kink and the R_min cap).
+    coupling law's second-order terms in the kink and the R_min cap). With
+    ``geometry.contact`` set, the contact springs are those (as :func:`climb_field`'s).
     """
     dev, elevator = y.tether, y.elevator
     base = perturbation_energy(system, reference, dev.displacements, dev.velocities, t)
     r = reference.positions + dev.displacements
 
-    def one(climber, r_e, v_e):
-        k, _, _, r_a, _, r_b, _ = _contact(system, r, dev.velocities, geometry, r_e, -1, t=t)
+    def one(climber, r_e, v_e, contact):
+        k, _, _, r_a, _, r_b, _ = _contact(system, r, dev.velocities, geometry, r_e, -1, contact, t=t)
         series = forces.safe_norm(r_e - r_a) + forces.safe_norm(r_b - r_e) - system.rest_lengths[k]
         chord = forces.safe_norm(r_b - r_a) - system.rest_lengths[k]
         stiff = system.stiffness[k]
@@ -520,5 +521,10 @@ def climb_energy(
         kinetic = 0.5 * climber.mass * jnp.dot(v_e, v_e)
         return elastic + kinetic + climber.mass * forces.effective_potential(r_e, system.earth)
 
-    per = jax.vmap(one)(climbers, elevator.positions, elevator.velocities)
+    # the contact springs held fixed (geometry.contact) where the field holds them, else from the state
+    held = geometry.contact
+    if held is None:
+        per = jax.vmap(lambda c, a, b: one(c, a, b, None))(climbers, elevator.positions, elevator.velocities)
+    else:
+        per = jax.vmap(one)(climbers, elevator.positions, elevator.velocities, held)
     return base + jnp.sum(per)

@@ -13,7 +13,11 @@ node crossing the speed profile predicts, at the start and the arrival (the
 drive/friction switch), at every chunk end, and steps of at most
 :data:`RAMP_DT` in the speed's ramps (measured: 20 s ramp steps take the energy
 books' error from 1.6e-2 to 6.8e-4 of the drive's work at n = 1000). Each step
-holds the contact spring of its middle (the profile's distance). W is
+takes W's border at the contact spring of its middle (the profile's distance);
+the field itself finds the contact from the state (rule 22, as the explicit
+solvers): the climber lags its profile, so a crossing the plan predicts
+happens a little later, inside the next step (holding the plan's contact in
+the field instead broke the energy books at the crossings). W is
 refactored at every chunk's start. The track and snapshots between step ends
 are the linear interpolant of the two ends' states: second order, as the
 method, and a convex combination, so it adds no energy to the node-scale waves
@@ -44,8 +48,8 @@ from .climb_setup import climb_failure, energy_balance
 from .climb_w import (
     ClimbParts,
     border_columns,
-    fixed_contact_field,
     local_jacobian,
+    state_field,
     step_border,
     tether_w,
     w_solve,
@@ -86,26 +90,28 @@ def _distance(climber, times):
     return float(climber.start_distance) + float(climber.direction) * travelled
 
 
-def _events(climber, arc):
-    """(node crossing times, the start and arrival, the ramps as (a, b)) of one climber's profile."""
+def profile_events(climber, arc):
+    """(node crossing times, their nodes, (start, arrival), the ramps as (a, b)) of one climber's
+    profile over the node distances ``arc`` (NumPy, concrete values)."""
     prof = climber.profile
     t_start, arrival = float(prof.start_time), float(prof.end_time)
     tt = np.append(np.arange(t_start, arrival, _SAMPLE), arrival)
     dist = _distance(climber, tt)
     side = np.searchsorted(arc, dist, side="left")
     moved = np.nonzero(np.diff(side))[0]
-    crossings = []
+    crossings, nodes = [], []
     for i in moved:  # the distance passes one node or more between samples i and i + 1
         lo, hi = sorted((side[i], side[i + 1]))
         for node in range(lo, hi):
             d0, d1 = dist[i] - arc[node], dist[i + 1] - arc[node]
-            crossings.append(tt[i] + _SAMPLE * d0 / (d0 - d1) if d0 != d1 else tt[i])
+            crossings.append(tt[i] + (tt[i + 1] - tt[i]) * d0 / (d0 - d1) if d0 != d1 else tt[i])
+            nodes.append(node)
     ramps = []
     for a, b in (("accel_time", None), (None, "decel_time")):
         dur = getattr(prof, a or b, None)
         if dur is not None and float(dur) > 0:
             ramps.append((t_start, t_start + float(dur)) if a else (arrival - float(dur), arrival))
-    return np.asarray(crossings), (t_start, arrival), ramps
+    return np.asarray(crossings), np.asarray(nodes, np.int64), (t_start, arrival), ramps
 
 
 class StepPlan(eqx.Module):
@@ -123,7 +129,7 @@ class StepPlan(eqx.Module):
 def plan_steps(climber, arc, t1: float, n_chunks: int, chunk_len: float, max_dt: float) -> StepPlan:
     """The step grid on [0, t1] of one (unstacked) climber over the equilibrium's node ``arc`` (m)."""
     arc = np.asarray(arc)
-    crossings, (t_start, arrival), ramps = _events(climber, arc)
+    crossings, _, (t_start, arrival), ramps = profile_events(climber, arc)
     bounds = [k * chunk_len for k in range(1, n_chunks)]
     events = np.concatenate([crossings, [t_start, arrival], bounds])
     fine = [(a, b, min(RAMP_DT, max_dt)) for a, b in ramps]
@@ -136,27 +142,37 @@ def plan_steps(climber, arc, t1: float, n_chunks: int, chunk_len: float, max_dt:
     return StepPlan(starts, lengths, contacts, chunks, per_chunk, len(crossings), float(max_dt))
 
 
-@eqx.filter_jit
-def rosw_chunk(y: ClimbState, steps, saves, snaps, snap_nodes, args: ClimbArgs, g):
-    """One chunk: (track at the saves, snapshots, final state, all finite) of ``y`` advanced over
-    ``steps = (starts, lengths, contacts)``; ``saves``/``snaps`` = (step index, theta, time)."""
+def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe):
+    """``y0 = (yt, z)`` advanced over ``steps = (starts, lengths, contacts)`` by ROS2 with W frozen at
+    ``y0`` (its tether part; the climber's part per step): ``(y_end, observe(y, y1) per step)``.
+
+    The one stepping loop of the engine: :func:`rosw_chunk` (``tj.climb``) and the traced climb
+    outputs (:mod:`tether_jax.simulation.rosw_traced`) both call it."""
     starts, lengths, contacts = steps
-    parts = ClimbParts.of(y)
-    y0 = parts.split(y)
     tw = tether_w(args, y0[0], starts[0], g)
+    field = state_field(parts, args)
 
     def body(carry, xs):
         y, k_prev, z_prev = carry
         t, h, k = xs
-        f = fixed_contact_field(parts, args, k)
-        # W's border columns change only at a node crossing (a W-method may keep them; here exact)
+        f = field  # the physics' own contact rule (22): a crossing the plan misses by the climber's lag
+        # W's border columns change only at a node crossing
         z = lax.cond(k == k_prev, lambda: z_prev, lambda: border_columns(tw, k))
         border = step_border(tw, g, local_jacobian(args, t, y[0], y[1], k), k, jnp.minimum(GAMMA * h, g), z)
         y1, _ = ros2_step(f, lambda r: w_solve(tw, g, border, k, r), t, h, y)
-        return (y1, k, z), y
+        return (y1, k, z), observe(y, y1)
 
     k0 = contacts[0]
-    (y_end, _, _), ys = lax.scan(body, (y0, k0, border_columns(tw, k0)), (starts, lengths, contacts))
+    (y_end, _, _), out = lax.scan(body, (y0, k0, border_columns(tw, k0)), (starts, lengths, contacts))
+    return y_end, out
+
+
+@eqx.filter_jit
+def rosw_chunk(y: ClimbState, steps, saves, snaps, snap_nodes, args: ClimbArgs, g):
+    """One chunk: (track at the saves, snapshots, final state, all finite) of ``y`` advanced over
+    ``steps = (starts, lengths, contacts)``; ``saves``/``snaps`` = (step index, theta, time)."""
+    parts = ClimbParts.of(y)
+    y_end, ys = advance(args, parts, g, parts.split(y), steps, lambda y, y1: y)
     tm = jax.tree_util.tree_map
     ends = tm(lambda a, e: jnp.concatenate([a[1:], e[None]]), ys, y_end)
 

@@ -43,7 +43,7 @@ __all__ = [
     "ClimbParts",
     "StepBorder",
     "TetherW",
-    "fixed_contact_field",
+    "fixed_contact_field", "state_field",
     "local_jacobian",
     "step_border",
     "tether_w",
@@ -79,11 +79,26 @@ def _rest(y: ClimbState):
     return (y.elevator, y.damping_work, y.tidal_work, y.damper_work, y.anchor_work)
 
 
-def fixed_contact_field(parts: ClimbParts, args: ClimbArgs, contact):
-    """``f((yt, z)) -> (dyt, dz)`` at time t: the climb field with the contact spring held at ``contact``."""
+def fixed_contact_args(args: ClimbArgs, contact) -> ClimbArgs:
+    """``args`` with the (one) climber's contact spring held at ``contact``."""
     geometry = args.geometry
     geo = type(geometry)(geometry.tangents, geometry.arc, geometry.vertical, jnp.reshape(contact, (1,)))
-    fixed = eqx.tree_at(lambda a: a.geometry, args, geo, is_leaf=lambda x: x is None)
+    return eqx.tree_at(lambda a: a.geometry, args, geo, is_leaf=lambda x: x is None)
+
+
+def state_field(parts: ClimbParts, args: ClimbArgs):
+    """``f(t, (yt, z)) -> (dyt, dz)``: the climb field, each climber's contact from the state (rule 22)."""
+
+    def f(t, y):
+        dy, _ = climb_field(t, parts.join(*y), args, axis=-1)
+        return parts.split(dy)
+
+    return f
+
+
+def fixed_contact_field(parts: ClimbParts, args: ClimbArgs, contact):
+    """``f((yt, z)) -> (dyt, dz)`` at time t: the climb field with the contact spring held at ``contact``."""
+    fixed = fixed_contact_args(args, contact)
 
     def f(t, y):
         dy, _ = climb_field(t, parts.join(*y), fixed, axis=-1)

@@ -48,6 +48,7 @@ Units: SI (s, m, kg).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import diffrax
@@ -58,6 +59,7 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float
 
 from ..equilibrium.uniform import solve_equilibrium
+from ..integrate.options import ROSW
 from ..integrate.state import component_major, flat_rows, pack
 from ..physics import forces
 from ..physics.climber import ClimbArgs, Climber, ClimbGeometry, climb_field
@@ -66,6 +68,7 @@ from ..physics.dynamics import make_reference
 from ..physics.elevator import Coupling
 from ..physics.params import TetherParams
 from .climb_chunk import step_controller
+from .rosw_traced import NominalPlan, distance_leaf, nominal_plan, rosw_series
 from .traced import distance_to_radius, peak_margin, rms_amplitude, start_state, traced_geometry
 
 __all__ = [
@@ -116,6 +119,17 @@ class ClimbProblem(eqx.Module):
     checkpoints: int = eqx.field(static=True, default=256)
     unrolled: bool = eqx.field(static=True, default=False)
     coupling: Coupling = eqx.field(default_factory=Coupling)  # fresh per instance (issue 22)
+    max_dt: float = eqx.field(static=True, default=100.0)
+    refresh_steps: int = eqx.field(static=True, default=144)
+    plan: NominalPlan | None = eqx.field(static=True, default=None)
+
+    def planned(self, params: TetherParams, climber: Climber) -> ClimbProblem:
+        """This problem with the ros2w step plan of these (concrete) inputs: what ``climb_outputs``
+        needs when it is traced (under ``jit``) with ``solver="ros2w"``; ``climb_jvp`` and
+        ``climb_value_and_grad`` plan it themselves."""
+        if self.solver != ROSW:
+            return self
+        return dataclasses.replace(self, plan=nominal_plan(params, climber, self))
 
     def __check_init__(self):
         from .._base.validate import check_range, is_concrete
@@ -127,16 +141,18 @@ class ClimbProblem(eqx.Module):
             raise ValueError(
                 f"ClimbProblem.residual_time = {self.residual_time} is invalid: valid range is (0, inf) s"
             )
-        if self.solver not in SOLVERS or self.solver == "rk4_fixed":
+        if (self.solver not in SOLVERS or self.solver == "rk4_fixed") and self.solver != ROSW:
             raise ValueError(
                 f"ClimbProblem.solver = {self.solver!r} is invalid: valid choices are "
-                f"{', '.join(s for s in SOLVERS if s != 'rk4_fixed')} (adaptive)"
+                f"{', '.join(s for s in SOLVERS if s != 'rk4_fixed')} (adaptive) or 'ros2w'"
             )
+        if not (math.isfinite(self.max_dt) and self.max_dt > 0):
+            raise ValueError(f"ClimbProblem.max_dt = {self.max_dt} is invalid: valid range is (0, inf) s")
         for name in ("rtol", "atol"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"ClimbProblem.{name} = {value} is invalid: valid range is (0, inf)")
-        for name, low in (("saves", 8), ("max_steps", 1), ("checkpoints", 1)):
+        for name, low in (("saves", 8), ("max_steps", 1), ("checkpoints", 1), ("refresh_steps", 1)):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= low):
                 raise ValueError(f"ClimbProblem.{name} = {value!r} is invalid: an integer >= {low}")
@@ -233,16 +249,15 @@ def climb_outputs(
     """
     problem = ClimbProblem() if problem is None else problem
     _check_climber(climber)
+    if problem.solver == ROSW:
+        return _rosw_outputs(params, climber, problem)
     from ..integrate.methods import METHODS, SOLVERS
 
     solver = (SOLVERS if problem.unrolled else METHODS)[problem.solver]()
     return _outputs(params, climber, problem, solver)
 
 
-def _distance_leaf(climber: Climber):
-    """The profile's H_f leaf (a shaped profile keeps it in its base)."""
-    profile = climber.profile
-    return profile.base.distance if hasattr(profile, "base") else profile.distance
+_distance_leaf = distance_leaf
 
 
 class _Run:
@@ -439,12 +454,74 @@ def _outputs(params, climber, problem, solver):
     )
 
 
+def _rosw_outputs(params, climber, problem, suppression=None):
+    """:func:`climb_outputs` on the Rosenbrock-W engine (:mod:`tether_jax.simulation.rosw_traced`)."""
+    from .._base.validate import is_concrete
+
+    plan = problem.plan
+    if plan is None:
+        leaves = jax.tree_util.tree_leaves((params, climber, problem.latitude_deg))
+        if not all(is_concrete(x) for x in leaves if isinstance(x, jax.Array)):
+            raise ValueError(
+                "ClimbProblem(solver='ros2w') traced needs its step plan: pass "
+                "problem.planned(params, climber) (computed at concrete inputs, outside jit)"
+            )
+        plan = nominal_plan(params, climber, problem)
+    eq, climber, bounds, q, ok = rosw_series(params, climber, problem, plan, suppression)
+    profile = climber.profile
+    t_arr = profile.end_time
+    u = jnp.linspace(0.0, 1.0, problem.saves)
+
+    def at(series, times, steps):
+        j = jnp.asarray(steps)
+        theta = (times - bounds[j]) / jnp.where(bounds[j + 1] > bounds[j], bounds[j + 1] - bounds[j], 1.0)
+        return (1.0 - theta) * series[j] + theta * series[j + 1]
+
+    ts_park = t_arr + u * problem.residual_time
+    climb_lat = at(q["max_lateral"], u * t_arr, plan.climb_steps)
+    park_lat = at(q["max_lateral"], ts_park, plan.park_steps)
+    cw_lat = at(q["cw_lateral"], ts_park, plan.park_steps)
+    cw_vert = at(q["cw_vertical"], ts_park, plan.park_steps)
+    series = jnp.concatenate([climb_lat, park_lat])
+    top = jnp.max(series)
+    margin = peak_margin(series, top)
+    ok = ok & jnp.all(jnp.isfinite(series))
+    nan = jnp.asarray(jnp.nan)
+
+    def guard(x):
+        return jnp.where(ok, x, nan)
+
+    return ClimbOutputs(
+        trip_time=profile.travel_time,
+        max_lateral=guard(top),
+        max_lateral_margin=guard(margin),
+        smooth_max_lateral=ok & (margin > SMOOTH_MARGIN),
+        residual_rms_lateral=guard(rms_amplitude(cw_lat, u)),
+        residual_rms_vertical=guard(rms_amplitude(cw_vert, u)),
+        residual_amplitude_lateral=guard(0.5 * (jnp.max(cw_lat) - jnp.min(cw_lat))),
+        residual_amplitude_vertical=guard(0.5 * (jnp.max(cw_vert) - jnp.min(cw_vert))),
+        counterweight_lateral=cw_lat,
+        counterweight_vertical=cw_vert,
+        parked_ts=ts_park,
+        steps=jnp.asarray(plan.n_steps),
+        switches=jnp.asarray(len(plan.cross_nodes)),
+        successful=ok,
+    )
+
+
 # ---------------------------------------------------------------- compiled derivatives
 _SMOOTH = ("trip_time", "max_lateral", "residual_rms_lateral", "residual_rms_vertical")
 
 
-@eqx.filter_jit
 def climb_jvp(params: TetherParams, climber: Climber, problem: ClimbProblem, d_params, d_climber):
+    """(outputs, tangents): :func:`climb_outputs` and its forward-mode derivative in one direction.
+
+    See :func:`_climb_jvp` (a ros2w problem is planned here first, at the concrete inputs)."""
+    return _climb_jvp(params, climber, problem.planned(params, climber), d_params, d_climber)
+
+
+@eqx.filter_jit
+def _climb_jvp(params: TetherParams, climber: Climber, problem: ClimbProblem, d_params, d_climber):
     """(outputs, tangents): :func:`climb_outputs` and its forward-mode derivative in one direction.
 
     ``d_params``, ``d_climber``: tangents shaped as ``params`` and ``climber``
@@ -469,8 +546,15 @@ def climb_jvp(params: TetherParams, climber: Climber, problem: ClimbProblem, d_p
     return outputs, tangents
 
 
-@eqx.filter_jit
 def climb_value_and_grad(params: TetherParams, climber: Climber, problem: ClimbProblem):
+    """(outputs, (d residual_rms / d params, d residual_rms / d climber)) by the reverse adjoint.
+
+    See :func:`_climb_value_and_grad` (a ros2w problem is planned here first)."""
+    return _climb_value_and_grad(params, climber, problem.planned(params, climber))
+
+
+@eqx.filter_jit
+def _climb_value_and_grad(params: TetherParams, climber: Climber, problem: ClimbProblem):
     """(outputs, (d residual_rms / d params, d residual_rms / d climber)) by the reverse adjoint.
 
     ``problem.adjoint`` must be "reverse" (``diffrax.RecursiveCheckpointAdjoint``

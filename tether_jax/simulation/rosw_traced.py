@@ -1,0 +1,224 @@
+"""The climb's outputs on the Rosenbrock-W engine, traced: ``climb_outputs`` with ``ClimbProblem(solver="ros2w")``.
+
+The same engine as ``tj.climb(..., solve=SolveOptions(solver="ros2w"))``
+(:func:`tether_jax.simulation.climb_rosw.advance`: the same field, step, W and
+contact schedule), as one traced computation from the design to the outputs,
+so that ``jax.jvp`` and ``jax.grad`` differentiate it.
+
+A grid that moves with its events. The step grid is planned once at the
+nominal inputs (:func:`nominal_plan`, NumPy: the structure, static), and
+traced as a function of the inputs: its events (the node crossings the
+profile predicts, found by Newton from their nominal times with the implicit
+function's derivative; the ramps' ends; the arrival; the end) are traced, and
+every other boundary keeps its place between its two events. So the contact
+switches move with the design, and the derivative includes their motion (the
+explicit path's events, :mod:`tether_jax.simulation.objective`, do the same
+for its adaptive solves). W is refactored every ``problem.refresh_steps``
+steps; the reverse mode checkpoints each such block (memory: one state per
+block plus one block's steps).
+
+The outputs are those of :class:`tether_jax.simulation.objective.ClimbOutputs`:
+the lateral maximum and the counterweight's series are read at the step ends
+and interpolated linearly to the saves (the engine's dense output).
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from ..equilibrium.uniform import solve_equilibrium
+from ..integrate.rosenbrock import GAMMA, plan_grid, sample_steps
+from ..physics.climber import ClimbArgs
+from ..physics.dynamics import make_reference
+from .climb_rosw import RAMP_DT, advance, profile_events
+from .climb_w import ClimbParts
+from .traced import distance_to_radius, start_state, traced_geometry
+
+__all__ = ["NominalPlan", "distance_leaf", "nominal_plan", "rosw_series"]
+
+#: the events of every plan, before the node crossings (their order in the traced event vector)
+_FIXED = ("zero", "start", "accel_end", "decel_start", "arrival", "end")
+
+
+class NominalPlan(eqx.Module):
+    """The static structure of a traced ros2w climb (hashable: a ``ClimbProblem``'s static field).
+
+    ``events``: indices into the traced event vector (the fixed events of ``_FIXED``, then the
+    crossings), sorted by nominal time; each boundary sits in the event interval ``interval`` at
+    the fraction ``frac``; ``contacts`` per step; the saves' nominal steps."""
+
+    cross_nodes: tuple
+    cross_times: tuple
+    events: tuple
+    interval: tuple
+    frac: tuple
+    contacts: tuple
+    climb_steps: tuple
+    park_steps: tuple
+    max_dt: float
+    refresh: int
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.contacts)
+
+
+def _ramp(prof, name):
+    """The profile's ramp duration ``name`` (s), zero for a profile without it."""
+    return getattr(prof, name, None) if getattr(prof, name, None) is not None else jnp.zeros(())
+
+
+def distance_leaf(climber):
+    """The profile's H_f leaf (a shaped or reversing profile keeps it in its base)."""
+    profile = climber.profile
+    return profile.base.distance if hasattr(profile, "base") else profile.distance
+
+
+def _adjusted(params, climber, problem, eq):
+    if problem.to_geo:
+        distance = distance_to_radius(eq, params.earth.geo_radius) - climber.start_distance
+        climber = eqx.tree_at(distance_leaf, climber, distance)
+    return climber
+
+
+def nominal_plan(params, climber, problem) -> NominalPlan:
+    """The plan of a ros2w ``climb_outputs`` at these (concrete) inputs."""
+    eq = solve_equilibrium(params, float(problem.latitude_deg))
+    climber = _adjusted(params, climber, problem, eq)
+    arc = np.asarray(traced_geometry(eq).arc)
+    crossings, nodes, (t_start, arrival), ramps = profile_events(climber, arc)
+    prof = climber.profile
+    t_end = arrival + problem.residual_time
+    ramp_a, ramp_d = (float(_ramp(prof, name)) for name in ("accel_time", "decel_time"))
+    fixed = [0.0, t_start, t_start + ramp_a, arrival - ramp_d, arrival, t_end]
+    times = np.concatenate([fixed, crossings])
+    order = np.argsort(times, kind="stable")
+    keep = [order[0]]
+    for i in order[1:]:  # one event per time (the first named)
+        if times[i] - times[keep[-1]] > 1e-6:
+            keep.append(i)
+    ev = times[keep]
+    fine = [(a, b, min(RAMP_DT, problem.max_dt)) for a, b in ramps]
+    starts, lengths = plan_grid(
+        0.0, t_end, problem.max_dt, np.concatenate([crossings, [t_start, arrival]]), fine
+    )
+    bounds = np.append(starts, t_end)
+    m = np.clip(np.searchsorted(ev, bounds + 1e-6, side="right") - 1, 0, len(ev) - 2)
+    frac = np.clip((bounds - ev[m]) / (ev[m + 1] - ev[m]), 0.0, 1.0)
+    d_mid = float(climber.start_distance) + float(climber.direction) * np.asarray(
+        jax.vmap(prof.travelled)(jnp.asarray(starts + 0.5 * lengths))
+    )
+    contacts = np.clip(np.searchsorted(arc, d_mid, side="left"), 0, arc.shape[0] - 1)
+    u = np.linspace(0.0, 1.0, problem.saves)
+    climb_j, _ = sample_steps(starts, lengths, u * arrival)
+    park_j, _ = sample_steps(starts, lengths, arrival + u * problem.residual_time)
+    return NominalPlan(
+        tuple(int(x) for x in nodes),
+        tuple(float(x) for x in crossings),
+        tuple(int(x) for x in keep),
+        tuple(int(x) for x in m),
+        tuple(float(x) for x in frac),
+        tuple(int(x) for x in contacts),
+        tuple(int(x) for x in climb_j),
+        tuple(int(x) for x in park_j),
+        float(problem.max_dt),
+        int(problem.refresh_steps),
+    )
+
+
+def _crossing_times(climber, arc, plan: NominalPlan):
+    """The traced times the profile reaches the crossing nodes: Newton from the nominal times, the
+    last step differentiable (the implicit function's derivative)."""
+    if not plan.cross_nodes:
+        return jnp.zeros(0)
+    prof = climber.profile
+    sg = lax.stop_gradient
+    nodes = jnp.asarray(plan.cross_nodes)
+    target = arc[nodes]
+
+    def f(t, a):
+        return climber.start_distance + climber.direction * prof.travelled(t) - a
+
+    df = jax.grad(f)
+
+    def one(t0, a):
+        t = t0
+        for _ in range(3):
+            t = t - f(t, a) / df(t, a)
+        t = sg(t)
+        return t - f(t, a) / sg(df(t, a))
+
+    return jax.vmap(one)(jnp.asarray(plan.cross_times), target)
+
+
+def rosw_series(params, climber, problem, plan: NominalPlan, suppression=None):
+    """The traced ros2w climb: (eq, adjusted climber, step ends (S + 1,), q at the step ends: a dict of
+    (S + 1,) series ``max_lateral``, ``cw_lateral``, ``cw_vertical``, ok)."""
+    eq = solve_equilibrium(params, problem.latitude_deg, throw=False)
+    system = eq.system(params) if suppression is None else suppression.apply(eq.system(params))
+    climber = _adjusted(params, climber, problem, eq)
+    geometry = traced_geometry(eq)
+    climbers = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], climber)
+    coupling = problem.coupling
+    y0, _ = start_state(eq, system, climber, coupling, params.tides is not None)
+    if suppression is not None:
+        y0 = suppression.books(y0)
+    args = ClimbArgs(system, make_reference(system, eq.positions), geometry, climbers, coupling)
+    prof = climber.profile
+    t_arr = prof.end_time
+    fixed = jnp.stack(
+        [
+            jnp.zeros(()),
+            prof.start_time,
+            prof.start_time + _ramp(prof, "accel_time"),
+            t_arr - _ramp(prof, "decel_time"),
+            t_arr,
+            t_arr + problem.residual_time,
+        ]
+    )
+    events = jnp.concatenate([fixed, _crossing_times(climber, geometry.arc, plan)])[jnp.asarray(plan.events)]
+    m = jnp.asarray(plan.interval)
+    bounds = events[m] + jnp.asarray(plan.frac) * (events[m + 1] - events[m])
+    q0 = _observe(geometry, y0.tether.displacements)
+    ends, ok = _steps(args, y0, bounds, plan)
+    q = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), q0, ends)
+    return eq, climber, bounds, q, ok & eq.feasible
+
+
+def _observe(geometry, dx):
+    return {
+        "max_lateral": jnp.max(jnp.abs(dx[:, 1])),
+        "cw_lateral": dx[-1, 1],
+        "cw_vertical": jnp.dot(dx[-1], geometry.vertical),
+    }
+
+
+def _steps(args, y0, bounds, plan: NominalPlan):
+    """The step ends' observations (S,) and whether the state stayed finite."""
+    parts = ClimbParts.of(y0)
+    s, r = plan.n_steps, plan.refresh
+    blocks = max(1, math.ceil(s / r))
+    pad = blocks * r - s
+    starts = jnp.concatenate([bounds[:-1], jnp.full(pad, bounds[-1])]).reshape(blocks, r)
+    lengths = jnp.concatenate([jnp.diff(bounds), jnp.zeros(pad)]).reshape(blocks, r)
+    contacts = np.asarray(plan.contacts + (plan.contacts[-1],) * pad, np.int32).reshape(blocks, r)
+    g = GAMMA * plan.max_dt
+
+    def observe(_, y1):
+        return _observe(args.geometry, y1[0][:, :3])
+
+    @jax.checkpoint
+    def block(y, xs):
+        y_end, q = advance(args, parts, g, y, xs, observe)
+        return y_end, q
+
+    y_end, q = lax.scan(block, parts.split(y0), (starts, lengths, jnp.asarray(contacts)))
+    q = jax.tree_util.tree_map(lambda a: a.reshape(-1)[:s], q)
+    ok = jnp.all(jnp.isfinite(y_end[0])) & jnp.all(jnp.isfinite(y_end[1]))
+    return q, ok
