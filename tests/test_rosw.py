@@ -160,3 +160,71 @@ def test_rosw_refuses_what_it_does_not_carry():
         tj.SolveOptions(solver="ros2w", max_dt=-1.0)
     with pytest.raises(ValueError, match="simulate"):
         tj.simulate(params, eq, 100.0, solve=tj.SolveOptions(solver="ros2w"))
+
+
+# --- the climbs: against Dopri8, and the traced engine against tj.climb's ----------------------------
+
+
+@pytest.fixture(scope="module")
+def small_climb():
+    """n = 20 at 30 deg, 50 m/s, to GEO, parked 12 h: Dopri8 (the reference) and ros2w at 25 s."""
+    params = tj.TetherParams(n_segments=20)
+    eq = tj.solve_equilibrium(params, 30.0)
+    climber = paper_climber(eq, params)
+    ref = tj.climb(params, eq, climber, residual_time=12 * 3600.0, solve=tj.SolveOptions(native=False))
+    ros = tj.climb(
+        params, eq, climber, residual_time=12 * 3600.0, solve=tj.SolveOptions(solver="ros2w", max_dt=25.0)
+    )
+    return params, eq, climber, ref, ros
+
+
+def test_rosw_climb_matches_dopri8(small_climb):
+    """Every number of the summary within 1e-3 of Dopri8's, and the energy books closed as well as
+    the reference's (ROS2's damping of the unresolved waves is in that balance: issue 20 bounds it
+    by 1e-3 of the drive's work)."""
+    *_, ref, ros = small_climb
+    a, b = ref.summary(), ros.summary()
+    for key in (
+        "max_lateral_deflection_km",
+        "max_vertical_deflection_km",
+        "residual_lateral_amplitude_km",
+        "residual_vertical_amplitude_km",
+    ):
+        assert abs(b[key] - a[key]) <= 1e-3 * abs(a[key]), (key, a[key], b[key])
+    drive = float(np.max(np.abs(np.sum(np.asarray(ros.track["drive_work"]), axis=-1))))
+    bal_ros = float(np.max(np.abs(ros.energy_balance)))
+    bal_ref = float(np.max(np.abs(ref.energy_balance)))
+    assert abs(bal_ros - bal_ref) < 1e-3 * drive, (bal_ros, bal_ref, drive)
+    assert ros.stats["solver"] == "ros2w" and ros.stats["rejected_steps"] == 0
+    assert ros.stats["steps"] < ref.stats["accepted_steps"]
+
+
+def test_traced_rosw_is_the_same_engine_and_differentiates(small_climb):
+    """climb_outputs(ClimbProblem(solver='ros2w')) against tj.climb on the same engine, and its
+    derivative with respect to the climber's mass against a central difference."""
+    import equinox as eqx
+
+    from tether_jax.simulation.objective import ClimbProblem, climb_jvp, climb_outputs
+
+    params, eq, climber, _, ros = small_climb
+    problem = ClimbProblem(latitude_deg=30.0, residual_time=12 * 3600.0, solver="ros2w", max_dt=25.0, saves=400)
+    out = climb_outputs(params, climber, problem)
+    s = ros.summary()
+    assert bool(out.successful)
+    # the two orchestrations' grids differ only by tj.climb's chunk ends
+    assert abs(float(out.residual_amplitude_lateral) / 1e3 - s["residual_lateral_amplitude_km"]) < 2e-3 * s[
+        "residual_lateral_amplitude_km"
+    ]
+    assert abs(float(out.residual_amplitude_vertical) / 1e3 - s["residual_vertical_amplitude_km"]) < 2e-3 * s[
+        "residual_vertical_amplitude_km"
+    ]
+    zp = jax.tree_util.tree_map(jnp.zeros_like, params)
+    dc = eqx.tree_at(lambda d: d.mass, jax.tree_util.tree_map(jnp.zeros_like, climber), jnp.asarray(1.0))
+    _, tangents = climb_jvp(params, climber, problem, zp, dc)
+    h = 1.0
+
+    def rms(m):
+        return float(climb_outputs(params, eqx.tree_at(lambda c: c.mass, climber, jnp.asarray(m)), problem).residual_rms)
+
+    fd = (rms(float(climber.mass) + h) - rms(float(climber.mass) - h)) / (2 * h)
+    assert abs(float(tangents["residual_rms"]) - fd) < 1e-4 * abs(fd) + 1e-9, (float(tangents["residual_rms"]), fd)

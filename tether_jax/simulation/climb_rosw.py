@@ -18,12 +18,14 @@ the field itself finds the contact from the state (rule 22, as the explicit
 solvers): the climber lags its profile, so a crossing the plan predicts
 happens a little later, inside the next step (holding the plan's contact in
 the field instead broke the energy books at the crossings). W is
-refactored at every chunk's start. The track and snapshots between step ends
-are the linear interpolant of the two ends' states: second order, as the
-method, and a convex combination, so it adds no energy to the node-scale waves
-a step does not resolve (measured: the cubic Hermite interpolant with the
-field's derivatives amplifies them by about h omega^2 and broke the energy
-books by 17 % of the drive's work at n = 1000).
+refactored at every chunk's start. Between step ends the snapshots are the
+linear interpolant of the two ends' states and the track the linear
+interpolant of the two ends' track quantities: second order, as the method,
+and convex, so they add no energy to the node-scale waves a step does not
+resolve (measured at n = 1000: the cubic Hermite interpolant with the field's
+derivatives amplifies them by about h omega^2 and broke the energy books by
+17 % of the drive's work; the track of the linearly interpolated state showed
+spikes of 5 times the kink energy at node crossings).
 
 Numerical damping: ROS2 is L-stable, so the node-scale waves a 100 s step
 cannot resolve are damped; the energy books (drive, damping, dampers, anchor,
@@ -72,6 +74,11 @@ ROSW = "ros2w"
 DEFAULT_DT = 100.0
 #: the largest step in the speed ramps (s)
 RAMP_DT = 20.0
+#: half the window about each predicted node crossing with steps of at most CROSSING_DT (s): the
+#: climber runs up to about 1.5 km off its profile (measured at n = 1000), so the crossing the field
+#: sees is up to about 30 s from the one the plan predicts, and W's border must follow it
+CROSSING_WINDOW = 40.0
+CROSSING_DT = 5.0
 #: the profile's distance is sampled this often to find the node crossings (s)
 _SAMPLE = 1.0
 
@@ -114,6 +121,21 @@ def profile_events(climber, arc):
     return np.asarray(crossings), np.asarray(nodes, np.int64), (t_start, arrival), ramps
 
 
+def crossing_windows(crossings, max_dt: float) -> list:
+    """The fine windows ``(a, b, dt)`` about the predicted crossings (merged where they overlap)."""
+    if not CROSSING_WINDOW or len(crossings) == 0:
+        return []
+    dt = min(CROSSING_DT, max_dt)
+    out = []
+    for c in np.sort(crossings):
+        a, b = c - CROSSING_WINDOW, c + CROSSING_WINDOW
+        if out and a <= out[-1][1]:
+            out[-1] = (out[-1][0], b, dt)
+        else:
+            out.append((a, b, dt))
+    return out
+
+
 class StepPlan(eqx.Module):
     """The planned steps of a ros2w climb: starts, lengths (s), contact springs, chunk slices."""
 
@@ -132,7 +154,7 @@ def plan_steps(climber, arc, t1: float, n_chunks: int, chunk_len: float, max_dt:
     crossings, _, (t_start, arrival), ramps = profile_events(climber, arc)
     bounds = [k * chunk_len for k in range(1, n_chunks)]
     events = np.concatenate([crossings, [t_start, arrival], bounds])
-    fine = [(a, b, min(RAMP_DT, max_dt)) for a, b in ramps]
+    fine = [(a, b, min(RAMP_DT, max_dt)) for a, b in ramps] + crossing_windows(crossings, max_dt)
     starts, lengths = plan_grid(0.0, t1, max_dt, events, fine)
     d_mid = _distance(climber, starts + 0.5 * lengths)
     contacts = np.clip(np.searchsorted(arc, d_mid, side="left"), 0, arc.shape[0] - 1).astype(np.int32)
@@ -176,13 +198,33 @@ def rosw_chunk(y: ClimbState, steps, saves, snaps, snap_nodes, args: ClimbArgs, 
     tm = jax.tree_util.tree_map
     ends = tm(lambda a, e: jnp.concatenate([a[1:], e[None]]), ys, y_end)
 
+    t_start, h = steps[0], steps[1]
+
     def at(j, theta):
         return tm(lambda a, b: (1.0 - theta) * a[j] + theta * b[j], ys, ends)
 
-    track = jax.vmap(lambda j, th, t: track_values(args, t, parts.join(*at(j, th))))(*saves)
+    def track(j, theta, _):
+        # The track's quantities at the step's two ends, interpolated linearly (the index-valued ones
+        # from the nearer end): not those of the interpolated state, whose tether nodes and climber
+        # across a node crossing make a kink the series spring counts as a spike of energy.
+        a = track_values(args, t_start[j], parts.join(*tm(lambda x: x[j], ys)))
+        b = track_values(args, t_start[j] + h[j], parts.join(*tm(lambda x: x[j], ends)))
+        return {key: _mix(key, a[key], b[key], theta) for key in a}
+
+    track = jax.vmap(track)(*saves)
     snapshots = jax.vmap(lambda j, th: at(j, th)[0][snap_nodes, :3])(*snaps[:2])
     ok = jnp.all(jnp.isfinite(y_end[0])) & jnp.all(jnp.isfinite(y_end[1]))
     return track, snapshots, parts.join(*y_end), ok
+
+
+#: the track's index-valued fields (taken from the nearer step end, not interpolated)
+_INDEX_FIELDS = ("contact", "max_lateral_node", "max_vertical_node")
+
+
+def _mix(key, a, b, theta):
+    if key in _INDEX_FIELDS:
+        return jnp.where(theta < 0.5, a, b)
+    return (1.0 - theta) * a + theta * b
 
 
 def _padded(plan: StepPlan, k: int, tb: float):

@@ -1,0 +1,156 @@
+"""The climb engines side by side (issue 20): explicit Dopri8 against the Rosenbrock-W engine (ros2w).
+
+(a) The paper's longest case whole (30 deg, 50 m/s, n = 1000, climb to GEO +
+140 h parked) by ``tj.climb``: Dopri8 at its defaults with the native kernel
+(today's fast path, the reference), and ros2w (pure JAX) at max_dt 100 s and
+200 s; each row's steps, wall time (compile apart), every summary number's
+largest relative difference from the reference, and the energy books' balance
+(Jacobi integral change less all the work) over the drive's work.
+``ENGINE_PURE=1`` adds Dopri8 in pure JAX (``native=False``, minutes).
+
+(b) The derivatives on the ros2w engine at n = 1000
+(``climb_outputs(..., ClimbProblem(solver="ros2w"))``, the same stepping loop as
+``tj.climb``): the compiled forward solve of ``residual_rms``, one forward-mode
+direction (``climb_jvp``, d/d mass) and the reverse gradient
+(``climb_value_and_grad``, every float leaf), best of one call after
+compiling, for a 2,000 km climb parked 24 h and for the whole longest case.
+All in this process; ratios against the forward solve.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+N = 1000
+LATITUDE = 30.0
+SPEED = 50.0
+HOUR = 3600.0
+
+
+def _summary_errors(s, ref):
+    keys = [k for k, v in ref.items() if isinstance(v, float) and k not in ("wall_s",) and isinstance(s.get(k), float)]
+    rel = {k: abs(s[k] - ref[k]) / max(abs(ref[k]), 1e-12) for k in keys}
+    worst = max(rel, key=rel.get)
+    return rel, worst
+
+
+def _balance(c):
+    drive = float(np.max(np.abs(np.sum(np.asarray(c.track["drive_work"]), axis=-1))))
+    return float(np.max(np.abs(c.energy_balance))) / drive
+
+
+def whole_case(p, eq) -> list[str]:
+    import tether_jax as tj
+
+    runs = [("dopri8, native kernel", tj.SolveOptions(native=None))]
+    if os.environ.get("ENGINE_PURE") == "1":
+        runs.append(("dopri8, pure JAX", tj.SolveOptions(native=False)))
+    runs += [(f"ros2w, max_dt {dt:g} s", tj.SolveOptions(solver="ros2w", max_dt=dt)) for dt in (100.0, 200.0)]
+    rows, ref = [], None
+    for name, solve in runs:
+        t0 = time.perf_counter()
+        c = tj.climb(p, eq, solve=solve)
+        total = time.perf_counter() - t0
+        s = c.summary()
+        if ref is None:
+            ref = s
+        rel, worst = _summary_errors(s, ref)
+        st = c.stats
+        rows.append(
+            f"| {name} | {st['steps']:,} | {st['solve_time_s']:.1f} | {st.get('compile_time_s', 0.0):.1f} | "
+            f"{total:.1f} | {s['max_lateral_deflection_km']:.3f} | {s['residual_lateral_amplitude_km']:.3f} | "
+            f"{s['residual_vertical_amplitude_km']:.3f} | {s['residual_lateral_period_h']:.2f} | "
+            f"{s['residual_vertical_period_h']:.2f} | {rel[worst]:.1e} ({worst}) | {_balance(c):.1e} |"
+        )
+        print(rows[-1], flush=True)
+    return [
+        f"### The longest case whole by `tj.climb` ({LATITUDE:g} deg, {SPEED:g} m/s, n = {N}, climb + 140 h)",
+        "",
+        "| engine | steps | solve (s) | compile (s) | total (s) | max lateral (km) | residual lateral (km) | "
+        "residual vertical (km) | lateral period (h) | vertical period (h) | largest summary difference | "
+        "energy balance / drive work |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        *rows,
+        "",
+    ]
+
+
+def _grad_case(whole: bool):
+    import tether_jax as tj
+    from tether_jax.physics.climber import Climber
+    from tether_jax.physics.control import SpeedProfile
+    from tether_jax.simulation.objective import ClimbProblem
+
+    p = tj.TetherParams(n_segments=N)
+    if whole:
+        eq = tj.solve_equilibrium(p, LATITUDE)
+        climber = tj.paper_climber(eq, p)
+        kw = dict(latitude_deg=LATITUDE, solver="ros2w")
+    else:
+        profile = SpeedProfile(distance=2.0e6, cruise_speed=SPEED, accel_distance=25e3)
+        climber = Climber(profile, mass=1000.0, start_distance=100.0)
+        kw = dict(latitude_deg=LATITUDE, residual_time=24 * HOUR, to_geo=False, solver="ros2w")
+    fwd = ClimbProblem(**kw).planned(p, climber)
+    rev = ClimbProblem(adjoint="reverse", **kw).planned(p, climber)
+    return p, climber, fwd, rev
+
+
+def _best(fn):
+    import jax
+
+    c0 = time.perf_counter()
+    jax.block_until_ready(fn())
+    first = time.perf_counter() - c0
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn())
+    return time.perf_counter() - t0, first, out
+
+
+def derivatives(whole: bool) -> str:
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+
+    from tether_jax.simulation.objective import climb_jvp, climb_outputs, climb_value_and_grad
+
+    p, c, fwd_problem, rev_problem = _grad_case(whole)
+    fwd = jax.jit(lambda p, c: climb_outputs(p, c, fwd_problem).residual_rms)
+    zp = jax.tree_util.tree_map(jnp.zeros_like, p)
+    dc = eqx.tree_at(lambda d: d.mass, jax.tree_util.tree_map(jnp.zeros_like, c), jnp.asarray(1.0))
+    t_f, c_f, value = _best(lambda: fwd(p, c))
+    t_j, c_j, _ = _best(lambda: climb_jvp(p, c, fwd_problem, zp, dc))
+    t_g, c_g, (out, _) = _best(lambda: climb_value_and_grad(p, c, rev_problem))
+    name = "the whole longest case" if whole else "a 2,000 km climb parked 24 h"
+    row = (
+        f"| {name} | {fwd_problem.plan.n_steps:,} | {t_f:.1f} | {t_j:.1f} ({t_j / t_f:.2f}x) | "
+        f"{t_g:.1f} ({t_g / t_f:.2f}x) | {c_f:.0f} / {c_j:.0f} / {c_g:.0f} | {float(value) / 1e3:.3f} |"
+    )
+    print(row, flush=True)
+    return row
+
+
+def main() -> str:
+    import tether_jax as tj
+
+    p = tj.TetherParams(n_segments=N)
+    eq = tj.solve_equilibrium(p, LATITUDE)
+    lines = ["## The climb engines (`benchmarks/bench_engine.py`)", ""]
+    lines += whole_case(p, eq)
+    rows = [derivatives(False), derivatives(True)]
+    lines += [
+        f"### Derivatives on the ros2w engine (n = {N}, {LATITUDE:g} deg, {SPEED:g} m/s, max_dt 100 s)",
+        "",
+        "| case | steps | forward (s) | one jvp direction (s) | reverse gradient (s) | first calls incl. compile (s) "
+        "| residual_rms (km) |",
+        "|---|---|---|---|---|---|---|",
+        *rows,
+        "",
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(main())
