@@ -13,11 +13,12 @@ node crossing the speed profile predicts, at the start and the arrival (the
 drive/friction switch), at every chunk end, and steps of at most
 :data:`RAMP_DT` in the speed's ramps (measured: 20 s ramp steps take the energy
 books' error from 1.6e-2 to 6.8e-4 of the drive's work at n = 1000). Each step
-takes W's border at the contact spring of its middle (the profile's distance);
-the field itself finds the contact from the state (rule 22, as the explicit
-solvers): the climber lags its profile, so a crossing the plan predicts
-happens a little later, inside the next step (holding the plan's contact in
-the field instead broke the energy books at the crossings). W is
+has fine steps about each crossing the profile predicts; the field finds the
+contact from the state (rule 22, as the explicit solvers) and W's border is
+taken at the state's contact at each step's start: the climber runs off its
+profile by up to 1.5 % of a spring, so the actual crossing is near, not at,
+the predicted one (holding the plan's contact in the field broke the energy
+books at the crossings, in W it overexcited the climber's bead mode). W is
 refactored at every chunk's start. Between step ends the snapshots are the
 linear interpolant of the two ends' states and the track the linear
 interpolant of the two ends' track quantities: second order, as the method,
@@ -45,6 +46,7 @@ from jax import lax
 
 from ..integrate.rosenbrock import GAMMA, plan_grid, ros2_step, sample_steps
 from ..physics.climber import ClimbArgs, ClimbState
+from ..physics.elevator import contact_spring
 from .climb_chunk import final_arrays, record_keys, track_values
 from .climb_setup import climb_failure, energy_balance
 from .climb_w import (
@@ -74,10 +76,12 @@ ROSW = "ros2w"
 DEFAULT_DT = 100.0
 #: the largest step in the speed ramps (s)
 RAMP_DT = 20.0
-#: half the window about each predicted node crossing with steps of at most CROSSING_DT (s): the
-#: climber runs up to about 1.5 km off its profile (measured at n = 1000), so the crossing the field
-#: sees is up to about 30 s from the one the plan predicts, and W's border must follow it
+#: the windows about each predicted node crossing with steps of at most CROSSING_DT (s): the climber
+#: runs off its profile by up to about 1.5 % of its spring (1.4 km at n = 1000), so the crossing the
+#: field sees is that far (about 30 s at n = 1000) from the one the plan predicts, and W's border
+#: must follow it (:func:`crossing_windows`)
 CROSSING_WINDOW = 40.0
+CROSSING_REACH = 0.02
 CROSSING_DT = 5.0
 #: the profile's distance is sampled this often to find the node crossings (s)
 _SAMPLE = 1.0
@@ -121,14 +125,23 @@ def profile_events(climber, arc):
     return np.asarray(crossings), np.asarray(nodes, np.int64), (t_start, arrival), ramps
 
 
-def crossing_windows(crossings, max_dt: float) -> list:
-    """The fine windows ``(a, b, dt)`` about the predicted crossings (merged where they overlap)."""
-    if not CROSSING_WINDOW or len(crossings) == 0:
+def crossing_windows(crossings, nodes, arc, climber, max_dt: float) -> list:
+    """The fine windows ``(a, b, dt)`` about the predicted crossings (merged where they overlap).
+
+    Half-width: CROSSING_REACH of the longer of the node's two springs at the profile's speed there
+    (at least CROSSING_WINDOW): the climber's contact coordinate drifts from its profile by about 1.5 %
+    of its spring's length (measured: up to 1.4 km on the 100 km springs of n = 1000)."""
+    if len(crossings) == 0:
         return []
     dt = min(CROSSING_DT, max_dt)
+    arc0 = np.concatenate([[0.0], np.asarray(arc)])
+    springs = np.diff(arc0)
+    speed = np.abs(np.asarray(jax.vmap(jax.grad(climber.profile.travelled))(jnp.asarray(crossings))))
     out = []
-    for c in np.sort(crossings):
-        a, b = c - CROSSING_WINDOW, c + CROSSING_WINDOW
+    for c, node, v in sorted(zip(crossings, nodes, speed, strict=True)):
+        longer = max(springs[node], springs[min(node + 1, len(springs) - 1)])
+        half = max(CROSSING_WINDOW, CROSSING_REACH * longer / max(v, 1.0))
+        a, b = c - half, c + half
         if out and a <= out[-1][1]:
             out[-1] = (out[-1][0], b, dt)
         else:
@@ -151,10 +164,10 @@ class StepPlan(eqx.Module):
 def plan_steps(climber, arc, t1: float, n_chunks: int, chunk_len: float, max_dt: float) -> StepPlan:
     """The step grid on [0, t1] of one (unstacked) climber over the equilibrium's node ``arc`` (m)."""
     arc = np.asarray(arc)
-    crossings, _, (t_start, arrival), ramps = profile_events(climber, arc)
+    crossings, nodes, (t_start, arrival), ramps = profile_events(climber, arc)
     bounds = [k * chunk_len for k in range(1, n_chunks)]
     events = np.concatenate([crossings, [t_start, arrival], bounds])
-    fine = [(a, b, min(RAMP_DT, max_dt)) for a, b in ramps] + crossing_windows(crossings, max_dt)
+    fine = [(a, b, min(RAMP_DT, max_dt)) for a, b in ramps] + crossing_windows(crossings, nodes, arc, climber, max_dt)
     starts, lengths = plan_grid(0.0, t1, max_dt, events, fine)
     d_mid = _distance(climber, starts + 0.5 * lengths)
     contacts = np.clip(np.searchsorted(arc, d_mid, side="left"), 0, arc.shape[0] - 1).astype(np.int32)
@@ -162,6 +175,13 @@ def plan_steps(climber, arc, t1: float, n_chunks: int, chunk_len: float, max_dt:
     chunks = tuple((int(edges[k]), int(edges[k + 1])) for k in range(n_chunks))
     per_chunk = max(b - a for a, b in chunks)
     return StepPlan(starts, lengths, contacts, chunks, per_chunk, len(crossings), float(max_dt))
+
+
+def state_contact(args: ClimbArgs, parts: ClimbParts, y):
+    """The (one) climber's contact spring in the state ``y = (yt, z)`` (rule 22)."""
+    st = parts.join(*y)
+    r = args.reference.positions + st.tether.displacements
+    return contact_spring(st.elevator.positions[0], r[:-1], args.geometry.tangents)
 
 
 def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe):
@@ -176,7 +196,11 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe):
 
     def body(carry, xs):
         y, k_prev, z_prev = carry
-        t, h, k = xs
+        t, h, _ = xs
+        # W's border at the climber's contact spring now (the state's, rule 22): a border at the plan's
+        # spring while the climber is still on its neighbour makes W - J as large as the contact's
+        # stiffness (measured: a 13x too large bead oscillation after a crossing at n = 40)
+        k = state_contact(args, parts, y)
         f = field  # the physics' own contact rule (22): a crossing the plan misses by the climber's lag
         # W's border columns change only at a node crossing
         z = lax.cond(k == k_prev, lambda: z_prev, lambda: border_columns(tw, k))
@@ -184,7 +208,7 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe):
         y1, _ = ros2_step(f, lambda r: w_solve(tw, g, border, k, r), t, h, y)
         return (y1, k, z), observe(y, y1)
 
-    k0 = contacts[0]
+    k0 = state_contact(args, parts, y0)
     (y_end, _, _), out = lax.scan(body, (y0, k0, border_columns(tw, k0)), (starts, lengths, contacts))
     return y_end, out
 
