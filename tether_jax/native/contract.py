@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 
 from ..physics.anchor import AnchorMotion
+from ..physics.anchor_feedback import AnchorFeedback
 from ..physics.climber import Climber, ClimbGeometry
 from ..physics.constants import Earth
 from ..physics.control import PIGains, ShapedSpeedProfile, SpeedProfile
@@ -108,7 +109,8 @@ def _system(tides) -> Table:
             "earth": EARTH,
             "tides": tides,
             "dampers": ByType((), refused=(Dampers,)),  # the harvesting dampers (MODEL.md 10): pure JAX only
-            "anchor_motion": ByType((), refused=(AnchorMotion,)),  # the moving anchor (MODEL.md 10): pure JAX only
+            # the moving anchor, open-loop or feedback (MODEL.md 10): pure JAX only
+            "anchor_motion": ByType((), refused=(AnchorMotion, AnchorFeedback)),
         },
     )
 

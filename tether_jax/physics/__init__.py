@@ -9,7 +9,9 @@ from .._base.lazy import lazy_exports
 #: public name -> the submodule that defines it
 _EXPORTS = {
     "AU": "ephemeris",
+    "AnchorFeedback": "anchor_feedback",
     "AnchorMotion": "anchor",
+    "AnchorPose": "anchor",
     "ClimbArgs": "climber",
     "ClimbGeometry": "climber",
     "ClimbState": "climber",
@@ -44,6 +46,7 @@ _EXPORTS = {
     "anchor_kinematics": "anchor",
     "anchor_offset": "anchor",
     "anchor_state": "dynamics",
+    "posed_system": "climber",
     "arc_positions": "climber",
     "centrifugal": "forces",
     "chain_differences": "forces",

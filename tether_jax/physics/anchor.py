@@ -30,6 +30,11 @@ r_0'(t) and r_0''(t) (by ``jax.jvp``). The anchor's power on the tether,
 ``ClimbState.anchor_work``; with it the Jacobi balance reads
 d/dt H = drive + damping + damper + anchor power. With
 ``TetherSystem.anchor_motion = None`` (the default) nothing here is evaluated.
+
+The feedback law (:mod:`tether_jax.physics.anchor_feedback`) carries the
+offsets in the climb's state; the field then puts an :class:`AnchorPose`
+(offsets and commanded rates at that instant) on the system, and
+:func:`anchor_kinematics` takes the same sphere formula from it.
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ __all__ = [
     "DEFAULT_MAX_ANCHOR_OFFSET",
     "DEFAULT_MAX_ANCHOR_SPEED",
     "AnchorMotion",
+    "AnchorPose",
     "anchor_kinematics",
     "anchor_offset",
 ]
@@ -182,8 +188,39 @@ def _delta(anchor, east, north):
     return radius * jnp.stack([cl * dx - sl * dy, sl * dx + cl * dy, dz])
 
 
+class AnchorPose(eqx.Module):
+    """The platform's offsets and velocity at one instant (m, m/s): what the climb field puts on
+    the system for a feedback anchor (:mod:`tether_jax.physics.anchor_feedback`), whose offsets
+    are part of the state rather than functions of t.
+
+    Attributes:
+        east, north: e, n (m).
+        east_rate, north_rate: e', n' (m/s), the law's commanded velocity.
+    """
+
+    east: Float[Array, ""]
+    north: Float[Array, ""]
+    east_rate: Float[Array, ""]
+    north_rate: Float[Array, ""]
+
+    def kinematics(self, anchor):
+        """(delta_0, r_0', r_0'') (m, m/s, m/s^2) of the anchor at rest at ``anchor`` (3,): the same
+        sphere formula as the open loop, the rates by ``jax.jvp`` along (e', n'); r_0'' with
+        e'' = n'' = 0 (only the sphere's curvature: the platform's acceleration is a derivative
+        of the law the field has not yet evaluated; it enters only the friction parking's hold)."""
+        rates = (self.east_rate, self.north_rate)
+
+        def position_and_velocity(e, n):
+            return jax.jvp(lambda a, b: _delta(anchor, a, b), (e, n), rates)
+
+        (delta, velocity), (_, acceleration) = jax.jvp(position_and_velocity, (self.east, self.north), rates)
+        return delta, velocity, acceleration
+
+
 def anchor_offset(system, t) -> Float[Array, "3"]:
     """delta_0(t) = r_0(t) - r_0 (m) of ``system`` (a TetherSystem with ``anchor_motion``)."""
+    if isinstance(system.anchor_motion, AnchorPose):
+        return _delta(system.anchor, system.anchor_motion.east, system.anchor_motion.north)
     east, north = system.anchor_motion.offsets(t)
     return _delta(system.anchor, east, north)
 
@@ -192,8 +229,18 @@ def anchor_kinematics(system, t):
     """(delta_0(t), r_0'(t), r_0''(t)) (m, m/s, m/s^2): the anchor's offset, velocity and
     acceleration in the rotating frame, the derivatives by ``jax.jvp``.
 
-    Raises ValueError when ``t`` is None (the field then needs the time).
+    An :class:`AnchorPose` (a feedback anchor's state, put on by the climb field) needs no t.
+    Raises ValueError when ``t`` is None for the open loop (the field then needs the time), and
+    for a feedback law without its pose (its offsets are part of the climb's state).
     """
+    motion = system.anchor_motion
+    if isinstance(motion, AnchorPose):
+        return motion.kinematics(system.anchor)
+    if not isinstance(motion, AnchorMotion):
+        raise ValueError(
+            f"anchor_motion = {type(motion).__name__}: a feedback anchor's offsets are part of the climb's "
+            "state (ClimbState.anchor_offset); only the climb field (climb_field, climb_energy) can place it"
+        )
     if t is None:
         raise ValueError("this system has anchor_motion: the vector field and the energy need the time t")
     t = jnp.asarray(t, jnp.float64)

@@ -37,7 +37,8 @@ from jaxtyping import Array, Float, Int
 
 from .._base.validate import check_nonnegative, check_positive, is_concrete
 from . import forces
-from .anchor import anchor_kinematics
+from .anchor import AnchorPose, anchor_kinematics
+from .anchor_feedback import AnchorFeedback
 from .control import PIGains, SpeedProfile, drive_force
 from .dampers import damper_power, spring_damping
 from .dynamics import (
@@ -69,6 +70,7 @@ __all__ = [
     "climb_terms",
     "distance_to_radius",
     "kink_energy",
+    "posed_system",
     "stack_climbers",
 ]
 
@@ -149,6 +151,10 @@ class ClimbState(eqx.Module):
     ``anchor_work``: with anchor motion (``system.anchor_motion``; else None),
     the work the moving anchor has done on the tether and elevators (J,
     :mod:`tether_jax.physics.anchor`).
+
+    ``anchor_offset``: with a feedback anchor (``system.anchor_motion`` an
+    :class:`tether_jax.physics.anchor_feedback.AnchorFeedback`; else None), the
+    platform's (east, north) offsets (e, n) (m), integrated at the law's rates.
     """
 
     tether: TetherDeviation
@@ -157,6 +163,7 @@ class ClimbState(eqx.Module):
     tidal_work: Float[Array, ""] | None = None
     damper_work: Float[Array, ""] | None = None
     anchor_work: Float[Array, ""] | None = None
+    anchor_offset: Float[Array, "2"] | None = None
 
 
 class ClimbGeometry(eqx.Module):
@@ -295,6 +302,41 @@ def kink_energy(params, equilibrium: Equilibrium, climbers: Climber) -> float:
 def _vec(x, axis):
     """(K, 3) view of an elevator leaf stored in the ``axis`` layout."""
     return x.T if axis == 0 else x
+
+
+def posed_system(system, y: ClimbState, geometry: ClimbGeometry, t, axis: int = -1, rates: bool = True):
+    """``system`` with a feedback anchor placed at the state ``y``: its
+    :class:`tether_jax.physics.anchor.AnchorPose` (offsets from ``y.anchor_offset``, rates from the
+    law at time ``t`` and the counterweight's measured motion; ``rates=False``: zero rates, what the
+    energy needs, without t). Any other system is returned as it is.
+
+    Raises ValueError when the state and the system disagree (a feedback anchor without
+    ``anchor_offset`` in the state, or ``anchor_offset`` without a feedback anchor).
+    """
+    motion = system.anchor_motion
+    if not isinstance(motion, AnchorFeedback):
+        if y.anchor_offset is not None:
+            raise ValueError(
+                "ClimbState.anchor_offset is set but system.anchor_motion is not an AnchorFeedback: "
+                "the platform's offsets are a feedback anchor's state"
+            )
+        return system
+    if y.anchor_offset is None:
+        raise ValueError(
+            "system.anchor_motion is an AnchorFeedback but ClimbState.anchor_offset is None: start from "
+            "Suppression(anchor_motion=...).books(y0) (initial_climb_state(..., suppression=...))"
+        )
+    offsets = y.anchor_offset
+    if not rates:
+        zero = jnp.zeros((), offsets.dtype)
+        pose = AnchorPose(offsets[0], offsets[1], zero, zero)
+    else:
+        if t is None:
+            raise ValueError("this system has a feedback anchor: its law's window needs the time t")
+        dx, v = y.tether.displacements, y.tether.velocities
+        last = (lambda a: a[:, -1]) if axis == 0 else (lambda a: a[-1])
+        pose = motion.pose(t, offsets, last(dx), last(v), geometry.vertical)
+    return eqx.tree_at(lambda s: s.anchor_motion, system, pose)
 
 
 def _anchor(system, t):
@@ -471,8 +513,9 @@ def climb_field(t, y: ClimbState, args: ClimbArgs, axis: int = -1):
     ``args``: a :class:`ClimbArgs`, its reference and geometry in the ``axis``
     layout. Returns ``(dy, terms)``.
     """
-    system, reference, geometry = args.system, args.reference, args.geometry
+    reference, geometry = args.reference, args.geometry
     climbers, coupling = args.climbers, args.coupling
+    system = posed_system(args.system, y, geometry, t, axis)  # a feedback anchor placed at y
     dev, elevator = y.tether, y.elevator
     load = _loads(t, system, geometry, climbers, coupling, elevator, axis)
     acc, terms = displacement_accelerations(
@@ -491,9 +534,15 @@ def climb_field(t, y: ClimbState, args: ClimbArgs, axis: int = -1):
         d_tides = tidal_power(system, r, dev.velocities, t, axis) + jnp.sum(terms["tidal_power"])
     d_dampers = None if y.damper_work is None else terms.get("damper_power", jnp.zeros(()))
     d_anchor = None if y.anchor_work is None else terms.get("anchor_power", jnp.zeros(()))
+    d_offset = None
+    if y.anchor_offset is not None:
+        pose = system.anchor_motion
+        d_offset = jnp.stack([pose.east_rate, pose.north_rate])
+        terms["anchor_rates"] = d_offset
     dy = ClimbState(
-        TetherDeviation(dev.velocities, acc), d_elevator, terms["damping_power"], d_tides, d_dampers, d_anchor
-    )
+        TetherDeviation(dev.velocities, acc), d_elevator, terms["damping_power"], d_tides, d_dampers, d_anchor,
+        d_offset,
+    )  # fmt: skip
     return dy, terms
 
 
@@ -502,11 +551,13 @@ def climb_energy(
 ):
     """The Jacobi integral of tether plus elevators, less the tether's at equilibrium (J).
 
-    Node-major layout; ``t`` (s) is needed with anchor motion (spring 0 ends at r_0(t)). The contact spring's elastic energy is the series
+    Node-major layout; ``t`` (s) is needed with open-loop anchor motion (spring 0 ends at r_0(t));
+    a feedback anchor is at the state's ``anchor_offset``. The contact spring's elastic energy is the series
     spring's, K (|q1| + |q2| - L)_+^2 / 2; each elevator adds m_e |v_e|^2 / 2 +
     m_e U(r_e). With no damping, its change equals the drive work (up to the
     coupling law's second-order terms in the kink and the R_min cap).
     """
+    system = posed_system(system, y, geometry, t, rates=False)  # a feedback anchor at y's offsets
     dev, elevator = y.tether, y.elevator
     base = perturbation_energy(system, reference, dev.displacements, dev.velocities, t)
     r = reference.positions + dev.displacements

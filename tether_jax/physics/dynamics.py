@@ -21,7 +21,8 @@ from jax import lax
 from jaxtyping import Array, Float
 
 from . import forces
-from .anchor import AnchorMotion, anchor_kinematics
+from .anchor import AnchorMotion, AnchorPose, anchor_kinematics
+from .anchor_feedback import AnchorFeedback
 from .constants import Earth
 from .dampers import Dampers, spring_damping
 from .tides import Tides
@@ -58,7 +59,10 @@ class TetherSystem(eqx.Module):
     put on with :func:`tether_jax.physics.dampers.with_dampers` (which adds their mass).
     ``anchor_motion``: the anchor's open-loop motion (:mod:`tether_jax.physics.anchor`;
     None: fixed). With it, the vector field and the energies need the time t,
-    and ``anchor`` is the anchor's position at rest (t = 0).
+    and ``anchor`` is the anchor's position at rest (t = 0). A feedback law
+    (:class:`tether_jax.physics.anchor_feedback.AnchorFeedback`) has its offsets in the
+    climb's state: the climb field puts its :class:`tether_jax.physics.anchor.AnchorPose`
+    here at each evaluation (:func:`tether_jax.physics.climber.posed_system`).
     """
 
     anchor: Float[Array, "3"]
@@ -69,7 +73,7 @@ class TetherSystem(eqx.Module):
     earth: Earth
     tides: Tides | None = None
     dampers: Dampers | None = None
-    anchor_motion: AnchorMotion | None = None
+    anchor_motion: AnchorMotion | AnchorFeedback | AnchorPose | None = None
 
     @property
     def n_nodes(self) -> int:

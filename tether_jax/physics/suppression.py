@@ -15,6 +15,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from .anchor import AnchorMotion
+from .anchor_feedback import AnchorFeedback
 from .dampers import Dampers, with_dampers
 
 __all__ = ["Suppression"]
@@ -25,20 +26,24 @@ class Suppression(eqx.Module):
 
     Attributes:
         dampers: a :class:`tether_jax.physics.dampers.Dampers` (one coefficient per spring), or None.
-        anchor_motion: a :class:`tether_jax.physics.anchor.AnchorMotion`, or None.
+        anchor_motion: the platform's motion, open-loop (a
+            :class:`tether_jax.physics.anchor.AnchorMotion`) or a feedback law (a
+            :class:`tether_jax.physics.anchor_feedback.AnchorFeedback`, its offsets then part of
+            the climb's state), or None.
     """
 
     dampers: Dampers | None = None
-    anchor_motion: AnchorMotion | None = None
+    anchor_motion: AnchorMotion | AnchorFeedback | None = None
 
     def __check_init__(self):
         if self.dampers is not None and not isinstance(self.dampers, Dampers):
             raise ValueError(
                 f"Suppression.dampers must be a Dampers or None, got {type(self.dampers).__name__}"
             )
-        if self.anchor_motion is not None and not isinstance(self.anchor_motion, AnchorMotion):
+        if self.anchor_motion is not None and not isinstance(self.anchor_motion, AnchorMotion | AnchorFeedback):
             raise ValueError(
-                f"Suppression.anchor_motion must be an AnchorMotion or None, got {type(self.anchor_motion).__name__}"
+                "Suppression.anchor_motion must be an AnchorMotion, an AnchorFeedback or None, got "
+                f"{type(self.anchor_motion).__name__}"
             )
 
     def apply(self, system):
@@ -52,10 +57,13 @@ class Suppression(eqx.Module):
         return system
 
     def books(self, y0):
-        """The climb state ``y0`` with the books of the means that are on set to zero."""
+        """The climb state ``y0`` with the books of the means that are on set to zero (and a feedback
+        platform's offsets at zero: it starts at the anchor's rest position)."""
         changes = {}
         if self.dampers is not None:
             changes["damper_work"] = jnp.zeros(())
         if self.anchor_motion is not None:
             changes["anchor_work"] = jnp.zeros(())
+        if isinstance(self.anchor_motion, AnchorFeedback):
+            changes["anchor_offset"] = jnp.zeros(2)
         return dataclasses.replace(y0, **changes) if changes else y0

@@ -27,7 +27,7 @@ from ..physics.climber import (
 from ..physics.dynamics import TetherSystem
 from ..physics.elevator import Coupling
 
-__all__ = ["BOOK_FIELDS", "FINAL_FIELDS", "SCALAR_FIELDS", "TRACK_FIELDS", "climb_chunk", "climb_solvers", "compiled_climb_chunk", "final_arrays", "first_track", "state_from_record", "step_controller", "track_fn", "track_values", "record_keys"]
+__all__ = ["BOOK_FIELDS", "FEEDBACK_FIELDS", "FINAL_FIELDS", "SCALAR_FIELDS", "TRACK_FIELDS", "climb_chunk", "climb_solvers", "compiled_climb_chunk", "final_arrays", "first_track", "state_from_record", "step_controller", "track_fn", "track_values", "record_keys"]
 
 TRACK_FIELDS = (
     "positions",
@@ -52,9 +52,12 @@ TRACK_FIELDS = (
     "damping_work",
     "tidal_work",
 )
-#: the suppression's energy books (MODEL.md 10), in a climb's track and record only when its
-#: state carries them (so that the records and checkpoints of a climb without them are as before)
-BOOK_FIELDS = ("damper_work", "anchor_work")
+#: the suppression's energy books (MODEL.md 10) and a feedback platform's offsets (e, n), in a
+#: climb's track and record only when its state carries them (so that the records and checkpoints
+#: of a climb without them are as before)
+BOOK_FIELDS = ("damper_work", "anchor_work", "anchor_offset")
+#: what the track adds for a feedback platform: its speed sqrt(e'^2 + n'^2) (m/s) at the saves
+FEEDBACK_FIELDS = ("anchor_speed",)
 FINAL_FIELDS = (
     "final_displacements",
     "final_velocities",
@@ -109,6 +112,7 @@ def track_values(args: ClimbArgs, t, y: ClimbState) -> dict:
         "damping_work": y.damping_work,
         "tidal_work": jnp.zeros(()) if y.tidal_work is None else y.tidal_work,
         **{key: getattr(y, key) for key in BOOK_FIELDS if getattr(y, key) is not None},
+        **({} if y.anchor_offset is None else {"anchor_speed": jnp.linalg.norm(terms["anchor_rates"])}),
     }
 
 
@@ -227,6 +231,7 @@ def step_controller(y0, n_nodes, rtol, atol, velocity_atol, work_atol, jump_ts):
         None if y0.tidal_work is None else jnp.asarray(work_atol),
         None if y0.damper_work is None else jnp.asarray(work_atol),
         None if y0.anchor_work is None else jnp.asarray(work_atol),
+        None if y0.anchor_offset is None else full(atol, (2,)),
     )
     rtol_tree = ClimbState(
         TetherDeviation(full(rtol, (n_nodes, 3)), full(rtol, (n_nodes, 3))),
@@ -235,6 +240,7 @@ def step_controller(y0, n_nodes, rtol, atol, velocity_atol, work_atol, jump_ts):
         None if y0.tidal_work is None else jnp.asarray(rtol),
         None if y0.damper_work is None else jnp.asarray(rtol),
         None if y0.anchor_work is None else jnp.asarray(rtol),
+        None if y0.anchor_offset is None else full(rtol, (2,)),
     )
     pid = diffrax.PIDController(
         rtol=pack(rtol_tree)[0], atol=pack(atol_tree)[0], norm=_SplitNorm(6 * n_nodes)
@@ -262,14 +268,17 @@ def final_arrays(y: ClimbState) -> dict:
 def record_keys(y0: ClimbState) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """(track keys, final keys) of a climb from ``y0``: the books it carries added to the fields of before."""
     books = tuple(key for key in BOOK_FIELDS if getattr(y0, key) is not None)
-    return TRACK_FIELDS + books, FINAL_FIELDS + tuple(f"final_{key}" for key in books)
+    feedback = FEEDBACK_FIELDS if y0.anchor_offset is not None else ()
+    return TRACK_FIELDS + books + feedback, FINAL_FIELDS + tuple(f"final_{key}" for key in books)
 
 
 def state_from_record(r: dict, tides: bool = False, like: ClimbState | None = None) -> ClimbState:
     """The state at the end of a chunk's record (``tides``: the state carries the tides' work;
-    ``like``: the damper and anchor books are carried where this state has them)."""
+    ``like``: the damper and anchor books and the feedback platform's offsets are carried where
+    this state has them)."""
     dampers = like is not None and like.damper_work is not None
     anchor = like is not None and like.anchor_work is not None
+    platform = like is not None and like.anchor_offset is not None
     j = jnp.asarray
     return ClimbState(
         TetherDeviation(j(r["final_displacements"]), j(r["final_velocities"])),
@@ -283,6 +292,7 @@ def state_from_record(r: dict, tides: bool = False, like: ClimbState | None = No
         j(r["final_tidal_work"]) if tides else None,
         j(r["final_damper_work"]) if dampers else None,
         j(r["final_anchor_work"]) if anchor else None,
+        j(r["final_anchor_offset"]) if platform else None,
     )
 
 

@@ -385,7 +385,8 @@ class Climb(eqx.Module):
         }
 
     def _suppression_summary(self) -> dict:
-        """With dampers or anchor motion: their mass, harvested energy, the drives' work, the anchor's extremes."""
+        """With dampers or anchor motion: their mass, harvested energy, the drives' work, the anchor's extremes
+        (a feedback platform's: the largest |e|, |n| and sqrt(e'^2 + n'^2) at the track's saves)."""
         sup = self.suppression
         if sup is None or (sup.dampers is None and sup.anchor_motion is None):
             return {}
@@ -395,7 +396,11 @@ class Climb(eqx.Module):
             out["damper_mass_kg"] = float(sup.dampers.total_mass)
             out["harvested_energy_J"] = float(-sup.dampers.efficiency * track["damper_work"][-1])
         if sup.anchor_motion is not None:
-            offset, speed = sup.anchor_motion.max_offset_and_speed()
+            if "anchor_offset" in track:  # a feedback platform: its state and speed at the saves
+                offset = float(np.max(np.abs(track["anchor_offset"])))
+                speed = float(np.max(track["anchor_speed"]))
+            else:
+                offset, speed = sup.anchor_motion.max_offset_and_speed()
             out["anchor_max_offset_km"] = offset / 1e3
             out["anchor_max_speed_m_s"] = speed
             out["anchor_work_J"] = float(track["anchor_work"][-1])

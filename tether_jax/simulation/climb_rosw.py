@@ -29,6 +29,7 @@ tides), integrated with the state, show it as the energy balance's drift
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import equinox as eqx
@@ -38,7 +39,7 @@ import numpy as np
 from jax import lax
 
 from ..integrate.rosenbrock import GAMMA, plan_grid, ros2_step, sample_steps
-from ..physics.climber import ClimbArgs, ClimbState
+from ..physics.climber import ClimbArgs, ClimbState, posed_system
 from .climb_chunk import final_arrays, record_keys, track_values
 from .climb_setup import climb_failure, energy_balance
 from .climb_w import (
@@ -143,7 +144,11 @@ def rosw_chunk(y: ClimbState, steps, saves, snaps, snap_nodes, args: ClimbArgs, 
     starts, lengths, contacts = steps
     parts = ClimbParts.of(y)
     y0 = parts.split(y)
-    tw = tether_w(args, y0[0], starts[0], g)
+    # a feedback anchor placed at the state (W's tether and climber parts read the posed system)
+    posed = lambda yy, t: dataclasses.replace(  # noqa: E731
+        args, system=posed_system(args.system, parts.join(*yy), args.geometry, t)
+    )
+    tw = tether_w(posed(y0, starts[0]), y0[0], starts[0], g)
 
     def body(carry, xs):
         y, k_prev, z_prev = carry
@@ -151,7 +156,7 @@ def rosw_chunk(y: ClimbState, steps, saves, snaps, snap_nodes, args: ClimbArgs, 
         f = fixed_contact_field(parts, args, k)
         # W's border columns change only at a node crossing (a W-method may keep them; here exact)
         z = lax.cond(k == k_prev, lambda: z_prev, lambda: border_columns(tw, k))
-        border = step_border(tw, g, local_jacobian(args, t, y[0], y[1], k), k, jnp.minimum(GAMMA * h, g), z)
+        border = step_border(tw, g, local_jacobian(posed(y, t), t, y[0], y[1], k), k, jnp.minimum(GAMMA * h, g), z)
         y1, _ = ros2_step(f, lambda r: w_solve(tw, g, border, k, r), t, h, y)
         return (y1, k, z), y
 

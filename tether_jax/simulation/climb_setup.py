@@ -39,7 +39,7 @@ from ..physics.control import SpeedProfile
 from ..physics.dynamics import make_reference
 from ..physics.elevator import Coupling, coupling_forces, static_offset
 from ..physics.params import TetherParams
-from .climb_chunk import BOOK_FIELDS, FINAL_FIELDS, TRACK_FIELDS, step_controller
+from .climb_chunk import BOOK_FIELDS, FEEDBACK_FIELDS, FINAL_FIELDS, TRACK_FIELDS, step_controller
 from .climb_limits import check_climb_size
 from .free import saved_nodes
 
@@ -93,7 +93,8 @@ def initial_climb_state(
     False starts it on the straight tether (the paper's "begins from rest"),
     which sets off a transverse bead oscillation of metres.
     ``suppression``: a :class:`tether_jax.physics.suppression.Suppression` (or None):
-    the books of its means (damper and anchor work) start at zero.
+    the books of its means (damper and anchor work) start at zero, and a feedback
+    platform's offsets (``ClimbState.anchor_offset``) at zero (the anchor at rest).
     """
     system = equilibrium.system(params)
     pos, k_list = [], []
@@ -433,7 +434,7 @@ def climb_failure(record, hit_max, max_steps, solver, t_goal) -> SimulationError
         from ..integrate.diagnosis import max_steps_error
 
         return max_steps_error(record, max_steps, solver, where, t_goal)
-    books = BOOK_FIELDS + tuple(f"final_{key}" for key in BOOK_FIELDS)
+    books = BOOK_FIELDS + FEEDBACK_FIELDS + tuple(f"final_{key}" for key in BOOK_FIELDS)
     keys = TRACK_FIELDS + FINAL_FIELDS + tuple(key for key in books if key in record)
     bad = [key for key in keys if not np.all(np.isfinite(record[key]))]
     if bad:

@@ -6,7 +6,7 @@ the physics functions, and a W-method keeps its order with any A
 (:mod:`tether_jax.integrate.rosenbrock`). The state is split into the tether,
 node by node (dx_i, v_i): an (N, 6) array, and the border z (the climber's
 position, velocity and PI integral, then the energy books, which feed nothing
-back: W's rows for them are the identity).
+back, and a feedback platform's offsets (e, n): W's rows for them are the identity).
 
 * The free tether: its 3 x 3 block-tridiagonal Kx = d a / d x and Kv = d a / d v
   from 18 compressed JVPs (colours node % 3), frozen per chunk. The reduced solve
@@ -19,8 +19,10 @@ back: W's rows for them are the identity).
 
 Dropped from A (the W-method tolerates it, the order holds): the friction hold's
 dependence on the neighbours' free node forces, the moving anchor's and the
-tides' time dependence, and the contact spring's free stiffness is counted
-beside the series spring's. One climber (``supports`` refuses more).
+tides' time dependence, the feedback platform's coupling (its law's dependence on
+the counterweight, spring 0's on its offsets: the anchor is placed at each step's
+state), and the contact spring's free stiffness is counted beside the series
+spring's. One climber (``supports`` refuses more).
 """
 
 from __future__ import annotations
@@ -71,12 +73,14 @@ class ClimbParts(eqx.Module):
         ]
 
     def join(self, yt, z) -> ClimbState:
-        el, dw, tw, daw, aw = self.unravel(z)
-        return ClimbState(TetherDeviation(yt[:, :3], yt[:, 3:]), el, dw, tw, daw, aw)
+        el, dw, tw, daw, aw, ao = self.unravel(z)
+        return ClimbState(TetherDeviation(yt[:, :3], yt[:, 3:]), el, dw, tw, daw, aw, ao)
 
 
 def _rest(y: ClimbState):
-    return (y.elevator, y.damping_work, y.tidal_work, y.damper_work, y.anchor_work)
+    """The border z after the climber: the books and a feedback platform's offsets (W's rows for
+    them are the identity: the platform's coupling to the tether is dropped from A)."""
+    return (y.elevator, y.damping_work, y.tidal_work, y.damper_work, y.anchor_work, y.anchor_offset)
 
 
 def fixed_contact_field(parts: ClimbParts, args: ClimbArgs, contact):
