@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from ..physics.anchor import AnchorMotion
+from ..physics.anchor import AnchorMotion, AnchorPose
 from ..physics.anchor_feedback import AnchorFeedback
 from ..physics.climber import Climber, ClimbGeometry
 from ..physics.constants import Earth
@@ -109,8 +109,9 @@ def _system(tides) -> Table:
             "earth": EARTH,
             "tides": tides,
             "dampers": ByType((), refused=(Dampers,)),  # the harvesting dampers (MODEL.md 10): pure JAX only
-            # the moving anchor, open-loop or feedback (MODEL.md 10): pure JAX only
-            "anchor_motion": ByType((), refused=(AnchorMotion, AnchorFeedback)),
+            # the moving anchor, open-loop or feedback (and the feedback's pose at one instant,
+            # which the climb field puts there; MODEL.md 10): pure JAX only
+            "anchor_motion": ByType((), refused=(AnchorMotion, AnchorFeedback, AnchorPose)),
         },
     )
 
