@@ -36,6 +36,7 @@ tides), integrated with the state, show it as the energy balance's drift
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import equinox as eqx
@@ -45,7 +46,7 @@ import numpy as np
 from jax import lax
 
 from ..integrate.rosenbrock import GAMMA, plan_grid, ros2_step, sample_steps
-from ..physics.climber import ClimbArgs, ClimbState
+from ..physics.climber import ClimbArgs, ClimbState, posed_system
 from ..physics.elevator import contact_spring
 from .climb_chunk import final_arrays, record_keys, track_values
 from .climb_setup import climb_failure, energy_balance
@@ -191,7 +192,11 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe):
     The one stepping loop of the engine: :func:`rosw_chunk` (``tj.climb``) and the traced climb
     outputs (:mod:`tether_jax.simulation.rosw_traced`) both call it."""
     starts, lengths, contacts = steps
-    tw = tether_w(args, y0[0], starts[0], g)
+
+    def posed(yy, t):  # a feedback anchor placed at the state (W's tether and climber parts read it)
+        return dataclasses.replace(args, system=posed_system(args.system, parts.join(*yy), args.geometry, t))
+
+    tw = tether_w(posed(y0, starts[0]), y0[0], starts[0], g)
     field = state_field(parts, args)
 
     def body(carry, xs):
@@ -204,7 +209,7 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe):
         f = field  # the physics' own contact rule (22): a crossing the plan misses by the climber's lag
         # W's border columns change only at a node crossing
         z = lax.cond(k == k_prev, lambda: z_prev, lambda: border_columns(tw, k))
-        border = step_border(tw, g, local_jacobian(args, t, y[0], y[1], k), k, jnp.minimum(GAMMA * h, g), z)
+        border = step_border(tw, g, local_jacobian(posed(y, t), t, y[0], y[1], k), k, jnp.minimum(GAMMA * h, g), z)
         y1, _ = ros2_step(f, lambda r: w_solve(tw, g, border, k, r), t, h, y)
         return (y1, k, z), observe(y, y1)
 
