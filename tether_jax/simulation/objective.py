@@ -227,7 +227,7 @@ def _check_climber(climber: Climber) -> None:
 
 
 def climb_outputs(
-    params: TetherParams, climber: Climber, problem: ClimbProblem | None = None
+    params: TetherParams, climber: Climber, problem: ClimbProblem | None = None, suppression=None
 ) -> ClimbOutputs:
     """The climb's outputs as one traced (jit-able, differentiable) computation.
 
@@ -241,6 +241,9 @@ def climb_outputs(
             :class:`tether_jax.physics.control.ShapedSpeedProfile`).
         problem: the settings (:class:`ClimbProblem`); default: the paper's
             30 deg climb to GEO, parked 140 h, Dopri8, forward mode.
+        suppression: a :class:`tether_jax.physics.suppression.Suppression`
+            (dampers, anchor motion or feedback), its float leaves
+            differentiable too; ``solver="ros2w"`` only (None: none).
 
     Returns:
         :class:`ClimbOutputs`. Differentiate with ``jax.jvp``/``jax.jacfwd``
@@ -250,7 +253,9 @@ def climb_outputs(
     problem = ClimbProblem() if problem is None else problem
     _check_climber(climber)
     if problem.solver == ROSW:
-        return _rosw_outputs(params, climber, problem)
+        return _rosw_outputs(params, climber, problem, suppression)
+    if suppression is not None:
+        raise ValueError("climb_outputs(suppression=...) needs ClimbProblem(solver='ros2w')")
     from ..integrate.methods import METHODS, SOLVERS
 
     solver = (SOLVERS if problem.unrolled else METHODS)[problem.solver]()
