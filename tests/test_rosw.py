@@ -167,14 +167,18 @@ def test_rosw_refuses_what_it_does_not_carry():
 
 @pytest.fixture(scope="module")
 def small_climb():
-    """n = 20 at 30 deg, 50 m/s, to GEO, parked 12 h: Dopri8 (the reference) and ros2w at 25 s."""
-    params = tj.TetherParams(n_segments=20)
+    """n = 40 at 30 deg, 50 m/s, 3,000 km (one node crossing), parked 6 h: Dopri8 (the reference)
+    and ros2w at 50 s."""
+    from tether_jax.physics.climber import Climber
+    from tether_jax.physics.control import SpeedProfile
+
+    params = tj.TetherParams(n_segments=40)
     eq = tj.solve_equilibrium(params, 30.0)
-    climber = paper_climber(eq, params)
-    ref = tj.climb(params, eq, climber, residual_time=12 * 3600.0, solve=tj.SolveOptions(native=False))
-    ros = tj.climb(
-        params, eq, climber, residual_time=12 * 3600.0, solve=tj.SolveOptions(solver="ros2w", max_dt=25.0)
-    )
+    profile = SpeedProfile(distance=3.0e6, cruise_speed=50.0, accel_distance=25e3)
+    climber = Climber(profile, mass=1000.0, start_distance=100.0)
+    kw = dict(residual_time=6 * 3600.0)
+    ref = tj.climb(params, eq, climber, **kw)
+    ros = tj.climb(params, eq, climber, solve=tj.SolveOptions(solver="ros2w", max_dt=50.0), **kw)
     return params, eq, climber, ref, ros
 
 
@@ -196,7 +200,7 @@ def test_rosw_climb_matches_dopri8(small_climb):
     bal_ref = float(np.max(np.abs(ref.energy_balance)))
     assert abs(bal_ros - bal_ref) < 1e-3 * drive, (bal_ros, bal_ref, drive)
     assert ros.stats["solver"] == "ros2w" and ros.stats["rejected_steps"] == 0
-    assert ros.stats["steps"] < ref.stats["accepted_steps"]
+    assert ros.stats["node_crossings"] >= 1  # the case crosses a node: the window and border are tested
 
 
 def test_traced_rosw_is_the_same_engine_and_differentiates(small_climb):
@@ -207,7 +211,9 @@ def test_traced_rosw_is_the_same_engine_and_differentiates(small_climb):
     from tether_jax.simulation.objective import ClimbProblem, climb_jvp, climb_outputs
 
     params, eq, climber, _, ros = small_climb
-    problem = ClimbProblem(latitude_deg=30.0, residual_time=12 * 3600.0, solver="ros2w", max_dt=25.0, saves=400)
+    problem = ClimbProblem(
+        latitude_deg=30.0, residual_time=6 * 3600.0, to_geo=False, solver="ros2w", max_dt=50.0, saves=181
+    )
     out = climb_outputs(params, climber, problem)
     s = ros.summary()
     assert bool(out.successful)

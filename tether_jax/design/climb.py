@@ -254,6 +254,9 @@ def design_climb(
     params, climber, problem = climb_case(
         n_segments, latitude, speed=speed, mass=mass, harmonics=harmonics, adjoint=mode, **(case or {})
     )
+    # ros2w: one step plan at the paper's profile serves the whole search (its grid moves with its
+    # events), so that every evaluation runs the one compiled derivative
+    problem = problem.planned(params, climber)
     opt = _optimise(params, climber, problem, harmonics, bound, maxiter)
     best = _with_coefficients(climber, opt.x)
     resolved = resimulate_climb(params, best, problem)

@@ -127,8 +127,8 @@ class ClimbProblem(eqx.Module):
         """This problem with the ros2w step plan of these (concrete) inputs: what ``climb_outputs``
         needs when it is traced (under ``jit``) with ``solver="ros2w"``; ``climb_jvp`` and
         ``climb_value_and_grad`` plan it themselves."""
-        if self.solver != ROSW:
-            return self
+        if self.solver != ROSW or self.plan is not None:
+            return self  # a plan made once serves every design near it (its grid moves with its events)
         return dataclasses.replace(self, plan=nominal_plan(params, climber, self))
 
     def __check_init__(self):
