@@ -220,8 +220,10 @@ class Checks:
 
 _CLASSES = {"solve": SolveOptions, "save": SaveOptions, "run": RunOptions, "checks": Checks}
 _FIELDS = {group: [f.name for f in dataclasses.fields(cls)] for group, cls in _CLASSES.items()}
+#: the fields added after the keyword signatures (never keywords: the option objects only)
+_NEW_FIELDS = ("max_dt",)
 #: old keyword -> the option object (argument name) that now holds it
-OLD_KEYWORDS = {name: group for group, names in _FIELDS.items() for name in names}
+OLD_KEYWORDS = {name: group for group, names in _FIELDS.items() for name in names if name not in _NEW_FIELDS}
 #: the fields an entry point does not have (they must stay at their class default)
 _NOT_IN = {
     "simulate": {"save": ("save_interval", "snapshot_interval")},
