@@ -65,10 +65,14 @@ __all__ = [
     "RAMP_DT",
     "ROSW",
     "StepPlan",
+    "advance",
     "check_rosw",
+    "crossing_windows",
     "plan_steps",
+    "profile_events",
     "rosw_chunk",
     "rosw_chunk_solver",
+    "state_contact",
 ]
 
 #: the solver's name (SolveOptions.solver, --solver)
