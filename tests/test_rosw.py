@@ -233,4 +233,6 @@ def test_traced_rosw_is_the_same_engine_and_differentiates(small_climb):
         return float(climb_outputs(params, eqx.tree_at(lambda c: c.mass, climber, jnp.asarray(m)), problem).residual_rms)
 
     fd = (rms(float(climber.mass) + h) - rms(float(climber.mass) - h)) / (2 * h)
-    assert abs(float(tangents["residual_rms"]) - fd) < 1e-4 * abs(fd) + 1e-9, (float(tangents["residual_rms"]), fd)
+    # W is a constant of the derivative (ROS2 on the sensitivity equations): it matches the discrete
+    # map's central difference to the method's own accuracy, not to round-off
+    assert abs(float(tangents["residual_rms"]) - fd) < 2e-3 * abs(fd), (float(tangents["residual_rms"]), fd)

@@ -200,7 +200,11 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe):
     def posed(yy, t):  # a feedback anchor placed at the state (W's tether and climber parts read it)
         return dataclasses.replace(args, system=posed_system(args.system, parts.join(*yy), args.geometry, t))
 
-    tw = tether_w(posed(y0, starts[0]), y0[0], starts[0], g)
+    # W enters the derivatives as a constant (lax.stop_gradient): the derivative is then ROS2 with
+    # the same W applied to the sensitivity equations (a W-method for them too: order 2 with any
+    # matrix), and not the derivative of W's own construction (second derivatives of the field and
+    # of the block factorisation, measured at 15x the forward solve for one jvp direction)
+    tw = lax.stop_gradient(tether_w(posed(y0, starts[0]), y0[0], starts[0], g))
     field = state_field(parts, args)
 
     def body(carry, xs):
@@ -213,7 +217,8 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe):
         f = field  # the physics' own contact rule (22): a crossing the plan misses by the climber's lag
         # W's border columns change only at a node crossing
         z = lax.cond(k == k_prev, lambda: z_prev, lambda: border_columns(tw, k))
-        border = step_border(tw, g, local_jacobian(posed(y, t), t, y[0], y[1], k), k, jnp.minimum(GAMMA * h, g), z)
+        jl = local_jacobian(posed(lax.stop_gradient(y), t), t, *lax.stop_gradient(y), k)
+        border = step_border(tw, g, lax.stop_gradient(jl), k, lax.stop_gradient(jnp.minimum(GAMMA * h, g)), z)
         y1, _ = ros2_step(f, lambda r: w_solve(tw, g, border, k, r), t, h, y)
         return (y1, k, z), observe(y, y1)
 
