@@ -236,3 +236,22 @@ def test_traced_rosw_is_the_same_engine_and_differentiates(small_climb):
     # W is a constant of the derivative (ROS2 on the sensitivity equations): it matches the discrete
     # map's central difference to the method's own accuracy, not to round-off
     assert abs(float(tangents["residual_rms"]) - fd) < 2e-3 * abs(fd), (float(tangents["residual_rms"]), fd)
+
+
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        (["--solver", "ros2w", "--max-dt", "-5"], "--max-dt = -5.0"),
+        (["--solver", "ros2w", "--max-dt", "nan"], "--max-dt = nan"),
+        (["--max-dt", "50"], "--max-dt = 50 is invalid with --solver dopri8"),
+    ],
+)
+def test_cli_refuses_bad_max_dt_before_anything_runs(capsys, tmp_path, extra, needle):
+    from tether_jax.cli import main
+
+    out = tmp_path / "out"
+    rc = main(["climb", "--latitude", "0", "--segments", "10", *extra, "--out", str(out), "--no-compile-cache"])
+    _, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and needle in lines[0], err
+    assert not out.exists()
