@@ -41,6 +41,7 @@ from .common import (
 )
 from .design import register as _register_design
 from .simulate import register as _register_simulate
+from .suppress import register as _register_suppress
 from .sweep import register as _register_sweep
 
 
@@ -265,6 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
         _register_climb,  # the families below have modules of their own
         _register_design,
         _register_sweep,
+        _register_suppress,
     ):
         register(sub)
     for command in sub.choices.values():  # every subcommand, registered ones included

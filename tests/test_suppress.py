@@ -1,0 +1,233 @@
+"""Suppression design by gradients (issue 21 items 2-4): tether_jax.design.suppression and ``tether-jax suppress``.
+
+n = 10, a 10 h parked window and ros2w steps of 400 s keep each solve short; one design of all three
+means (one compilation) serves the decrease, bounds and gradient tests, and the CLI run in this
+process reuses it.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import tether_jax as tj
+from tether_jax.design.suppression import (
+    SuppressionBounds,
+    design_at,
+    design_suppression,
+    evaluate,
+    resimulate_suppression,
+    suppression_setup,
+)
+from tether_jax.physics.anchor import AnchorMotion
+
+N = 10
+RESIDUAL_H = 10.0
+MAX_DT = 400.0
+SMALL = dict(residual_time=RESIDUAL_H * 3600.0, max_dt=MAX_DT)
+
+
+def _rms(c) -> tuple[float, float]:
+    """sqrt(2) x the RMS about the trapezoid mean of a tj.climb's counterweight over its parked window
+    (lateral, vertical): the objective's measure, from the simulator's own track."""
+    ts = np.asarray(c.ts)
+    parked = ts >= float(np.max(np.asarray(c.arrival_times)))
+    t = ts[parked]
+    out = []
+    for x in (np.asarray(c.counterweight_lateral)[parked], np.asarray(c.counterweight_vertical)[parked]):
+        span = t[-1] - t[0]
+        mean = np.trapezoid(x, t) / span
+        out.append(float(np.sqrt(2.0 * np.trapezoid((x - mean) ** 2, t) / span)))
+    return out[0], out[1]
+
+
+@pytest.fixture(scope="module")
+def designed():
+    params = tj.TetherParams(n_segments=N)
+    design = design_suppression("all", params, 30.0, 50.0, iterations=2, **SMALL)
+    return params, design
+
+
+# ---------------------------------------------------------------- inputs (no compilation)
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("max_anchor_offset", -1.0),
+        ("max_anchor_speed", 0.0),
+        ("max_trip_increase", -0.1),
+        ("max_trip_increase", float("nan")),
+        ("max_damper_mass", float("inf")),
+    ],
+)
+def test_bad_bounds_are_one_line_errors(field, value):
+    with pytest.raises(ValueError) as err:
+        SuppressionBounds(**{field: value})
+    text = str(err.value)
+    assert "\n" not in text and field in text and "valid range" in text
+
+
+def test_bad_means_and_iterations_are_refused():
+    params = tj.TetherParams(n_segments=N)
+    with pytest.raises(ValueError, match="means = 'wind'"):
+        design_suppression("wind", params)
+    with pytest.raises(ValueError, match="iterations = 0"):
+        design_suppression("all", params, iterations=0)
+
+
+def test_parametrisation_holds_the_bounds_by_construction():
+    """Far outside any sensible design (|x| up to 1e3) the anchor stays within D_max and V_max on the
+    4001-point grid of AnchorMotion (its constructor checks them), the dampers' mass below M_max with
+    every c_j >= 0 and only on the chosen springs, the trip time within its bound: x's map, not the
+    optimiser, keeps them. Tight bounds (1 km, 0.01 m/s) make the speed bound the one that binds."""
+    params = tj.TetherParams(n_segments=N)
+    bounds = SuppressionBounds(max_anchor_offset=1e3, max_anchor_speed=0.01, max_damper_mass=50.0)
+    setup = suppression_setup("all", params, bounds=bounds, **SMALL)
+    rng = np.random.default_rng(3)
+    t0 = float(setup.climber.profile.travel_time)
+    for scale in (1e-3, 1.0, 1e3):
+        x = scale * rng.standard_normal(sum(setup.sizes))
+        k = setup.sizes[0]
+        x[:k] = np.clip(x[:k], -1.0, 1.0)  # the profile's box (L-BFGS-B's)
+        x[k - 1] = min(abs(x[k - 1]), 1.0)
+        x[-3:] = np.abs(x[-3:])  # the dampers' x >= 0
+        climber, sup = design_at(jnp.asarray(x), setup)
+        a = sup.anchor_motion
+        motion = AnchorMotion(
+            *(np.asarray(getattr(a, f)) for f in ("east_sine", "east_cosine", "north_sine", "north_cosine")),
+            start_time=0.0,
+            end_time=float(a.end_time),
+            max_offset=bounds.max_anchor_offset,
+            max_speed=bounds.max_anchor_speed,
+        )  # raises if a bound is broken
+        ts = np.linspace(0.0, float(a.end_time), 20001)
+        (e, n), (de, dn) = jax.vmap(motion.offsets_and_rates)(jnp.asarray(ts))
+        assert float(jnp.max(jnp.maximum(jnp.abs(e), jnp.abs(n)))) <= bounds.max_anchor_offset
+        assert float(jnp.max(jnp.hypot(de, dn))) <= bounds.max_anchor_speed
+        c = np.asarray(sup.dampers.coefficients)
+        assert np.all(c >= 0) and np.all(c[[j for j in range(c.size) if j not in setup.springs]] == 0)
+        assert float(sup.dampers.total_mass) < bounds.max_damper_mass
+        assert float(climber.profile.travel_time) <= (1 + bounds.max_trip_increase) * t0 * (1 + 1e-12)
+        assert np.all(np.abs(np.asarray(climber.profile.sine)) <= bounds.profile_coefficient)
+    # with a large z the speed bound is nearly reached (tanh(r) -> 1): the map is not over-timid
+    assert float(jnp.max(jnp.hypot(de, dn))) > 0.95 * bounds.max_anchor_speed
+
+
+# ---------------------------------------------------------------- the design
+@pytest.mark.slow
+def test_design_lowers_the_resimulated_residual(designed):
+    """The optimiser lowered its objective, and tj.climb (its own chunked orchestration of the engine)
+    agrees: the design's parked swing (RMS amplitude, lateral and vertical in quadrature, from the
+    track) is below the paper profile's, and the paper profile's matches the objective's x = 0."""
+    params, design = designed
+    assert design.objective_final < design.objective_initial
+    assert design.iterations >= 1 and len(design.history) >= 2
+    before = resimulate_suppression(design, params, with_design=False)
+    after = resimulate_suppression(design, params)
+    j0, j1 = np.hypot(*_rms(before)), np.hypot(*_rms(after))
+    assert abs(j0 - design.objective_initial) < 0.02 * design.objective_initial, (j0, design.objective_initial)
+    assert j1 < j0, (j1, j0)
+    assert abs(j1 - design.objective_final) < 0.02 * design.objective_initial, (j1, design.objective_final)
+
+
+@pytest.mark.slow
+def test_design_keeps_its_bounds(designed):
+    """The result's anchor (20001 points), trip time and damper mass within the default bounds."""
+    _, design = designed
+    b = design.bounds
+    a = design.suppression.anchor_motion
+    ts = jnp.linspace(0.0, float(a.end_time), 20001)
+    (e, n), (de, dn) = jax.vmap(a.offsets_and_rates)(ts)
+    offset, speed = float(jnp.max(jnp.maximum(jnp.abs(e), jnp.abs(n)))), float(jnp.max(jnp.hypot(de, dn)))
+    assert offset <= b.max_anchor_offset and speed <= b.max_anchor_speed
+    assert abs(offset - design.checks["anchor_max_offset_m"]) <= 1e-3 * b.max_anchor_offset
+    trip0 = float(design.setup.climber.profile.travel_time)
+    assert float(design.climber.profile.travel_time) <= (1 + b.max_trip_increase) * trip0 * (1 + 1e-12)
+    d = design.suppression.dampers
+    mass = float(d.mass_per_coefficient) * float(np.sum(np.asarray(d.coefficients)))
+    assert np.all(np.asarray(d.coefficients) >= 0) and mass <= b.max_damper_mass
+    assert all(design.checks[k] for k in ("trip_within_bound", "anchor_within_bounds", "damper_mass_within_bound"))
+
+
+@pytest.mark.slow
+def test_gradient_matches_central_differences(designed):
+    """d residual_rms / dx by jax.value_and_grad against a central difference, one coefficient of each means
+    (the profile's first sine, the anchor's first east sine, the damper on spring 0) at a generic point."""
+    _, design = designed
+    setup = design.setup
+    x = np.full(sum(setup.sizes), 0.05)
+    _, g, _ = evaluate(x, setup)
+    p, a = setup.sizes[0], setup.sizes[1]
+    for i, h in ((0, 1e-3), (p, 1e-3), (p + a, 1e-3)):
+        up, down = x.copy(), x.copy()
+        up[i] += h
+        down[i] -= h
+        fd = (evaluate(up, setup)[0] - evaluate(down, setup)[0]) / (2 * h)
+        assert abs(g[i] - fd) < 2e-3 * abs(fd) + 1e-6 * abs(g).max(), (i, g[i], fd)
+
+
+# ---------------------------------------------------------------- the CLI
+def test_cli_bad_bounds_exit_2_with_one_line(tmp_path):
+    for option, value in (
+        ("--max-anchor-km", "-1"),
+        ("--max-anchor-speed", "0"),
+        ("--max-trip-increase", "1.5"),
+        ("--iterations", "0"),
+        ("--segments", "3"),
+    ):
+        r = subprocess.run(
+            [sys.executable, "-m", "tether_jax.cli", "suppress", "all", option, value, "--no-compile-cache"],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+            timeout=120,
+        )
+        assert r.returncode == 2, (option, r.stderr)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and option in lines[0], (option, r.stderr)
+        assert r.stdout == ""
+    assert list(tmp_path.iterdir()) == []
+
+
+CLI_SMALL = [
+    "--segments", str(N), "--residual-hours", str(RESIDUAL_H), "--max-dt", str(MAX_DT), "--iterations", "1",
+    "--no-compile-cache",
+]  # fmt: skip
+
+
+@pytest.mark.slow
+def test_cli_json_fields_and_nothing_written_without_out(designed, tmp_path, monkeypatch, capsys):
+    from tether_jax.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["suppress", "all", *CLI_SMALL, "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    for key in (
+        "residual_lateral_initial_km",
+        "residual_lateral_final_km",
+        "residual_vertical_initial_km",
+        "residual_vertical_final_km",
+        "trip_time_h",
+        "anchor_max_offset_km",
+        "anchor_max_speed_m_s",
+        "damper_mass_kg",
+        "harvested_energy_J",
+        "drive_work_J",
+        "iterations",
+        "wall_s",
+    ):
+        assert key in record and record[key] is not None, key
+    assert record["out"] is None and record["bounds_held"]
+    assert record["anchor_max_offset_km"] <= 10.0 and record["anchor_max_speed_m_s"] <= 2.0
+    assert record["harvested_energy_J"] >= 0.0
+    assert list(tmp_path.iterdir()) == []
+    # --out: the JSON and the figure, nothing else
+    assert main(["suppress", "all", *CLI_SMALL, "--out", "res"]) == 0
+    assert sorted(p.name for p in (tmp_path / "res").iterdir()) == ["suppress.json", "suppress.png"]
+    saved = json.loads((tmp_path / "res" / "suppress.json").read_text())
+    assert saved["residual_lateral_final_km"] == pytest.approx(record["residual_lateral_final_km"], rel=1e-9)

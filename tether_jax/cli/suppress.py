@@ -1,0 +1,190 @@
+"""``tether-jax suppress profile|anchor|dampers|all``: the residual-suppression design (issue 21). No physics here.
+
+Runs :func:`tether_jax.design.suppression.design_suppression` and re-simulates the paper's
+profile (initial) and the design (final) with ``tj.climb`` (solver ros2w) at ``--segments N``;
+the residuals printed are those re-simulations' (half peak-to-peak over the parked window).
+Every input is checked before anything is compiled (exit 2, one line). ``--out`` writes
+suppress.json and suppress.png (the counterweight's parked swing before and after), atomically;
+without it nothing is written.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from .common import add_output_options, emit
+
+SUPPRESS_FILES = """Output of `tether-jax suppress` (in --out DIR):
+  suppress.json  the printed record, the design (coefficients, springs), the objective's history, the checks
+  suppress.png   the counterweight's lateral and vertical swing after arrival, before and after (tj.climb)"""
+
+#: the record's keys, in the order printed
+FIELDS = (
+    "means",
+    "residual_lateral_initial_km",
+    "residual_lateral_final_km",
+    "residual_vertical_initial_km",
+    "residual_vertical_final_km",
+    "trip_time_h",
+    "anchor_max_offset_km",
+    "anchor_max_speed_m_s",
+    "damper_mass_kg",
+    "harvested_energy_J",
+    "drive_work_J",
+    "iterations",
+    "wall_s",
+)
+
+
+def register(sub) -> None:
+    """Add the ``suppress`` subcommand to the parser's subcommands."""
+    import argparse
+
+    p = sub.add_parser(
+        "suppress",
+        help="design the residual oscillation's suppression by gradients: profile, anchor, dampers or all",
+        epilog=SUPPRESS_FILES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("means", choices=("profile", "anchor", "dampers", "all"), help="which means to design")
+    p.add_argument("--latitude", type=float, default=30.0, help="anchor latitude (deg), default 30")
+    p.add_argument("--speed", type=float, default=50.0, help="the climber's cruise speed (m/s), default 50")
+    p.add_argument("--segments", type=int, default=100, help="number of segments n (design and re-simulation), default 100")
+    p.add_argument("--max-anchor-km", type=float, default=10.0, help="D_max, the anchor's largest offset (km), default 10")
+    p.add_argument("--max-anchor-speed", type=float, default=2.0, help="V_max, the anchor's largest speed (m/s), default 2")
+    p.add_argument(
+        "--max-trip-increase", type=float, default=0.1, help="the trip time's largest relative increase, default 0.1"
+    )
+    p.add_argument("--max-damper-kg", type=float, default=1000.0, help="the dampers' largest mass (kg), default 1000")
+    p.add_argument("--harmonics", type=int, default=3, help="K, terms of the profile's and the anchor's series, default 3")
+    p.add_argument("--iterations", type=int, default=20, help="L-BFGS-B's iteration cap, default 20")
+    p.add_argument("--residual-hours", type=float, default=140.0, help="the parked window (h), default 140")
+    p.add_argument("--max-dt", type=float, default=100.0, help="the ros2w engine's largest step (s), default 100")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    add_output_options(p, None, "suppress.json and suppress.png")
+    p.set_defaults(func=cmd_suppress)
+
+
+def _validate(args) -> None:
+    """Every input, before anything is compiled: one line naming the option, its value, the range."""
+    from .._base.validate import check_range, count
+
+    count("--segments", args.segments, 10, 5000)
+    count("--iterations", args.iterations, 1, 1000)
+    count("--harmonics", args.harmonics, 1, 20)
+    check_range("--latitude", args.latitude, -60.0, 60.0, "deg")
+    for name, value, unit in (
+        ("--speed", args.speed, "m/s"),
+        ("--max-anchor-km", args.max_anchor_km, "km"),
+        ("--max-anchor-speed", args.max_anchor_speed, "m/s"),
+        ("--max-damper-kg", args.max_damper_kg, "kg"),
+        ("--residual-hours", args.residual_hours, "h"),
+        ("--max-dt", args.max_dt, "s"),
+    ):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} = {value} is invalid: valid range is (0, inf) {unit}")
+    check_range("--max-trip-increase", args.max_trip_increase, 0.0, 1.0)
+    if args.speed > 500.0:
+        raise ValueError(f"--speed = {args.speed} is invalid: valid range is (0, 500] m/s")
+
+
+def _record(args, design, before, after, wall: float) -> dict:
+    """The printed record: the re-simulated residuals (km), the books and the bounds of the design."""
+    s0, s1 = before.summary(), after.summary()
+    checks = design.checks
+    return {
+        "means": args.means,
+        "n_segments": args.segments,
+        "latitude_deg": args.latitude,
+        "speed_m_s": args.speed,
+        "residual_hours": args.residual_hours,
+        "residual_lateral_initial_km": s0["residual_lateral_amplitude_km"],
+        "residual_lateral_final_km": s1["residual_lateral_amplitude_km"],
+        "residual_vertical_initial_km": s0["residual_vertical_amplitude_km"],
+        "residual_vertical_final_km": s1["residual_vertical_amplitude_km"],
+        "trip_time_h": checks["trip_time_h"],
+        "trip_time_initial_h": checks["trip_time_nominal_h"],
+        "anchor_max_offset_km": checks["anchor_max_offset_m"] / 1e3,
+        "anchor_max_speed_m_s": checks["anchor_max_speed_m_s"],
+        "damper_mass_kg": checks["damper_mass_kg"],
+        "harvested_energy_J": s1.get("harvested_energy_J", 0.0),
+        "drive_work_J": s1.get("drive_work_J", float(after.track["drive_work"][-1].sum())),
+        "iterations": design.iterations,
+        "evaluations": design.evaluations,
+        "objective_initial_km": design.objective_initial / 1e3,
+        "objective_final_km": design.objective_final / 1e3,
+        "bounds_held": bool(
+            checks["trip_within_bound"] and checks["anchor_within_bounds"] and checks["damper_mass_within_bound"]
+        ),
+        "optimizer": f"scipy L-BFGS-B: {design.message}",
+        "wall_s": wall,
+    }
+
+
+def _details(design) -> dict:
+    """What suppress.json adds to the record: the design itself, the history, the checks."""
+    p = design.climber.profile
+    out = {
+        "profile": {"sine": p.sine.tolist(), "cosine": p.cosine.tolist(), "stretch": float(p.stretch)},
+        "history": list(design.history),
+        "checks": design.checks,
+        "x": design.x.tolist(),
+    }
+    sup = design.suppression
+    if sup is not None and sup.dampers is not None:
+        out["damper_coefficients_N_s_m"] = sup.dampers.coefficients.tolist()
+    if sup is not None and sup.anchor_motion is not None:
+        a = sup.anchor_motion
+        out["anchor_m"] = {k: getattr(a, k).tolist() for k in ("east_sine", "east_cosine", "north_sine", "north_cosine")}
+        out["anchor_window_s"] = [float(a.start_time), float(a.end_time)]
+    return out
+
+
+def cmd_suppress(args) -> int:
+    _validate(args)
+    from .._base.outputs import output_dir, saved_path, say_not_saved, strict_json
+    from ..design.suppression import SuppressionBounds, design_suppression, resimulate_suppression
+    from ..physics.params import TetherParams
+
+    bounds = SuppressionBounds(
+        max_anchor_offset=args.max_anchor_km * 1e3,
+        max_anchor_speed=args.max_anchor_speed,
+        max_trip_increase=args.max_trip_increase,
+        max_damper_mass=args.max_damper_kg,
+    )
+    start = time.perf_counter()
+    with output_dir(args) as out:  # a refused folder costs nothing: before the run
+        params = TetherParams(n_segments=args.segments)
+        design = design_suppression(
+            args.means,
+            params,
+            args.latitude,
+            args.speed,
+            bounds=bounds,
+            iterations=args.iterations,
+            harmonics=args.harmonics,
+            residual_time=args.residual_hours * 3600.0,
+            max_dt=args.max_dt,
+        )
+        before = resimulate_suppression(design, params, with_design=False)
+        after = resimulate_suppression(design, params)
+        record = _record(args, design, before, after, time.perf_counter() - start)
+        record["out"] = saved_path(args)
+        if out is not None:
+            from ..studies.suppression_plots import plot_suppression
+
+            plot_suppression(record, before, after, out.file("suppress.png"))
+            with open(out.file("suppress.json"), "w") as f:
+                f.write(strict_json({**record, **_details(design)}, indent=1))
+    emit(args, record, _summary(record))
+    say_not_saved(args)
+    return 0
+
+
+def _summary(record: dict) -> list[str]:
+    lines = []
+    for key in FIELDS + ("bounds_held", "optimizer", "out"):
+        v = record[key]
+        lines.append(f"{key:<30}{v:.6g}" if isinstance(v, float) else f"{key:<30}{v}")
+    return lines
