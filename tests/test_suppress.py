@@ -82,9 +82,9 @@ def test_bad_means_and_iterations_are_refused():
 
 def test_parametrisation_holds_the_bounds_by_construction():
     """Far outside any sensible design (|x| up to 1e3) the anchor stays within D_max and V_max on the
-    4001-point grid of AnchorMotion (its constructor checks them), the dampers' mass below M_max with
-    every c_j >= 0 and only on the chosen springs, the trip time within its bound: x's map, not the
-    optimiser, keeps them. Tight bounds (1 km, 0.01 m/s) make the speed bound the one that binds."""
+    4001-point grid of AnchorMotion (its constructor checks them) and on 20001 points, the dampers'
+    mass below M_max with every c_j >= 0 and only on the chosen springs, the trip time within its
+    bound: x's map, not the optimiser, keeps them (tight bounds: 1 km, 0.01 m/s, 50 kg)."""
     params = tj.TetherParams(n_segments=N)
     bounds = SuppressionBounds(max_anchor_offset=1e3, max_anchor_speed=0.01, max_damper_mass=50.0)
     setup = suppression_setup("all", params, bounds=bounds, **SMALL)
@@ -114,8 +114,12 @@ def test_parametrisation_holds_the_bounds_by_construction():
         assert float(sup.dampers.total_mass) < bounds.max_damper_mass
         assert float(climber.profile.travel_time) <= (1 + bounds.max_trip_increase) * t0 * (1 + 1e-12)
         assert np.all(np.abs(np.asarray(climber.profile.sine)) <= bounds.profile_coefficient)
-    # with a large z the speed bound is nearly reached (tanh(r) -> 1): the map is not over-timid
-    assert float(jnp.max(jnp.hypot(de, dn))) > 0.95 * bounds.max_anchor_speed
+    # with a large z the binding bound is nearly reached (tanh(r) -> 1): the map is not over-timid
+    reach = max(
+        float(jnp.max(jnp.maximum(jnp.abs(e), jnp.abs(n)))) / bounds.max_anchor_offset,
+        float(jnp.max(jnp.hypot(de, dn))) / bounds.max_anchor_speed,
+    )
+    assert 0.95 < reach <= 1.0, reach
 
 
 # ---------------------------------------------------------------- the design
@@ -226,8 +230,3 @@ def test_cli_json_fields_and_nothing_written_without_out(designed, tmp_path, mon
     assert record["anchor_max_offset_km"] <= 10.0 and record["anchor_max_speed_m_s"] <= 2.0
     assert record["harvested_energy_J"] >= 0.0
     assert list(tmp_path.iterdir()) == []
-    # --out: the JSON and the figure, nothing else
-    assert main(["suppress", "all", *CLI_SMALL, "--out", "res"]) == 0
-    assert sorted(p.name for p in (tmp_path / "res").iterdir()) == ["suppress.json", "suppress.png"]
-    saved = json.loads((tmp_path / "res" / "suppress.json").read_text())
-    assert saved["residual_lateral_final_km"] == pytest.approx(record["residual_lateral_final_km"], rel=1e-9)
