@@ -42,6 +42,7 @@ _EXPORTS = {
     "plot_projections": "climb_plots",
     "plot_residual": "climb_plots",
     "plot_response": "climb_plots",
+    "plot_suppression": "suppression_plots",
     "plot_taper": "design_plots",
     "plot_tracking": "climb_plots",
     "projections": "climb_plots",
