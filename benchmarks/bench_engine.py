@@ -37,6 +37,11 @@ def _summary_errors(s, ref):
     return rel, worst
 
 
+def _f(x, digits=3):
+    """``x`` to ``digits`` decimals, or "n/a" (a number the run cannot give: the summary's None)."""
+    return "n/a" if x is None else f"{x:.{digits}f}"
+
+
 def _balance(c):
     drive = float(np.max(np.abs(np.sum(np.asarray(c.track["drive_work"]), axis=-1))))
     return float(np.max(np.abs(c.energy_balance))) / drive
@@ -58,12 +63,12 @@ def whole_case(p, eq) -> list[str]:
         if ref is None:
             ref = s
         rel, worst = _summary_errors(s, ref)
-        st = c.stats
+        st = {k: (0.0 if v is None else v) for k, v in dict(c.stats).items()}
         rows.append(
             f"| {name} | {st['steps']:,} | {st['solve_time_s']:.1f} | {st.get('compile_time_s', 0.0):.1f} | "
-            f"{total:.1f} | {s['max_lateral_deflection_km']:.3f} | {s['residual_lateral_amplitude_km']:.3f} | "
-            f"{s['residual_vertical_amplitude_km']:.3f} | {s['residual_lateral_period_h']:.2f} | "
-            f"{s['residual_vertical_period_h']:.2f} | {rel[worst]:.1e} ({worst}) | {_balance(c):.1e} |"
+            f"{total:.1f} | {_f(s['max_lateral_deflection_km'])} | {_f(s['residual_lateral_amplitude_km'])} | "
+            f"{_f(s['residual_vertical_amplitude_km'])} | {_f(s['residual_lateral_period_h'], 2)} | "
+            f"{_f(s['residual_vertical_period_h'], 2)} | {rel[worst]:.1e} ({worst}) | {_balance(c):.1e} |"
         )
         print(rows[-1], flush=True)
     return [
