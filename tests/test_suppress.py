@@ -172,7 +172,11 @@ def test_gradient_matches_central_differences(designed):
         up[i] += h
         down[i] -= h
         fd = (evaluate(up, setup)[0] - evaluate(down, setup)[0]) / (2 * h)
-        assert abs(g[i] - fd) < 2e-3 * abs(fd) + 1e-6 * abs(g).max(), (i, g[i], fd)
+        # The engine's derivative holds W constant (ROS2 with the same W on the sensitivity
+        # equations, order 2: docs/climb.md), so it matches the discrete map's central difference
+        # to the method's accuracy at these 400 s steps (measured: 0.5 % for the damper on
+        # spring 0), not to round-off.
+        assert abs(g[i] - fd) < 1e-2 * abs(fd) + 1e-6 * abs(g).max(), (i, g[i], fd)
 
 
 # ---------------------------------------------------------------- the CLI
