@@ -20,57 +20,10 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jax import lax
 
+from tether_jax.integrate.blocktri import ThomasFactor, thomas_factor, thomas_solve  # noqa: F401
 
-class ThomasFactor(eqx.Module):
-    """inv(D'_i) and G_i = inv(D'_i) U_i of the block LU, with the lower blocks."""
-
-    dinv: jax.Array  # (n, b, b)
-    g: jax.Array  # (n-1, b, b)
-    lower: jax.Array  # (n-1, b, b)
-
-
-def thomas_factor(lower, diag, upper) -> ThomasFactor:
-    def step(dinv_prev_u, xs):
-        g_prev = dinv_prev_u
-        l_prev, d, u = xs
-        dp = d - l_prev @ g_prev
-        dinv = jnp.linalg.inv(dp)
-        return dinv @ u, (dinv, dinv @ u)
-
-    dinv0 = jnp.linalg.inv(diag[0])
-    g0 = dinv0 @ upper[0]
-    # Rows 1 .. n-2 have an upper block; row n-1 does not (pad with zeros).
-    u_pad = jnp.concatenate([upper[1:], jnp.zeros_like(upper[:1])], axis=0)
-    _, (dinvs, gs) = lax.scan(step, g0, (lower, diag[1:], u_pad))
-    dinv = jnp.concatenate([dinv0[None], dinvs], axis=0)
-    g = jnp.concatenate([g0[None], gs[:-1]], axis=0)
-    return ThomasFactor(dinv, g, lower)
-
-
-def thomas_solve(f: ThomasFactor, rhs):
-    """Solve with the factor; ``rhs`` (n, b) or (n, b, k)."""
-    vec = rhs.ndim == 2
-    r = rhs[..., None] if vec else rhs
-
-    def fwd(y_prev, xs):
-        dinv, l_prev, ri = xs
-        y = dinv @ (ri - l_prev @ y_prev)
-        return y, y
-
-    y0 = f.dinv[0] @ r[0]
-    _, ys = lax.scan(fwd, y0, (f.dinv[1:], f.lower, r[1:]))
-    y = jnp.concatenate([y0[None], ys], axis=0)
-
-    def bwd(x_next, xs):
-        gi, yi = xs
-        x = yi - gi @ x_next
-        return x, x
-
-    _, xs = lax.scan(bwd, y[-1], (f.g, y[:-1]), reverse=True)
-    x = jnp.concatenate([xs, y[-1:]], axis=0)
-    return x[..., 0] if vec else x
+# The block Thomas factor and solve are the package's (tether_jax.integrate.blocktri).
 
 
 def cr_solve(lower, diag, upper, rhs):

@@ -69,7 +69,6 @@ _EXPORTS = {
     "estimate_memory": "free",
     "final_arrays": "climb_chunk",
     "first_track": "climb_chunk",
-    "fixed_contact_field": "climb_w",
     "initial_climb_state": "climb_setup",
     "local_jacobian": "climb_w",
     "nominal_plan": "rosw_traced",

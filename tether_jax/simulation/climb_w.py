@@ -45,7 +45,7 @@ __all__ = [
     "ClimbParts",
     "StepBorder",
     "TetherW",
-    "fixed_contact_field", "state_field",
+    "state_field",
     "local_jacobian",
     "step_border",
     "tether_w",
@@ -83,29 +83,11 @@ def _rest(y: ClimbState):
     return (y.elevator, y.damping_work, y.tidal_work, y.damper_work, y.anchor_work, y.anchor_offset)
 
 
-def fixed_contact_args(args: ClimbArgs, contact) -> ClimbArgs:
-    """``args`` with the (one) climber's contact spring held at ``contact``."""
-    geometry = args.geometry
-    geo = type(geometry)(geometry.tangents, geometry.arc, geometry.vertical, jnp.reshape(contact, (1,)))
-    return eqx.tree_at(lambda a: a.geometry, args, geo, is_leaf=lambda x: x is None)
-
-
 def state_field(parts: ClimbParts, args: ClimbArgs):
     """``f(t, (yt, z)) -> (dyt, dz)``: the climb field, each climber's contact from the state (rule 22)."""
 
     def f(t, y):
         dy, _ = climb_field(t, parts.join(*y), args, axis=-1)
-        return parts.split(dy)
-
-    return f
-
-
-def fixed_contact_field(parts: ClimbParts, args: ClimbArgs, contact):
-    """``f((yt, z)) -> (dyt, dz)`` at time t: the climb field with the contact spring held at ``contact``."""
-    fixed = fixed_contact_args(args, contact)
-
-    def f(t, y):
-        dy, _ = climb_field(t, parts.join(*y), fixed, axis=-1)
         return parts.split(dy)
 
     return f

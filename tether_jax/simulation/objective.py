@@ -432,10 +432,17 @@ def _outputs(params, climber, problem, solver):
     # Each climb save from the stretch that holds it (a boundary save from
     # either: the same state).
     climb_lat = jnp.max(climb_max, axis=0)
+    steps = jnp.sum(climb_steps) + sol.stats["num_steps"]
+    ok = ok_climb & ok_park & run.eq.feasible
+    return _assemble(profile, climb_lat, park_lat, cw_lat, cw_vert, u, ts_park, steps, k_last - run.k0, ok)
+
+
+def _assemble(profile, climb_lat, park_lat, cw_lat, cw_vert, u, ts_park, steps, switches, ok) -> ClimbOutputs:
+    """The :class:`ClimbOutputs` of the saved series (both engines): NaN outputs unless ``ok`` and finite."""
     series = jnp.concatenate([climb_lat, park_lat])
     top = jnp.max(series)
     margin = peak_margin(series, top)
-    ok = ok_climb & ok_park & run.eq.feasible & jnp.all(jnp.isfinite(series))
+    ok = ok & jnp.all(jnp.isfinite(series))
     nan = jnp.asarray(jnp.nan)
 
     def guard(x):
@@ -453,8 +460,8 @@ def _outputs(params, climber, problem, solver):
         counterweight_lateral=cw_lat,
         counterweight_vertical=cw_vert,
         parked_ts=ts_park,
-        steps=jnp.sum(climb_steps) + sol.stats["num_steps"],
-        switches=k_last - run.k0,
+        steps=steps,
+        switches=switches,
         successful=ok,
     )
 
@@ -487,31 +494,10 @@ def _rosw_outputs(params, climber, problem, suppression=None):
     park_lat = at(q["max_lateral"], ts_park, plan.park_steps)
     cw_lat = at(q["cw_lateral"], ts_park, plan.park_steps)
     cw_vert = at(q["cw_vertical"], ts_park, plan.park_steps)
-    series = jnp.concatenate([climb_lat, park_lat])
-    top = jnp.max(series)
-    margin = peak_margin(series, top)
-    ok = ok & jnp.all(jnp.isfinite(series))
-    nan = jnp.asarray(jnp.nan)
-
-    def guard(x):
-        return jnp.where(ok, x, nan)
-
-    return ClimbOutputs(
-        trip_time=profile.travel_time,
-        max_lateral=guard(top),
-        max_lateral_margin=guard(margin),
-        smooth_max_lateral=ok & (margin > SMOOTH_MARGIN),
-        residual_rms_lateral=guard(rms_amplitude(cw_lat, u)),
-        residual_rms_vertical=guard(rms_amplitude(cw_vert, u)),
-        residual_amplitude_lateral=guard(0.5 * (jnp.max(cw_lat) - jnp.min(cw_lat))),
-        residual_amplitude_vertical=guard(0.5 * (jnp.max(cw_vert) - jnp.min(cw_vert))),
-        counterweight_lateral=cw_lat,
-        counterweight_vertical=cw_vert,
-        parked_ts=ts_park,
-        steps=jnp.asarray(plan.n_steps),
-        switches=jnp.asarray(len(plan.cross_nodes)),
-        successful=ok,
-    )
+    return _assemble(
+        profile, climb_lat, park_lat, cw_lat, cw_vert, u, ts_park, jnp.asarray(plan.n_steps),
+        jnp.asarray(len(plan.cross_nodes)), ok,
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------- compiled derivatives
