@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 import tether_jax as tj
-from tether_jax.integrate.options import OLD_KEYWORDS, resolve_options
+from tether_jax.integrate.options import AUTO_ROSW_MIN_SEGMENTS, OLD_KEYWORDS, auto_solver, resolve_options
 from tether_jax.simulation.batch import climb_batch
 from tether_jax.simulation.climbing import climb, paper_climber_shim
 
@@ -79,6 +79,9 @@ def test_every_field_has_a_test_value():
 @pytest.mark.parametrize("entry", ["simulate", "climb", "climb_batch"])
 def test_defaults_are_the_old_signatures(entry):
     resolved = resolve_options(entry)
+    if entry == "climb":  # "auto" stays for the climb to pick; below 500 segments it is the old dopri8
+        assert resolved[0].solver == "auto"
+        resolved = (auto_solver(resolved[0], AUTO_ROSW_MIN_SEGMENTS - 1, 1), *resolved[1:])
     fields = {f: getattr(obj, f) for obj in resolved for f in (x.name for x in dataclasses.fields(obj))}
     for name, value in OLD_DEFAULTS[entry].items():
         assert fields[name] == value, name
@@ -314,3 +317,33 @@ def test_our_code_uses_the_option_objects():
             for line, name, bad in old_keyword_calls(path.read_text()):
                 offenders.append(f"{path.relative_to(REPO)}:{line}: {name}({', '.join(bad)}=...)")
     assert not offenders, "old keywords in our own calls:\n" + "\n".join(offenders)
+
+
+@pytest.mark.parametrize(
+    ("n", "k", "native", "expected"),
+    [
+        (AUTO_ROSW_MIN_SEGMENTS, 1, None, "ros2w"),
+        (AUTO_ROSW_MIN_SEGMENTS, 1, False, "ros2w"),
+        (1000, 1, True, "dopri8"),  # the native kernel required: the explicit solver it steps
+        (1000, 2, None, "dopri8"),  # ros2w carries one climber
+        (AUTO_ROSW_MIN_SEGMENTS - 1, 1, None, "dopri8"),  # the node waves are slow and physical there
+    ],
+)
+def test_auto_picks_the_climb_engine(n, k, native, expected):
+    solve = auto_solver(tj.SolveOptions(native=native), n, k)
+    assert solve.solver == expected
+    # nothing else moves: the run below the threshold is the run of before, fingerprints included
+    assert dataclasses.replace(solve, solver="auto") == tj.SolveOptions(native=native)
+    # a solver given is kept
+    assert auto_solver(tj.SolveOptions(solver="tsit5"), n, k).solver == "tsit5"
+
+
+def test_auto_is_dopri8_for_simulate_and_batches():
+    for entry in ("simulate", "climb_batch"):
+        assert resolve_options(entry)[0].solver == "dopri8"
+
+
+def test_max_dt_needs_ros2w():
+    with pytest.raises(ValueError, match=r"max_dt = 50\.0 is invalid for solver = 'auto'.*solver='ros2w'"):
+        tj.SolveOptions(max_dt=50.0)
+    assert tj.SolveOptions(solver="ros2w", max_dt=50.0).max_dt == 50.0

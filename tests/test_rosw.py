@@ -243,7 +243,8 @@ def test_traced_rosw_is_the_same_engine_and_differentiates(small_climb):
     [
         (["--solver", "ros2w", "--max-dt", "-5"], "--max-dt = -5.0"),
         (["--solver", "ros2w", "--max-dt", "nan"], "--max-dt = nan"),
-        (["--max-dt", "50"], "--max-dt = 50 is invalid with --solver dopri8"),
+        (["--max-dt", "50"], "--max-dt = 50 is invalid with --solver auto: it is ros2w's step (add --solver ros2w)"),
+        (["--solver", "dopri8", "--max-dt", "50"], "--max-dt = 50 is invalid with --solver dopri8"),
     ],
 )
 def test_cli_refuses_bad_max_dt_before_anything_runs(capsys, tmp_path, extra, needle):

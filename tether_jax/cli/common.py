@@ -248,8 +248,9 @@ def run_options(args, save: dict, checks: dict) -> dict:
 #: the solvers of --solver, the default first (tether_jax.integrate.methods.SOLVERS, not imported here:
 #: building the parser never loads the solvers)
 SOLVER_CHOICES = ("dopri8", "tsit5", "dopri5", "rk4_fixed")
-#: the climb's --solver: the explicit methods and the Rosenbrock-W engine (tether_jax.simulation.climb_rosw)
-CLIMB_SOLVER_CHOICES = (*SOLVER_CHOICES, "ros2w")
+#: the climb's --solver, the default first: "auto" (ros2w for one climber at n >= 500, else dopri8:
+#: tether_jax.integrate.options.auto_solver), the explicit methods and the Rosenbrock-W engine
+CLIMB_SOLVER_CHOICES = ("auto", *SOLVER_CHOICES, "ros2w")
 
 
 def add_solve_options(
@@ -273,7 +274,16 @@ def add_solve_options(
     # imported here for import cost: the defaults' module, not the solvers
     from ..simulation.climb_limits import DEFAULT_MAX_CHUNKS, DEFAULT_MAX_MEMORY_BYTES
 
-    p.add_argument("--solver", choices=solvers, default=solvers[0])
+    p.add_argument(
+        "--solver",
+        choices=solvers,
+        default=solvers[0],
+        help=(
+            "default auto: ros2w (the Rosenbrock-W engine) for one climber at --segments >= 500, else dopri8"
+            if "auto" in solvers
+            else "default dopri8"
+        ),
+    )
     if "ros2w" in solvers:
         p.add_argument(
             "--max-dt",
@@ -330,6 +340,8 @@ def check_solve_options(args) -> None:
     ):
         positive(name, value)
     if getattr(args, "max_dt", None) is not None and args.solver != "ros2w":
-        raise ValueError(f"--max-dt = {args.max_dt:g} is invalid with --solver {args.solver}: it is ros2w's step")
+        raise ValueError(
+            f"--max-dt = {args.max_dt:g} is invalid with --solver {args.solver}: it is ros2w's step (add --solver ros2w)"
+        )
     positive("--max-steps", args.max_steps, integer=True)
     positive("--max-chunks", args.max_chunks, integer=True)

@@ -8,6 +8,8 @@ from .._base.lazy import lazy_exports
 
 #: public name -> the submodule that defines it
 _EXPORTS = {
+    "AUTO": "options",
+    "AUTO_ROSW_MIN_SEGMENTS": "options",
     "CheckpointError": "checkpoints",
     "CheckpointWarning": "checkpoints",
     "Checkpoints": "checkpoints",
@@ -43,6 +45,7 @@ _EXPORTS = {
     "UnrolledTsit5": "solvers",
     "as_options": "options",
     "atomic_write": "checkpoints",
+    "auto_solver": "options",
     "batch_mesh": "batching",
     "check_field": "state",
     "chunk_times": "setup",

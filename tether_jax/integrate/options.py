@@ -35,6 +35,8 @@ from .methods import SOLVERS
 __all__ = [
     "ENTRY_POINTS",
     "OLD_KEYWORDS",
+    "AUTO",
+    "AUTO_ROSW_MIN_SEGMENTS",
     "ROSW",
     "SOLVER_NAMES",
     "Checks",
@@ -42,13 +44,21 @@ __all__ = [
     "SaveOptions",
     "SolveOptions",
     "as_options",
+    "auto_solver",
     "resolve_options",
 ]
 
 #: the Rosenbrock-W climb engine's name (tether_jax.simulation.climb_rosw)
 ROSW = "ros2w"
-#: every solver name: the explicit Runge-Kutta methods, then the climbs' Rosenbrock-W engine
-SOLVER_NAMES = (*SOLVERS, ROSW)
+#: the default: the entry point picks (see :func:`auto_solver`)
+AUTO = "auto"
+#: "auto" climbs on ros2w from this many segments (one climber, native not required): there its
+#: 100 s steps are within 1e-3 of Dopri8 and 3x faster than Dopri8 with the native kernel (n = 1000,
+#: benchmarks/RESULTS.md); below it the node-scale waves are slow (2 c / l is 0.06 rad/s at n = 100)
+#: and physical, ros2w would have to resolve them, and Dopri8 is the cheaper of the two
+AUTO_ROSW_MIN_SEGMENTS = 500
+#: every solver name: "auto", the explicit Runge-Kutta methods, then the climbs' Rosenbrock-W engine
+SOLVER_NAMES = (AUTO, *SOLVERS, ROSW)
 #: the entry points that take the option objects
 ENTRY_POINTS = ("simulate", "climb", "climb_batch")
 #: the most steps one compiled chunk can count (diffrax's int32 step counter)
@@ -69,7 +79,10 @@ class SolveOptions:
     """How the state is advanced: the solver, its tolerances and step limits.
 
     Attributes:
-        solver: "dopri8" (default), "tsit5", "dopri5" (adaptive, PID step
+        solver: "auto" (default: "ros2w" for a ``climb`` of one climber at
+            ``n_segments`` >= :data:`AUTO_ROSW_MIN_SEGMENTS` unless ``native`` is
+            True, else "dopri8"; :func:`auto_solver`; ``stats["solver"]`` names the
+            one that ran), "dopri8", "tsit5", "dopri5" (adaptive, PID step
             control), "rk4_fixed" (classical RK4 at the constant ``fixed_dt``)
             or, climbs only, "ros2w" (the Rosenbrock-W engine: ROS2 with a
             frozen structured W on a planned grid of steps of at most
@@ -83,7 +96,7 @@ class SolveOptions:
         max_steps: step limit per chunk; None allows a mean step of 1 ms.
         max_dt: "ros2w" only: its largest step (s); None: 100 s. Steps also
             end at every node crossing, the start and arrival and the chunk
-            ends, and are at most 20 s in the speed's ramps.
+            ends, and are at most 2.5 s in the speed's ramps.
         native: the native CPU kernel (None: when available; True: require it;
             False: the pure-JAX solvers).
 
@@ -91,7 +104,7 @@ class SolveOptions:
     checkpoint's fingerprint is the one the keywords of before gave.
     """
 
-    solver: str = "dopri8"
+    solver: str = AUTO
     rtol: float = 1e-8
     atol: float | None = None
     velocity_atol: float | None = None
@@ -113,7 +126,10 @@ class SolveOptions:
         _choice("native", self.native, (None, True, False))
         _optional("max_dt", self.max_dt, "s")
         if self.max_dt is not None and self.solver != ROSW:
-            raise ValueError(f"max_dt = {self.max_dt!r} is invalid for solver = {self.solver!r}: it is ros2w's step")
+            raise ValueError(
+                f"max_dt = {self.max_dt!r} is invalid for solver = {self.solver!r}: it is ros2w's step "
+                "(give solver='ros2w' with it)"
+            )
 
 
 @dataclass(frozen=True)
@@ -287,11 +303,23 @@ def resolve_options(entry: str, solve=None, save=None, run=None, checks=None, ol
                 )
         if group == "solve" and obj.solver == ROSW and entry != "climb":
             raise ValueError(f"solver = 'ros2w' is invalid for {entry}: it is tether_jax.climb's engine")
+        if group == "solve" and obj.solver == AUTO and entry != "climb":
+            obj = dataclasses.replace(obj, solver="dopri8")  # the climb picks at its own call (auto_solver)
         fill = {k: v for k, v in _DEFAULTS[entry].get(group, {}).items() if getattr(obj, k) is None}
         out.append(dataclasses.replace(obj, **fill) if fill else obj)
     if old:
         _warn_old(entry, old)
     return tuple(out)
+
+
+def auto_solver(solve: SolveOptions, n_segments: int, n_climbers: int) -> SolveOptions:
+    """``solve`` with "auto" made the climb's solver: "ros2w" for one climber at ``n_segments`` >=
+    :data:`AUTO_ROSW_MIN_SEGMENTS` unless the native kernel is required (``native=True``), else
+    "dopri8" (so that a run below the threshold is the run of before, checkpoints included)."""
+    if solve.solver != AUTO:
+        return solve
+    rosw = n_segments >= AUTO_ROSW_MIN_SEGMENTS and n_climbers == 1 and solve.native is not True
+    return dataclasses.replace(solve, solver=ROSW if rosw else "dopri8")
 
 
 def _warn_old(entry: str, old: dict) -> None:

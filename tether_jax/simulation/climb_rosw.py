@@ -11,8 +11,9 @@ The step grid is planned before anything is compiled (:func:`plan_steps`):
 steps of at most ``max_dt`` (default :data:`DEFAULT_DT`), a boundary at every
 node crossing the speed profile predicts, at the start and the arrival (the
 drive/friction switch), at every chunk end, and steps of at most
-:data:`RAMP_DT` in the speed's ramps (measured: 20 s ramp steps take the energy
-books' error from 1.6e-2 to 6.8e-4 of the drive's work at n = 1000). Each step
+:data:`RAMP_DT` in the speed's ramps (measured: 20 s ramp steps took the energy
+books' error from 1.6e-2 to 6.8e-4 of the drive's work at n = 1000; 2.5 s ramp steps resolve the PI
+loop's oscillation, see RAMP_DT). Each step
 has fine steps about each crossing the profile predicts; the field finds the
 contact from the state (rule 22, as the explicit solvers) and W's border is
 taken at the state's contact at each step's start: the climber runs off its
@@ -79,8 +80,12 @@ __all__ = [
 ROSW = "ros2w"
 #: the default largest step (s): every summary number within 1e-3 of Dopri8 at n = 1000 (docs/climb.md)
 DEFAULT_DT = 100.0
-#: the largest step in the speed ramps (s)
-RAMP_DT = 20.0
+#: the largest step in the speed ramps (s). The ramps drive the PI loop's own oscillation (the
+#: paper's gains: sqrt(K_I / m_e) = 0.071 rad/s, an 89 s period, damping ratio 7e-4), which the drive's
+#: power carries: the energy books' error over the 1000 s acceleration ramp at 0 deg (n = 100 and
+#: 1000 alike) was 9.5e6 J (4 % of the ramp's drive work, beyond the energy check) at 20 s steps,
+#: 4.3e6 at 10 s, 1.4e6 at 5 s, 3.3e5 at 2.5 s (order 2 from 5 s down: h omega = 0.18 at 2.5 s)
+RAMP_DT = 2.5
 #: the windows about each predicted node crossing with steps of at most CROSSING_DT (s): the climber
 #: runs off its profile by up to about 1.5 % of its spring (1.4 km at n = 1000), so the crossing the
 #: field sees is that far (about 30 s at n = 1000) from the one the plan predicts, and W's border

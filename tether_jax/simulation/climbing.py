@@ -29,7 +29,15 @@ from ..equilibrium.feasibility import ensure_feasible
 from ..integrate.checkpoints import Checkpoints, fingerprint
 from ..integrate.chunks import run_chunks
 from ..integrate.methods import SOLVERS
-from ..integrate.options import ROSW, Checks, RunOptions, SaveOptions, SolveOptions, resolve_options
+from ..integrate.options import (
+    ROSW,
+    Checks,
+    RunOptions,
+    SaveOptions,
+    SolveOptions,
+    auto_solver,
+    resolve_options,
+)
 from ..physics.climber import (
     Climber,
     stack_climbers,
@@ -157,6 +165,7 @@ def climb(
         raise ValueError(f"suppression must be a tether_jax.physics.Suppression, got {type(suppression).__name__}")
     climbers = stack_climbers(climbers)
     system = equilibrium.system(params) if suppression is None else suppression.apply(equilibrium.system(params))
+    solve = auto_solver(solve, params.n_segments, int(np.size(np.asarray(climbers.mass))))
     rosw = solve.solver == ROSW
     if rosw:  # the Rosenbrock-W engine: pure JAX, one climber (climb_rosw)
         max_dt = check_rosw(climbers, solve)

@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from ..equilibrium.uniform import solve_equilibrium
-from ..integrate.options import RunOptions, SaveOptions, as_options
+from ..integrate.options import RunOptions, SaveOptions, SolveOptions, as_options
 from ..physics.climber import Climber
 from ..physics.control import SpeedProfile
 from ..physics.elevator import Coupling
@@ -97,6 +97,9 @@ def run_case(params: TetherParams, case: Case, out, *, log=print, progress=None,
         coupling=Coupling(r_min=case.r_min, reaction=case.reaction, parking=case.parking),
         **as_options(
             {
+                # the paper's studies on the explicit reference (not "auto"): their table has the
+                # speed-tracking transient at node crossings, which ros2w's steps do not resolve
+                "solver": "dopri8",
                 "atol": case.atol,
                 "snapshot_interval": 1800.0,
                 "checkpoint_dir": out / "checkpoints" / f"{case.tag}_n{params.n_segments}",
@@ -124,6 +127,7 @@ def tracking_study(params: TetherParams, out, log=print) -> dict:
             eq,
             Climber(prof),
             residual_time=1000.0,
+            solve=SolveOptions(solver="dopri8"),  # Fig. 15 is the tracking transient: the explicit reference
             save=SaveOptions(save_interval=5.0, chunk_duration=7200.0),
             run=RunOptions(progress=False),
         )
