@@ -96,7 +96,8 @@ class SolveOptions:
         max_steps: step limit per chunk; None allows a mean step of 1 ms.
         max_dt: "ros2w" only: its largest step (s); None: 100 s. Steps also
             end at every node crossing, the start and arrival and the chunk
-            ends, and are at most 2.5 s in the speed's ramps.
+            ends, and are at most 2.5 s in the speed's ramps (max_dt / 40
+            within 2.5-20 s: climb_rosw.ramp_dt).
         native: the native CPU kernel (None: when available; True: require it;
             False: the pure-JAX solvers).
 

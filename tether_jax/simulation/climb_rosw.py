@@ -64,12 +64,15 @@ from .climb_w import (
 __all__ = [
     "DEFAULT_DT",
     "RAMP_DT",
+    "RAMP_DT_MAX",
+    "RAMP_RATIO",
     "ROSW",
     "StepPlan",
     "advance",
     "check_rosw",
     "crossing_windows",
     "plan_steps",
+    "ramp_dt",
     "profile_events",
     "rosw_chunk",
     "rosw_chunk_solver",
@@ -84,8 +87,12 @@ DEFAULT_DT = 100.0
 #: paper's gains: sqrt(K_I / m_e) = 0.071 rad/s, an 89 s period, damping ratio 7e-4), which the drive's
 #: power carries: the energy books' error over the 1000 s acceleration ramp at 0 deg (n = 100 and
 #: 1000 alike) was 9.5e6 J (4 % of the ramp's drive work, beyond the energy check) at 20 s steps,
-#: 4.3e6 at 10 s, 1.4e6 at 5 s, 3.3e5 at 2.5 s (order 2 from 5 s down: h omega = 0.18 at 2.5 s)
+#: 4.3e6 at 10 s, 1.4e6 at 5 s, 3.3e5 at 2.5 s (order 2 from 5 s down: h omega = 0.18 at 2.5 s),
+#: at the default max_dt; a coarser max_dt (a design's 400 s) coarsens them with it (:func:`ramp_dt`)
 RAMP_DT = 2.5
+#: the ramp steps are at most max_dt / RAMP_RATIO (at least RAMP_DT, at most RAMP_DT_MAX)
+RAMP_RATIO = 40.0
+RAMP_DT_MAX = 20.0
 #: the windows about each predicted node crossing with steps of at most CROSSING_DT (s): the climber
 #: runs off its profile by up to about 1.5 % of its spring (1.4 km at n = 1000), so the crossing the
 #: field sees is that far (about 30 s at n = 1000) from the one the plan predicts, and W's border
@@ -95,6 +102,12 @@ CROSSING_REACH = 0.02
 CROSSING_DT = 5.0
 #: the profile's distance is sampled this often to find the node crossings (s)
 _SAMPLE = 1.0
+
+
+def ramp_dt(max_dt: float) -> float:
+    """The largest step in the speed's ramps for steps of at most ``max_dt`` (s): max_dt / RAMP_RATIO
+    within [RAMP_DT, RAMP_DT_MAX], and never above max_dt (2.5 s at the default 100 s, 10 s at 400 s)."""
+    return min(float(max_dt), min(max(float(max_dt) / RAMP_RATIO, RAMP_DT), RAMP_DT_MAX))
 
 
 def check_rosw(climbers, solve) -> float:
@@ -177,7 +190,7 @@ def plan_steps(climber, arc, t1: float, n_chunks: int, chunk_len: float, max_dt:
     crossings, nodes, (t_start, arrival), ramps = profile_events(climber, arc)
     bounds = [k * chunk_len for k in range(1, n_chunks)]
     events = np.concatenate([crossings, [t_start, arrival], bounds])
-    fine = [(a, b, min(RAMP_DT, max_dt)) for a, b in ramps] + crossing_windows(crossings, nodes, arc, climber, max_dt)
+    fine = [(a, b, ramp_dt(max_dt)) for a, b in ramps] + crossing_windows(crossings, nodes, arc, climber, max_dt)
     starts, lengths = plan_grid(0.0, t1, max_dt, events, fine)
     d_mid = _distance(climber, starts + 0.5 * lengths)
     contacts = np.clip(np.searchsorted(arc, d_mid, side="left"), 0, arc.shape[0] - 1).astype(np.int32)

@@ -36,7 +36,7 @@ from ..equilibrium.uniform import solve_equilibrium
 from ..integrate.rosenbrock import GAMMA, plan_grid, sample_steps
 from ..physics.climber import ClimbArgs
 from ..physics.dynamics import make_reference
-from .climb_rosw import RAMP_DT, advance, crossing_windows, profile_events
+from .climb_rosw import advance, crossing_windows, profile_events, ramp_dt
 from .climb_w import ClimbParts
 from .traced import distance_to_radius, start_state, traced_geometry
 
@@ -104,7 +104,7 @@ def nominal_plan(params, climber, problem) -> NominalPlan:
         if times[i] - times[keep[-1]] > 1e-6:
             keep.append(i)
     ev = times[keep]
-    fine = [(a, b, min(RAMP_DT, problem.max_dt)) for a, b in ramps]
+    fine = [(a, b, ramp_dt(problem.max_dt)) for a, b in ramps]
     fine += crossing_windows(crossings, nodes, arc, climber, problem.max_dt)  # tj.climb's grid, less its chunks
     starts, lengths = plan_grid(
         0.0, t_end, problem.max_dt, np.concatenate([crossings, [t_start, arrival]]), fine
