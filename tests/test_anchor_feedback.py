@@ -49,11 +49,25 @@ def _setup(p, eq, feedback, *, start_distance=100.0, mass=1.0, swing=None, seed=
     return climb_args(p, eq, climbers, coupling, sup), y0
 
 
-def _solve(args, y0, t1, ts=None, solver=None, rtol=1e-11, atol=1e-6):
-    term = diffrax.ODETerm(lambda t, y, a: climb_field(t, y, a)[0])
-    saveat = diffrax.SaveAt(ts=jnp.asarray(ts)) if ts is not None else diffrax.SaveAt(t1=True)
+def _derivative(t, y, args):
+    return climb_field(t, y, args)[0]
+
+
+#: one term for every solve: diffeqsolve is an ``eqx.filter_jit`` keyed on the vector field's identity
+#: (a new lambda per solve compiled every solve afresh) and on Python floats (t1 goes in as an array)
+TERM = diffrax.ODETerm(_derivative)
+#: saves of the two solve kinds: Dopri8 at rtol 1e-11 (the balances, the quadrature) and Tsit5 at
+#: rtol 1e-8 (the huge gains, the swing): each kind one compilation for every test that uses it
+DOPRI8_SAVES, TSIT5_SAVES = 1201, 301
+
+
+def _solve(args, y0, t1, solver=None, rtol=1e-11, atol=1e-6):
+    """The climb field from 0 to t1, saved at equal intervals (the final state is the last save)."""
+    solver = solver or diffrax.Dopri8()
+    saves = TSIT5_SAVES if isinstance(solver, diffrax.Tsit5) else DOPRI8_SAVES
+    ts = jnp.linspace(0.0, t1, saves)
     sol = diffrax.diffeqsolve(
-        term, solver or diffrax.Dopri8(), 0.0, t1, 1.0, y0, args=args, saveat=saveat,
+        TERM, solver, 0.0, jnp.asarray(t1), 1.0, y0, args=args, saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol), max_steps=400_000,
     )  # fmt: skip
     assert sol.result == diffrax.RESULTS.successful
@@ -103,8 +117,8 @@ def test_bounds_hold_on_a_run_with_huge_gains(tether):
     fb = AnchorFeedback(east_gain=10.0, north_gain=-10.0, east_rate_gain=1e3, ramp_time=10.0, max_offset=d_max)
     arc = np.asarray(tj.physics.arc_positions(eq))
     args, y0 = _setup(p, eq, fb, start_distance=float(0.5 * (arc[1] + arc[2])), mass=1000.0)
-    ts = np.linspace(0.0, 600.0, 301)
-    sol = _solve(args, y0, 600.0, ts=ts, solver=diffrax.Tsit5(), rtol=1e-8, atol=1e-4)
+    sol = _solve(args, y0, 600.0, solver=diffrax.Tsit5(), rtol=1e-8, atol=1e-4)
+    ts = np.asarray(sol.ts)
     offsets = np.asarray(sol.ys.anchor_offset)
     speed = np.asarray(jax.vmap(lambda t, y: jnp.linalg.norm(climb_field(t, y, args)[1]["anchor_rates"]))(
         jnp.asarray(ts), sol.ys
@@ -148,11 +162,9 @@ def test_zero_gains_are_the_fixed_anchor_exactly(tether):
         assert np.array_equal(np.asarray(d_fixed.elevator.velocities), np.asarray(d_fb.elevator.velocities))
         assert np.all(np.asarray(d_fb.anchor_offset) == 0.0) and float(d_fb.anchor_work) == 0.0
     # A fixed-step solve (an adaptive one's RMS error norm counts the extra, zero-error components):
-    term = diffrax.ODETerm(lambda t, y, a: climb_field(t, y, a)[0])
-
     def solve(a, y):
         sol = diffrax.diffeqsolve(
-            term, diffrax.Tsit5(), 0.0, 60.0, 0.5, y, args=a, stepsize_controller=diffrax.ConstantStepSize()
+            TERM, diffrax.Tsit5(), 0.0, 60.0, 0.5, y, args=a, stepsize_controller=diffrax.ConstantStepSize()
         )
         return _last(sol)
 
@@ -208,8 +220,8 @@ def test_anchor_work_is_the_quadrature_of_spring_0_force_times_the_law(tether):
     arc = np.asarray(tj.physics.arc_positions(eq))
     args, y0 = _setup(p, eq, fb, start_distance=float(arc[1]) + 1e3, seed=6)
     assert int(climb_field(0.0, y0, args)[1]["contact"][0]) == 2
-    ts = np.linspace(0.0, t1, 1201)
-    sol = _solve(args, y0, t1, ts=ts)
+    sol = _solve(args, y0, t1)
+    ts = np.asarray(sol.ts)
     dx, vv = np.asarray(sol.ys.tether.displacements), np.asarray(sol.ys.tether.velocities)
     off = np.asarray(sol.ys.anchor_offset)
     system = args.system
@@ -328,14 +340,15 @@ def test_native_contract_refuses_feedback(tether):
 
 
 @pytest.mark.slow
-def test_ros2w_energy_balance_with_feedback_is_of_dopri8s_order():
-    """n = 20, the paper's climber from t = 0 for 30 min (measured: max |balance| 8.3e6 J with
-    Dopri8, 2.0e6 J with ros2w at max_dt 100 s: both the climber's kink-energy order)."""
-    p = tj.TetherParams(n_segments=20)
-    eq = tj.solve_equilibrium(p, 30.0)
+def test_ros2w_energy_balance_with_feedback_is_of_dopri8s_order(tether):
+    """n = 10, the paper's climber from t = 0 for 30 min (measured: max |balance| 7.0e6 J with
+    Dopri8, 3.1e6 J with ros2w at max_dt 100 s: both the climber's kink-energy order). The
+    Dopri8 run has the tether, climber, options and chunks of the test above: its compiled chunk
+    serves this run too (at n = 20 this test cost a compilation of its own)."""
+    p, eq = tether
     sup = tj.physics.Suppression(anchor_motion=_feedback())
     climber = paper_climber(eq, p, start_time=0.0)
-    save = tj.SaveOptions(chunk_duration=1800.0, save_interval=60.0)
+    save = tj.SaveOptions(chunk_duration=300.0, save_interval=60.0)
     out = {}
     for solve in (tj.SolveOptions(rtol=1e-9, atol=1e-3), tj.SolveOptions(solver="ros2w", max_dt=100.0)):
         r = tj.climb(p, eq, climber, t1=1800.0, suppression=sup, solve=solve, save=save)
