@@ -205,16 +205,22 @@ def test_rosw_climb_matches_dopri8(small_climb):
 
 def test_traced_rosw_is_the_same_engine_and_differentiates(small_climb):
     """climb_outputs(ClimbProblem(solver='ros2w')) against tj.climb on the same engine, and its
-    derivative with respect to the climber's mass against a central difference."""
+    derivative with respect to the climber's mass against a central difference.
+
+    One compiled climb_jvp serves all three evaluations: its primal is climb_outputs (jvp's own
+    primal), so the central difference of the values uses no second compilation (climb_outputs
+    itself is not jitted: called eagerly it retraced and recompiled its scans at every call)."""
     import equinox as eqx
 
-    from tether_jax.simulation.objective import ClimbProblem, climb_jvp, climb_outputs
+    from tether_jax.simulation.objective import ClimbProblem, climb_jvp
 
     params, eq, climber, _, ros = small_climb
     problem = ClimbProblem(
         latitude_deg=30.0, residual_time=6 * 3600.0, to_geo=False, solver="ros2w", max_dt=50.0, saves=181
     )
-    out = climb_outputs(params, climber, problem)
+    zp = jax.tree_util.tree_map(jnp.zeros_like, params)
+    dc = eqx.tree_at(lambda d: d.mass, jax.tree_util.tree_map(jnp.zeros_like, climber), jnp.asarray(1.0))
+    out, tangents = climb_jvp(params, climber, problem, zp, dc)
     s = ros.summary()
     assert bool(out.successful)
     # the two orchestrations' grids differ only by tj.climb's chunk ends
@@ -224,13 +230,11 @@ def test_traced_rosw_is_the_same_engine_and_differentiates(small_climb):
     assert abs(float(out.residual_amplitude_vertical) / 1e3 - s["residual_vertical_amplitude_km"]) < 2e-3 * s[
         "residual_vertical_amplitude_km"
     ]
-    zp = jax.tree_util.tree_map(jnp.zeros_like, params)
-    dc = eqx.tree_at(lambda d: d.mass, jax.tree_util.tree_map(jnp.zeros_like, climber), jnp.asarray(1.0))
-    _, tangents = climb_jvp(params, climber, problem, zp, dc)
     h = 1.0
 
     def rms(m):
-        return float(climb_outputs(params, eqx.tree_at(lambda c: c.mass, climber, jnp.asarray(m)), problem).residual_rms)
+        moved = eqx.tree_at(lambda c: c.mass, climber, jnp.asarray(m))
+        return float(climb_jvp(params, moved, problem, zp, dc)[0].residual_rms)
 
     fd = (rms(float(climber.mass) + h) - rms(float(climber.mass) - h)) / (2 * h)
     # W is a constant of the derivative (ROS2 on the sensitivity equations): it matches the discrete
