@@ -209,7 +209,7 @@ def test_traced_rosw_is_the_same_engine_and_differentiates(small_climb):
 
     One compiled climb_jvp serves all three evaluations: its primal is climb_outputs (jvp's own
     primal), so the central difference of the values uses no second compilation (climb_outputs
-    itself is not jitted: called eagerly it retraced and recompiled its scans at every call)."""
+    itself is not jitted: each eager call traced the whole climb again)."""
     import equinox as eqx
 
     from tether_jax.simulation.objective import ClimbProblem, climb_jvp
