@@ -189,12 +189,19 @@ def state_contact(args: ClimbArgs, parts: ClimbParts, y):
     return contact_spring(st.elevator.positions[0], r[:-1], args.geometry.tangents)
 
 
-def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe):
+def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axis=None):
     """``y0 = (yt, z)`` advanced over ``steps = (starts, lengths, contacts)`` by ROS2 with W frozen at
     ``y0`` (its tether part; the climber's part per step): ``(y_end, observe(y, y1) per step)``.
 
     The one stepping loop of the engine: :func:`rosw_chunk` (``tj.climb``) and the traced climb
-    outputs (:mod:`tether_jax.simulation.rosw_traced`) both call it."""
+    outputs (:mod:`tether_jax.simulation.rosw_traced`) both call it.
+
+    ``batch_axis``: the name of the ``jax.vmap`` axis this runs under, if any (a batch of climbs:
+    :func:`tether_jax.simulation.objective.climb_outputs_batch`). Under ``vmap`` the crossing test
+    of W's border columns is batched and ``lax.cond`` would run both branches at every step (a
+    6-column block solve per step and case); with the axis named, the test is made across the
+    batch (any case crossing), so the columns are solved only at the steps where some case crosses,
+    and each case keeps its own columns elsewhere: the same numbers."""
     starts, lengths, contacts = steps
 
     def posed(yy, t):  # a feedback anchor placed at the state (W's tether and climber parts read it)
@@ -216,7 +223,11 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe):
         k = state_contact(args, parts, y)
         f = field  # the physics' own contact rule (22): a crossing the plan misses by the climber's lag
         # W's border columns change only at a node crossing
-        z = lax.cond(k == k_prev, lambda: z_prev, lambda: border_columns(tw, k))
+        if batch_axis is None:
+            z = lax.cond(k == k_prev, lambda: z_prev, lambda: border_columns(tw, k))
+        else:  # an unbatched predicate: some case of the batch crosses here
+            some = lax.pmax((k != k_prev).astype(jnp.int32), batch_axis) > 0
+            z = lax.cond(some, lambda: jnp.where(k == k_prev, z_prev, border_columns(tw, k)), lambda: z_prev)
         jl = local_jacobian(posed(lax.stop_gradient(y), t), t, *lax.stop_gradient(y), k)
         border = step_border(tw, g, lax.stop_gradient(jl), k, lax.stop_gradient(jnp.minimum(GAMMA * h, g)), z)
         y1, _ = ros2_step(f, lambda r: w_solve(tw, g, border, k, r), t, h, y)

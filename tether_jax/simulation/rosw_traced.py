@@ -40,7 +40,7 @@ from .climb_rosw import RAMP_DT, advance, crossing_windows, profile_events
 from .climb_w import ClimbParts
 from .traced import distance_to_radius, start_state, traced_geometry
 
-__all__ = ["NominalPlan", "distance_leaf", "nominal_plan", "rosw_series"]
+__all__ = ["NominalPlan", "distance_leaf", "nominal_plan", "plan_conflict", "rosw_series"]
 
 #: the events of every plan, before the node crossings (their order in the traced event vector)
 _FIXED = ("zero", "start", "accel_end", "decel_start", "arrival", "end")
@@ -133,6 +133,16 @@ def nominal_plan(params, climber, problem) -> NominalPlan:
     )
 
 
+def plan_conflict(plan: NominalPlan, own: NominalPlan) -> str | None:
+    """Why a case whose own plan is ``own`` cannot run on ``plan`` (its grid moved with its events),
+    or None: it must cross the same nodes, and its events must come in the same order."""
+    if own.cross_nodes != plan.cross_nodes:
+        return f"it crosses nodes {list(own.cross_nodes)}, the plan {list(plan.cross_nodes)}"
+    if own.events != plan.events:
+        return "its events (ramp ends, node crossings, arrival) come in another order than the plan's"
+    return None
+
+
 def _crossing_times(climber, arc, plan: NominalPlan):
     """The traced times the profile reaches the crossing nodes: Newton from the nominal times, the
     last step differentiable (the implicit function's derivative)."""
@@ -158,9 +168,10 @@ def _crossing_times(climber, arc, plan: NominalPlan):
     return jax.vmap(one)(jnp.asarray(plan.cross_times), target)
 
 
-def rosw_series(params, climber, problem, plan: NominalPlan, suppression=None):
+def rosw_series(params, climber, problem, plan: NominalPlan, suppression=None, batch_axis=None):
     """The traced ros2w climb: (eq, adjusted climber, step ends (S + 1,), q at the step ends: a dict of
-    (S + 1,) series ``max_lateral``, ``cw_lateral``, ``cw_vertical``, ok)."""
+    (S + 1,) series ``max_lateral``, ``cw_lateral``, ``cw_vertical``, ok). ``batch_axis``: the
+    ``jax.vmap`` axis name of a batch of climbs (:func:`tether_jax.simulation.climb_rosw.advance`)."""
     eq = solve_equilibrium(params, problem.latitude_deg, throw=False)
     system = eq.system(params) if suppression is None else suppression.apply(eq.system(params))
     climber = _adjusted(params, climber, problem, eq)
@@ -187,7 +198,7 @@ def rosw_series(params, climber, problem, plan: NominalPlan, suppression=None):
     m = jnp.asarray(plan.interval)
     bounds = events[m] + jnp.asarray(plan.frac) * (events[m + 1] - events[m])
     q0 = _observe(geometry, y0.tether.displacements)
-    ends, ok = _steps(args, y0, bounds, plan)
+    ends, ok = _steps(args, y0, bounds, plan, batch_axis)
     q = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), q0, ends)
     return eq, climber, bounds, q, ok & eq.feasible
 
@@ -200,7 +211,7 @@ def _observe(geometry, dx):
     }
 
 
-def _steps(args, y0, bounds, plan: NominalPlan):
+def _steps(args, y0, bounds, plan: NominalPlan, batch_axis=None):
     """The step ends' observations (S,) and whether the state stayed finite."""
     parts = ClimbParts.of(y0)
     s, r = plan.n_steps, plan.refresh
@@ -216,7 +227,7 @@ def _steps(args, y0, bounds, plan: NominalPlan):
 
     @jax.checkpoint
     def block(y, xs):
-        y_end, q = advance(args, parts, g, y, xs, observe)
+        y_end, q = advance(args, parts, g, y, xs, observe, batch_axis)
         return y_end, q
 
     y_end, q = lax.scan(block, parts.split(y0), (starts, lengths, jnp.asarray(contacts)))
