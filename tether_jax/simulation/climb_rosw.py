@@ -70,6 +70,7 @@ __all__ = [
     "crossing_windows",
     "plan_steps",
     "profile_events",
+    "profile_map",
     "rosw_chunk",
     "rosw_chunk_solver",
     "state_contact",
@@ -100,9 +101,24 @@ def check_rosw(climbers, solve) -> float:
     return DEFAULT_DT if solve.max_dt is None else float(solve.max_dt)
 
 
+@eqx.filter_jit
+def _profile_at(profile, times, speed: bool):
+    return jax.vmap(jax.grad(profile.travelled) if speed else profile.travelled)(times)
+
+
+def profile_map(profile, times, speed: bool = False) -> np.ndarray:
+    """``profile.travelled`` (``speed``: its derivative) at the NumPy ``times``, compiled once per
+    power-of-two length (an eager ``vmap`` dispatched each primitive anew for every new length:
+    seconds per climb to plan, what a batch of climbs pays per case)."""
+    times = np.asarray(times, float)
+    n = times.shape[0]
+    size = 1 << max(4, (n - 1).bit_length())
+    padded = np.concatenate([times, np.full(size - n, times[-1] if n else 0.0)])
+    return np.asarray(_profile_at(profile, jnp.asarray(padded), speed))[:n]
+
+
 def _distance(climber, times):
-    prof = climber.profile
-    travelled = np.asarray(jax.vmap(prof.travelled)(jnp.asarray(times)))
+    travelled = profile_map(climber.profile, times)
     return float(climber.start_distance) + float(climber.direction) * travelled
 
 
@@ -141,7 +157,7 @@ def crossing_windows(crossings, nodes, arc, climber, max_dt: float) -> list:
     dt = min(CROSSING_DT, max_dt)
     arc0 = np.concatenate([[0.0], np.asarray(arc)])
     springs = np.diff(arc0)
-    speed = np.abs(np.asarray(jax.vmap(jax.grad(climber.profile.travelled))(jnp.asarray(crossings))))
+    speed = np.abs(profile_map(climber.profile, crossings, speed=True))
     out = []
     for c, node, v in sorted(zip(crossings, nodes, speed, strict=True)):
         longer = max(springs[node], springs[min(node + 1, len(springs) - 1)])

@@ -36,7 +36,7 @@ from ..equilibrium.uniform import solve_equilibrium
 from ..integrate.rosenbrock import GAMMA, plan_grid, sample_steps
 from ..physics.climber import ClimbArgs
 from ..physics.dynamics import make_reference
-from .climb_rosw import RAMP_DT, advance, crossing_windows, profile_events
+from .climb_rosw import RAMP_DT, advance, crossing_windows, profile_events, profile_map
 from .climb_w import ClimbParts
 from .traced import distance_to_radius, start_state, traced_geometry
 
@@ -112,9 +112,7 @@ def nominal_plan(params, climber, problem) -> NominalPlan:
     bounds = np.append(starts, t_end)
     m = np.clip(np.searchsorted(ev, bounds + 1e-6, side="right") - 1, 0, len(ev) - 2)
     frac = np.clip((bounds - ev[m]) / (ev[m + 1] - ev[m]), 0.0, 1.0)
-    d_mid = float(climber.start_distance) + float(climber.direction) * np.asarray(
-        jax.vmap(prof.travelled)(jnp.asarray(starts + 0.5 * lengths))
-    )
+    d_mid = float(climber.start_distance) + float(climber.direction) * profile_map(prof, starts + 0.5 * lengths)
     contacts = np.clip(np.searchsorted(arc, d_mid, side="left"), 0, arc.shape[0] - 1)
     u = np.linspace(0.0, 1.0, problem.saves)
     climb_j, _ = sample_steps(starts, lengths, u * arrival)
