@@ -15,6 +15,11 @@ direction (``climb_jvp``, d/d mass) and the reverse gradient
 (``climb_value_and_grad``, every float leaf), best of one call after
 compiling, for a 2,000 km climb parked 24 h and for the whole longest case.
 All in this process; ratios against the forward solve.
+
+(c) A batch on the ros2w engine (:func:`batch`): the 2,000 km climb parked 24 h of (b) at
+16 cruise speeds (45-55 m/s), ``climb_outputs_batch`` (one ``vmap``, one plan made at the
+middle case) against the same 16 cases by one compiled unbatched ``climb_outputs`` on the
+same plan, called in a loop: seconds per case both, and their ratio.
 """
 
 from __future__ import annotations
@@ -137,6 +142,58 @@ def derivatives(whole: bool) -> str:
     return row
 
 
+BATCH_SPEEDS = (45.0, 55.0)
+BATCH = 16
+
+
+def batch() -> str:
+    """The batch row (c): per case seconds of the compiled batch and of the compiled loop."""
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+
+    from tether_jax.simulation.objective import _batch_outputs, climb_outputs, climb_outputs_batch
+
+    p, c, _, _ = _grad_case(False)
+    speeds = np.linspace(*BATCH_SPEEDS, BATCH)
+    climbers = [eqx.tree_at(lambda x: x.profile.cruise_speed, c, jnp.asarray(v)) for v in speeds]
+    problem = _grad_case_problem()
+    c0 = time.perf_counter()
+    out = jax.block_until_ready(climb_outputs_batch(p, climbers, problem))  # plans, checks, compiles, runs
+    first_batch = time.perf_counter() - c0
+    mid = BATCH // 2
+    shared = problem.planned(p, climbers[mid])
+    stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *climbers)
+    t0 = time.perf_counter()
+    jax.block_until_ready(_batch_outputs(p, stacked, shared, True))
+    t_batch = (time.perf_counter() - t0) / BATCH
+    one = jax.jit(lambda cc: climb_outputs(p, cc, shared))
+    c0 = time.perf_counter()
+    jax.block_until_ready(one(climbers[0]))
+    first_one = time.perf_counter() - c0
+    t0 = time.perf_counter()
+    loop = [jax.block_until_ready(one(cc)) for cc in climbers]
+    t_loop = (time.perf_counter() - t0) / BATCH
+    diff = max(
+        abs(float(out.residual_rms[i]) - float(o.residual_rms)) / abs(float(o.residual_rms))
+        for i, o in enumerate(loop)
+    )
+    row = (
+        f"| {BATCH} x a 2,000 km climb parked 24 h ({BATCH_SPEEDS[0]:g}-{BATCH_SPEEDS[1]:g} m/s) | "
+        f"{shared.plan.n_steps:,} | {t_batch:.2f} | {t_loop:.2f} | {t_batch / t_loop:.2f} | "
+        f"{first_batch:.0f} / {first_one:.0f} | {diff:.1e} |"
+    )
+    print(row, flush=True)
+    return row
+
+
+def _grad_case_problem():
+    """The forward problem of :func:`_grad_case` (False), unplanned."""
+    from tether_jax.simulation.objective import ClimbProblem
+
+    return ClimbProblem(latitude_deg=LATITUDE, residual_time=24 * HOUR, to_geo=False, solver="ros2w")
+
+
 def main() -> str:
     import tether_jax as tj
 
@@ -152,6 +209,13 @@ def main() -> str:
         "| residual_rms (km) |",
         "|---|---|---|---|---|---|---|",
         *rows,
+        "",
+        f"### A batch on the ros2w engine (n = {N}, {LATITUDE:g} deg, max_dt 100 s, one plan at the middle case)",
+        "",
+        "| case | steps (plan) | batch per case (s) | loop per case (s) | batch / loop | first calls: batch incl. "
+        "plans and compile / one (s) | largest residual_rms difference batch vs loop |",
+        "|---|---|---|---|---|---|---|",
+        batch(),
         "",
     ]
     return "\n".join(lines)
