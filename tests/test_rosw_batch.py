@@ -113,7 +113,8 @@ def test_middle_member_matches_tj_climb(batch):
 def test_batch_refuses_cases_that_cross_other_nodes_before_compiling():
     params = tj.TetherParams(n_segments=N)
     climbers = [_climber(50.0, 1000.0), _climber(50.0, 1000.0, distance=1.0e6), _climber(50.0, 1000.0)]
-    with pytest.raises(ValueError, match=r"case 0 cannot share the plan of case 1: it crosses nodes \[0\], the plan \[\]") as err:
+    want = r"case 0 cannot share the plan of case 1: it crosses nodes \[0\], the plan \[\]"
+    with pytest.raises(ValueError, match=want) as err:
         climb_outputs_batch(params, [climbers[0], climbers[1]], _problem())
     assert "\n" not in str(err.value)
     plan = _problem().planned(params, climbers[0])

@@ -112,7 +112,8 @@ def nominal_plan(params, climber, problem) -> NominalPlan:
     bounds = np.append(starts, t_end)
     m = np.clip(np.searchsorted(ev, bounds + 1e-6, side="right") - 1, 0, len(ev) - 2)
     frac = np.clip((bounds - ev[m]) / (ev[m + 1] - ev[m]), 0.0, 1.0)
-    d_mid = float(climber.start_distance) + float(climber.direction) * profile_map(prof, starts + 0.5 * lengths)
+    travelled = profile_map(prof, starts + 0.5 * lengths)
+    d_mid = float(climber.start_distance) + float(climber.direction) * travelled
     contacts = np.clip(np.searchsorted(arc, d_mid, side="left"), 0, arc.shape[0] - 1)
     u = np.linspace(0.0, 1.0, problem.saves)
     climb_j, _ = sample_steps(starts, lengths, u * arrival)
