@@ -174,14 +174,13 @@ def batch() -> str:
     t0 = time.perf_counter()
     loop = [jax.block_until_ready(one(cc)) for cc in climbers]
     t_loop = (time.perf_counter() - t0) / BATCH
-    diff = max(
-        abs(float(out.residual_rms[i]) - float(o.residual_rms)) / abs(float(o.residual_rms))
-        for i, o in enumerate(loop)
-    )
+    rms_loop = np.array([float(o.residual_rms) for o in loop])
+    diff = float(np.max(np.abs(np.asarray(out.residual_rms) - rms_loop) / np.abs(rms_loop)))  # NaN stays NaN
+    ok = f"{int(np.sum(np.asarray(out.successful)))} / {sum(bool(o.successful) for o in loop)}"
     row = (
         f"| {BATCH} x a 2,000 km climb parked 24 h ({BATCH_SPEEDS[0]:g}-{BATCH_SPEEDS[1]:g} m/s) | "
         f"{shared.plan.n_steps:,} | {t_batch:.2f} | {t_loop:.2f} | {t_batch / t_loop:.2f} | "
-        f"{first_batch:.0f} / {first_one:.0f} | {diff:.1e} |"
+        f"{first_batch:.0f} / {first_one:.0f} | {ok} | {diff:.1e} |"
     )
     print(row, flush=True)
     return row
@@ -213,8 +212,8 @@ def main() -> str:
         f"### A batch on the ros2w engine (n = {N}, {LATITUDE:g} deg, max_dt 100 s, one plan at the middle case)",
         "",
         "| case | steps (plan) | batch per case (s) | loop per case (s) | batch / loop | first calls: batch incl. "
-        "plans and compile / one (s) | largest residual_rms difference batch vs loop |",
-        "|---|---|---|---|---|---|---|",
+        "plans and compile / one (s) | successful batch / loop | largest residual_rms difference batch vs loop |",
+        "|---|---|---|---|---|---|---|---|",
         batch(),
         "",
     ]

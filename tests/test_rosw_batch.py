@@ -3,7 +3,7 @@
 One ``jax.vmap`` of the traced ros2w climb over cases sharing one step plan (made at the middle case;
 each case's grid moves with its own events). Independent checks: each member against the same case run
 alone on its own plan (the method's own accuracy: the moved grid against the case's own grid, measured
-at most 1.4e-4 relative at n = 40 with speeds +-20 % of the plan's; asserted at 1e-3), the middle
+at most 1.3e-4 relative at n = 40 with speeds 40-60 m/s on one tether; asserted at 1e-3), the middle
 member against ``tj.climb(solver="ros2w")`` (test_rosw.py's comparison of the two orchestrations), and
 the refusal of cases that cross other nodes, before anything is compiled.
 """

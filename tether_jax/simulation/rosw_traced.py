@@ -142,29 +142,44 @@ def plan_conflict(plan: NominalPlan, own: NominalPlan) -> str | None:
     return None
 
 
+#: bisection steps of a crossing time on [start, arrival] before its Newton steps (2^-60 of the climb)
+_BISECT = 60
+
+
 def _crossing_times(climber, arc, plan: NominalPlan):
-    """The traced times the profile reaches the crossing nodes: Newton from the nominal times, the
-    last step differentiable (the implicit function's derivative)."""
+    """The traced times the profile reaches the crossing nodes: bisection on [start, arrival] (the
+    profile is monotone there), then Newton, the last step differentiable (the implicit function's
+    derivative). Not Newton from the nominal times: a case of a batch faster than the plan's
+    arrives before the plan's last crossings, where the profile is flat (Newton divided by 0)."""
     if not plan.cross_nodes:
         return jnp.zeros(0)
     prof = climber.profile
     sg = lax.stop_gradient
     nodes = jnp.asarray(plan.cross_nodes)
     target = arc[nodes]
+    sign = jnp.sign(climber.direction)
 
     def f(t, a):
         return climber.start_distance + climber.direction * prof.travelled(t) - a
 
     df = jax.grad(f)
 
-    def one(t0, a):
-        t = t0
-        for _ in range(3):
-            t = t - f(t, a) / df(t, a)
+    def one(a):
+        def halve(_, b):
+            lo, hi = b
+            mid = 0.5 * (lo + hi)
+            before = sign * f(mid, a) < 0
+            return jnp.where(before, mid, lo), jnp.where(before, hi, mid)
+
+        lo, hi = lax.fori_loop(0, _BISECT, halve, (sg(prof.start_time), sg(prof.end_time)))
+        t = 0.5 * (lo + hi)
+        for _ in range(2):
+            d = df(t, a)
+            t = t - jnp.where(d != 0, f(t, a) / jnp.where(d != 0, d, 1.0), 0.0)
         t = sg(t)
         return t - f(t, a) / sg(df(t, a))
 
-    return jax.vmap(one)(jnp.asarray(plan.cross_times), target)
+    return jax.vmap(one)(target)
 
 
 def rosw_series(params, climber, problem, plan: NominalPlan, suppression=None, batch_axis=None):
