@@ -74,6 +74,7 @@ __all__ = [
     "plan_steps",
     "ramp_dt",
     "profile_events",
+    "profile_map",
     "rosw_chunk",
     "rosw_chunk_solver",
     "state_contact",
@@ -118,9 +119,24 @@ def check_rosw(climbers, solve) -> float:
     return DEFAULT_DT if solve.max_dt is None else float(solve.max_dt)
 
 
+@eqx.filter_jit
+def _profile_at(profile, times, speed: bool):
+    return jax.vmap(jax.grad(profile.travelled) if speed else profile.travelled)(times)
+
+
+def profile_map(profile, times, speed: bool = False) -> np.ndarray:
+    """``profile.travelled`` (``speed``: its derivative) at the NumPy ``times``, compiled once per
+    power-of-two length (an eager ``vmap`` dispatched each primitive anew for every new length:
+    seconds per climb to plan, what a batch of climbs pays per case)."""
+    times = np.asarray(times, float)
+    n = times.shape[0]
+    size = 1 << max(4, (n - 1).bit_length())
+    padded = np.concatenate([times, np.full(size - n, times[-1] if n else 0.0)])
+    return np.asarray(_profile_at(profile, jnp.asarray(padded), speed))[:n]
+
+
 def _distance(climber, times):
-    prof = climber.profile
-    travelled = np.asarray(jax.vmap(prof.travelled)(jnp.asarray(times)))
+    travelled = profile_map(climber.profile, times)
     return float(climber.start_distance) + float(climber.direction) * travelled
 
 
@@ -159,7 +175,7 @@ def crossing_windows(crossings, nodes, arc, climber, max_dt: float) -> list:
     dt = min(CROSSING_DT, max_dt)
     arc0 = np.concatenate([[0.0], np.asarray(arc)])
     springs = np.diff(arc0)
-    speed = np.abs(np.asarray(jax.vmap(jax.grad(climber.profile.travelled))(jnp.asarray(crossings))))
+    speed = np.abs(profile_map(climber.profile, crossings, speed=True))
     out = []
     for c, node, v in sorted(zip(crossings, nodes, speed, strict=True)):
         longer = max(springs[node], springs[min(node + 1, len(springs) - 1)])
@@ -207,12 +223,19 @@ def state_contact(args: ClimbArgs, parts: ClimbParts, y):
     return contact_spring(st.elevator.positions[0], r[:-1], args.geometry.tangents)
 
 
-def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe):
+def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axis=None):
     """``y0 = (yt, z)`` advanced over ``steps = (starts, lengths, contacts)`` by ROS2 with W frozen at
     ``y0`` (its tether part; the climber's part per step): ``(y_end, observe(y, y1) per step)``.
 
     The one stepping loop of the engine: :func:`rosw_chunk` (``tj.climb``) and the traced climb
-    outputs (:mod:`tether_jax.simulation.rosw_traced`) both call it."""
+    outputs (:mod:`tether_jax.simulation.rosw_traced`) both call it.
+
+    ``batch_axis``: the name of the ``jax.vmap`` axis this runs under, if any (a batch of climbs:
+    :func:`tether_jax.simulation.objective.climb_outputs_batch`). Under ``vmap`` the crossing test
+    of W's border columns is batched and ``lax.cond`` would run both branches at every step (a
+    6-column block solve per step and case); with the axis named, the test is made across the
+    batch (any case crossing), so the columns are solved only at the steps where some case crosses,
+    and each case keeps its own columns elsewhere: the same numbers."""
     starts, lengths, contacts = steps
 
     def posed(yy, t):  # a feedback anchor placed at the state (W's tether and climber parts read it)
@@ -234,7 +257,11 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe):
         k = state_contact(args, parts, y)
         f = field  # the physics' own contact rule (22): a crossing the plan misses by the climber's lag
         # W's border columns change only at a node crossing
-        z = lax.cond(k == k_prev, lambda: z_prev, lambda: border_columns(tw, k))
+        if batch_axis is None:
+            z = lax.cond(k == k_prev, lambda: z_prev, lambda: border_columns(tw, k))
+        else:  # an unbatched predicate: some case of the batch crosses here
+            some = lax.pmax((k != k_prev).astype(jnp.int32), batch_axis) > 0
+            z = lax.cond(some, lambda: jnp.where(k == k_prev, z_prev, border_columns(tw, k)), lambda: z_prev)
         jl = local_jacobian(posed(lax.stop_gradient(y), t), t, *lax.stop_gradient(y), k)
         border = step_border(tw, g, lax.stop_gradient(jl), k, lax.stop_gradient(jnp.minimum(GAMMA * h, g)), z)
         y1, _ = ros2_step(f, lambda r: w_solve(tw, g, border, k, r), t, h, y)

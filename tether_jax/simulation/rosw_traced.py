@@ -36,11 +36,11 @@ from ..equilibrium.uniform import solve_equilibrium
 from ..integrate.rosenbrock import GAMMA, plan_grid, sample_steps
 from ..physics.climber import ClimbArgs
 from ..physics.dynamics import make_reference
-from .climb_rosw import advance, crossing_windows, profile_events, ramp_dt
+from .climb_rosw import advance, crossing_windows, profile_events, profile_map, ramp_dt
 from .climb_w import ClimbParts
 from .traced import distance_to_radius, start_state, traced_geometry
 
-__all__ = ["NominalPlan", "distance_leaf", "nominal_plan", "rosw_series"]
+__all__ = ["NominalPlan", "distance_leaf", "nominal_plan", "plan_conflict", "rosw_series"]
 
 #: the events of every plan, before the node crossings (their order in the traced event vector)
 _FIXED = ("zero", "start", "accel_end", "decel_start", "arrival", "end")
@@ -112,9 +112,8 @@ def nominal_plan(params, climber, problem) -> NominalPlan:
     bounds = np.append(starts, t_end)
     m = np.clip(np.searchsorted(ev, bounds + 1e-6, side="right") - 1, 0, len(ev) - 2)
     frac = np.clip((bounds - ev[m]) / (ev[m + 1] - ev[m]), 0.0, 1.0)
-    d_mid = float(climber.start_distance) + float(climber.direction) * np.asarray(
-        jax.vmap(prof.travelled)(jnp.asarray(starts + 0.5 * lengths))
-    )
+    travelled = profile_map(prof, starts + 0.5 * lengths)
+    d_mid = float(climber.start_distance) + float(climber.direction) * travelled
     contacts = np.clip(np.searchsorted(arc, d_mid, side="left"), 0, arc.shape[0] - 1)
     u = np.linspace(0.0, 1.0, problem.saves)
     climb_j, _ = sample_steps(starts, lengths, u * arrival)
@@ -133,34 +132,60 @@ def nominal_plan(params, climber, problem) -> NominalPlan:
     )
 
 
+def plan_conflict(plan: NominalPlan, own: NominalPlan) -> str | None:
+    """Why a case whose own plan is ``own`` cannot run on ``plan`` (its grid moved with its events),
+    or None: it must cross the same nodes, and its events must come in the same order."""
+    if own.cross_nodes != plan.cross_nodes:
+        return f"it crosses nodes {list(own.cross_nodes)}, the plan {list(plan.cross_nodes)}"
+    if own.events != plan.events:
+        return "its events (ramp ends, node crossings, arrival) come in another order than the plan's"
+    return None
+
+
+#: bisection steps of a crossing time on [start, arrival] before its Newton steps (2^-60 of the climb)
+_BISECT = 60
+
+
 def _crossing_times(climber, arc, plan: NominalPlan):
-    """The traced times the profile reaches the crossing nodes: Newton from the nominal times, the
-    last step differentiable (the implicit function's derivative)."""
+    """The traced times the profile reaches the crossing nodes: bisection on [start, arrival] (the
+    profile is monotone there), then Newton, the last step differentiable (the implicit function's
+    derivative). Not Newton from the nominal times: a case of a batch faster than the plan's
+    arrives before the plan's last crossings, where the profile is flat (Newton divided by 0)."""
     if not plan.cross_nodes:
         return jnp.zeros(0)
     prof = climber.profile
     sg = lax.stop_gradient
     nodes = jnp.asarray(plan.cross_nodes)
     target = arc[nodes]
+    sign = jnp.sign(climber.direction)
 
     def f(t, a):
         return climber.start_distance + climber.direction * prof.travelled(t) - a
 
     df = jax.grad(f)
 
-    def one(t0, a):
-        t = t0
-        for _ in range(3):
-            t = t - f(t, a) / df(t, a)
+    def one(a):
+        def halve(_, b):
+            lo, hi = b
+            mid = 0.5 * (lo + hi)
+            before = sign * f(mid, a) < 0
+            return jnp.where(before, mid, lo), jnp.where(before, hi, mid)
+
+        lo, hi = lax.fori_loop(0, _BISECT, halve, (sg(prof.start_time), sg(prof.end_time)))
+        t = 0.5 * (lo + hi)
+        for _ in range(2):
+            d = df(t, a)
+            t = t - jnp.where(d != 0, f(t, a) / jnp.where(d != 0, d, 1.0), 0.0)
         t = sg(t)
         return t - f(t, a) / sg(df(t, a))
 
-    return jax.vmap(one)(jnp.asarray(plan.cross_times), target)
+    return jax.vmap(one)(target)
 
 
-def rosw_series(params, climber, problem, plan: NominalPlan, suppression=None):
+def rosw_series(params, climber, problem, plan: NominalPlan, suppression=None, batch_axis=None):
     """The traced ros2w climb: (eq, adjusted climber, step ends (S + 1,), q at the step ends: a dict of
-    (S + 1,) series ``max_lateral``, ``cw_lateral``, ``cw_vertical``, ok)."""
+    (S + 1,) series ``max_lateral``, ``cw_lateral``, ``cw_vertical``, ok). ``batch_axis``: the
+    ``jax.vmap`` axis name of a batch of climbs (:func:`tether_jax.simulation.climb_rosw.advance`)."""
     eq = solve_equilibrium(params, problem.latitude_deg, throw=False)
     system = eq.system(params) if suppression is None else suppression.apply(eq.system(params))
     climber = _adjusted(params, climber, problem, eq)
@@ -187,7 +212,7 @@ def rosw_series(params, climber, problem, plan: NominalPlan, suppression=None):
     m = jnp.asarray(plan.interval)
     bounds = events[m] + jnp.asarray(plan.frac) * (events[m + 1] - events[m])
     q0 = _observe(geometry, y0.tether.displacements)
-    ends, ok = _steps(args, y0, bounds, plan)
+    ends, ok = _steps(args, y0, bounds, plan, batch_axis)
     q = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), q0, ends)
     return eq, climber, bounds, q, ok & eq.feasible
 
@@ -200,7 +225,7 @@ def _observe(geometry, dx):
     }
 
 
-def _steps(args, y0, bounds, plan: NominalPlan):
+def _steps(args, y0, bounds, plan: NominalPlan, batch_axis=None):
     """The step ends' observations (S,) and whether the state stayed finite."""
     parts = ClimbParts.of(y0)
     s, r = plan.n_steps, plan.refresh
@@ -216,7 +241,7 @@ def _steps(args, y0, bounds, plan: NominalPlan):
 
     @jax.checkpoint
     def block(y, xs):
-        y_end, q = advance(args, parts, g, y, xs, observe)
+        y_end, q = advance(args, parts, g, y, xs, observe, batch_axis)
         return y_end, q
 
     y_end, q = lax.scan(block, parts.split(y0), (starts, lengths, jnp.asarray(contacts)))
