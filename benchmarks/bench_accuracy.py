@@ -50,7 +50,7 @@ def compare(n: int, latitude=30.0, speed=50.0, reaction=True, tides=False, max_d
     eq = tj.solve_equilibrium(p, latitude)
     climber = tj.paper_climber(eq, p, speed=speed)
     coupling = Coupling(reaction=reaction)
-    ref = tj.climb(p, eq, climber, coupling=coupling, solve=tj.SolveOptions(native=None if not tides else False))
+    ref = tj.climb(p, eq, climber, coupling=coupling, solve=tj.SolveOptions(solver="dopri8", native=None if not tides else False))
     new = tj.climb(p, eq, climber, coupling=coupling, solve=tj.SolveOptions(solver="ros2w", max_dt=max_dt))
     a, b = _numbers(ref.summary()), _numbers(new.summary())
     rel = {k: abs(b[k] - a[k]) / max(abs(a[k]), 1e-12) for k in a if k in b}

@@ -50,11 +50,11 @@ def short_span(p, eq) -> list[str]:
     climber = tj.paper_climber(eq, p, speed=SPEED)
     save = tj.SaveOptions(chunk_duration=SPAN, save_interval=60.0)
     run = tj.RunOptions(progress=False)
-    ref = tj.climb(p, eq, climber, t1=SPAN, solve=tj.SolveOptions(rtol=1e-11, atol=1e-4), save=save, run=run)
+    ref = tj.climb(p, eq, climber, t1=SPAN, solve=tj.SolveOptions(solver="dopri8", rtol=1e-11, atol=1e-4), save=save, run=run)
     rows = []
     runs = [
-        ("ours: Dopri8, rtol 1e-8, atol 1 m", tj.SolveOptions(native=None)),
-        ("ours, pure JAX", tj.SolveOptions(native=False)),
+        ("ours: Dopri8, rtol 1e-8, atol 1 m", tj.SolveOptions(solver="dopri8", native=None)),
+        ("ours, pure JAX", tj.SolveOptions(solver="dopri8", native=False)),
         ("paper: RK4, fixed 0.05 s", tj.SolveOptions(solver="rk4_fixed", fixed_dt=0.05, native=None)),
     ]
     walls = {}
@@ -95,7 +95,7 @@ def whole_case(p, eq, atol, rtol=1e-8, native=None):
         p,
         eq,
         tj.paper_climber(eq, p, speed=SPEED),
-        solve=tj.SolveOptions(atol=atol, rtol=rtol, native=native),
+        solve=tj.SolveOptions(solver="dopri8", atol=atol, rtol=rtol, native=native),
         run=tj.RunOptions(progress=False),
     )
     return c, time.perf_counter() - t0
@@ -168,6 +168,7 @@ def model_choices(p, eq) -> list[str]:
             eq,
             climber,
             coupling=tj.Coupling(r_min=r_min),
+            solve=tj.SolveOptions(solver="dopri8"),
             run=tj.RunOptions(progress=False),
             checks=tj.Checks(energy_tolerance=None),
         )
@@ -182,7 +183,8 @@ def model_choices(p, eq) -> list[str]:
             f"| {r_min / 1e3:g} | " + " | ".join(f"{s[k]:.4f}" for k in KEYS) + f" | {change:.1e} | {balance[r_min]:.1e} |"
         )
     ctrl = tj.climb(
-        p, eq, climber, coupling=tj.Coupling(parking="controller"), run=tj.RunOptions(progress=False)
+        p, eq, climber, coupling=tj.Coupling(parking="controller"), solve=tj.SolveOptions(solver="dopri8"),
+        run=tj.RunOptions(progress=False),
     ).summary()
     fric = results.get(2000.0) or results[RMINS[0]]
     diff = max(abs(ctrl[k] - fric[k]) / abs(fric[k]) for k in KEYS[2:])

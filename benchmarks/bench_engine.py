@@ -55,9 +55,9 @@ def _balance(c):
 def whole_case(p, eq) -> list[str]:
     import tether_jax as tj
 
-    runs = [("dopri8, native kernel", tj.SolveOptions(native=None))]
+    runs = [("dopri8, native kernel", tj.SolveOptions(solver="dopri8", native=None))]
     if os.environ.get("ENGINE_PURE") == "1":
-        runs.append(("dopri8, pure JAX", tj.SolveOptions(native=False)))
+        runs.append(("dopri8, pure JAX", tj.SolveOptions(solver="dopri8", native=False)))
     runs += [(f"ros2w, max_dt {dt:g} s", tj.SolveOptions(solver="ros2w", max_dt=dt)) for dt in (100.0, 200.0)]
     rows, ref = [], None
     for name, solve in runs:

@@ -90,7 +90,10 @@ def climb_rows(log) -> tuple[list[str], dict]:
 
     p = tj.TetherParams(n_segments=CLIMB_N)
     lats, speeds = _cases(max(SIZES))
-    opts = dict(t1=SPAN, save=tj.SaveOptions(chunk_duration=SPAN), run=tj.RunOptions(progress=False))
+    opts = dict(  # Dopri8, the solver climb_batch runs
+        t1=SPAN, solve=tj.SolveOptions(solver="dopri8"), save=tj.SaveOptions(chunk_duration=SPAN),
+        run=tj.RunOptions(progress=False),
+    )
 
     def single(lat, speed):
         eq = tj.solve_equilibrium(p, float(lat))
