@@ -203,6 +203,28 @@ def test_rosw_climb_matches_dopri8(small_climb):
     assert ros.stats["node_crossings"] >= 1  # the case crosses a node: the window and border are tested
 
 
+def test_rosw_ramp_at_the_equator_without_reaction_with_tides():
+    """The acceleration ramp (1000 s) at 0 deg, the drive's reaction off and the tides on, at n = 20:
+    the ramp drives the PI loop's own 89 s oscillation, so ROS2's books are off by what it does not
+    resolve; with 2.5 s ramp steps they close to 2e-3 of the drive's work so far (at 20 s ramp steps:
+    4e-2, and the energy check stopped the climb), and the climber's distance and speed follow
+    Dopri8's (pure JAX: the native kernel carries no tides)."""
+    params = tj.TetherParams(n_segments=20, tides=tj.Tides.at("2026-01-01"))
+    eq = tj.solve_equilibrium(params, 0.0)
+    climber = paper_climber(eq, params)
+    kw = dict(t1=1500.0, coupling=Coupling(reaction=False), save=tj.SaveOptions(chunk_duration=1500.0),
+              run=tj.RunOptions(progress=False))  # fmt: skip
+    ref = tj.climb(params, eq, climber, solve=tj.SolveOptions(solver="dopri8"), **kw)
+    ros = tj.climb(params, eq, climber, solve=tj.SolveOptions(solver="ros2w"), **kw)
+    drive = float(np.sum(np.asarray(ros.track["drive_work"])[-1]))
+    assert abs(float(ros.energy_balance[-1])) < 2e-3 * drive, (float(ros.energy_balance[-1]), drive)
+    assert abs(float(ref.energy_balance[-1])) < 1e-6 * drive  # the straight tether: no kink energy
+    for key in ("distance", "relative_speed"):
+        a, b = np.asarray(ref.track[key])[-1, 0], np.asarray(ros.track[key])[-1, 0]
+        assert abs(b - a) <= 1e-4 * abs(a), (key, a, b)
+    assert ros.stats["solver"] == "ros2w" and ref.stats["solver"] == "dopri8"
+
+
 def test_traced_rosw_is_the_same_engine_and_differentiates(small_climb):
     """climb_outputs(ClimbProblem(solver='ros2w')) against tj.climb on the same engine, and its
     derivative with respect to the climber's mass against a central difference.
