@@ -251,20 +251,31 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axi
     def body(carry, xs):
         y, k_prev, z_prev = carry
         t, h, _ = xs
-        # W's border at the climber's contact spring now (the state's, rule 22): a border at the plan's
-        # spring while the climber is still on its neighbour makes W - J as large as the contact's
-        # stiffness (measured: a 13x too large bead oscillation after a crossing at n = 40)
-        k = state_contact(args, parts, y)
-        f = field  # the physics' own contact rule (22): a crossing the plan misses by the climber's lag
-        # W's border columns change only at a node crossing
+
+        def live():
+            # W's border at the climber's contact spring now (the state's, rule 22): a border at the
+            # plan's spring while the climber is still on its neighbour makes W - J as large as the
+            # contact's stiffness (measured: a 13x too large bead oscillation after a crossing at n = 40)
+            k = state_contact(args, parts, y)
+            f = field  # the physics' own contact rule (22): a crossing the plan misses by the climber's lag
+            # W's border columns change only at a node crossing
+            if batch_axis is None:
+                z = lax.cond(k == k_prev, lambda: z_prev, lambda: border_columns(tw, k))
+            else:  # an unbatched predicate: some case of the batch crosses here
+                some = lax.pmax((k != k_prev).astype(jnp.int32), batch_axis) > 0
+                z = lax.cond(some, lambda: jnp.where(k == k_prev, z_prev, border_columns(tw, k)), lambda: z_prev)
+            jl = local_jacobian(posed(lax.stop_gradient(y), t), t, *lax.stop_gradient(y), k)
+            gc = lax.stop_gradient(jnp.minimum(GAMMA * h, g))
+            border = step_border(tw, g, lax.stop_gradient(jl), k, gc, z)
+            y1, _ = ros2_step(f, lambda r: w_solve(tw, g, border, k, r), t, h, y)
+            return y1, k, z
+
         if batch_axis is None:
-            z = lax.cond(k == k_prev, lambda: z_prev, lambda: border_columns(tw, k))
-        else:  # an unbatched predicate: some case of the batch crosses here
-            some = lax.pmax((k != k_prev).astype(jnp.int32), batch_axis) > 0
-            z = lax.cond(some, lambda: jnp.where(k == k_prev, z_prev, border_columns(tw, k)), lambda: z_prev)
-        jl = local_jacobian(posed(lax.stop_gradient(y), t), t, *lax.stop_gradient(y), k)
-        border = step_border(tw, g, lax.stop_gradient(jl), k, lax.stop_gradient(jnp.minimum(GAMMA * h, g)), z)
-        y1, _ = ros2_step(f, lambda r: w_solve(tw, g, border, k, r), t, h, y)
+            # a chunk's padding (steps of length 0 up to the longest chunk's count) costs nothing:
+            # measured, the 2.5 s ramp steps of chunk 0 padded every chunk and doubled the solve
+            y1, k, z = lax.cond(h > 0, live, lambda: (y, k_prev, z_prev))
+        else:  # (vmapped, a cond would run both branches; the traced plans have no padding)
+            y1, k, z = live()
         return (y1, k, z), observe(y, y1)
 
     k0 = state_contact(args, parts, y0)
