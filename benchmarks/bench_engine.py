@@ -152,7 +152,8 @@ def batch() -> str:
     import jax
     import jax.numpy as jnp
 
-    from tether_jax.simulation.objective import _batch_outputs, climb_outputs, climb_outputs_batch
+    from tether_jax.simulation.objective import climb_outputs
+    from tether_jax.simulation.objective_batch import _batch_outputs, climb_outputs_batch
 
     p, c, _, _ = _grad_case(False)
     speeds = np.linspace(*BATCH_SPEEDS, BATCH)

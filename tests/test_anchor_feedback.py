@@ -354,6 +354,6 @@ def test_ros2w_energy_balance_with_feedback_is_of_dopri8s_order(tether):
         r = tj.climb(p, eq, climber, t1=1800.0, suppression=sup, solve=solve, save=save)
         assert r.result_name == "successful"
         assert np.all(np.isfinite(np.asarray(r.track["anchor_offset"])))
-        out[solve.solver] = float(np.max(np.abs(r.energy_balance)))
+        out[r.stats["solver"]] = float(np.max(np.abs(r.energy_balance)))  # ("auto" is Dopri8 at n = 10)
     print(out)
     assert 0.1 * out["dopri8"] < out["ros2w"] < 10.0 * out["dopri8"]  # the same order as dopri8's balance

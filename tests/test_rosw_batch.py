@@ -18,7 +18,8 @@ import pytest
 import tether_jax as tj
 from tether_jax.physics.climber import Climber
 from tether_jax.physics.control import SpeedProfile
-from tether_jax.simulation.objective import ClimbProblem, climb_outputs, climb_outputs_batch
+from tether_jax.simulation.objective import ClimbProblem, climb_outputs
+from tether_jax.simulation.objective_batch import climb_outputs_batch
 
 N = 40
 RESIDUAL = 6 * 3600.0

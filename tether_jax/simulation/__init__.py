@@ -59,7 +59,7 @@ _EXPORTS = {
     "climb_jvp": "objective",
     "climb_memory": "climb_limits",
     "climb_outputs": "objective",
-    "climb_outputs_batch": "objective",
+    "climb_outputs_batch": "objective_batch",
     "climb_size": "climb_limits",
     "climb_solvers": "climb_chunk",
     "climb_stats": "climb_setup",

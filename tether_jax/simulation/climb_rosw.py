@@ -231,7 +231,7 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axi
     outputs (:mod:`tether_jax.simulation.rosw_traced`) both call it.
 
     ``batch_axis``: the name of the ``jax.vmap`` axis this runs under, if any (a batch of climbs:
-    :func:`tether_jax.simulation.objective.climb_outputs_batch`). Under ``vmap`` the crossing test
+    :func:`tether_jax.simulation.objective_batch.climb_outputs_batch`). Under ``vmap`` the crossing test
     of W's border columns is batched and ``lax.cond`` would run both branches at every step (a
     6-column block solve per step and case); with the axis named, the test is made across the
     batch (any case crossing), so the columns are solved only at the steps where some case crosses,
