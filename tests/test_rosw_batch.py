@@ -66,9 +66,9 @@ def _alone(params, climber):
     return {k: float(getattr(o, k)) for k in KEYS}
 
 
-def _close(got, want, rtol):
-    for k in KEYS:
-        assert abs(got[k] - want[k]) <= rtol * abs(want[k]), (k, got[k], want[k])
+def _far(got, want, rtol):
+    """The outputs of ``got`` farther than ``rtol`` (relative) from ``want``'s: (name, got, want)."""
+    return [(k, got[k], want[k]) for k in KEYS if abs(got[k] - want[k]) > rtol * abs(want[k])]
 
 
 def test_batch_shapes_and_success(batch):
@@ -85,13 +85,13 @@ def test_slowest_member_matches_its_own_plan(batch):
     """The case furthest from the plan's (-20 % speed: every climb step 25 % longer than planned)
     against its own plan, run alone."""
     params, climbers, out = batch
-    _close(_member(out, 0), _alone(params[0], climbers[0]), 1e-3)
+    assert _far(_member(out, 0), _alone(params[0], climbers[0]), 1e-3) == []
 
 
 @pytest.mark.slow
 def test_fastest_member_matches_its_own_plan(batch):
     params, climbers, out = batch
-    _close(_member(out, 2), _alone(params[2], climbers[2]), 1e-3)
+    assert _far(_member(out, 2), _alone(params[2], climbers[2]), 1e-3) == []
 
 
 def test_middle_member_matches_tj_climb(batch):
