@@ -16,9 +16,9 @@ books' error from 1.6e-2 to 6.8e-4 of the drive's work at n = 1000; 2.5 s ramp s
 loop's oscillation, see RAMP_DT). Each step
 has fine steps about each crossing the profile predicts; the field finds the
 contact from the state (rule 22, as the explicit solvers) and W's border is
-taken at the state's contact at each step's start: the climber runs off its
-profile by up to 1.5 % of a spring, so the actual crossing is near, not at,
-the predicted one (holding the plan's contact in the field broke the energy
+taken at the state's contact at each step's start: the climber runs ahead of
+its profile by up to about 3.8 km (measured at 30 deg, 50 m/s, n = 20, 100 and
+1000 alike), so the actual crossing is near, not at, the predicted one (holding the plan's contact in the field broke the energy
 books at the crossings, in W it overexcited the climber's bead mode). W is
 refactored at every chunk's start. Between step ends the snapshots are the
 linear interpolant of the two ends' states and the track the linear
@@ -94,12 +94,19 @@ RAMP_DT = 2.5
 #: the ramp steps are at most max_dt / RAMP_RATIO (at least RAMP_DT, at most RAMP_DT_MAX)
 RAMP_RATIO = 40.0
 RAMP_DT_MAX = 20.0
-#: the windows about each predicted node crossing with steps of at most CROSSING_DT (s): the climber
-#: runs off its profile by up to about 1.5 % of its spring (1.4 km at n = 1000), so the crossing the
-#: field sees is that far (about 30 s at n = 1000) from the one the plan predicts, and W's border
-#: must follow it (:func:`crossing_windows`)
+#: the windows about each predicted node crossing with steps of at most CROSSING_DT (s): half-width
+#: CROSSING_REACH of the node's longer spring, at most CROSSING_REACH_MAX (m), at the profile's speed
+#: there, and at least CROSSING_WINDOW (s) (:func:`crossing_windows`). The climber's actual crossing
+#: (the state's contact, rule 22, which W's border follows) comes before the predicted one: measured
+#: (Dopri8, 30 deg, 50 m/s) 3.7-3.9 km ahead at n = 20, 100 and 1000 alike, a distance of the
+#: tether's along-line displacement, not a fraction of a spring. So the cap: the fraction of a spring
+#: gave 2,120 s windows at n = 20 (0.07 % of their 5,300 km springs would have done) for no summary
+#: number that moved by more than 2e-4 (n = 20: 18,890 -> 13,683 steps; n = 100: 18,913 -> 15,413).
+#: At n = 1000 the windows (2 % of 106 km: +-42 s) do not reach the actual crossing (75 s early),
+#: and every summary number of the longest case is within 5.4e-4 of Dopri8 all the same
 CROSSING_WINDOW = 40.0
 CROSSING_REACH = 0.02
+CROSSING_REACH_MAX = 8e3
 CROSSING_DT = 5.0
 #: the profile's distance is sampled this often to find the node crossings (s)
 _SAMPLE = 1.0
@@ -167,9 +174,9 @@ def profile_events(climber, arc):
 def crossing_windows(crossings, nodes, arc, climber, max_dt: float) -> list:
     """The fine windows ``(a, b, dt)`` about the predicted crossings (merged where they overlap).
 
-    Half-width: CROSSING_REACH of the longer of the node's two springs at the profile's speed there
-    (at least CROSSING_WINDOW): the climber's contact coordinate drifts from its profile by about 1.5 %
-    of its spring's length (measured: up to 1.4 km on the 100 km springs of n = 1000)."""
+    Half-width: CROSSING_REACH of the longer of the node's two springs, at most CROSSING_REACH_MAX
+    (m), at the profile's speed there (at least CROSSING_WINDOW s): the climber's actual crossing is
+    up to about 3.8 km ahead of the predicted one (see CROSSING_REACH_MAX)."""
     if len(crossings) == 0:
         return []
     dt = min(CROSSING_DT, max_dt)
@@ -179,7 +186,7 @@ def crossing_windows(crossings, nodes, arc, climber, max_dt: float) -> list:
     out = []
     for c, node, v in sorted(zip(crossings, nodes, speed, strict=True)):
         longer = max(springs[node], springs[min(node + 1, len(springs) - 1)])
-        half = max(CROSSING_WINDOW, CROSSING_REACH * longer / max(v, 1.0))
+        half = max(CROSSING_WINDOW, min(CROSSING_REACH * longer, CROSSING_REACH_MAX) / max(v, 1.0))
         a, b = c - half, c + half
         if out and a <= out[-1][1]:
             out[-1] = (out[-1][0], b, dt)
