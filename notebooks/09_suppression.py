@@ -334,8 +334,9 @@ print(f"({time.perf_counter() - t0:.0f} s)")
 #   about 40 h on, nearly stops around 9,500 km, backs up briefly (V down
 #   to about -2 m/s), then runs at up to about 101 m/s, twice the cruise
 #   speed, and finishes on the paper's schedule. No bound on the peak
-#   speed (or the drive's power) is in the design's box; the drive work is
-#   the paper profile's to 4 digits (4.84e10 J).
+#   speed (or the drive's power) is in the design's box. The drive work
+#   is that of the `all` design (whose profile barely moves) to 4 digits,
+#   4.838e10 J.
 # - **The box is active**: 4 of the 6 coefficients sit at the box,
 #   |a_1| = |a_3| = |b_1| = |b_3| = 0.05 v_c T, and the gradient's norm at
 #   the end is still that of the start (about 28 km per unit x): L-BFGS-B
