@@ -106,7 +106,7 @@ def record_of(design, before, after) -> dict:
         "anchor_max_speed_m_s": c["anchor_max_speed_m_s"],
         "damper_mass_kg": c["damper_mass_kg"],
         "harvested_energy_J": s1.get("harvested_energy_J", 0.0),
-        "drive_work_J": s1["drive_work_J"],
+        "drive_work_J": s1.get("drive_work_J", float(np.sum(np.asarray(after.track["drive_work"])[-1]))),
         "iterations": design.iterations,
         "evaluations": design.evaluations,
         "optimizer": f"scipy L-BFGS-B: {design.message}",
@@ -230,6 +230,11 @@ for name, r in records.items():
     p = climber.profile
     np.testing.assert_allclose(p.sine, r["profile"]["sine"], rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(p.cosine, r["profile"]["cosine"], rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(float(p.stretch), r["profile"]["stretch"], rtol=1e-9, atol=1e-15)
+    if "anchor_m" in r:  # the window (the trip time) differs a little between n = 10 and n = 100
+        a = supp.anchor_motion
+        for key, stored in r["anchor_m"].items():
+            np.testing.assert_allclose(getattr(a, key), stored, rtol=1e-2, atol=1e-2 * np.max(np.abs(stored)))
     if "damper_coefficients_N_s_m" in r:
         stored_c = np.asarray(r["damper_coefficients_N_s_m"])
         np.testing.assert_allclose(np.sort(np.asarray(supp.dampers.coefficients))[-3:],
