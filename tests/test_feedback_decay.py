@@ -38,7 +38,10 @@ def test_envelope_of_a_decaying_sinusoid_crosses_at_tau_ln_10(tau):
     for level in (0.1, 0.01):
         expected = tau * np.log(1 / level)
         # the half peak-to-peak over one forward period follows exp(-s/tau) to within a fraction of P
-        assert abs(swing.decay_times_s[level] - expected) < 0.5 * PERIOD, (level, swing.decay_times_s[level] / HOUR)
+        assert abs(swing.decay_times_s[level] - expected) < 0.5 * PERIOD, (
+            level,
+            swing.decay_times_s[level] / HOUR,
+        )
 
 
 def test_a_steady_sinusoid_does_not_decay_and_a_short_window_says_so():
@@ -71,3 +74,40 @@ def test_bad_inputs_are_one_line_errors():
         with pytest.raises(ValueError, match=word) as info:
             call()
         assert "\n" not in str(info.value)
+
+
+#: n = 10, the paper's climber at 30 deg, 50 m/s, parked 400 h, ros2w at 400 s steps; the lateral
+#: law with k_0e = 20 k_e (above the 16 k_e the rotated equilibrium asks, docs/suppression.md)
+CASE = dict(parked_time=400 * HOUR, max_dt=400.0)
+GAINS = dict(east_gain=6e-7, east_return=1.2e-5)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    p = tj.TetherParams(n_segments=10)
+    zero = feedback_decay(p, {}, **CASE)  # the fixed anchor and the law with zero gains
+    return zero, feedback_decay(p, GAINS, fixed=zero, **CASE)
+
+
+@pytest.mark.slow
+def test_no_decay_from_nothing(runs):
+    zero, _ = runs
+    for swings in (zero.fixed, zero.feedback):
+        for which in ("lateral", "vertical"):
+            swing = swings[which]
+            assert np.min(swing.envelope) > 0.5, (which, np.min(swing.envelope))
+            assert all(v is None for v in swing.decay_times_s.values())
+    assert zero.anchor["max_offset_km"] == 0.0 and zero.anchor["work_J"] == 0.0
+
+
+@pytest.mark.slow
+def test_feedback_makes_the_lateral_decay_time_finite_within_the_bounds(runs):
+    zero, fb = runs
+    lateral = fb.feedback["lateral"]
+    assert lateral.decay_times_s[0.1] is not None and lateral.decay_times_s[0.1] < 300 * HOUR
+    assert lateral.reference_m > 0.5 * zero.fixed["lateral"].reference_m  # the same swing to start from
+    assert 0.0 < fb.anchor["max_offset_km"] <= 10.0 and 0.0 < fb.anchor["max_speed_m_s"] <= 2.0
+    assert fb.anchor["work_J"] < 0.0  # the platform took energy out of the swing
+    assert fb.fixed is zero.fixed and fb.wall_s["fixed"] == zero.wall_s["fixed"]  # reused, not re-run
+    summary = fb.summary()
+    assert summary["feedback_lateral_time_to_10pct_h"] == pytest.approx(lateral.decay_times_s[0.1] / HOUR)

@@ -151,7 +151,9 @@ def swing_decay(ts, x, arrival, period, which="lateral", levels=DECAY_LEVELS) ->
     starts, env = swing_envelope(ts[parked] - float(arrival), np.asarray(x, float)[parked], period)
     reference = float(env[0])
     if not reference > 0:
-        raise ValueError(f"the {which} swing is zero over the first period after the arrival: no decay to measure")
+        raise ValueError(
+            f"the {which} swing is zero over the first period after the arrival: no decay to measure"
+        )
     env = env / reference
     times = {level: decay_time(starts, env, level) for level in levels}
     return SwingDecay(which, float(period), reference, starts, env, times)
@@ -208,7 +210,12 @@ def _run(params, eq, climber, parked, max_dt, feedback):
     sup = None if feedback is None else Suppression(anchor_motion=feedback)
     start = time.perf_counter()
     result = climb(
-        params, eq, climber, residual_time=parked, solve=SolveOptions(solver="ros2w", max_dt=max_dt), suppression=sup
+        params,
+        eq,
+        climber,
+        residual_time=parked,
+        solve=SolveOptions(solver="ros2w", max_dt=max_dt),
+        suppression=sup,
     )
     if result.result_name != "successful" or not result.finished:
         raise RuntimeError(f"feedback_decay: the climb failed ({result.result_name}): {result.message}")
@@ -262,6 +269,7 @@ def feedback_decay(
     parked_time = _check_positive("parked_time", parked_time, "s")
     _check_positive("max_dt", max_dt, "s")
     _check_positive("speed", speed, "m/s")
+    AnchorFeedback(**gains, ramp_time=ramp_time, max_offset=max_offset, max_speed=max_speed)  # checked first
     eq = solve_equilibrium(params, latitude)
     climber = paper_climber(eq, params, speed=speed)
     arrival = float(climber.profile.end_time)
@@ -285,8 +293,9 @@ def feedback_decay(
     climbs["feedback"] = run
     periods = {}
     for w in ("lateral", "vertical"):
-        own = _own_period(run, w)
-        periods[w] = max(fixed_periods[w], own) if np.isfinite(own) else fixed_periods[w]
+        own = _own_period(run, w)  # a fit longer than half the window is no period: the fixed one then
+        usable = np.isfinite(own) and own <= 0.5 * parked_time
+        periods[w] = max(fixed_periods[w], own) if usable else fixed_periods[w]
     return FeedbackDecay(
         n_segments=params.n_segments,
         latitude_deg=float(latitude),
@@ -306,7 +315,9 @@ def feedback_decay(
 def _rank(study: FeedbackDecay, which):
     """Sort key of a study for ``which``: the decay times to the levels (None last), then the last envelope."""
     swing = study.feedback[which]
-    return tuple(np.inf if v is None else v for v in swing.decay_times_s.values()) + (float(swing.envelope[-1]),)
+    return tuple(np.inf if v is None else v for v in swing.decay_times_s.values()) + (
+        float(swing.envelope[-1]),
+    )
 
 
 def scan_gains(
@@ -326,6 +337,11 @@ def scan_gains(
         study = feedback_decay(params, gains, fixed=fixed, **kwargs)
         fixed = fixed or study
         studies.append(study)
-    inside = [i for i, s in enumerate(studies) if s.anchor["max_offset_km"] * 1e3 < (1 - BARRIER_WIDTH) * max_offset]
-    best = {w: (min(inside, key=lambda i: _rank(studies[i], w)) if inside else None) for w in ("lateral", "vertical")}
+    inside = [
+        i for i, s in enumerate(studies) if s.anchor["max_offset_km"] * 1e3 < (1 - BARRIER_WIDTH) * max_offset
+    ]
+    best = {
+        w: (min(inside, key=lambda i: _rank(studies[i], w)) if inside else None)
+        for w in ("lateral", "vertical")
+    }
     return studies, best
