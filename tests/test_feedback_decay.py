@@ -55,6 +55,15 @@ def test_a_steady_sinusoid_does_not_decay_and_a_short_window_says_so():
     assert swing.decay_times_s[0.1] is not None and swing.decay_times_s[0.01] is None
 
 
+def test_the_detrended_envelope_leaves_out_a_drifting_mean():
+    t, x = _sinusoid(150 * HOUR)
+    drift = x + 2e4 * t / (1000 * HOUR)  # 20 km per 1000 h: 2 % of the swing per window
+    swing = swing_decay(t, drift, 0.0, PERIOD)
+    assert swing.decay_times_s[0.01] is None  # the drift within each window stays in the plain envelope
+    expected = 150 * HOUR * np.log(100)
+    assert abs(swing.detrended_decay_times_s[0.01] - expected) < 0.5 * PERIOD
+
+
 def test_bad_inputs_are_one_line_errors():
     t, x = _sinusoid(300 * HOUR, span=300 * HOUR)
     p = tj.TetherParams(n_segments=10)

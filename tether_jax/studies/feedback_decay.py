@@ -12,7 +12,11 @@ track:
   forward window [s, s + P], P one period of that swing (:func:`swing_envelope`);
   a constant mean drops out, and a mean that drifts within one window is
   counted in, so the measure never understates the swing;
-* it is normalised by its value at the arrival (the window of the first period
+* the *detrended* envelope is the same of x less its least-squares line over
+  each window: the swing about a mean that drifts (the platform's slow
+  offset moves the counterweight's equilibrium ~16 e, docs/suppression.md);
+  both are reported;
+* each is normalised by its value at the arrival (the window of the first period
   after the arrival);
 * the *decay time* to a level (10 %, 1 %) is the time after the arrival from
   which on the normalised envelope stays below the level to the end of the
@@ -82,9 +86,17 @@ def _check_levels(levels):
     return levels
 
 
-def swing_envelope(t, x, period):
+def _half_range(t, x, detrend):
+    if detrend:  # less the window's least-squares line: a mean that drifts within it drops out
+        tc = t - t.mean()
+        x = x - x.mean() - tc * (np.dot(tc, x) / max(np.dot(tc, tc), 1e-300))
+    return 0.5 * (np.max(x) - np.min(x))
+
+
+def swing_envelope(t, x, period, detrend=False):
     """The half peak-to-peak of x over the forward window [s, s + period] at every save s with
-    s + period <= t[-1]: (starts (S,), envelope (S,)), in t's and x's units."""
+    s + period <= t[-1] (``detrend``: of x less its least-squares line over the window):
+    (starts (S,), envelope (S,)), in t's and x's units."""
     t = np.asarray(t, float)
     x = np.asarray(x, float)
     period = _check_positive("period", period, "s")
@@ -99,7 +111,7 @@ def swing_envelope(t, x, period):
         )
     ends = np.searchsorted(t, t + period * (1 + 1e-12), side="right")
     count = int(np.sum(t + period <= t[-1] * (1 + 1e-15) + 1e-9))
-    env = np.array([0.5 * (np.max(x[i : ends[i]]) - np.min(x[i : ends[i]])) for i in range(count)])
+    env = np.array([_half_range(t[i : ends[i]], x[i : ends[i]], detrend) for i in range(count)])
     return t[:count], env
 
 
@@ -123,7 +135,8 @@ def decay_time(starts, envelope, level):
 class SwingDecay:
     """One swing's decay: ``which`` ('lateral' or 'vertical'), the window ``period_s``, the envelope
     at the window ``starts_s`` (after the arrival) normalised by ``reference_m`` (its value at the
-    arrival), and ``decay_times_s`` {level: seconds after the arrival, or None}."""
+    arrival), and ``decay_times_s`` {level: seconds after the arrival, or None}; the same of the
+    detrended envelope (each window less its least-squares line; normalised by its own first value)."""
 
     which: str
     period_s: float
@@ -131,6 +144,8 @@ class SwingDecay:
     starts_s: np.ndarray
     envelope: np.ndarray
     decay_times_s: dict
+    detrended_envelope: np.ndarray
+    detrended_decay_times_s: dict
 
     def summary(self) -> dict:
         out = {
@@ -140,6 +155,11 @@ class SwingDecay:
         }
         for level, value in self.decay_times_s.items():
             out[f"{self.which}_time_to_{level * 100:g}pct_h"] = None if value is None else value / HOUR
+        out[f"{self.which}_detrended_last_envelope"] = float(self.detrended_envelope[-1])
+        for level, value in self.detrended_decay_times_s.items():
+            out[f"{self.which}_detrended_time_to_{level * 100:g}pct_h"] = (
+                None if value is None else value / HOUR
+            )
         return out
 
 
@@ -148,15 +168,19 @@ def swing_decay(ts, x, arrival, period, which="lateral", levels=DECAY_LEVELS) ->
     ts = np.asarray(ts, float)
     levels = _check_levels(levels)
     parked = ts >= float(arrival)
-    starts, env = swing_envelope(ts[parked] - float(arrival), np.asarray(x, float)[parked], period)
+    t, x = ts[parked] - float(arrival), np.asarray(x, float)[parked]
+    starts, env = swing_envelope(t, x, period)
+    detrended = swing_envelope(t, x, period, detrend=True)[1]
     reference = float(env[0])
-    if not reference > 0:
+    if not (reference > 0 and detrended[0] > 0):
         raise ValueError(
             f"the {which} swing is zero over the first period after the arrival: no decay to measure"
         )
     env = env / reference
+    detrended = detrended / detrended[0]
     times = {level: decay_time(starts, env, level) for level in levels}
-    return SwingDecay(which, float(period), reference, starts, env, times)
+    times_detrended = {level: decay_time(starts, detrended, level) for level in levels}
+    return SwingDecay(which, float(period), reference, starts, env, times, detrended, times_detrended)
 
 
 @dataclasses.dataclass(frozen=True)
