@@ -27,8 +27,11 @@ track:
 The window P of each swing is the longer of the fixed anchor's period (the
 tether's own, :func:`tether_jax.simulation.climb_result.dominant_period` over
 the parked track) and the feedback run's own fitted period (the feedback
-lowers the lateral swing's stiffness: its period grows), so the window never
-holds less than one period of either.
+lowers the lateral swing's stiffness: its period grows; a fit longer than
+half the parked window is not used), so the window never holds less than one
+period of either. A slow drift of the mean can be fitted as a long "period"
+(docs/suppression.md: a 1000 h run at n = 100): the detrended envelope is then
+the swing's measure.
 
 :func:`feedback_decay` runs the fixed anchor and the feedback and returns a
 :class:`FeedbackDecay` for both; :func:`scan_gains` runs a list of gain sets
