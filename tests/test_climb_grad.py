@@ -176,7 +176,7 @@ def test_a_maximum_with_two_equal_peaks_is_flagged():
 
 def test_design_climb_lowers_the_residual_and_the_simulator_confirms_it(tangents):
     """Two L-BFGS-B iterations on the test case: the objective falls, and tj.climb re-simulates it."""
-    r = design_climb(**SETUP, maxiter=2, bound=0.1, resimulate_segments=None, case=CASE)
+    r = design_climb(**SETUP, maxiter=2, bound=0.1, mode="forward", resimulate_segments=None, case=CASE)
     assert r["objective_final"] < r["objective_initial"]
     assert r["objective_resolved"] == pytest.approx(r["objective_final"], rel=1e-3)
     assert r["constraints"]["trip_time_h"] == pytest.approx(r["constraints"]["trip_time_paper_h"], rel=1e-12)

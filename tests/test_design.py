@@ -216,3 +216,51 @@ def test_cli_design_climb_without_part_a(capsys, tmp_path):
     assert main(["design", "climb", "--segments", "10", "--out", str(tmp_path / "c")]) == 1
     err = capsys.readouterr().err.strip()
     assert "design climb is not available" in err and "\n" not in err
+
+
+def _quadratic_climb_design(monkeypatch, target, stale_once=False):
+    """design_climb's optimiser, constraints and re-planning on a closed-form objective (no climb):
+    J(x) = J0 (1 + |x - target|^2), its exact gradient; the re-simulations stubbed."""
+    import types
+
+    import tether_jax.design.climb as dc
+
+    target = np.asarray(target, float)
+    calls = []
+
+    def objective(params, climber, problem, x):
+        calls.append(np.array(x))
+        j = 1e4 * (1.0 + np.sum((x - target) ** 2))
+        out = types.SimpleNamespace(successful=True, residual_rms=j, trip_time=7e5, max_lateral=1e5)
+        return j, 2e4 * (x - target), out
+
+    stale = iter([stale_once])
+    monkeypatch.setattr(dc, "_objective_and_gradient", objective)
+    monkeypatch.setattr(dc, "_stale_plan", lambda *a: next(stale, False))
+    monkeypatch.setattr(dc, "resimulate_climb", lambda *a, **k: {"residual_rms": 0.0})
+    return dc.design_climb(10, resimulate_segments=None), calls
+
+
+def test_climb_design_finds_an_interior_optimum_and_says_so(monkeypatch):
+    """A minimum inside the box and the speed bounds is found (to 1e-4) and reported interior; a
+    re-plan continues from the first round's optimum without evaluating x = 0 again."""
+    target = [0.3, -0.2, 0.1, 0.05]
+    r, calls = _quadratic_climb_design(monkeypatch, target, stale_once=True)
+    assert np.allclose(r["sine"] + r["cosine"], target, atol=1e-4)
+    assert r["interior"] and not any(r["active"].values())
+    assert r["replans"] == 1 and r["rounds"] == 2
+    assert sum(1 for x in calls if not np.any(x)) == 1  # x = 0 once, in the first round
+    assert 0.25 < r["constraints"]["min_speed_factor"] and r["constraints"]["max_speed_factor"] < 2.0
+
+
+def test_climb_design_stops_on_the_speed_floor_and_says_so(monkeypatch):
+    """A minimum beyond the speed floor along c_1 (m = -sin^2(pi u) cos(4 pi u) c_1: 1 + m reaches
+    0.25 at c_1 = -0.75, inside the box): the optimum sits on the floor, reported as such and not
+    interior, and is at least as good as that feasible point (the other coefficients may help)."""
+    target = np.array([0.0, 0.0, -1.5, 0.0])
+    r, _ = _quadratic_climb_design(monkeypatch, target)
+    assert r["active"]["speed_floor"] and not r["interior"]
+    assert r["constraints"]["min_speed_factor"] == pytest.approx(0.25, abs=2e-3)
+    assert r["constraints"]["min_speed_factor"] >= 0.25 - 1e-6
+    x = np.array(r["sine"] + r["cosine"])
+    assert np.sum((x - target) ** 2) <= np.sum((np.array([0, 0, -0.75, 0]) - target) ** 2) + 1e-6

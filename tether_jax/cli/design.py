@@ -37,7 +37,7 @@ def register(sub) -> None:
     )
     p.add_argument("study", choices=("taper", "period", "climb"), help="which design study")
     p.add_argument(
-        "--segments", type=int, default=None, help="number of segments n (default 200; climb: its own)"
+        "--segments", type=int, default=None, help="number of segments n (default 200; climb: 250)"
     )
     p.add_argument("--latitude", type=float, default=None, help="anchor latitude (deg): taper 30, period 0")
     p.add_argument("--max-iterations", type=int, default=None, help="optimiser iterations per stage")
@@ -220,7 +220,8 @@ def _summary(r: dict) -> list[str]:
 def design_climb_cli(segments: int | None, out: str | None, as_json: bool, overwrite: bool = False) -> dict:
     """The CLI's ``tether-jax design climb [--segments N] [--json] [--out DIR [--overwrite]]``.
 
-    Runs :func:`tether_jax.design.design_climb` at n = ``segments`` (default 20) with the
+    Runs :func:`tether_jax.design.design_climb` at n = ``segments`` (default
+    ``DESIGN_SEGMENTS`` = 250, on the Rosenbrock-W engine with reverse gradients) with the
     re-simulation at n = 1000; with ``out`` writes ``design_climb.json`` and
     ``design_climb.png`` there (atomically: :class:`tether_jax._base.outputs.OutputDir`; an existing
     non-empty ``out`` is refused before the run unless ``overwrite``, which replaces it);
@@ -228,12 +229,12 @@ def design_climb_cli(segments: int | None, out: str | None, as_json: bool, overw
     """
     # imported here for import cost: the climb design loads the optimiser and the figures
     from .._base.outputs import OutputDir, strict_json
-    from ..design.climb import design_climb
+    from ..design.climb import DESIGN_SEGMENTS, design_climb
     from ..studies.design_plots import plot_climb_design
 
     folder = OutputDir(out, overwrite=overwrite) if out is not None else None  # refuse a bad folder before the long run
     try:
-        report = design_climb(n_segments=20 if segments is None else int(segments))
+        report = design_climb(n_segments=DESIGN_SEGMENTS if segments is None else int(segments))
         if folder is not None:
             plot_climb_design(report, folder.file("design_climb.png"))
             with open(folder.file("design_climb.json"), "w") as fh:

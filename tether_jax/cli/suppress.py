@@ -10,6 +10,7 @@ without it nothing is written.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -130,6 +131,9 @@ def _details(design) -> dict:
         "history": list(design.history),
         "checks": design.checks,
         "x": design.x.tolist(),
+        # what x means: the bounds and the series' length it was made with (rebuild: suppression_setup)
+        "bounds": dataclasses.asdict(design.bounds),
+        "harmonics": int(design.setup.basis.shape[1] // 2),
     }
     sup = design.suppression
     if sup is not None and sup.dampers is not None:

@@ -7,10 +7,17 @@ paper's exactly). The objective is the counterweight's residual oscillation
 after arrival, ``residual_rms`` of :func:`tether_jax.simulation.objective.climb_outputs`
 (sqrt(2) x the RMS of its lateral and vertical displacement about their means
 over the parked window, combined in quadrature: smooth, unlike a peak-to-peak).
-SciPy's L-BFGS-B minimises it with the gradient from JAX (forward mode: one
-``jax.jvp`` per coefficient; or the checkpointed reverse adjoint: one
-``jax.grad``), within bounds |s_k|, |c_k| <= ``bound`` that keep the cruise
-speed factor 1 + m(u) >= 1 - 2 K ``bound`` > 0.
+SciPy's SLSQP minimises it with the gradient from JAX (the checkpointed reverse
+adjoint: one ``jax.grad``, the default; or forward mode: one ``jax.jvp`` per
+coefficient), in the box |s_k|, |c_k| <= ``bound`` and with the cruise speed
+factor 1 + m(u) within ``speed_factor`` (default 0.25-2: the climber keeps
+climbing, at most twice its cruise speed; linear constraints on 401 points,
+m being linear in the coefficients). Until 2026-12-17 the search space was the
+box alone with 2 K bound < 0.9, a sufficient condition for 1 + m > 0.1 that
+is far from necessary (its corners keep 1 + m >= 0.52): the optimum sat at the
+box's corners. The report says which constraints are active at the optimum
+(``active``, ``interior``). Defaults (issue 20 item 7): n = 250 on the
+Rosenbrock-W engine (``DESIGN_CASE``), reverse mode.
 
 The optimum is then re-simulated from scratch with :func:`tether_jax.climb`
 (the chunked simulator, its own start state and contact search, no events), at
@@ -22,6 +29,7 @@ Units: SI inside (s, m, m/s); the report gives km and h where named so.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from typing import NamedTuple
@@ -120,7 +128,7 @@ def _objective_and_gradient(params, climber, problem, x):
     if not bool(out.successful):
         raise RuntimeError(
             f"the climb failed at coefficients {np.asarray(x).tolist()} (diffrax result not successful, "
-            "or the equilibrium infeasible): raise max_steps or loosen the bound"
+            "or the equilibrium infeasible): raise max_steps or narrow the bounds"
         )
     return float(out.residual_rms), grad, out
 
@@ -186,6 +194,7 @@ def resimulate_climb(params: TetherParams, climber: Climber, problem: ClimbProbl
         "residual_amplitude_lateral": float(c.residual_amplitude("lateral")),
         "residual_amplitude_vertical": float(c.residual_amplitude("vertical")),
         "max_lateral": float(np.max(c.track["max_lateral"])),
+        "solver": str(c.stats["solver"]),
         "steps": int(c.stats["steps"]),
         "native": bool(c.stats["native"]),
         "wall_s": wall,
@@ -213,18 +222,32 @@ def _rms_amplitude(t, x) -> float:
     return float(np.sqrt(2.0 * np.trapezoid((x - mean) ** 2, t) / span))
 
 
+#: the design's defaults (issue 20 item 7): n = 250 on the Rosenbrock-W engine with reverse gradients
+DESIGN_SEGMENTS = 250
+DESIGN_CASE = {"solver": "ros2w"}
+#: the cruise speed factor 1 + m(u) is kept within [MIN_SPEED_FACTOR, MAX_SPEED_FACTOR] (the climber
+#: keeps climbing, at no more than twice its cruise speed), on CONSTRAINT_POINTS points of the cruise
+MIN_SPEED_FACTOR = 0.25
+MAX_SPEED_FACTOR = 2.0
+CONSTRAINT_POINTS = 401
+#: re-plan when the design stretches an interval between two node crossings by more than this
+MAX_STRETCH = 1.5
+
+
 def design_climb(
-    n_segments: int = 20,
+    n_segments: int = DESIGN_SEGMENTS,
     latitude: float = 30.0,
     *,
     speed: float = 50.0,
     mass: float = 1000.0,
     harmonics: int = 2,
-    bound: float = 0.15,
+    bound: float = 1.0,
+    speed_factor: tuple = (MIN_SPEED_FACTOR, MAX_SPEED_FACTOR),
     maxiter: int = 25,
-    mode: str = "forward",
+    mode: str = "reverse",
     resimulate_segments: int | None = 1000,
     case: dict | None = None,
+    max_replans: int = 2,
 ) -> dict:
     """Optimise the cruise's shape for the least residual oscillation after arrival (JSON-able dict).
 
@@ -234,14 +257,24 @@ def design_climb(
         speed, mass: the climber's cruise speed (m/s) and mass (kg); the trip
             time is the paper's profile's at this speed, to the GEO radius.
         harmonics: K (2K coefficients).
-        bound: |s_k|, |c_k| <= bound (requires 2 K bound < 0.9: the climber keeps climbing).
-        maxiter: L-BFGS-B's iteration limit.
+        bound: the box |s_k|, |c_k| <= bound.
+        speed_factor: (low, high): the cruise speed factor 1 + m(u) is kept within it on
+            CONSTRAINT_POINTS points of the cruise (linear constraints: m is linear in the
+            coefficients), 0.1 < low < 1 < high. The search space is the box and these bounds;
+            the report says which of them are active at the optimum (``active``).
+        maxiter: SLSQP's iteration limit (per round).
         mode: "forward" (one jvp per coefficient) or "reverse" (one checkpointed grad).
         resimulate_segments: also re-simulate the paper's profile and the
             optimum from scratch at this n with :func:`tether_jax.climb`
-            (defaults: Dopri8, rtol 1e-8, atol 1 m); None: skip.
+            (its default solver: ros2w at n >= 500); None: skip.
         case: more keyword arguments of :func:`climb_case` (distance,
-            residual_time, saves, solver, rtol, atol, ...).
+            residual_time, saves, solver, rtol, atol, ...); default ``DESIGN_CASE``
+            (ros2w at its 100 s steps).
+        max_replans: ros2w: the step plan is made at the paper's profile and moves with its events;
+            when the optimum's own plan crosses other nodes, orders its events otherwise, has
+            10 % more steps, or the design stretches an interval between two crossings by more than
+            MAX_STRETCH (its steps then lengthen by as much), the plan is made again there and the search goes on from the
+            optimum, at most this many times.
 
     Returns:
         objective_initial, objective_final, objective_resolved (m: the paper's
@@ -249,15 +282,32 @@ def design_climb(
         ``n_segments``), constraints, iterations, evaluations, wall_s, the
         coefficients, the history, and ``resimulated`` (at ``resimulate_segments``).
     """
-    _check_design(mode, harmonics, bound, maxiter)
+    _check_design(mode, harmonics, bound, maxiter, speed_factor)
     start = time.perf_counter()
     params, climber, problem = climb_case(
-        n_segments, latitude, speed=speed, mass=mass, harmonics=harmonics, adjoint=mode, **(case or {})
+        n_segments, latitude, speed=speed, mass=mass, harmonics=harmonics, adjoint=mode,
+        **(DESIGN_CASE if case is None else case),
     )
-    # ros2w: one step plan at the paper's profile serves the whole search (its grid moves with its
-    # events), so that every evaluation runs the one compiled derivative
+    # ros2w: one step plan at the paper's profile serves the search (its grid moves with its
+    # events), so that every evaluation runs the one compiled derivative; re-planned at the optimum
+    # when the design moved its events too far for that plan
     problem = problem.planned(params, climber)
-    opt = _optimise(params, climber, problem, harmonics, bound, maxiter)
+    opt = _optimise(params, climber, problem, harmonics, bound, maxiter, speed_factor)
+    replans = 0
+    while replans < max_replans and _stale_plan(params, _with_coefficients(climber, opt.x), problem):
+        replans += 1
+        fresh = dataclasses.replace(problem, plan=None).planned(params, _with_coefficients(climber, opt.x))
+        problem = fresh
+        more = _optimise(
+            params, climber, problem, harmonics, bound, maxiter, speed_factor, x0=opt.x, scale=(opt.j0, opt.out0)
+        )
+        opt = more._replace(
+            j0=opt.j0,
+            out0=opt.out0,
+            history=opt.history + more.history,
+            rounds=opt.rounds + 1,
+            iterations=opt.iterations + more.iterations,
+        )
     best = _with_coefficients(climber, opt.x)
     resolved = resimulate_climb(params, best, problem)
     report = {
@@ -268,7 +318,8 @@ def design_climb(
         "mass_kg": float(mass),
         "harmonics": int(harmonics),
         "mode": mode,
-        **_optimum_report(opt, best, problem, harmonics, bound, resolved["residual_rms"]),
+        **_optimum_report(opt, best, problem, harmonics, bound, speed_factor, resolved["residual_rms"]),
+        "replans": replans,
         "resolved": {k: v for k, v in resolved.items() if k != "series"},
     }
     if resimulate_segments is not None:
@@ -277,21 +328,50 @@ def design_climb(
     return report
 
 
-def _check_design(mode: str, harmonics: int, bound: float, maxiter) -> None:
+def _check_design(mode: str, harmonics: int, bound: float, maxiter, speed_factor) -> None:
     """The design's own arguments, before any compilation (climb_case checks the climb's)."""
     if mode not in ("forward", "reverse"):
         raise ValueError(f"mode = {mode!r} is invalid: valid values are 'forward', 'reverse'")
-    if not (bound > 0 and 2 * harmonics * bound < 0.9):
+    if not (math.isfinite(bound) and bound > 0):
+        raise ValueError(f"bound = {bound} is invalid: valid range is (0, inf)")
+    low, high = speed_factor
+    if not (0.1 < low < 1.0 < high and math.isfinite(high)):
         raise ValueError(
-            f"bound = {bound} is invalid for harmonics = {harmonics}: valid range is (0, {0.9 / (2 * harmonics):.4g}) "
-            "(so that the cruise speed factor 1 + m(u) stays above 0.1)"
+            f"speed_factor = ({low}, {high}) is invalid: valid range is 0.1 < low < 1 < high < inf "
+            "(the cruise speed factor 1 + m(u); 0.1 is ShapedSpeedProfile's floor)"
         )
     if int(maxiter) != maxiter or maxiter < 1:
         raise ValueError(f"maxiter = {maxiter!r} is invalid: an integer >= 1")
 
 
+def _modulation_matrix(climber: Climber, points: int) -> np.ndarray:
+    """(points, 2K): m(u_i) per unit coefficient (m is linear in them), u on [0, 1]."""
+    u = np.linspace(0.0, 1.0, points)
+    k2 = 2 * climber.profile.sine.shape[0]
+    return np.stack(
+        [np.asarray(_with_coefficients(climber, np.eye(k2)[i]).profile.modulation(jnp.asarray(u))) for i in range(k2)],
+        axis=1,
+    )
+
+
+def _stale_plan(params, climber: Climber, problem) -> bool:
+    """Whether a ros2w plan made at the paper's profile no longer fits this design."""
+    if problem.plan is None:
+        return False
+    from ..simulation.rosw_traced import plan_conflict
+
+    own = dataclasses.replace(problem, plan=None).planned(params, climber).plan
+    if plan_conflict(problem.plan, own) is not None or own.n_steps > 1.1 * problem.plan.n_steps:
+        return True
+    # the moved grid keeps each interval's step count: where the design slows the climber, the steps
+    # between two crossings lengthen by the interval's ratio (measured: 3.9x, 390 s steps, at the
+    # n = 250 optimum of 2026-12-17, whose traced max_lateral was then 170 km against tj.climb's 98)
+    a, b = np.sort(np.asarray(problem.plan.cross_times)), np.sort(np.asarray(own.cross_times))
+    return a.size > 1 and float(np.max(np.diff(b) / np.diff(a))) > MAX_STRETCH
+
+
 class _Optimum(NamedTuple):
-    """What L-BFGS-B found: its result, the optimum x, the objectives and outputs at x0 and x, the history."""
+    """What SLSQP found: its result, the optimum x, the objectives and outputs at x0 and x, the history."""
 
     result: object
     x: np.ndarray
@@ -300,14 +380,22 @@ class _Optimum(NamedTuple):
     j_final: float
     out: object
     history: list
+    rounds: int = 1
+    iterations: int = 0  # SLSQP's iterations over all rounds
 
 
-def _optimise(params, climber, problem, harmonics: int, bound: float, maxiter) -> _Optimum:
-    """L-BFGS-B on the objective scaled by its value at the paper's profile (x = 0), in the box |x| <= bound."""
+def _optimise(
+    params, climber, problem, harmonics: int, bound: float, maxiter, speed_factor, x0=None, scale=None
+) -> _Optimum:
+    """SLSQP on the objective scaled by its value at the paper's profile (x = 0), in the box |x| <= bound
+    and with the cruise speed factor within ``speed_factor`` (linear constraints)."""
     from scipy.optimize import minimize
+
+    from .optimize import evaluation_bar
 
     history: list[dict] = []
     cache: dict = {}
+    bar = evaluation_bar(2 * int(maxiter) + 2, f"climb design n = {params.n_segments}")
 
     def evaluate(x):
         key = np.asarray(x, float).tobytes()
@@ -317,10 +405,16 @@ def _optimise(params, climber, problem, harmonics: int, bound: float, maxiter) -
                 {"x": np.asarray(x).tolist(), "objective": j, "gradient_norm": float(np.linalg.norm(g))}
             )
             cache[key] = (j, g, out)
+            bar.update(1)
+            bar.set_postfix(residual_km=f"{j / 1e3:.4g}", best_km=f"{min(h['objective'] for h in history) / 1e3:.4g}")
         return cache[key]
 
-    x0 = np.zeros(2 * harmonics)
-    j0, _, out0 = evaluate(x0)
+    zero = np.zeros(2 * harmonics)
+    # a later round (re-planned) keeps the first round's scale: no evaluation at x = 0 again
+    j0, out0 = scale if scale is not None else evaluate(zero)[::2]
+    start = zero if x0 is None else np.asarray(x0, float)
+    m = _modulation_matrix(climber, CONSTRAINT_POINTS)
+    low, high = speed_factor
 
     def fun(x):
         j, g, _ = evaluate(x)
@@ -328,24 +422,36 @@ def _optimise(params, climber, problem, harmonics: int, bound: float, maxiter) -
 
     result = minimize(
         fun,
-        x0,
+        start,
         jac=True,
-        method="L-BFGS-B",
-        bounds=[(-bound, bound)] * x0.size,
-        options={"maxiter": int(maxiter)},
+        method="SLSQP",
+        bounds=[(-bound, bound)] * zero.size,
+        constraints=[
+            {"type": "ineq", "fun": lambda x: m @ x - (low - 1.0), "jac": lambda x: m},
+            {"type": "ineq", "fun": lambda x: (high - 1.0) - m @ x, "jac": lambda x: -m},
+        ],
+        options={"maxiter": int(maxiter), "ftol": 1e-6},
     )
     x = np.asarray(result.x)
     j_final, _, out = evaluate(x)
-    return _Optimum(result, x, j0, out0, j_final, out, history)
+    bar.close()
+    return _Optimum(result, x, j0, out0, j_final, out, history, iterations=int(result.nit))
 
 
 def _optimum_report(
-    opt: _Optimum, best: Climber, problem, harmonics: int, bound: float, resolved_rms
+    opt: _Optimum, best: Climber, problem, harmonics: int, bound: float, speed_factor, resolved_rms
 ) -> dict:
     """The report's entries on the optimum: objectives, coefficients, constraints, convergence, settings."""
     result, x, out, out0 = opt.result, opt.x, opt.out, opt.out0
     u = np.linspace(0.0, 1.0, 2001)
     factor = 1.0 + np.asarray(best.profile.modulation(u))
+    low, high = speed_factor
+    # a constraint is active where the optimum sits on it (to 1e-3 of its range)
+    active = {
+        "coefficients_at_bound": int(np.sum(np.abs(x) >= bound * (1 - 1e-3))),
+        "speed_floor": bool(np.min(factor) <= low + 1e-3 * (1 - low)),
+        "speed_cap": bool(np.max(factor) >= high - 1e-3 * (high - 1)),
+    }
     return {
         "objective": "residual_rms (m): sqrt(2) x RMS of the counterweight's lateral and vertical displacement "
         "about their means over the parked window, in quadrature",
@@ -361,18 +467,22 @@ def _optimum_report(
             "min_speed_factor": float(np.min(factor)),
             "max_speed_factor": float(np.max(factor)),
             "coefficient_bound": float(bound),
+            "speed_factor_bounds": [float(low), float(high)],
             "max_abs_coefficient": float(np.max(np.abs(x))),
             "max_lateral_m": float(out.max_lateral),
             "max_lateral_paper_m": float(out0.max_lateral),
         },
-        "iterations": int(result.nit),
-        "evaluations": int(result.nfev),
-        "optimizer": f"scipy L-BFGS-B: {result.message}",
-        # L-BFGS-B keeps the box bounds (the only constraints): converged = its own verdict.
+        "active": active,
+        "interior": not (active["coefficients_at_bound"] or active["speed_floor"] or active["speed_cap"]),
+        "iterations": int(opt.iterations),
+        "rounds": int(opt.rounds),
+        "evaluations": len(opt.history),
+        "optimizer": f"scipy SLSQP: {result.message}",
+        # SLSQP's verdict (its iterates keep the box; the linear speed bounds hold at the end)
         "converged": bool(result.success),
         "convergence": "converged"
         if result.success
-        else f"L-BFGS-B stopped after {int(result.nit)} iterations: {result.message}",
+        else f"SLSQP stopped after {int(result.nit)} iterations: {result.message}",
         "history": opt.history,
         "settings": {
             "solver": problem.solver,
@@ -385,13 +495,15 @@ def _optimum_report(
 
 
 def _resimulated(climber: Climber, best: Climber, problem, x, n_segments: int) -> dict:
-    """The paper's profile and the optimum re-simulated from scratch at ``n_segments`` (Dopri8, rtol 1e-8, atol 1 m)."""
+    """The paper's profile and the optimum re-simulated from scratch at ``n_segments`` by tj.climb's
+    default solver ("auto": ros2w at n >= 500, else Dopri8 at rtol 1e-8, atol 1 m), the same for both."""
     big = TetherParams(n_segments=n_segments)
     flat = _with_coefficients(climber, np.zeros_like(x))
+    kw = dict(solver="auto", rtol=1e-8, atol=1.0)
     sim = {
         "n_segments": n_segments,
-        "paper": resimulate_climb(big, flat, problem, solver="dopri8", rtol=1e-8, atol=1.0),
-        "optimum": resimulate_climb(big, best, problem, solver="dopri8", rtol=1e-8, atol=1.0),
+        "paper": resimulate_climb(big, flat, problem, **kw),
+        "optimum": resimulate_climb(big, best, problem, **kw),
     }
     sim["improvement"] = 1.0 - sim["optimum"]["residual_rms"] / sim["paper"]["residual_rms"]
     return sim

@@ -7,12 +7,25 @@ objective, the constraints and their Jacobians come from one JAX evaluation.
 
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
 import scipy.optimize
 
-__all__ = ["Evaluations", "minimize"]
+__all__ = ["Evaluations", "evaluation_bar", "minimize"]
+
+
+def evaluation_bar(total: int, desc: str, progress: bool | None = None):
+    """A progress bar over a design's evaluations (each a climb and its gradient: minutes at full size).
+
+    ``progress`` None: shown when stderr is a terminal (as the chunked runs' bars). Update it with
+    ``bar.update(1)`` and ``bar.set_postfix(...)`` per evaluation; close it at the end."""
+    from tqdm.auto import tqdm
+
+    if progress is None:
+        progress = sys.stderr.isatty()
+    return tqdm(total=total, disable=not progress, unit="eval", desc=desc)
 
 
 class Evaluations:

@@ -329,12 +329,17 @@ class SuppressionDesign:
 def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list):
     from scipy.optimize import minimize
 
+    from .optimize import evaluation_bar
+
     cache: dict = {}
+    bar = evaluation_bar(3 * int(iterations) + 2, f"suppress {'+'.join(setup.means)} n = {setup.params.n_segments}")
 
     def fun(x):
         key = np.asarray(x, float).tobytes()
         if key not in cache:
             j, g, out = evaluate(x, setup)
+            bar.update(1)
+            bar.set_postfix(residual_km=f"{j / 1e3:.4g}")
             if not (bool(out.successful) and np.isfinite(j) and np.all(np.isfinite(g))):
                 raise RuntimeError(
                     f"the design's climb failed at x = {np.asarray(x).tolist()} (not finite or not successful)"
@@ -359,6 +364,7 @@ def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list):
         bounds=_box(setup),
         options={"maxiter": int(iterations), "maxfun": 3 * int(iterations) + 2},
     )
+    bar.close()
     return res
 
 
