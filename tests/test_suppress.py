@@ -19,9 +19,11 @@ import pytest
 import tether_jax as tj
 from tether_jax.design.suppression import (
     SuppressionBounds,
+    damper_springs,
     design_at,
     design_suppression,
     evaluate,
+    rebuild_at,
     resimulate_suppression,
     suppression_setup,
 )
@@ -234,3 +236,30 @@ def test_cli_json_fields_and_nothing_written_without_out(designed, tmp_path, mon
     assert record["anchor_max_offset_km"] <= 10.0 and record["anchor_max_speed_m_s"] <= 2.0
     assert record["harvested_energy_J"] >= 0.0
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_design_rebuilt_at_another_n_is_the_same_motion(designed):
+    """rebuild_at (the re-simulation at a finer n): the profile's coefficients, stretch and trip time,
+    the anchor's coefficients and window and the dampers' coefficients equal the design's; the
+    dampers sit on the springs at the same places (the anchor's, the GEO radius's, the last one),
+    which at n = 20 are other indices; at the design's own n it is the design itself."""
+    params, design = designed
+    fine = tj.TetherParams(n_segments=2 * N)
+    climber, supp = rebuild_at(design, fine)
+    p0, p1 = design.climber.profile, climber.profile
+    for name in ("sine", "cosine", "stretch", "cruise_speed"):
+        assert np.allclose(np.asarray(getattr(p1, name)), np.asarray(getattr(p0, name)), rtol=1e-12, atol=0)
+    # the trip to GEO at each n's own equilibrium: the same to the tether's discretisation
+    assert float(p1.end_time) == pytest.approx(float(p0.end_time), rel=1e-3)
+    a0, a1 = design.suppression.anchor_motion, supp.anchor_motion
+    for name in ("east_sine", "east_cosine", "north_sine", "north_cosine"):
+        assert np.array_equal(np.asarray(getattr(a1, name)), np.asarray(getattr(a0, name)))
+    assert float(a1.end_time) == pytest.approx(float(p1.end_time), rel=1e-12)
+    c0, c1 = np.asarray(design.suppression.dampers.coefficients), np.asarray(supp.dampers.coefficients)
+    springs = damper_springs(tj.solve_equilibrium(fine, 30.0).positions, float(fine.earth.geo_radius))
+    assert c1.shape == (c0.shape[0] + N,) and springs[0] == 0 and springs[-1] == c1.shape[0] - 1
+    assert springs != design.setup.springs  # other indices at the finer n
+    assert np.allclose(c1[list(springs)], c0[list(design.setup.springs)], rtol=1e-12, atol=0)
+    assert np.count_nonzero(c1) == np.count_nonzero(c0)
+    same, _ = rebuild_at(design, params)
+    assert np.array_equal(np.asarray(same.profile.sine), np.asarray(p0.sine))

@@ -51,7 +51,13 @@ def register(sub) -> None:
     p.add_argument("means", choices=("profile", "anchor", "dampers", "all"), help="which means to design")
     p.add_argument("--latitude", type=float, default=30.0, help="anchor latitude (deg), default 30")
     p.add_argument("--speed", type=float, default=50.0, help="the climber's cruise speed (m/s), default 50")
-    p.add_argument("--segments", type=int, default=100, help="number of segments n (design and re-simulation), default 100")
+    p.add_argument("--segments", type=int, default=100, help="number of segments n of the design, default 100")
+    p.add_argument(
+        "--resimulate-segments",
+        type=int,
+        default=None,
+        help="n of the re-simulations by tj.climb (before and after), default --segments (e.g. 1000)",
+    )
     p.add_argument("--max-anchor-km", type=float, default=10.0, help="D_max, the anchor's largest offset (km), default 10")
     p.add_argument("--max-anchor-speed", type=float, default=2.0, help="V_max, the anchor's largest speed (m/s), default 2")
     p.add_argument(
@@ -72,6 +78,8 @@ def _validate(args) -> None:
     from .._base.validate import check_range, count
 
     count("--segments", args.segments, 10, 5000)
+    if args.resimulate_segments is not None:
+        count("--resimulate-segments", args.resimulate_segments, 10, 5000)
     count("--iterations", args.iterations, 1, 1000)
     count("--harmonics", args.harmonics, 1, 20)
     check_range("--latitude", args.latitude, -60.0, 60.0, "deg")
@@ -97,6 +105,7 @@ def _record(args, design, before, after, wall: float) -> dict:
     return {
         "means": args.means,
         "n_segments": args.segments,
+        "resimulated_segments": args.segments if args.resimulate_segments is None else args.resimulate_segments,
         "latitude_deg": args.latitude,
         "speed_m_s": args.speed,
         "residual_hours": args.residual_hours,
@@ -171,8 +180,10 @@ def cmd_suppress(args) -> int:
             residual_time=args.residual_hours * 3600.0,
             max_dt=args.max_dt,
         )
-        before = resimulate_suppression(design, params, with_design=False)
-        after = resimulate_suppression(design, params)
+        # the independent check, at the design's n or a finer one (the design's x rebuilt there)
+        again = params if args.resimulate_segments is None else TetherParams(n_segments=args.resimulate_segments)
+        before = resimulate_suppression(design, again, with_design=False)
+        after = resimulate_suppression(design, again)
         record = _record(args, design, before, after, time.perf_counter() - start)
         record["out"] = saved_path(args)
         if out is not None:

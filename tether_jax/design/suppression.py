@@ -60,9 +60,11 @@ __all__ = [
     "SuppressionBounds",
     "SuppressionDesign",
     "SuppressionSetup",
+    "damper_springs",
     "design_at",
     "design_suppression",
     "evaluate",
+    "rebuild_at",
     "resimulate_suppression",
     "suppression_setup",
 ]
@@ -509,26 +511,46 @@ def design_checks(climber: Climber, supp: Suppression | None, bounds: Suppressio
 
 def resimulate_suppression(design: SuppressionDesign, params: TetherParams, *, with_design: bool = True):
     """``tj.climb`` (solver ros2w) of the paper's profile (``with_design`` False) or of the design, at
-    ``params`` (the design's n), parked ``design.residual_time``, the design's ros2w step ``max_dt``:
+    ``params`` (the design's n, or another: :func:`rebuild_at`), parked ``design.residual_time``, the design's ros2w step ``max_dt``:
     the :class:`tether_jax.Climb`."""
     from ..equilibrium.uniform import solve_equilibrium
     from ..integrate.options import SolveOptions
     from ..simulation.climbing import climb
 
-    if params.n_segments != design.n_segments:
-        raise ValueError(
-            f"resimulate_suppression: params.n_segments = {params.n_segments} is invalid: the design's springs "
-            f"and distance are for n = {design.n_segments}"
-        )
-    eq = solve_equilibrium(params, design.latitude_deg)
-    climber = design.climber if with_design else Climber(
-        design.climber.profile.base, mass=design.climber.mass, start_distance=design.climber.start_distance
+    climber, supp = (design.climber, design.suppression) if params.n_segments == design.n_segments else rebuild_at(
+        design, params
     )
+    eq = solve_equilibrium(params, design.latitude_deg)
+    if not with_design:
+        climber, supp = Climber(climber.profile.base, mass=climber.mass, start_distance=climber.start_distance), None
     return climb(
         params,
         eq,
         climber,
         residual_time=design.residual_time,
         solve=SolveOptions(solver="ros2w", max_dt=design.max_dt),
-        suppression=design.suppression if with_design else None,
+        suppression=supp,
     )
+
+
+def rebuild_at(design: SuppressionDesign, params: TetherParams):
+    """(climber, suppression) of a design at another n (``params``): its x on that n's setup.
+
+    x means the same at any n: the profile's coefficients in units of v_c T and its stretch (the
+    distance to GEO is that n's), the anchor's coefficients in metres, the dampers' coefficients
+    (N s/m) on the springs at the same places (the anchor's, the one holding the GEO radius, the
+    last). A damper's coefficient acts on one spring's stretching rate, so the same c_j on the
+    shorter springs of a finer tether is not the same device: a re-simulation at another n checks
+    the profile and the anchor exactly and the dampers only to that approximation."""
+    setup = suppression_setup(
+        design.means,
+        params,
+        design.latitude_deg,
+        design.speed_m_s,
+        harmonics=int(design.setup.basis.shape[1] // 2),
+        residual_time=design.residual_time,
+        bounds=design.bounds,
+        max_dt=design.max_dt,
+        mass=float(design.climber.mass),
+    )
+    return _concrete(*design_at(jnp.asarray(design.x), setup))
