@@ -189,6 +189,7 @@ def test_cli_bad_bounds_exit_2_with_one_line(tmp_path):
         ("--max-trip-increase", "1.5"),
         ("--iterations", "0"),
         ("--segments", "3"),
+        ("--resimulate-segments", "6000"),
     ):
         r = subprocess.run(
             [sys.executable, "-m", "tether_jax.cli", "suppress", "all", option, value, "--no-compile-cache"],
