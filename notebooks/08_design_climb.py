@@ -5,9 +5,10 @@
 # radius) leaves the counterweight swinging by about a hundred km after it
 # parks. Here the cruise of its half-sine profile is shaped by smooth
 # zero-mean harmonics (`tj.ShapedSpeedProfile`: the ramps, the distance and
-# the trip time stay the paper's), and SciPy's L-BFGS-B, fed with JAX
-# gradients through the climb (`tj.climb_jvp`: the diffrax solve in forward
-# mode), picks the coefficients that minimise the residual oscillation. The
+# the trip time stay the paper's), and SciPy's SLSQP, fed with JAX
+# gradients through the climb (the Rosenbrock-W engine's reverse mode, at
+# n = 250), picks the coefficients that minimise the residual oscillation,
+# with the cruise speed kept within 0.25-2 v_c. The
 # optimum is then re-simulated from scratch by `tj.climb` at n = 1000.
 #
 # `SMOKE_TEST=1` (CI): instead of optimising (minutes), evaluate the stored
@@ -30,7 +31,7 @@ HERE = pathlib.Path(__file__).resolve().parent if "__file__" in globals() else p
 STORED = HERE.parent / "docs" / "figures" / "design_climb.json"
 
 # %% [markdown]
-# ## The design (n = 20: the slow modes that carry the residual are resolved there)
+# ## The design (n = 250; `--segments 1000` finds the same optimum)
 
 # %%
 if SMOKE and STORED.exists():
@@ -42,14 +43,16 @@ elif SMOKE:  # no stored result: a placeholder design (small shape coefficients)
         "sine": [0.02, 0.0], "cosine": [0.0, 0.0], "constraints": {},
     }
 else:
-    report = design_climb(n_segments=20, latitude=30.0, maxiter=12, resimulate_segments=1000)
+    # the default: n = 250 on the Rosenbrock-W engine, reverse gradients, SLSQP (about 15 min here)
+    report = design_climb(latitude=30.0, resimulate_segments=1000)
 print(
     f"n = {report['n_segments']}: residual {report['objective_initial'] / 1e3:.4g} km (paper) -> "
     f"{report['objective_final'] / 1e3:.4g} km (optimum), re-simulated {report['objective_resolved'] / 1e3:.4g} km; "
     f"{report['iterations']} iterations, {report['wall_s']:.0f} s"
 )
 print("coefficients: sine", np.round(report["sine"], 4), "cosine", np.round(report["cosine"], 4))
-print("constraints:", {k: round(v, 4) for k, v in report["constraints"].items()})
+print("constraints:", {k: round(v, 4) if isinstance(v, float) else v for k, v in report["constraints"].items()})
+print("active at the optimum:", report.get("active"), "interior:", report.get("interior"))
 
 # %% [markdown]
 # ## The cruise speed, paper and optimum
