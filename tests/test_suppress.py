@@ -264,3 +264,27 @@ def test_a_design_rebuilt_at_another_n_is_the_same_motion(designed):
     assert np.count_nonzero(c1) == np.count_nonzero(c0)
     same, _ = rebuild_at(design, params)
     assert np.array_equal(np.asarray(same.profile.sine), np.asarray(p0.sine))
+
+
+@pytest.mark.slow
+def test_cli_keeps_the_design_when_its_resimulation_fails(designed, tmp_path, monkeypatch, capsys):
+    """A re-simulation that fails (SimulationError: exit 1, one line) after the design: --out still
+    holds suppress.json with the design's x and the failure, and nothing else."""
+    import tether_jax.design.suppression as ds
+    from tether_jax.cli import main
+    from tether_jax.integrate.diagnosis import SimulationError
+
+    _, design = designed
+
+    def fail(*args, **kwargs):
+        raise SimulationError("the climb's energy balance reached 2e7 J by t = 830 s")
+
+    monkeypatch.setattr(ds, "design_suppression", lambda *a, **k: design)
+    monkeypatch.setattr(ds, "resimulate_suppression", fail)
+    out = tmp_path / "o"
+    assert main(["suppress", "all", *CLI_SMALL, "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "simulation failed" in err[0] and "2e7 J" in err[0]
+    assert sorted(p.name for p in out.iterdir()) == ["suppress.json"]
+    saved = json.loads((out / "suppress.json").read_text())
+    assert np.allclose(saved["x"], design.x) and "2e7 J" in saved["resimulation_failed"]

@@ -224,6 +224,29 @@ def test_zero_coefficients_are_the_base_profile():
     assert float(flat.end_time) == float(BASE.end_time)
 
 
+def test_reversing_profile_ramps_are_where_its_speed_ramps():
+    """The ramps the ros2w step plans refine (accel_time, decel_time) are the stretched profile's
+    own: with no coefficients its speed reaches v_c / (1 + s) exactly at start + accel_time and
+    leaves it at end - decel_time (it is the base in stretched time), and profile_events finds
+    both ramps (a profile without accel_time got none: the 100 s steps ran its ramp)."""
+    from tether_jax.simulation.climb_rosw import profile_events
+
+    s = 0.08
+    flat = ReversingSpeedProfile(BASE, jnp.zeros(3), jnp.zeros(3), s)
+    ta, td = float(flat.accel_time), float(flat.decel_time)
+    assert ta == pytest.approx(float(BASE.accel_time) * (1 + s), rel=1e-14)
+    assert td == pytest.approx(float(BASE.decel_time) * (1 + s), rel=1e-14)
+    v_c = 50.0 / (1 + s)
+    t0, t1 = float(flat.start_time), float(flat.end_time)
+    for t, inside in ((t0 + ta, True), (t0 + 0.98 * ta, False), (t1 - td, True), (t1 - 0.98 * td, False)):
+        v = float(flat.speed(jnp.asarray(t)))
+        assert (abs(v - v_c) < 1e-9 * v_c) == inside, (t, v)
+    climber = tj.Climber(flat, mass=1000.0, start_distance=100.0)
+    arc = np.linspace(1e4, 3e5, 30)
+    _, _, (start, arrival), ramps = profile_events(climber, arc)
+    assert ramps == [(start, start + ta), (arrival - td, arrival)]
+
+
 def test_reversing_profile_covers_the_distance_and_its_gradient_is_zero():
     prof = _reversing()
     t0, t1 = float(prof.start_time), float(prof.end_time)

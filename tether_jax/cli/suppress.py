@@ -18,7 +18,8 @@ from .common import add_output_options, emit
 
 SUPPRESS_FILES = """Output of `tether-jax suppress` (in --out DIR):
   suppress.json  the printed record, the design (coefficients, springs), the objective's history, the checks
-  suppress.png   the counterweight's lateral and vertical swing after arrival, before and after (tj.climb)"""
+  suppress.png   the counterweight's lateral and vertical swing after arrival, before and after (tj.climb)
+A failed re-simulation (exit 1) still writes suppress.json: the design, with resimulation_failed."""
 
 #: the record's keys, in the order printed
 FIELDS = (
@@ -182,16 +183,36 @@ def cmd_suppress(args) -> int:
         )
         # the independent check, at the design's n or a finer one (the design's x rebuilt there)
         again = params if args.resimulate_segments is None else TetherParams(n_segments=args.resimulate_segments)
-        before = resimulate_suppression(design, again, with_design=False)
-        after = resimulate_suppression(design, again)
-        record = _record(args, design, before, after, time.perf_counter() - start)
-        record["out"] = saved_path(args)
-        if out is not None:
-            from ..studies.suppression_plots import plot_suppression
+        failure = None
+        try:
+            before = resimulate_suppression(design, again, with_design=False)
+            after = resimulate_suppression(design, again)
+        except Exception as exc:  # the design is the long part: keep it where the user asked, then fail
+            failure = exc
+            if out is not None:
+                partial = {
+                    "means": args.means,
+                    "n_segments": args.segments,
+                    "resimulated_segments": int(again.n_segments),
+                    "resimulation_failed": " ".join(str(exc).split()),
+                    "iterations": design.iterations,
+                    "evaluations": design.evaluations,
+                    "objective_initial_km": design.objective_initial / 1e3,
+                    "objective_final_km": design.objective_final / 1e3,
+                }
+                with open(out.file("suppress.json"), "w") as f:
+                    f.write(strict_json({**partial, **_details(design)}, indent=1))
+        if failure is None:
+            record = _record(args, design, before, after, time.perf_counter() - start)
+            record["out"] = saved_path(args)
+            if out is not None:
+                from ..studies.suppression_plots import plot_suppression
 
-            plot_suppression(record, before, after, out.file("suppress.png"))
-            with open(out.file("suppress.json"), "w") as f:
-                f.write(strict_json({**record, **_details(design)}, indent=1))
+                plot_suppression(record, before, after, out.file("suppress.png"))
+                with open(out.file("suppress.json"), "w") as f:
+                    f.write(strict_json({**record, **_details(design)}, indent=1))
+    if failure is not None:
+        raise failure  # (suppress.json in --out holds the design and this failure)
     emit(args, record, _summary(record))
     say_not_saved(args)
     return 0

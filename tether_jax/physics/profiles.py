@@ -91,8 +91,19 @@ class ReversingSpeedProfile(eqx.Module):
     distance = property(lambda self: self.base.distance)
     cruise_speed = property(lambda self: self.base.cruise_speed)
     accel_distance = property(lambda self: self.base.accel_distance)
-    decel_time = property(lambda self: self.base.decel_time)
     start_time = property(lambda self: self.base.start_time)
+
+    @property
+    def accel_time(self) -> Float[Array, ""]:
+        """The acceleration ramp's duration in this profile's (stretched) time (s). The step plans
+        put their fine ramp steps there: without it (until 2026-12-17) a design's ramp ran at the
+        100 s steps, and the energy books were off by 2.5e7 J by t = 900 s at n = 100 and 1000."""
+        return self.base.accel_time * (1.0 + self.stretch)
+
+    @property
+    def decel_time(self) -> Float[Array, ""]:
+        """The deceleration ramp's duration in this profile's (stretched) time (s)."""
+        return self.base.decel_time * (1.0 + self.stretch)
 
     @property
     def travel_time(self) -> Float[Array, ""]:
