@@ -126,7 +126,9 @@ def _objective_and_gradient(params, climber, problem, x):
             out, tangents = climb_jvp(params, climber, problem, zero_p, d)
             grad[i] = float(tangents["residual_rms"])
     if not bool(out.successful):
-        raise RuntimeError(
+        from ..integrate.diagnosis import SimulationError
+
+        raise SimulationError(
             f"the climb failed at coefficients {np.asarray(x).tolist()} (diffrax result not successful, "
             "or the equilibrium infeasible): raise max_steps or narrow the bounds"
         )

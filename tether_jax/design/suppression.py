@@ -343,8 +343,13 @@ def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list):
             bar.update(1)
             bar.set_postfix(residual_km=f"{j / 1e3:.4g}")
             if not (bool(out.successful) and np.isfinite(j) and np.all(np.isfinite(g))):
-                raise RuntimeError(
-                    f"the design's climb failed at x = {np.asarray(x).tolist()} (not finite or not successful)"
+                from ..integrate.diagnosis import SimulationError
+
+                # a SimulationError (the CLI: "simulation failed", exit 1), not an internal error
+                raise SimulationError(
+                    f"the design's climb failed at x = {np.asarray(x).tolist()} (not finite or not successful; "
+                    "a profile whose climber re-crosses a node backwards is beyond the traced ros2w plan, "
+                    "which crosses each node once: narrow the profile's box, --harmonics or the bounds)"
                 )
             history.append(
                 {
