@@ -39,6 +39,7 @@ def plot_suppression(record: dict, before, after, path) -> str:
         ax.legend()
     fig.suptitle(
         f"suppress {record['means']}: {record['latitude_deg']:g} deg, {record['speed_m_s']:g} m/s, "
-        f"n = {record['n_segments']} (re-simulated by tj.climb, ros2w)"
+        f"n = {record['n_segments']} (re-simulated by tj.climb, ros2w, at n = "
+        f"{record.get('resimulated_segments', record['n_segments'])})"
     )
     return plots.save(fig, path)
