@@ -348,8 +348,8 @@ def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list):
                 # a SimulationError (the CLI: "simulation failed", exit 1), not an internal error
                 raise SimulationError(
                     f"the design's climb failed at x = {np.asarray(x).tolist()} (not finite or not successful; "
-                    "a profile whose climber re-crosses a node backwards is beyond the traced ros2w plan, "
-                    "which crosses each node once: narrow the profile's box, --harmonics or the bounds)"
+                    "for one, a profile whose climber re-crosses a node backwards is beyond the traced ros2w "
+                    "plan, which crosses each node once: narrow the profile's box, --harmonics or the bounds)"
                 )
             history.append(
                 {
