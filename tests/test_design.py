@@ -236,7 +236,7 @@ def _quadratic_climb_design(monkeypatch, target, stale_once=False):
 
     stale = iter([stale_once])
     monkeypatch.setattr(dc, "_objective_and_gradient", objective)
-    monkeypatch.setattr(dc, "_stale_plan", lambda *a: next(stale, False))
+    monkeypatch.setattr(dc, "_fresh_plan", lambda params, climber, problem: problem if next(stale, False) else None)
     monkeypatch.setattr(dc, "resimulate_climb", lambda *a, **k: {"residual_rms": 0.0})
     return dc.design_climb(10, resimulate_segments=None), calls
 

@@ -296,9 +296,8 @@ def design_climb(
     problem = problem.planned(params, climber)
     opt = _optimise(params, climber, problem, harmonics, bound, maxiter, speed_factor)
     replans = 0
-    while replans < max_replans and _stale_plan(params, _with_coefficients(climber, opt.x), problem):
+    while replans < max_replans and (fresh := _fresh_plan(params, _with_coefficients(climber, opt.x), problem)):
         replans += 1
-        fresh = dataclasses.replace(problem, plan=None).planned(params, _with_coefficients(climber, opt.x))
         problem = fresh
         more = _optimise(
             params, climber, problem, harmonics, bound, maxiter, speed_factor, x0=opt.x, scale=(opt.j0, opt.out0)
@@ -356,20 +355,23 @@ def _modulation_matrix(climber: Climber, points: int) -> np.ndarray:
     )
 
 
-def _stale_plan(params, climber: Climber, problem) -> bool:
-    """Whether a ros2w plan made at the paper's profile no longer fits this design."""
+def _fresh_plan(params, climber: Climber, problem):
+    """The problem re-planned at this design when the ros2w plan made at the paper's profile no
+    longer fits it, else None (also for a problem without a plan)."""
     if problem.plan is None:
-        return False
+        return None
     from ..simulation.rosw_traced import plan_conflict
 
-    own = dataclasses.replace(problem, plan=None).planned(params, climber).plan
+    fresh = dataclasses.replace(problem, plan=None).planned(params, climber)
+    own = fresh.plan
     if plan_conflict(problem.plan, own) is not None or own.n_steps > 1.1 * problem.plan.n_steps:
-        return True
+        return fresh
     # the moved grid keeps each interval's step count: where the design slows the climber, the steps
     # between two crossings lengthen by the interval's ratio (measured: 3.9x, 390 s steps, at the
     # n = 250 optimum of 2026-12-17, whose traced max_lateral was then 170 km against tj.climb's 98)
     a, b = np.sort(np.asarray(problem.plan.cross_times)), np.sort(np.asarray(own.cross_times))
-    return a.size > 1 and float(np.max(np.diff(b) / np.diff(a))) > MAX_STRETCH
+    stretched = a.size > 1 and float(np.max(np.diff(b) / np.diff(a))) > MAX_STRETCH
+    return fresh if stretched else None
 
 
 class _Optimum(NamedTuple):

@@ -47,6 +47,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from ..equilibrium.uniform import solve_equilibrium
+from ..integrate.diagnosis import SimulationError
 from ..integrate.options import SolveOptions
 from ..physics.anchor_feedback import BARRIER_WIDTH, AnchorFeedback
 from ..physics.params import TetherParams
@@ -245,7 +246,7 @@ def _run(params, eq, climber, parked, max_dt, feedback):
         suppression=sup,
     )
     if result.result_name != "successful" or not result.finished:
-        raise RuntimeError(f"feedback_decay: the climb failed ({result.result_name}): {result.message}")
+        raise SimulationError(f"feedback_decay: the climb failed ({result.result_name}): {result.message}")
     return result, time.perf_counter() - start
 
 
