@@ -55,6 +55,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import tether_jax as tj
+from tether_jax.cli.suppress import suppression_details, suppression_record
 from tether_jax.design.suppression import (
     MEANS,
     design_at,
@@ -89,37 +90,8 @@ def show(fig, name: str) -> None:
 
 # %%
 def record_of(design, before, after) -> dict:
-    """The fields of the CLI's `--out` record that this notebook uses, from a design and its two re-simulations."""
-    s0, s1 = before.summary(), after.summary()
-    c = design.checks
-    p = design.climber.profile
-    rec = {
-        "means": design.means,
-        "n_segments": design.n_segments,
-        "residual_lateral_initial_km": s0["residual_lateral_amplitude_km"],
-        "residual_lateral_final_km": s1["residual_lateral_amplitude_km"],
-        "residual_vertical_initial_km": s0["residual_vertical_amplitude_km"],
-        "residual_vertical_final_km": s1["residual_vertical_amplitude_km"],
-        "trip_time_h": c["trip_time_h"],
-        "trip_time_initial_h": c["trip_time_nominal_h"],
-        "anchor_max_offset_km": c["anchor_max_offset_m"] / 1e3,
-        "anchor_max_speed_m_s": c["anchor_max_speed_m_s"],
-        "damper_mass_kg": c["damper_mass_kg"],
-        "harvested_energy_J": s1.get("harvested_energy_J", 0.0),
-        "drive_work_J": s1.get("drive_work_J", float(np.sum(np.asarray(after.track["drive_work"])[-1]))),
-        "iterations": design.iterations,
-        "evaluations": design.evaluations,
-        "optimizer": f"scipy L-BFGS-B: {design.message}",
-        "wall_s": design.wall_s,
-        "x": np.asarray(design.x).tolist(),
-        "history": list(design.history),
-        "profile": {"sine": np.asarray(p.sine).tolist(), "cosine": np.asarray(p.cosine).tolist(),
-                    "stretch": float(p.stretch)},
-    }
-    sup = design.suppression
-    if sup is not None and sup.dampers is not None:
-        rec["damper_coefficients_N_s_m"] = np.asarray(sup.dampers.coefficients).tolist()
-    return rec
+    """The CLI's `--out` record (`tether-jax suppress`), from a design and its two re-simulations."""
+    return {**suppression_record(design, before, after, design.wall_s), **suppression_details(design)}
 
 
 records = {}

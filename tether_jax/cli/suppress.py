@@ -99,17 +99,20 @@ def _validate(args) -> None:
         raise ValueError(f"--speed = {args.speed} is invalid: valid range is (0, 500] m/s")
 
 
-def _record(args, design, before, after, wall: float) -> dict:
-    """The printed record: the re-simulated residuals (km), the books and the bounds of the design."""
+def suppression_record(design, before, after, wall: float, resimulated_segments: int | None = None) -> dict:
+    """The printed record of a :class:`~tether_jax.design.suppression.SuppressionDesign` and its two
+    re-simulations by tj.climb (``before``: the paper's profile; ``after``: the design): the
+    residuals (km), the books and the bounds; ``wall`` (s) the time it all took. The notebook
+    ``09_suppression`` builds its records with it too."""
     s0, s1 = before.summary(), after.summary()
     checks = design.checks
     return {
-        "means": args.means,
-        "n_segments": args.segments,
-        "resimulated_segments": args.segments if args.resimulate_segments is None else args.resimulate_segments,
-        "latitude_deg": args.latitude,
-        "speed_m_s": args.speed,
-        "residual_hours": args.residual_hours,
+        "means": design.means,
+        "n_segments": design.n_segments,
+        "resimulated_segments": design.n_segments if resimulated_segments is None else int(resimulated_segments),
+        "latitude_deg": design.latitude_deg,
+        "speed_m_s": design.speed_m_s,
+        "residual_hours": design.residual_time / 3600.0,
         "residual_lateral_initial_km": s0["residual_lateral_amplitude_km"],
         "residual_lateral_final_km": s1["residual_lateral_amplitude_km"],
         "residual_vertical_initial_km": s0["residual_vertical_amplitude_km"],
@@ -133,7 +136,7 @@ def _record(args, design, before, after, wall: float) -> dict:
     }
 
 
-def _details(design) -> dict:
+def suppression_details(design) -> dict:
     """What suppress.json adds to the record: the design itself, the history, the checks."""
     p = design.climber.profile
     out = {
@@ -201,16 +204,16 @@ def cmd_suppress(args) -> int:
                     "objective_final_km": design.objective_final / 1e3,
                 }
                 with open(out.file("suppress.json"), "w") as f:
-                    f.write(strict_json({**partial, **_details(design)}, indent=1))
+                    f.write(strict_json({**partial, **suppression_details(design)}, indent=1))
         if failure is None:
-            record = _record(args, design, before, after, time.perf_counter() - start)
+            record = suppression_record(design, before, after, time.perf_counter() - start, again.n_segments)
             record["out"] = saved_path(args)
             if out is not None:
                 from ..studies.suppression_plots import plot_suppression
 
                 plot_suppression(record, before, after, out.file("suppress.png"))
                 with open(out.file("suppress.json"), "w") as f:
-                    f.write(strict_json({**record, **_details(design)}, indent=1))
+                    f.write(strict_json({**record, **suppression_details(design)}, indent=1))
     if failure is not None:
         raise failure  # (suppress.json in --out holds the design and this failure)
     emit(args, record, _summary(record))
