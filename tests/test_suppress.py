@@ -124,6 +124,64 @@ def test_parametrisation_holds_the_bounds_by_construction():
     assert 0.95 < reach <= 1.0, reach
 
 
+def _plan(times, nodes=(3, 4, 5), steps=100):
+    """A NominalPlan with these crossing times and nodes and ``steps`` steps (its other fields unused)."""
+    from tether_jax.simulation.rosw_traced import NominalPlan
+
+    return NominalPlan(tuple(nodes), tuple(times), (0, 1, 2), (0,) * steps, (0.0,) * steps, (0,) * steps, (), (), 100.0, 8)
+
+
+def test_plan_stale_names_each_reason():
+    """A plan serves a design with the same crossings up to a 1.5x stretch of any interval between
+    them and 10 % more steps; beyond, plan_stale says which (and conflicts come first)."""
+    from tether_jax.simulation.rosw_traced import plan_stale
+
+    plan = _plan((1000.0, 2000.0, 3000.0))
+    assert plan_stale(plan, plan) is None
+    assert plan_stale(plan, _plan((1000.0, 2400.0, 3100.0))) is None  # 1.4x, then 0.5x
+    assert "1.60x" in plan_stale(plan, _plan((1000.0, 2600.0, 3300.0)))
+    assert "between crossings 1 and 2" in plan_stale(plan, _plan((1000.0, 2000.0, 4000.0)))
+    assert "111 steps" in plan_stale(plan, _plan((1000.0, 2000.0, 3000.0), steps=111))
+    assert "crosses nodes [3, 4, 6]" in plan_stale(plan, _plan((1000.0, 2000.0, 9000.0), nodes=(3, 4, 6)))
+
+
+def test_search_replans_where_the_plan_goes_stale_and_goes_on_from_its_best(monkeypatch):
+    """design_suppression's search on a closed-form objective (no climb): J = J0 (1 + |x - x*|^2) on
+    the profile's 7 variables, the plan declared stale wherever a coefficient exceeds 0.5 before the
+    first re-plan. The stale trial is not evaluated on the old plan; the search re-plans there once,
+    goes on from its best design so far and still reaches x* (inside the box); the reason is reported."""
+    import dataclasses
+    import types
+
+    import tether_jax.design.suppression as ds
+
+    target = np.array([0.8, -0.3, 0.0, 0.0, 0.1, 0.0, 0.2])
+    calls = []
+
+    def evaluate(x, setup):
+        x = np.asarray(x, float)
+        calls.append((x, setup.problem.saves))
+        j = 1e4 * (1.0 + np.sum((x - target) ** 2))
+        out = types.SimpleNamespace(successful=True, residual_rms_lateral=j, residual_rms_vertical=0.0)
+        return j, 2e4 * (x - target), out
+
+    def stale(setup, climber, trip_change):
+        new = dataclasses.replace(setup.problem, saves=setup.problem.saves + 1)
+        first = setup.problem.saves == 300 and float(np.max(np.abs(np.asarray(climber.profile.sine)))) > 0.5 * 0.05
+        return ("it stretches an interval 9.99x" if first else None), new
+
+    monkeypatch.setattr(ds, "evaluate", evaluate)
+    monkeypatch.setattr(ds, "_stale", stale)
+    design = design_suppression("profile", tj.TetherParams(n_segments=N), iterations=30, harmonics=3, **SMALL)
+    assert design.replans == 1 and "9.99x" in design.message
+    assert np.allclose(design.x, target, atol=1e-4)
+    old = [x for x, saves in calls if saves == 300]
+    assert all(np.max(np.abs(x[:3])) <= 0.5 for x in old)  # no stale trial on the old plan
+    first_new = next(x for x, saves in calls if saves == 301)
+    best_old = min(old, key=lambda x: np.sum((x - target) ** 2))
+    assert np.array_equal(first_new, best_old)
+
+
 # ---------------------------------------------------------------- the design
 @pytest.mark.slow
 def test_design_lowers_the_resimulated_residual(designed):

@@ -44,6 +44,7 @@ from ..physics.climber import Climber
 from ..physics.control import ShapedSpeedProfile, SpeedProfile
 from ..physics.params import TetherParams
 from ..simulation.objective import ClimbProblem, climb_jvp, climb_value_and_grad
+from ..simulation.rosw_traced import MAX_STRETCH, plan_stale
 
 __all__ = ["climb_case", "design_climb", "resimulate_climb"]
 
@@ -232,8 +233,6 @@ DESIGN_CASE = {"solver": "ros2w"}
 MIN_SPEED_FACTOR = 0.25
 MAX_SPEED_FACTOR = 2.0
 CONSTRAINT_POINTS = 401
-#: re-plan when the design stretches an interval between two node crossings by more than this
-MAX_STRETCH = 1.5
 
 
 def design_climb(
@@ -356,22 +355,13 @@ def _modulation_matrix(climber: Climber, points: int) -> np.ndarray:
 
 
 def _fresh_plan(params, climber: Climber, problem):
-    """The problem re-planned at this design when the ros2w plan made at the paper's profile no
-    longer fits it, else None (also for a problem without a plan)."""
+    """The problem re-planned at this design when the ros2w plan made at the paper's profile is
+    stale for it (:func:`tether_jax.simulation.rosw_traced.plan_stale`), else None (also for a
+    problem without a plan)."""
     if problem.plan is None:
         return None
-    from ..simulation.rosw_traced import plan_conflict
-
     fresh = dataclasses.replace(problem, plan=None).planned(params, climber)
-    own = fresh.plan
-    if plan_conflict(problem.plan, own) is not None or own.n_steps > 1.1 * problem.plan.n_steps:
-        return fresh
-    # the moved grid keeps each interval's step count: where the design slows the climber, the steps
-    # between two crossings lengthen by the interval's ratio (measured: 3.9x, 390 s steps, at the
-    # n = 250 optimum of 2026-12-17, whose traced max_lateral was then 170 km against tj.climb's 98)
-    a, b = np.sort(np.asarray(problem.plan.cross_times)), np.sort(np.asarray(own.cross_times))
-    stretched = a.size > 1 and float(np.max(np.diff(b) / np.diff(a))) > MAX_STRETCH
-    return fresh if stretched else None
+    return fresh if plan_stale(problem.plan, fresh.plan, MAX_STRETCH) is not None else None
 
 
 class _Optimum(NamedTuple):

@@ -328,7 +328,29 @@ class SuppressionDesign:
     setup: SuppressionSetup
 
 
-def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list):
+class _Stale(Exception):
+    """The plan is stale at a trial design x: the search re-plans there (``problem``) and goes on."""
+
+    def __init__(self, x, problem: ClimbProblem, reason: str):
+        super().__init__(reason)
+        self.x, self.problem, self.reason = x, problem, reason
+
+
+def _stale(setup: SuppressionSetup, climber: Climber, trip_change: float):
+    """(why the plan is stale at this design or None, the problem planned at it). Stale: the trip
+    time moved by more than ``trip_change``, or :func:`tether_jax.simulation.rosw_traced.plan_stale`."""
+    from ..simulation.rosw_traced import plan_stale
+
+    own = dataclasses.replace(setup.problem, plan=None).planned(setup.params, climber)
+    t0, t = float(setup.climber.profile.end_time), float(climber.profile.end_time)
+    if abs(t - t0) > trip_change * t0:
+        return f"its trip time moved {100 * (t / t0 - 1):+.1f} %", own
+    return plan_stale(setup.problem.plan, own.plan), own
+
+
+def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list, trip_change: float | None):
+    """L-BFGS-B from x0; with ``trip_change`` (not None) every new x whose profile makes the plan
+    stale raises :class:`_Stale` before it is evaluated. ``history`` gains one entry per evaluation."""
     from scipy.optimize import minimize
 
     from .optimize import evaluation_bar
@@ -339,6 +361,11 @@ def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list):
     def fun(x):
         key = np.asarray(x, float).tobytes()
         if key not in cache:
+            if trip_change is not None and "profile" in setup.means:
+                reason, own = _stale(setup, design_at(jnp.asarray(x), setup)[0], trip_change)
+                if reason is not None:
+                    bar.close()
+                    raise _Stale(np.array(x, float), own, reason)
             j, g, out = evaluate(x, setup)
             bar.update(1)
             bar.set_postfix(residual_km=f"{j / 1e3:.4g}")
@@ -357,32 +384,37 @@ def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list):
                     "lateral_m": float(out.residual_rms_lateral),
                     "vertical_m": float(out.residual_rms_vertical),
                     "gradient_norm": float(np.linalg.norm(g)),
+                    "x": np.array(x, float),
                 }
             )
             cache[key] = (j, g)
         return cache[key]
 
     j0 = fun(x0)[0]
-    res = minimize(
-        lambda x: tuple(v / j0 for v in fun(x)),
-        x0,
-        jac=True,
-        method="L-BFGS-B",
-        bounds=_box(setup),
-        options={"maxiter": int(iterations), "maxfun": 3 * int(iterations) + 2},
-    )
+    iters = [0]
+    try:
+        res = minimize(
+            lambda x: tuple(v / j0 for v in fun(x)),
+            x0,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=_box(setup),
+            callback=lambda *_: iters.__setitem__(0, iters[0] + 1),
+            options={"maxiter": int(iterations), "maxfun": 3 * int(iterations) + 2},
+        )
+    except _Stale as stale:
+        stale.iterations = iters[0]
+        raise
     bar.close()
     return res
 
 
-def _stale(setup: SuppressionSetup, climber: Climber, trip_change: float) -> bool:
-    """Whether the plan (made at x = 0) is stale at this design: the trip time moved by more than
-    ``trip_change``, or the profile crosses other nodes."""
-    t0 = float(setup.climber.profile.end_time)
-    if abs(float(climber.profile.end_time) - t0) > trip_change * t0:
-        return True
-    fresh = setup.problem.planned(setup.params, climber).plan
-    return fresh.cross_nodes != setup.problem.plan.cross_nodes
+def _restart(setup: SuppressionSetup, stale: _Stale, history: list, trip_change: float):
+    """Where the search goes on after re-planning at ``stale.x``: its best design so far when the new
+    plan serves it too, else ``stale.x`` (on whose plan it then is)."""
+    best = min(history, key=lambda h: h["objective_m"])["x"]
+    reason, _ = _stale(setup, design_at(jnp.asarray(best), setup)[0], trip_change)
+    return best if reason is None else stale.x
 
 
 def design_suppression(
@@ -397,7 +429,7 @@ def design_suppression(
     residual_time: float = 140 * HOUR,
     max_dt: float = 100.0,
     replan_trip_change: float = 0.05,
-    max_replans: int = 1,
+    max_replans: int = 3,
 ) -> SuppressionDesign:
     """Minimise the residual oscillation with one means (``profile``, ``anchor``, ``dampers``) or ``all``.
 
@@ -410,9 +442,12 @@ def design_suppression(
         harmonics: K of the profile's and the anchor's series.
         residual_time: the parked window (s).
         max_dt: the ros2w engine's largest step (s).
-        replan_trip_change, max_replans: re-plan the step grid at the optimum and continue (with the
-            iterations left) when the trip time moved by more than this fraction or the profile
-            crosses other nodes, at most this many times.
+        replan_trip_change, max_replans: the step grid is planned at x = 0; during the search, a
+            design whose profile makes it stale (its trip time moved by more than this fraction, or
+            :func:`tether_jax.simulation.rosw_traced.plan_stale`: other nodes crossed, 10 % more
+            steps, an interval between crossings stretched 1.5x) is re-planned before it is
+            evaluated, and the search goes on from the best design so far (if the new plan serves
+            it), at most ``max_replans`` times; the reasons are in ``message``.
 
     Returns:
         :class:`SuppressionDesign`. The objective's values are the traced climb's; re-simulate
@@ -426,15 +461,16 @@ def design_suppression(
     )
     x = np.zeros(sum(setup.sizes))
     history: list = []
-    nit, nfev, replans, res = 0, 0, 0, None
-    while True:
-        res = _minimise(setup, x, iterations - nit, history)
-        x, nit, nfev = np.asarray(res.x), nit + int(res.nit), nfev + int(res.nfev)
-        climber, _ = design_at(jnp.asarray(x), setup)
-        if nit >= iterations or replans >= max_replans or not _stale(setup, climber, replan_trip_change):
-            break
-        replans += 1
-        setup = dataclasses.replace(setup, problem=setup.problem.planned(params, climber))
+    nit, replans, res, reasons = 0, 0, None, []
+    while res is None and nit < iterations:
+        try:
+            res = _minimise(setup, x, iterations - nit, history, replan_trip_change if replans < max_replans else None)
+            x, nit = np.asarray(res.x), nit + int(res.nit)
+        except _Stale as stale:
+            replans, nit = replans + 1, nit + stale.iterations
+            reasons.append(f"re-planned at evaluation {len(history) + 1}: {stale.reason}")
+            setup = dataclasses.replace(setup, problem=stale.problem)
+            x = _restart(setup, stale, history, replan_trip_change)
     j_final, _, out = evaluate(x, setup)
     climber, supp = design_at(jnp.asarray(x), setup)
     climber, supp = _concrete(climber, supp)
@@ -449,11 +485,11 @@ def design_suppression(
         objective_initial=history[0]["objective_m"],
         objective_final=j_final,
         iterations=nit,
-        evaluations=nfev,
+        evaluations=len(history),
         replans=replans,
-        converged=bool(res.success),
-        message=str(res.message),
-        history=tuple(history),
+        converged=res is not None and bool(res.success),
+        message="; ".join([str(res.message) if res is not None else "iteration cap reached", *reasons]),
+        history=tuple({k: v for k, v in h.items() if k != "x"} for h in history),
         checks=design_checks(climber, supp, setup.bounds, setup.climber),
         wall_s=time.perf_counter() - start,
         bounds=setup.bounds,

@@ -40,7 +40,7 @@ from .climb_rosw import advance, crossing_windows, profile_events, profile_map, 
 from .climb_w import ClimbParts
 from .traced import distance_to_radius, start_state, traced_geometry
 
-__all__ = ["NominalPlan", "distance_leaf", "nominal_plan", "plan_conflict", "rosw_series"]
+__all__ = ["NominalPlan", "distance_leaf", "nominal_plan", "plan_conflict", "plan_stale", "rosw_series"]
 
 #: the events of every plan, before the node crossings (their order in the traced event vector)
 _FIXED = ("zero", "start", "accel_end", "decel_start", "arrival", "end")
@@ -139,6 +139,35 @@ def plan_conflict(plan: NominalPlan, own: NominalPlan) -> str | None:
         return f"it crosses nodes {list(own.cross_nodes)}, the plan {list(plan.cross_nodes)}"
     if own.events != plan.events:
         return "its events (ramp ends, node crossings, arrival) come in another order than the plan's"
+    return None
+
+
+#: a plan is stale for a design that stretches an interval between two node crossings by more than this
+MAX_STRETCH = 1.5
+#: ... or whose own plan has more than this factor of the plan's steps
+MAX_GROWTH = 1.1
+
+
+def plan_stale(plan: NominalPlan, own: NominalPlan, max_stretch: float = MAX_STRETCH) -> str | None:
+    """Why a design whose own plan is ``own`` should not run on ``plan`` (made at another design),
+    or None. :func:`plan_conflict` (it cannot), then what it can but should not: its own plan has
+    more than MAX_GROWTH times the steps, or it stretches an interval between two crossings by more
+    than ``max_stretch``. The moved grid keeps each interval's step count, so a stretched interval's
+    steps lengthen by as much: measured, a design that stretched one 3.9x (390 s steps) read a
+    traced max_lateral of 170 km against tj.climb's 98 (design climb, n = 250), one that stretched
+    one 6.8x (680 s) a residual of 733 km where its neighbours read 53 km (suppress profile, n = 100).
+    The designs' searches re-plan on it (:mod:`tether_jax.design.climb`, :mod:`tether_jax.design.suppression`)."""
+    conflict = plan_conflict(plan, own)
+    if conflict is not None:
+        return conflict
+    if own.n_steps > MAX_GROWTH * plan.n_steps:
+        return f"its own plan has {own.n_steps} steps, the plan {plan.n_steps}"
+    a, b = np.sort(np.asarray(plan.cross_times)), np.sort(np.asarray(own.cross_times))
+    if a.size > 1:
+        ratio = np.diff(b) / np.diff(a)
+        worst = int(np.argmax(ratio))
+        if ratio[worst] > max_stretch:
+            return f"it stretches the interval between crossings {worst} and {worst + 1} {ratio[worst]:.2f}x"
     return None
 
 
