@@ -180,6 +180,13 @@ def test_search_replans_where_the_plan_goes_stale_and_goes_on_from_its_best(monk
     first_new = next(x for x, saves in calls if saves == 301)
     best_old = min(old, key=lambda x: np.sum((x - target) ** 2))
     assert np.array_equal(first_new, best_old)
+    # a warm start (x0: a design found elsewhere) starts there, on a plan made there
+    calls.clear()
+    again = design_suppression("profile", tj.TetherParams(n_segments=N), iterations=30, x0=target, **SMALL)
+    assert np.array_equal(calls[0][0], target) and calls[0][1] == 301 and again.replans == 0
+    assert again.objective_initial == pytest.approx(1e4) and np.allclose(again.x, target, atol=1e-6)
+    with pytest.raises(ValueError, match="x0 has shape"):
+        design_suppression("profile", tj.TetherParams(n_segments=N), x0=np.zeros(3), **SMALL)
 
 
 # ---------------------------------------------------------------- the design
@@ -346,3 +353,65 @@ def test_cli_keeps_the_design_when_its_resimulation_fails(designed, tmp_path, mo
     assert sorted(p.name for p in out.iterdir()) == ["suppress.json"]
     saved = json.loads((out / "suppress.json").read_text())
     assert np.allclose(saved["x"], design.x) and "2e7 J" in saved["resimulation_failed"]
+
+
+def test_cli_trade_and_start_bad_input_exit_2_with_one_line(tmp_path, capsys):
+    """--trade's bound and values, its --out, --checkpoint without it, and --start's file are checked
+    before any work (exit 2, one line naming the option); nothing is written."""
+    from tether_jax.cli import main
+
+    stored = tmp_path / "x.json"
+    stored.write_text(json.dumps({"x": [0.0] * 7, "means": "profile", "harmonics": 3}))
+    out = str(tmp_path / "o")
+    for argv, needle in (
+        (["--trade", "max-anchor-km=1,3", "--json"], "needs --out"),
+        (["--trade", "wind=1,2", "--out", out], "BOUND must be one of"),
+        (["--trade", "max-anchor-km=1,1", "--out", out], "distinct numbers"),
+        (["--trade", "max-anchor-km=3,-1", "--out", out], "--max-anchor-km = -1.0"),
+        (["--trade", "max-trip-increase=0.1,2", "--out", out], "--max-trip-increase"),
+        (["--checkpoint", str(tmp_path / "c")], "--checkpoint is for --trade"),
+        (["--start", str(tmp_path / "none.json")], "not a readable suppress.json"),
+        (["--start", str(stored)], "its design is profile with --harmonics 3"),
+    ):
+        assert main(["suppress", "all", *argv]) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and needle in err, (argv, err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.json"]
+
+
+@pytest.mark.slow
+def test_cli_trade_runs_one_design_per_bound_and_resumes_from_its_checkpoint(designed, tmp_path, monkeypatch, capsys):
+    """--trade max-damper-kg=50,200: one design per value, each with that bound (and the others the
+    defaults), re-simulated by tj.climb; trade.json has a row per value and trade.png is drawn. Rerun
+    with the same --checkpoint, no design is made again and the rows are the same; a changed setting
+    (--iterations) is not served by the checkpoint."""
+    import tether_jax.design.suppression as ds
+    from tether_jax.cli import main
+
+    _, design = designed
+    bounds = []
+
+    def stub(*args, **kwargs):
+        bounds.append(kwargs["bounds"])
+        return design
+
+    monkeypatch.setattr(ds, "design_suppression", stub)
+    ck, argv = str(tmp_path / "ck"), ["suppress", "all", *CLI_SMALL, "--trade", "max-damper-kg=50,200", "--json"]
+    assert main([*argv, "--checkpoint", ck, "--out", str(tmp_path / "a")]) == 0
+    first = json.loads(capsys.readouterr().out)
+    assert [b.max_damper_mass for b in bounds] == [50.0, 200.0]
+    assert all(b.max_anchor_offset == 1e4 and b.max_trip_increase == 0.1 for b in bounds)
+    saved = json.loads((tmp_path / "a" / "trade.json").read_text())
+    assert [r["max-damper-kg"] for r in saved["points"]] == [50.0, 200.0] and (tmp_path / "a" / "trade.png").exists()
+    for r in first["points"]:
+        assert r["residual_lateral_final_km"] < r["residual_lateral_initial_km"]
+    monkeypatch.setattr(ds, "design_suppression", lambda *a, **k: pytest.fail("made a design again"))
+    assert main([*argv, "--checkpoint", ck, "--out", str(tmp_path / "b")]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert [{k: v for k, v in r.items() if k != "wall_s"} for r in again["points"]] == [
+        {k: v for k, v in r.items() if k != "wall_s"} for r in first["points"]
+    ]
+    monkeypatch.setattr(ds, "design_suppression", stub)
+    argv[argv.index("--iterations") + 1] = "2"
+    assert main([*argv, "--checkpoint", ck, "--out", str(tmp_path / "c")]) == 0
+    assert len(bounds) == 4

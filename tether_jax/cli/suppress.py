@@ -10,8 +10,11 @@ without it nothing is written.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
+import os
+import sys
 import time
 
 from .common import add_output_options, emit
@@ -20,6 +23,14 @@ SUPPRESS_FILES = """Output of `tether-jax suppress` (in --out DIR):
   suppress.json  the printed record, the design (coefficients, springs), the objective's history, the checks
   suppress.png   the counterweight's lateral and vertical swing after arrival, before and after (tj.climb)
 A failed re-simulation (exit 1) still writes suppress.json: the design, with resimulation_failed."""
+
+#: the bounds a trade curve may vary (their options) and the record's measure of each
+TRADES = {
+    "max-anchor-km": "anchor_max_offset_km",
+    "max-anchor-speed": "anchor_max_speed_m_s",
+    "max-damper-kg": "damper_mass_kg",
+    "max-trip-increase": "trip_time_h",
+}
 
 #: the record's keys, in the order printed
 FIELDS = (
@@ -41,8 +52,6 @@ FIELDS = (
 
 def register(sub) -> None:
     """Add the ``suppress`` subcommand to the parser's subcommands."""
-    import argparse
-
     p = sub.add_parser(
         "suppress",
         help="design the residual oscillation's suppression by gradients: profile, anchor, dampers or all",
@@ -69,8 +78,27 @@ def register(sub) -> None:
     p.add_argument("--iterations", type=int, default=20, help="L-BFGS-B's iteration cap, default 20")
     p.add_argument("--residual-hours", type=float, default=140.0, help="the parked window (h), default 140")
     p.add_argument("--max-dt", type=float, default=100.0, help="the ros2w engine's largest step (s), default 100")
+    p.add_argument(
+        "--start",
+        default=None,
+        metavar="SUPPRESS_JSON",
+        help="start the search at the design x of a stored suppress.json (the same means and harmonics), "
+        "e.g. one found at another latitude or speed; default x = 0 (no suppression)",
+    )
+    p.add_argument(
+        "--trade",
+        default=None,
+        metavar="BOUND=V1,V2,...",
+        help="a trade curve: one design per value of one bound (" + ", ".join(TRADES) + "); needs --out, "
+        "writes trade.json and trade.png",
+    )
+    p.add_argument(
+        "--checkpoint",
+        default=None,
+        help="with --trade: a folder (beside --out) that keeps each finished design; a rerun resumes there",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    add_output_options(p, None, "suppress.json and suppress.png")
+    add_output_options(p, None, "suppress.json and suppress.png (with --trade: trade.json and trade.png)")
     p.set_defaults(func=cmd_suppress)
 
 
@@ -97,6 +125,54 @@ def _validate(args) -> None:
     check_range("--max-trip-increase", args.max_trip_increase, 0.0, 1.0)
     if args.speed > 500.0:
         raise ValueError(f"--speed = {args.speed} is invalid: valid range is (0, 500] m/s")
+    if getattr(args, "start", None) is not None:
+        _start_x(args)
+    if getattr(args, "trade", None) is not None:
+        name, values = _trade(args)
+        if args.out is None:
+            raise ValueError(f"--trade {args.trade} needs --out DIR (it writes trade.json and trade.png)")
+        for v in values:  # each value as its option would be checked
+            _validate(argparse.Namespace(**{**vars(args), "trade": None, "start": None, "checkpoint": None, _dest(name): v}))
+    elif getattr(args, "checkpoint", None) is not None:
+        raise ValueError("--checkpoint is for --trade (it keeps the curve's finished designs)")
+
+
+def _dest(option: str) -> str:
+    return option.lstrip("-").replace("-", "_")
+
+
+def _trade(args) -> tuple[str, list]:
+    """(the bound's option, its values) of ``--trade BOUND=V1,V2,...``."""
+    name, _, text = args.trade.partition("=")
+    if name not in TRADES:
+        raise ValueError(f"--trade {args.trade!r} is invalid: BOUND must be one of {', '.join(TRADES)}")
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if not values or len(set(values)) != len(values):
+        raise ValueError(f"--trade {args.trade!r} is invalid: give distinct numbers, e.g. {name}=1,3,10,30")
+    return name, values
+
+
+def _start_x(args):
+    """The x of the stored design ``--start`` (checked: readable, its means and harmonics these)."""
+    import json
+
+    import numpy as np
+
+    try:
+        with open(args.start) as f:
+            stored = json.load(f)
+        x, means, harmonics = np.asarray(stored["x"], float), stored["means"], int(stored["harmonics"])
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"--start {args.start!r} is invalid: not a readable suppress.json with x ({err})") from None
+    if means != args.means or harmonics != args.harmonics:
+        raise ValueError(
+            f"--start {args.start!r} is invalid: its design is {means} with --harmonics {harmonics}, "
+            f"this run {args.means} with --harmonics {args.harmonics}"
+        )
+    return x
 
 
 def suppression_record(design, before, after, wall: float, resimulated_segments: int | None = None) -> dict:
@@ -158,10 +234,9 @@ def suppression_details(design) -> dict:
     return out
 
 
-def cmd_suppress(args) -> int:
-    _validate(args)
-    from .._base.outputs import output_dir, saved_path, say_not_saved, strict_json
-    from ..design.suppression import SuppressionBounds, design_suppression, resimulate_suppression
+def _design(args):
+    """The design of these options (the tether at ``--segments``)."""
+    from ..design.suppression import SuppressionBounds, design_suppression
     from ..physics.params import TetherParams
 
     bounds = SuppressionBounds(
@@ -170,22 +245,38 @@ def cmd_suppress(args) -> int:
         max_trip_increase=args.max_trip_increase,
         max_damper_mass=args.max_damper_kg,
     )
+    return design_suppression(
+        args.means,
+        TetherParams(n_segments=args.segments),
+        args.latitude,
+        args.speed,
+        bounds=bounds,
+        iterations=args.iterations,
+        harmonics=args.harmonics,
+        residual_time=args.residual_hours * 3600.0,
+        max_dt=args.max_dt,
+        x0=None if args.start is None else _start_x(args),
+    )
+
+
+def _again(args):
+    from ..physics.params import TetherParams
+
+    return TetherParams(n_segments=args.segments if args.resimulate_segments is None else args.resimulate_segments)
+
+
+def cmd_suppress(args) -> int:
+    _validate(args)
+    if args.trade is not None:
+        return _cmd_trade(args)
+    from .._base.outputs import output_dir, saved_path, say_not_saved, strict_json
+    from ..design.suppression import resimulate_suppression
+
     start = time.perf_counter()
     with output_dir(args) as out:  # a refused folder costs nothing: before the run
-        params = TetherParams(n_segments=args.segments)
-        design = design_suppression(
-            args.means,
-            params,
-            args.latitude,
-            args.speed,
-            bounds=bounds,
-            iterations=args.iterations,
-            harmonics=args.harmonics,
-            residual_time=args.residual_hours * 3600.0,
-            max_dt=args.max_dt,
-        )
+        design = _design(args)
         # the independent check, at the design's n or a finer one (the design's x rebuilt there)
-        again = params if args.resimulate_segments is None else TetherParams(n_segments=args.resimulate_segments)
+        again = _again(args)
         failure = None
         try:
             before = resimulate_suppression(design, again, with_design=False)
@@ -218,6 +309,70 @@ def cmd_suppress(args) -> int:
         raise failure  # (suppress.json in --out holds the design and this failure)
     emit(args, record, _summary(record))
     say_not_saved(args)
+    return 0
+
+
+def _settings(args) -> dict:
+    """What a trade point's design depends on but its bound (a checkpoint is reused only when they agree)."""
+    keys = ("means", "latitude", "speed", "segments", "resimulate_segments", "max_anchor_km", "max_anchor_speed")
+    keys += ("max_trip_increase", "max_damper_kg", "harmonics", "iterations", "residual_hours", "max_dt", "start")
+    return {k: getattr(args, k) for k in keys}
+
+
+def _cmd_trade(args) -> int:
+    """One design per value of the traded bound; each finished point kept in --checkpoint (resumed)."""
+    import json
+
+    from .._base.outputs import output_dir, saved_path, strict_json
+    from ..design.suppression import resimulate_suppression
+    from ..studies.suppression_plots import plot_trade
+
+    name, values = _trade(args)
+    start, before, points = time.perf_counter(), None, []
+    with output_dir(args, apart={"--checkpoint": args.checkpoint}) as out:
+        if args.checkpoint is not None:
+            os.makedirs(args.checkpoint, exist_ok=True)
+        for v in values:
+            point = argparse.Namespace(**{**vars(args), _dest(name): v})
+            settings = _settings(point)
+            kept = None if args.checkpoint is None else os.path.join(args.checkpoint, f"{_dest(name)}={v:g}.json")
+            if kept is not None and os.path.exists(kept):
+                with open(kept) as f:
+                    stored = json.load(f)
+                if stored.get("settings") == json.loads(strict_json(settings)):
+                    points.append(stored)
+                    print(f"suppress --trade: {name} = {v:g} from {kept}", file=sys.stderr)
+                    continue
+            t0 = time.perf_counter()
+            design = _design(point)
+            again = _again(point)
+            if before is None:  # the paper's profile: the same for every point
+                before = resimulate_suppression(design, again, with_design=False)
+            after = resimulate_suppression(design, again)
+            record = suppression_record(design, before, after, time.perf_counter() - t0, again.n_segments)
+            stored = {name: v, **record, **suppression_details(design), "settings": settings}
+            if kept is not None:
+                with open(kept + ".tmp", "w") as f:
+                    f.write(strict_json(stored, indent=1))
+                os.replace(kept + ".tmp", kept)
+            points.append(stored)
+        rows = [{k: p[k] for k in (name, *FIELDS, "n_segments", "resimulated_segments", "bounds_held")} for p in points]
+        report = {"trade": name, "values": values, "points": rows, "wall_s": time.perf_counter() - start}
+        report["out"] = saved_path(args)
+        plot_trade(report, out.file("trade.png"))
+        with open(out.file("trade.json"), "w") as f:
+            f.write(strict_json({**report, "designs": points}, indent=1))
+    lines = [f"{name:>18} {'lateral km':>11} {'vertical km':>12} {'trip h':>8} {'anchor km':>10} {'dampers kg':>11}"]
+    for r in rows:
+        lines.append(
+            f"{r[name]:>18g} {r['residual_lateral_final_km']:>11.4g} {r['residual_vertical_final_km']:>12.4g} "
+            f"{r['trip_time_h']:>8.2f} {r['anchor_max_offset_km']:>10.3g} {r['damper_mass_kg']:>11.3g}"
+        )
+    if rows:
+        r = rows[0]
+        lines.append(f"(initial: lateral {r['residual_lateral_initial_km']:.4g} km, vertical {r['residual_vertical_initial_km']:.4g} km)")
+    lines.append(f"out {report['out']}")
+    emit(args, report, lines)
     return 0
 
 

@@ -331,9 +331,9 @@ class SuppressionDesign:
 class _Stale(Exception):
     """The plan is stale at a trial design x: the search re-plans there (``problem``) and goes on."""
 
-    def __init__(self, x, problem: ClimbProblem, reason: str):
+    def __init__(self, x, problem: ClimbProblem, reason: str, iterations: int):
         super().__init__(reason)
-        self.x, self.problem, self.reason = x, problem, reason
+        self.x, self.problem, self.reason, self.iterations = x, problem, reason, iterations
 
 
 def _stale(setup: SuppressionSetup, climber: Climber, trip_change: float):
@@ -356,6 +356,7 @@ def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list, trip_
     from .optimize import evaluation_bar
 
     cache: dict = {}
+    iters = [0]  # L-BFGS-B's iterations so far (its callback)
     bar = evaluation_bar(3 * int(iterations) + 2, f"suppress {'+'.join(setup.means)} n = {setup.params.n_segments}")
 
     def fun(x):
@@ -365,7 +366,7 @@ def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list, trip_
                 reason, own = _stale(setup, design_at(jnp.asarray(x), setup)[0], trip_change)
                 if reason is not None:
                     bar.close()
-                    raise _Stale(np.array(x, float), own, reason)
+                    raise _Stale(np.array(x, float), own, reason, iters[0])
             j, g, out = evaluate(x, setup)
             bar.update(1)
             bar.set_postfix(residual_km=f"{j / 1e3:.4g}")
@@ -378,33 +379,22 @@ def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list, trip_
                     "for one, a profile whose climber re-crosses a node backwards is beyond the traced ros2w "
                     "plan, which crosses each node once: narrow the profile's box, --harmonics or the bounds)"
                 )
-            history.append(
-                {
-                    "objective_m": j,
-                    "lateral_m": float(out.residual_rms_lateral),
-                    "vertical_m": float(out.residual_rms_vertical),
-                    "gradient_norm": float(np.linalg.norm(g)),
-                    "x": np.array(x, float),
-                }
-            )
+            lateral, vertical = float(out.residual_rms_lateral), float(out.residual_rms_vertical)
+            history.append(dict(objective_m=j, lateral_m=lateral, vertical_m=vertical, x=np.array(x, float)))
+            history[-1]["gradient_norm"] = float(np.linalg.norm(g))
             cache[key] = (j, g)
         return cache[key]
 
     j0 = fun(x0)[0]
-    iters = [0]
-    try:
-        res = minimize(
-            lambda x: tuple(v / j0 for v in fun(x)),
-            x0,
-            jac=True,
-            method="L-BFGS-B",
-            bounds=_box(setup),
-            callback=lambda *_: iters.__setitem__(0, iters[0] + 1),
-            options={"maxiter": int(iterations), "maxfun": 3 * int(iterations) + 2},
-        )
-    except _Stale as stale:
-        stale.iterations = iters[0]
-        raise
+    res = minimize(
+        lambda x: tuple(v / j0 for v in fun(x)),
+        x0,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=_box(setup),
+        callback=lambda *_: iters.__setitem__(0, iters[0] + 1),
+        options={"maxiter": int(iterations), "maxfun": 3 * int(iterations) + 2},
+    )
     bar.close()
     return res
 
@@ -412,6 +402,8 @@ def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list, trip_
 def _restart(setup: SuppressionSetup, stale: _Stale, history: list, trip_change: float):
     """Where the search goes on after re-planning at ``stale.x``: its best design so far when the new
     plan serves it too, else ``stale.x`` (on whose plan it then is)."""
+    if not history:
+        return stale.x
     best = min(history, key=lambda h: h["objective_m"])["x"]
     reason, _ = _stale(setup, design_at(jnp.asarray(best), setup)[0], trip_change)
     return best if reason is None else stale.x
@@ -430,6 +422,7 @@ def design_suppression(
     max_dt: float = 100.0,
     replan_trip_change: float = 0.05,
     max_replans: int = 3,
+    x0=None,
 ) -> SuppressionDesign:
     """Minimise the residual oscillation with one means (``profile``, ``anchor``, ``dampers``) or ``all``.
 
@@ -448,6 +441,9 @@ def design_suppression(
             steps, an interval between crossings stretched 1.5x) is re-planned before it is
             evaluated, and the search goes on from the best design so far (if the new plan serves
             it), at most ``max_replans`` times; the reasons are in ``message``.
+        x0: the search's start (default 0, no suppression), e.g. the ``x`` of a design found at
+            another latitude or speed (the same means and harmonics); the plan is then made at x0,
+            and ``objective_initial`` is the objective there.
 
     Returns:
         :class:`SuppressionDesign`. The objective's values are the traced climb's; re-simulate
@@ -460,6 +456,11 @@ def design_suppression(
         means, params, latitude, speed, harmonics=harmonics, residual_time=residual_time, bounds=bounds, max_dt=max_dt
     )
     x = np.zeros(sum(setup.sizes))
+    if x0 is not None:  # (clipped to the box; the plan made there)
+        if np.shape(x0) != x.shape or not np.all(np.isfinite(x0)):
+            raise ValueError(f"x0 has shape {np.shape(x0)} (finite?): this case's x has {x.size} entries")
+        x = np.clip(x0, *np.array([(-np.inf if a is None else a, np.inf if b is None else b) for a, b in _box(setup)]).T)
+        setup = dataclasses.replace(setup, problem=_stale(setup, design_at(jnp.asarray(x), setup)[0], 0.0)[1])
     history: list = []
     nit, replans, res, reasons = 0, 0, None, []
     while res is None and nit < iterations:

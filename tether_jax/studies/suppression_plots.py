@@ -6,7 +6,7 @@ import numpy as np
 
 from . import plots
 
-__all__ = ["plot_suppression"]
+__all__ = ["plot_suppression", "plot_trade"]
 
 HOUR = 3600.0
 
@@ -41,5 +41,28 @@ def plot_suppression(record: dict, before, after, path) -> str:
         f"suppress {record['means']}: {record['latitude_deg']:g} deg, {record['speed_m_s']:g} m/s, "
         f"n = {record['n_segments']} (re-simulated by tj.climb, ros2w, at n = "
         f"{record.get('resimulated_segments', record['n_segments'])})"
+    )
+    return plots.save(fig, path)
+
+
+def plot_trade(report: dict, path) -> str:
+    """A trade curve of ``tether-jax suppress --trade``: the re-simulated residuals against the bound."""
+    name, rows = report["trade"], report["points"]
+    v = np.array([r[name] for r in rows], float)
+    order = np.argsort(v)
+    fig, axes = plots.new_figure(1, 2, figsize=(9.5, 3.4))
+    for ax, key, what in ((axes[0], "lateral", "lateral (out of plane)"), (axes[1], "vertical", "vertical (in plane)")):
+        final = np.array([r[f"residual_{key}_final_km"] for r in rows], float)
+        ax.plot(v[order], final[order], "o-", color=plots.OURS_COLOR, label="design")
+        if rows:
+            ax.axhline(rows[0][f"residual_{key}_initial_km"], color=plots.PAPER_COLOR, ls="--", label="no suppression")
+        ax.set(xlabel=f"--{name}", ylabel="residual amplitude (km)", title=what)
+        if v.size and np.all(v > 0) and v.max() / v.min() >= 10:
+            ax.set_xscale("log")
+        ax.legend()
+    r = rows[0] if rows else {"means": "?", "n_segments": "?", "resimulated_segments": "?"}
+    fig.suptitle(
+        f"suppress {r['means']}: the residual against --{name} (n = {r['n_segments']}, "
+        f"re-simulated at n = {r['resimulated_segments']})"
     )
     return plots.save(fig, path)
