@@ -182,11 +182,42 @@ def test_search_replans_where_the_plan_goes_stale_and_goes_on_from_its_best(monk
     assert np.array_equal(first_new, best_old)
     # a warm start (x0: a design found elsewhere) starts there, on a plan made there
     calls.clear()
-    again = design_suppression("profile", tj.TetherParams(n_segments=N), iterations=30, x0=target, **SMALL)
+    again = design_suppression("profile", tj.TetherParams(n_segments=N), iterations=30, harmonics=3, x0=target, **SMALL)
     assert np.array_equal(calls[0][0], target) and calls[0][1] == 301 and again.replans == 0
     assert again.objective_initial == pytest.approx(1e4) and np.allclose(again.x, target, atol=1e-6)
     with pytest.raises(ValueError, match="x0 has shape"):
         design_suppression("profile", tj.TetherParams(n_segments=N), x0=np.zeros(3), **SMALL)
+
+
+def test_a_failed_evaluation_stops_the_search_at_its_best_design(monkeypatch):
+    """An evaluation whose climb fails (here: wherever a coefficient exceeds 0.6, the closed-form J of
+    the test above elsewhere) ends the search with its best design so far and the reason, not an
+    exception that loses the search; a failure at the start is a SimulationError."""
+    import types
+
+    import tether_jax.design.suppression as ds
+    from tether_jax.integrate.diagnosis import SimulationError
+
+    target = np.array([0.8, -0.3, 0.0, 0.0, 0.1, 0.0, 0.2])
+    seen = []
+
+    def evaluate(x, setup):
+        x = np.asarray(x, float)
+        j = 1e4 * (1.0 + np.sum((x - target) ** 2))
+        ok = bool(np.max(np.abs(x[:6])) <= 0.6)
+        seen.append((j, ok))
+        out = types.SimpleNamespace(successful=ok, residual_rms_lateral=j, residual_rms_vertical=0.0)
+        return j, 2e4 * (x - target), out
+
+    monkeypatch.setattr(ds, "evaluate", evaluate)
+    monkeypatch.setattr(ds, "_stale", lambda setup, climber, trip_change: (None, setup.problem))
+    params = tj.TetherParams(n_segments=N)
+    design = design_suppression("profile", params, iterations=30, harmonics=3, **SMALL)
+    assert not all(ok for _, ok in seen) and "stopped at evaluation" in design.message and not design.converged
+    best = min(j for j, ok in seen if ok)
+    assert design.objective_final == pytest.approx(best) and np.max(np.abs(design.x[:6])) <= 0.6
+    with pytest.raises(SimulationError, match="climb failed"):
+        design_suppression("profile", params, iterations=30, harmonics=3, x0=np.full(7, 0.7), **SMALL)
 
 
 # ---------------------------------------------------------------- the design

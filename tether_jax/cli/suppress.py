@@ -74,7 +74,19 @@ def register(sub) -> None:
         "--max-trip-increase", type=float, default=0.1, help="the trip time's largest relative increase, default 0.1"
     )
     p.add_argument("--max-damper-kg", type=float, default=1000.0, help="the dampers' largest mass (kg), default 1000")
-    p.add_argument("--harmonics", type=int, default=3, help="K, terms of the profile's and the anchor's series, default 3")
+    p.add_argument(
+        "--max-profile-coefficient",
+        type=float,
+        default=0.05,
+        help="A, the box |a_k|, |b_k| <= A of the profile's coefficients (units of v_c T), default 0.05",
+    )
+    p.add_argument(
+        "--harmonics",
+        type=int,
+        default=18,
+        help="K, terms of the profile's and the anchor's series on the climb, default 18 (reaches the 23.6 h "
+        "in-plane mode over a 204 h climb; 3 does not)",
+    )
     p.add_argument("--iterations", type=int, default=20, help="L-BFGS-B's iteration cap, default 20")
     p.add_argument("--residual-hours", type=float, default=140.0, help="the parked window (h), default 140")
     p.add_argument("--max-dt", type=float, default=100.0, help="the ros2w engine's largest step (s), default 100")
@@ -117,6 +129,7 @@ def _validate(args) -> None:
         ("--max-anchor-km", args.max_anchor_km, "km"),
         ("--max-anchor-speed", args.max_anchor_speed, "m/s"),
         ("--max-damper-kg", args.max_damper_kg, "kg"),
+        ("--max-profile-coefficient", args.max_profile_coefficient, "v_c T"),
         ("--residual-hours", args.residual_hours, "h"),
         ("--max-dt", args.max_dt, "s"),
     ):
@@ -244,6 +257,7 @@ def _design(args):
         max_anchor_speed=args.max_anchor_speed,
         max_trip_increase=args.max_trip_increase,
         max_damper_mass=args.max_damper_kg,
+        profile_coefficient=args.max_profile_coefficient,
     )
     return design_suppression(
         args.means,
@@ -315,7 +329,8 @@ def cmd_suppress(args) -> int:
 def _settings(args) -> dict:
     """What a trade point's design depends on but its bound (a checkpoint is reused only when they agree)."""
     keys = ("means", "latitude", "speed", "segments", "resimulate_segments", "max_anchor_km", "max_anchor_speed")
-    keys += ("max_trip_increase", "max_damper_kg", "harmonics", "iterations", "residual_hours", "max_dt", "start")
+    keys += ("max_trip_increase", "max_damper_kg", "max_profile_coefficient", "harmonics", "iterations")
+    keys += ("residual_hours", "max_dt", "start")
     return {k: getattr(args, k) for k in keys}
 
 

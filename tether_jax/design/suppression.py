@@ -54,6 +54,7 @@ from ..physics.params import TetherParams
 from ..physics.profiles import DEFAULT_MAX_TRIP_INCREASE, ReversingSpeedProfile
 from ..physics.suppression import Suppression
 from ..simulation.objective import ClimbProblem, climb_outputs
+from .suppression_map import anchor_basis, damper_springs, design_at
 
 __all__ = [
     "MEANS",
@@ -72,10 +73,11 @@ __all__ = [
 HOUR = 3600.0
 #: the means a design can move
 MEANS = ("profile", "anchor", "dampers", "all")
-#: the margin on D_max and V_max of the anchor's grid (the grid's maximum is not the function's)
-_GRID_MARGIN = 0.99
-#: points of the anchor's design grid over its window
-_GRID_POINTS = 1201
+#: K of the profile's and the anchor's series on the climb window: sin(K pi u) sin^3(pi u) reaches
+#: (K + 1.5) / 2 cycles over it, so K = 18 reaches the in-plane pendular mode (23.6 h at 30 deg)
+#: over the 204 h climb at 50 m/s; K = 3 (until 2026-12-17) reached periods >= 90 h only, and no
+#: means moved the vertical swing (docs/suppression.md)
+DEFAULT_HARMONICS = 18
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,56 +135,6 @@ def _active(means: str) -> tuple:
     return ("profile", "anchor", "dampers") if means == "all" else (means,)
 
 
-def _split(x, setup: SuppressionSetup) -> dict:
-    out, i = {}, 0
-    for name, size in zip(setup.means, setup.sizes, strict=True):
-        out[name] = x[i : i + size]
-        i += size
-    return out
-
-
-def _anchor_coefficients(z, setup: SuppressionSetup, window):
-    """The anchor's (4, K) coefficients (m) from its raw z: scaled so that its grid extremes are < D', V'."""
-    b = setup.bounds
-    k = z.shape[0] // 4
-    c = b.max_anchor_offset * jnp.reshape(z, (2, 2 * k))  # east (sine, cosine), north (sine, cosine)
-    e, n = setup.basis @ c[0], setup.basis @ c[1]
-    speed = jnp.sqrt((setup.rate_basis @ c[0]) ** 2 + (setup.rate_basis @ c[1]) ** 2 + 1e-30) / window
-    d_lim, v_lim = _GRID_MARGIN * b.max_anchor_offset, _GRID_MARGIN * b.max_anchor_speed
-    r = jnp.maximum(jnp.maximum(jnp.max(jnp.abs(e)), jnp.max(jnp.abs(n))) / d_lim, jnp.max(speed) / v_lim)
-    small = r < 1e-6
-    safe = jnp.where(small, 1.0, r)
-    scale = jnp.where(small, 1.0 - r**2 / 3.0, jnp.tanh(safe) / safe)
-    return jnp.reshape(c * scale, (4, k))
-
-
-def design_at(x, setup: SuppressionSetup):
-    """(climber, suppression) of design x."""
-    b, parts = setup.bounds, _split(x, setup)
-    climber, dampers, anchor = setup.climber, None, None
-    if "profile" in parts:
-        p = parts["profile"]
-        k = (p.shape[0] - 1) // 2
-        leaves = (b.profile_coefficient * p[:k], b.profile_coefficient * p[k : 2 * k], b.max_trip_increase * p[-1])
-        climber = eqx.tree_at(lambda c: (c.profile.sine, c.profile.cosine, c.profile.stretch), climber, leaves)
-    sup = setup.suppression
-    if "anchor" in parts:
-        window = climber.profile.end_time  # the platform rests from the arrival on
-        c = _anchor_coefficients(parts["anchor"], setup, window)
-        anchor = eqx.tree_at(
-            lambda m: (m.east_sine, m.east_cosine, m.north_sine, m.north_cosine, m.end_time),
-            sup.anchor_motion,
-            (c[0], c[1], c[2], c[3], window),
-        )
-    if "dampers" in parts:
-        xd = parts["dampers"]
-        c = (b.max_damper_mass / b.mass_per_coefficient) * xd / (1.0 + jnp.sum(xd))
-        coefficients = jnp.zeros_like(sup.dampers.coefficients).at[jnp.asarray(setup.springs)].set(c)
-        dampers = eqx.tree_at(lambda d: d.coefficients, sup.dampers, coefficients)
-    supp = None if sup is None else Suppression(dampers=dampers, anchor_motion=anchor)
-    return climber, supp
-
-
 def _objective(x, setup: SuppressionSetup):
     climber, supp = design_at(x, setup)
     out = climb_outputs(setup.params, climber, setup.problem, suppression=supp)
@@ -193,34 +145,13 @@ def _objective(x, setup: SuppressionSetup):
 _value_and_grad = eqx.filter_jit(jax.value_and_grad(_objective, has_aux=True))
 
 
-def damper_springs(positions, geo_radius: float) -> tuple:
-    """The dampers' springs (0-based): spring 0 (anchor), the one holding the GEO radius, the last."""
-    r = np.linalg.norm(np.asarray(positions), axis=1)
-    n = r.shape[0]
-    geo = int(np.clip(np.searchsorted(r, geo_radius), 1, n - 1))  # node geo is the first above r_GEO
-    return tuple(sorted({0, geo, n - 1}))
-
-
-def _anchor_basis(k: int):
-    """(G, 2K) offsets e(u) per metre of each (sine, cosine) coefficient and their d/du, u in [0, 1]."""
-    u = jnp.linspace(0.0, 1.0, _GRID_POINTS)
-    cols, rates = [], []
-    for j in range(2 * k):
-        unit = jnp.zeros(2 * k).at[j].set(1.0)
-        m = AnchorMotion(unit[:k], unit[k:], jnp.zeros(k), jnp.zeros(k), end_time=1e6)  # 1 m over 1e6 s
-        (e, _), (de, _) = jax.vmap(m.offsets_and_rates)(1e6 * u)
-        cols.append(e)
-        rates.append(1e6 * de)
-    return jnp.stack(cols, axis=1), jnp.stack(rates, axis=1)
-
-
 def suppression_setup(
     means: str,
     params: TetherParams,
     latitude: float = 30.0,
     speed: float = 50.0,
     *,
-    harmonics: int = 3,
+    harmonics: int = DEFAULT_HARMONICS,
     residual_time: float = 140 * HOUR,
     bounds: SuppressionBounds | None = None,
     max_dt: float = 100.0,
@@ -262,7 +193,7 @@ def suppression_setup(
             else None,
         )
     sizes = {"profile": 2 * harmonics + 1, "anchor": 4 * harmonics, "dampers": len(springs)}
-    basis, rate_basis = _anchor_basis(harmonics)
+    basis, rate_basis = anchor_basis(harmonics)
     problem = ClimbProblem(
         latitude_deg=float(latitude),
         residual_time=float(residual_time),
@@ -328,6 +259,14 @@ class SuppressionDesign:
     setup: SuppressionSetup
 
 
+class _Failed(Exception):
+    """An evaluation's climb failed after the start: the search stops at its best design so far."""
+
+    def __init__(self, why: str, iterations: int):
+        super().__init__(why)
+        self.iterations = iterations
+
+
 class _Stale(Exception):
     """The plan is stale at a trial design x: the search re-plans there (``problem``) and goes on."""
 
@@ -373,12 +312,15 @@ def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list, trip_
             if not (bool(out.successful) and np.isfinite(j) and np.all(np.isfinite(g))):
                 from ..integrate.diagnosis import SimulationError
 
-                # a SimulationError (the CLI: "simulation failed", exit 1), not an internal error
-                raise SimulationError(
+                why = (
                     f"the design's climb failed at x = {np.asarray(x).tolist()} (not finite or not successful; "
                     "for one, a profile whose climber re-crosses a node backwards is beyond the traced ros2w "
                     "plan, which crosses each node once: narrow the profile's box, --harmonics or the bounds)"
                 )
+                bar.close()
+                # at the start: a SimulationError (the CLI: "simulation failed", exit 1); later the
+                # search stops at its best design so far (design_suppression), saying why
+                raise SimulationError(why) if not history else _Failed(why, iters[0])
             lateral, vertical = float(out.residual_rms_lateral), float(out.residual_rms_vertical)
             history.append(dict(objective_m=j, lateral_m=lateral, vertical_m=vertical, x=np.array(x, float)))
             history[-1]["gradient_norm"] = float(np.linalg.norm(g))
@@ -417,7 +359,7 @@ def design_suppression(
     *,
     bounds: SuppressionBounds | None = None,
     iterations: int = 20,
-    harmonics: int = 3,
+    harmonics: int = DEFAULT_HARMONICS,
     residual_time: float = 140 * HOUR,
     max_dt: float = 100.0,
     replan_trip_change: float = 0.05,
@@ -472,6 +414,10 @@ def design_suppression(
             reasons.append(f"re-planned at evaluation {len(history) + 1}: {stale.reason}")
             setup = dataclasses.replace(setup, problem=stale.problem)
             x = _restart(setup, stale, history, replan_trip_change)
+        except _Failed as failed:  # keep what the search found: its best design, and why it stopped
+            x, nit = min(history, key=lambda h: h["objective_m"])["x"], nit + failed.iterations
+            reasons.append(f"stopped at evaluation {len(history) + 1}, the best design so far kept: {failed}")
+            break
     j_final, _, out = evaluate(x, setup)
     climber, supp = design_at(jnp.asarray(x), setup)
     climber, supp = _concrete(climber, supp)
