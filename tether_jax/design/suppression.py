@@ -74,9 +74,9 @@ HOUR = 3600.0
 #: the means a design can move
 MEANS = ("profile", "anchor", "dampers", "all")
 #: K of the profile's and the anchor's series on the climb window: sin(K pi u) sin^3(pi u) reaches
-#: (K + 1.5) / 2 cycles over it, so K = 18 reaches the in-plane pendular mode (23.6 h at 30 deg)
-#: over the 204 h climb at 50 m/s; K = 3 (until 2026-12-17) reached periods >= 90 h only, and no
-#: means moved the vertical swing (docs/suppression.md)
+#: (K + 3) / 2 cycles over it, so K = 18 (10.5 cycles, 19 h) reaches the in-plane pendular mode
+#: (23.6 h at 30 deg: 8.6 cycles of the 204 h climb at 50 m/s); K = 3 (until 2026-12-17) reached
+#: periods >= 68 h only, and no means moved the vertical swing (docs/suppression.md)
 DEFAULT_HARMONICS = 18
 
 
