@@ -278,26 +278,34 @@ def test_gradient_matches_central_differences(designed):
 
 
 # ---------------------------------------------------------------- the CLI
-def test_cli_bad_bounds_exit_2_with_one_line(tmp_path):
+def test_cli_bad_bounds_exit_2_with_one_line(tmp_path, monkeypatch, capsys):
+    """Each bad bound: exit 2, one line naming the option, nothing on stdout or on disk; the first as
+    a real process (its exit status), the others in this process (main's return, the same path)."""
+    from tether_jax.cli import main
+
+    r = subprocess.run(
+        [sys.executable, "-m", "tether_jax.cli", "suppress", "all", "--max-anchor-km", "-1", "--no-compile-cache"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
+    assert r.returncode == 2 and r.stdout == "", r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "--max-anchor-km" in r.stderr, r.stderr
+    monkeypatch.chdir(tmp_path)
     for option, value in (
-        ("--max-anchor-km", "-1"),
         ("--max-anchor-speed", "0"),
         ("--max-trip-increase", "1.5"),
+        ("--max-profile-coefficient", "-0.1"),
         ("--iterations", "0"),
         ("--segments", "3"),
         ("--resimulate-segments", "6000"),
     ):
-        r = subprocess.run(
-            [sys.executable, "-m", "tether_jax.cli", "suppress", "all", option, value, "--no-compile-cache"],
-            capture_output=True,
-            text=True,
-            cwd=tmp_path,
-            timeout=120,
-        )
-        assert r.returncode == 2, (option, r.stderr)
-        lines = r.stderr.strip().splitlines()
-        assert len(lines) == 1 and option in lines[0], (option, r.stderr)
-        assert r.stdout == ""
+        assert main(["suppress", "all", option, value, "--no-compile-cache"]) == 2, option
+        captured = capsys.readouterr()
+        lines = captured.err.strip().splitlines()
+        assert len(lines) == 1 and option in lines[0], (option, captured.err)
+        assert captured.out == ""
     assert list(tmp_path.iterdir()) == []
 
 
