@@ -267,6 +267,33 @@ else:
     print("no stored design moves the anchor")
 
 # %% [markdown]
+# ## Trade curves (stored `docs/figures/trade_*.json`: `tether-jax suppress ... --trade`)
+# The re-simulated residual against one bound, the others at their defaults.
+
+# %%
+trades = {path.stem: json.loads(path.read_text()) for path in sorted(FIGURES.glob("trade_*.json"))}
+if trades:
+    fig, axes = plt.subplots(len(trades), 2, figsize=(11, 3.4 * len(trades)), squeeze=False)
+    for row, (name, t) in zip(axes, trades.items(), strict=True):
+        bound = t["trade"]
+        pts = sorted(t["points"], key=lambda r: r[bound])
+        v = [r[bound] for r in pts]
+        for ax, key in zip(row, ("lateral", "vertical"), strict=True):
+            ax.plot(v, [r[f"residual_{key}_final_km"] for r in pts], "o-", label="design")
+            ax.axhline(pts[0][f"residual_{key}_initial_km"], ls="--", color="gray", label="no suppression")
+            ax.set(xscale="log", xlabel=f"--{bound}", ylabel=f"residual {key} (km)", title=f"{name}: {key}")
+            ax.legend()
+        for r in pts:
+            print(f"{name}: --{bound} {r[bound]:g}: lateral {r['residual_lateral_final_km']:.3g} km, vertical "
+                  f"{r['residual_vertical_final_km']:.3g} km, anchor {r['anchor_max_offset_km']:.3g} km "
+                  f"{r['anchor_max_speed_m_s']:.3g} m/s, dampers {r['damper_mass_kg']:.3g} kg, "
+                  f"trip {r['trip_time_h']:.2f} h")
+    fig.tight_layout()
+    show(fig, "suppress_trades")
+else:
+    print("no stored trade curve")
+
+# %% [markdown]
 # ## One traced climb at n = 10 (the pipeline, not the size of the gain)
 # A forward evaluation of the objective's climb (`climb_outputs`, ros2w at
 # 400 s steps, 10 h parked) at x = 0 and at each stored design, one
@@ -285,7 +312,8 @@ def rms(x, setup):
 
 
 t0 = time.perf_counter()
-for k, setup in setups.items():
+# one compilation per K; the smoke run takes the designs of the first K only
+for k, setup in list(setups.items())[: 1 if SMOKE else None]:
     runs = [("x = 0", np.zeros(sum(setup.sizes)))] + [(n, x) for n, (s, x, _, _) in rebuilt.items() if s is setup]
     for label, x in runs:
         lat, ver, ok = rms(jnp.asarray(x), setup)

@@ -220,6 +220,20 @@ def test_a_failed_evaluation_stops_the_search_at_its_best_design(monkeypatch):
         design_suppression("profile", params, iterations=30, harmonics=3, x0=np.full(7, 0.7), **SMALL)
 
 
+def test_a_profile_that_backs_over_a_node_is_refused_before_its_climb(monkeypatch):
+    """x0 with a large third sine (A = 0.5 v_c T: the climber runs back thousands of km) crosses a
+    node twice, which no traced plan carries: a SimulationError naming the node, and no climb run."""
+    import tether_jax.design.suppression as ds
+    from tether_jax.integrate.diagnosis import SimulationError
+
+    monkeypatch.setattr(ds, "evaluate", lambda *a, **k: pytest.fail("evaluated"))
+    x0 = np.zeros(7)
+    x0[2] = 1.0
+    wide = SuppressionBounds(profile_coefficient=0.5)
+    with pytest.raises(SimulationError, match=r"backs the climber over node\(s\) \[\d+"):
+        design_suppression("profile", tj.TetherParams(n_segments=N), harmonics=3, bounds=wide, x0=x0, **SMALL)
+
+
 # ---------------------------------------------------------------- the design
 @pytest.mark.slow
 def test_design_lowers_the_resimulated_residual(designed):

@@ -301,9 +301,21 @@ def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list, trip_
     def fun(x):
         key = np.asarray(x, float).tobytes()
         if key not in cache:
-            if trip_change is not None and "profile" in setup.means:
-                reason, own = _stale(setup, design_at(jnp.asarray(x), setup)[0], trip_change)
-                if reason is not None:
+            if "profile" in setup.means:
+                reason, own = _stale(setup, design_at(jnp.asarray(x), setup)[0], math.inf if trip_change is None else trip_change)
+                nodes = own.plan.cross_nodes
+                again = sorted({k for k in nodes if nodes.count(k) > 1})
+                if again:  # no plan serves it: stop (at the start: fail), saying why
+                    bar.close()
+                    why = (
+                        f"the design at x = {np.asarray(x).tolist()} backs the climber over node(s) {again} "
+                        "(crossed more than once): beyond the traced ros2w plan, which crosses each node once; "
+                        "narrow the profile's box (--max-profile-coefficient) or --harmonics"
+                    )
+                    from ..integrate.diagnosis import SimulationError
+
+                    raise SimulationError(why) if not history else _Failed(why, iters[0])
+                if trip_change is not None and reason is not None:
                     bar.close()
                     raise _Stale(np.array(x, float), own, reason, iters[0])
             j, g, out = evaluate(x, setup)
