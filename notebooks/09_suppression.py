@@ -58,6 +58,7 @@ import tether_jax as tj
 from tether_jax.cli.suppress import suppression_details, suppression_record
 from tether_jax.design.suppression import (
     MEANS,
+    SuppressionBounds,
     design_at,
     design_suppression,
     resimulate_suppression,
@@ -173,11 +174,13 @@ t0 = time.perf_counter()
 setups = {}
 
 
-def setup_for(k: int):
-    if k not in setups:
-        setups[k] = suppression_setup("all", tj.TetherParams(n_segments=N_SMALL), LAT, SPEED, harmonics=k,
-                                      residual_time=10 * 3600.0, max_dt=400.0)
-    return setups[k]
+def setup_for(r: dict):
+    """The n = 10 case of all three means with the record's K and bounds (what its x means)."""
+    k, bounds = len(r["profile"]["sine"]), SuppressionBounds(**r.get("bounds", {}))
+    if (k, bounds) not in setups:
+        setups[k, bounds] = suppression_setup("all", tj.TetherParams(n_segments=N_SMALL), LAT, SPEED, harmonics=k,
+                                              residual_time=10 * 3600.0, max_dt=400.0, bounds=bounds)
+    return setups[k, bounds]
 
 
 def full_x(r: dict, setup) -> np.ndarray:
@@ -195,7 +198,7 @@ def full_x(r: dict, setup) -> np.ndarray:
 
 rebuilt = {}
 for name, r in records.items():
-    setup = setup_for(len(r["profile"]["sine"]))
+    setup = setup_for(r)
     x = full_x(r, setup)
     climber, supp = design_at(jnp.asarray(x), setup)
     # the rebuild is the stored design: same profile coefficients (and damper coefficients, where stored)
@@ -313,7 +316,7 @@ def rms(x, setup):
 
 t0 = time.perf_counter()
 # one compilation per K; the smoke run takes the designs of the first K only
-for k, setup in list(setups.items())[: 1 if SMOKE else None]:
+for (k, _), setup in list(setups.items())[: 1 if SMOKE else None]:
     runs = [("x = 0", np.zeros(sum(setup.sizes)))] + [(n, x) for n, (s, x, _, _) in rebuilt.items() if s is setup]
     for label, x in runs:
         lat, ver, ok = rms(jnp.asarray(x), setup)
