@@ -97,7 +97,7 @@ def record_of(design, before, after) -> dict:
 
 records = {}
 if SMOKE:
-    for path in sorted(FIGURES.glob("suppress_*_n*.json")):
+    for path in sorted(FIGURES.glob("suppress_*_n*.json")) + sorted(FIGURES.glob("reopt_*_n*.json")):
         records[path.stem.removeprefix("suppress_")] = json.loads(path.read_text())
     if not records:
         raise FileNotFoundError(f"no stored design docs/figures/suppress_*_n*.json under {FIGURES}")
@@ -118,6 +118,8 @@ for name, r in records.items():
 
 # %%
 def change(before: float, after: float) -> str:
+    if before < 1e-6:  # (no swing before: the vertical on the equator)
+        return f"{before:.2f} -> {after:.2f}"
     return f"{before:.2f} -> {after:.2f} ({100 * (after / before - 1):+.1f} %)"
 
 
@@ -198,6 +200,8 @@ def full_x(r: dict, setup) -> np.ndarray:
 
 rebuilt = {}
 for name, r in records.items():
+    if (r["latitude_deg"], r["speed_m_s"]) != (LAT, SPEED):
+        continue  # (the re-optimised designs at other latitudes and speeds: in the table only)
     setup = setup_for(r)
     x = full_x(r, setup)
     climber, supp = design_at(jnp.asarray(x), setup)
