@@ -80,6 +80,7 @@ _EXPORTS = {
     "peak_margin": "traced",
     "plan_climb": "climb_setup",
     "plan_conflict": "rosw_traced",
+    "plan_stale": "rosw_traced",
     "plan_steps": "climb_rosw",
     "profile_events": "climb_rosw",
     "profile_map": "climb_rosw",

@@ -50,6 +50,7 @@ _EXPORTS = {
     "plot_suppression": "suppression_plots",
     "plot_taper": "design_plots",
     "plot_tracking": "climb_plots",
+    "plot_trade": "suppression_plots",
     "projections": "climb_plots",
     "reproduce": "reproduction",
     "run_case": "climb_studies",
