@@ -145,6 +145,24 @@ def test_plan_stale_names_each_reason():
     assert "crosses nodes [3, 4, 6]" in plan_stale(plan, _plan((1000.0, 2000.0, 9000.0), nodes=(3, 4, 6)))
 
 
+def test_the_trip_time_test_is_against_the_plans_own_design():
+    """The stale test's trip time is the one of the design the plan was made at: a design stretched
+    8 % is stale for the plan of x = 0, not for a plan made at it (else, after one re-plan, every
+    later design would be re-planned again); and x = 0 is then stale for that plan (-7.4 %)."""
+    import dataclasses
+
+    from tether_jax.design.suppression import _stale
+
+    setup = suppression_setup("profile", tj.TetherParams(n_segments=N), harmonics=3, **SMALL)
+    x = np.zeros(7)
+    x[6] = 0.8  # the stretch: 0.8 of the 10 % bound
+    climber = design_at(jnp.asarray(x), setup)[0]
+    assert _stale(setup, climber, 0.05)[0] == "its trip time moved +8.0 %"
+    moved = dataclasses.replace(setup, plan_trip=float(climber.profile.end_time))
+    assert _stale(moved, climber, 0.05)[0] is None
+    assert _stale(moved, setup.climber, 0.05)[0] == "its trip time moved -7.4 %"
+
+
 def test_search_replans_where_the_plan_goes_stale_and_goes_on_from_its_best(monkeypatch):
     """design_suppression's search on a closed-form objective (no climb): J = J0 (1 + |x - x*|^2) on
     the profile's 7 variables, the plan declared stale wherever a coefficient exceeds 0.5 before the

@@ -129,6 +129,7 @@ class SuppressionSetup(eqx.Module):
     springs: tuple = eqx.field(static=True)
     bounds: SuppressionBounds = eqx.field(static=True)
     problem: ClimbProblem  # its plan and settings are its own static fields
+    plan_trip: float | None = eqx.field(static=True, default=None)  # trip time (s) of the plan's design (None: x = 0)
 
 
 def _active(means: str) -> tuple:
@@ -281,7 +282,8 @@ def _stale(setup: SuppressionSetup, climber: Climber, trip_change: float):
     from ..simulation.rosw_traced import plan_stale
 
     own = dataclasses.replace(setup.problem, plan=None).planned(setup.params, climber)
-    t0, t = float(setup.climber.profile.end_time), float(climber.profile.end_time)
+    t0 = float(setup.climber.profile.end_time) if setup.plan_trip is None else setup.plan_trip
+    t = float(climber.profile.end_time)
     if abs(t - t0) > trip_change * t0:
         return f"its trip time moved {100 * (t / t0 - 1):+.1f} %", own
     return plan_stale(setup.problem.plan, own.plan), own
@@ -414,7 +416,10 @@ def design_suppression(
         if np.shape(x0) != x.shape or not np.all(np.isfinite(x0)):
             raise ValueError(f"x0 has shape {np.shape(x0)} (finite?): this case's x has {x.size} entries")
         x = np.clip(x0, *np.array([(-np.inf if a is None else a, np.inf if b is None else b) for a, b in _box(setup)]).T)
-        setup = dataclasses.replace(setup, problem=_stale(setup, design_at(jnp.asarray(x), setup)[0], 0.0)[1])
+        first = design_at(jnp.asarray(x), setup)[0]
+        setup = dataclasses.replace(
+            setup, problem=_stale(setup, first, 0.0)[1], plan_trip=float(first.profile.end_time)
+        )
     history: list = []
     nit, replans, res, reasons = 0, 0, None, []
     while res is None and nit < iterations:
@@ -424,7 +429,8 @@ def design_suppression(
         except _Stale as stale:
             replans, nit = replans + 1, nit + stale.iterations
             reasons.append(f"re-planned at evaluation {len(history) + 1}: {stale.reason}")
-            setup = dataclasses.replace(setup, problem=stale.problem)
+            trip = float(design_at(jnp.asarray(stale.x), setup)[0].profile.end_time)
+            setup = dataclasses.replace(setup, problem=stale.problem, plan_trip=trip)
             x = _restart(setup, stale, history, replan_trip_change)
         except _Failed as failed:  # keep what the search found: its best design, and why it stopped
             x, nit = min(history, key=lambda h: h["objective_m"])["x"], nit + failed.iterations
