@@ -340,10 +340,11 @@ def _cmd_trade(args) -> int:
 
     from .._base.outputs import output_dir, saved_path, strict_json
     from ..design.suppression import resimulate_suppression
+    from ..integrate.diagnosis import SimulationError
     from ..studies.suppression_plots import plot_trade
 
     name, values = _trade(args)
-    start, before, points = time.perf_counter(), None, []
+    start, before, points, failed = time.perf_counter(), None, [], []
     with output_dir(args, apart={"--checkpoint": args.checkpoint}) as out:
         if args.checkpoint is not None:
             os.makedirs(args.checkpoint, exist_ok=True)
@@ -359,7 +360,11 @@ def _cmd_trade(args) -> int:
                     print(f"suppress --trade: {name} = {v:g} from {kept}", file=sys.stderr)
                     continue
             t0 = time.perf_counter()
-            design = _design(point)
+            try:
+                design = _design(point)
+            except SimulationError as err:  # the other points still run; the trade fails at the end
+                failed.append({name: v, "error": " ".join(str(err).split())})
+                continue
             again = _again(point)
             if before is None:  # the paper's profile: the same for every point
                 before = resimulate_suppression(design, again, with_design=False)
@@ -372,7 +377,8 @@ def _cmd_trade(args) -> int:
                 os.replace(kept + ".tmp", kept)
             points.append(stored)
         rows = [{k: p[k] for k in (name, *FIELDS, "n_segments", "resimulated_segments", "bounds_held")} for p in points]
-        report = {"trade": name, "values": values, "points": rows, "wall_s": time.perf_counter() - start}
+        report = {"trade": name, "values": values, "points": rows, "failed": failed}
+        report["wall_s"] = time.perf_counter() - start
         report["out"] = saved_path(args)
         plot_trade(report, out.file("trade.png"))
         with open(out.file("trade.json"), "w") as f:
@@ -388,6 +394,9 @@ def _cmd_trade(args) -> int:
         lines.append(f"(initial: lateral {r['residual_lateral_initial_km']:.4g} km, vertical {r['residual_vertical_initial_km']:.4g} km)")
     lines.append(f"out {report['out']}")
     emit(args, report, lines)
+    if failed:  # (written first: trade.json names them, and the finished points are kept)
+        what = "; ".join(f"{name} = {f[name]:g}: {f['error']}" for f in failed)
+        raise SimulationError(f"{len(failed)} of the trade's {len(values)} designs failed ({what})")
     return 0
 
 
