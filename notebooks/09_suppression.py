@@ -330,42 +330,29 @@ for (k, _), setup in list(setups.items())[: 1 if SMOKE else None]:
 print(f"({time.perf_counter() - t0:.0f} s)")
 
 # %% [markdown]
-# ## What the physics says (the stored n = 100 runs, 30 deg, 50 m/s)
+# ## What the physics says (30 deg, 50 m/s; docs/suppression.md has every number)
 #
-# - **Profile alone** (7 iterations, converged): lateral 96.93 -> 54.35 km
-#   (-43.9 %), vertical 13.35 -> 13.12 km (-1.7 %), the trip time unchanged
-#   (the stretch stays at 0). The climber's motion reaches the lateral
-#   (east-west) swing and hardly the vertical one. That fits the geometry:
-#   the climber moves in the anchor's meridian plane, so the Coriolis force
-#   of its motion, -2 Omega x v, points east-west, and timing the climb
-#   shapes that forcing. (A reading, not a measurement: the in-plane,
-#   vertical residual would then be the tether's response to where the
-#   climber's weight is, which the same distance in the same trip time
-#   leaves nearly as it is.)
-# - **What the profile does** (the figure above): the climber slows from
-#   about 40 h on, nearly stops around 9,500 km, backs up briefly (V down
-#   to about -2 m/s), then runs at up to about 101 m/s, twice the cruise
-#   speed, and finishes on the paper's schedule. No bound on the peak
-#   speed (or the drive's power) is in the design's box. The drive work
-#   is that of the `all` design (whose profile barely moves) to 4 digits,
-#   4.838e10 J.
-# - **The box is active**: 4 of the 6 coefficients sit at the box,
-#   |a_1| = |a_3| = |b_1| = |b_3| = 0.05 v_c T, and the gradient's norm at
-#   the end is still that of the start (about 28 km per unit x): L-BFGS-B
-#   stopped on the box, not at a free minimum. How far a wider box (a
-#   larger pause and reversal) would take the lateral swing is an open
-#   question.
-# - **All three means** (10 iterations, the cap, not converged): lateral
-#   96.93 -> 1.55 km (-98.4 %), vertical 13.35 -> 13.04 km (-2.4 %). The
-#   anchor moves at most 2.11 km and 0.017 m/s (bounds 10 km, 2 m/s), the
-#   dampers weigh 53.6 kg (bound 1000 kg) and harvest 2.7e5 J against the
-#   drive's 4.8e10 J (6e-6 of it): the bounds are far from binding. In
-#   this design the profile's variables stay below 0.016 of their box, so
-#   the lateral gain comes from the anchor and the dampers; which of the
-#   two carries it was not measured (no stored anchor-alone or
-#   dampers-alone run at n = 100 yet; a full run of this notebook makes
-#   them, and the table picks up any stored `suppress_*_n*.json`).
-# - **The vertical swing** (in the meridian plane; its period is about
-#   23.6 h, docs/suppression.md) is not reached by any stored design: 13.35 km becomes 13.04-13.12 km.
-#   The goal (both below 10 % of today) is met for the lateral
-#   swing only, with all three means.
+# - **The harmonics decide what a means can reach.** The series live on the
+#   204 h climb; with K = 3 (the designs named without `k18`) their content
+#   stops at periods of 68 h, and the vertical swing is the 23.6 h in-plane
+#   pendular mode: no K = 3 design moved it by more than a few per cent.
+#   With K = 18 (the default now) the anchor alone takes both swings to
+#   about a tenth (n = 100: 1.79 / 1.34 km; n = 250 re-simulated at n = 1000:
+#   1.65 / 1.07 km), with about 4.3 km of travel at 0.2 m/s.
+# - **All three at n = 250, re-simulated at n = 1000** (24 iterations):
+#   lateral 93.78 -> 1.67 km, vertical 13.23 -> 1.08 km, both below 10 % of
+#   today; the profile's stretch stays at 0 and the dampers weigh 16 kg: the
+#   anchor does the work.
+# - **The climber's motion alone** (K = 18, box 0.02 v_c T): lateral -24.5 %,
+#   vertical -36.6 % before the engine stops the search (a design whose
+#   climber backs over a node is beyond the traced plan). Off the equator
+#   the climb reaches the out-of-plane (north-south) swing; on the equator it
+#   leaves none to reach.
+# - **Trade curves** (above): the anchor's travel binds up to about 4.3 km;
+#   the vertical swing needs about 0.2 m/s of platform speed, the lateral
+#   one 3 cm/s; dampers need mass (1000 kg on the counterweight's spring
+#   halve the lateral swing, harvesting 3.6e4 J: mass and dissipation not
+#   separated).
+# - **Other cases** need their own design: the 30 deg design is worse than
+#   nothing at 0 and 15 deg; re-optimised, about a kilometre is left there,
+#   and at 100 m/s 8.6 / 4.9 km with the whole 10 km of travel.
