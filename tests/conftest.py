@@ -1,6 +1,9 @@
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# the CLI's persistent XLA cache (~/.cache/tether_jax/xla) stays out of the tests: commands run
+# in-process by main() would otherwise turn it on for the whole worker and share the user's folder
+os.environ.setdefault("TETHER_JAX_COMPILE_CACHE", "0")
 
 import jax  # noqa: E402
 
