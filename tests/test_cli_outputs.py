@@ -203,19 +203,48 @@ def test_sweep_without_h5py_fails_before_computing(tmp_path, capsys, monkeypatch
     import tether_jax.sweeps as sweeps
     from tether_jax.sweeps.dataset import MissingDependencyError, check_writable
 
+    # h5netcdf decides at its first import whether h5py is there (h5netcdf.core.no_h5py) and keeps
+    # that: a first import under the block below would leave every later NetCDF write of this
+    # worker failing (seen: the sweep tests after this one, on the same xdist worker). So its
+    # modules are set aside for the test and whatever it imports under the block is dropped.
+    def h5netcdf_modules():
+        return [k for k in sys.modules if k == "h5netcdf" or k.startswith("h5netcdf.")]
+
+    for name in h5netcdf_modules():
+        monkeypatch.delitem(sys.modules, name)  # (restored at teardown)
     monkeypatch.setitem(sys.modules, "h5py", None)  # `import h5py` now raises ImportError
-    with pytest.raises(MissingDependencyError, match=r"h5netcdf\[h5py\]"):
-        check_writable(tmp_path / "x.nc")
+    try:
+        with pytest.raises(MissingDependencyError, match=r"h5netcdf\[h5py\]"):
+            check_writable(tmp_path / "x.nc")
 
-    def no_work(*a, **k):
-        raise AssertionError("the sweep computed before checking that it can write its file")
+        def no_work(*a, **k):
+            raise AssertionError("the sweep computed before checking that it can write its file")
 
-    monkeypatch.setattr(sweeps, "sweep", no_work)
-    code, _, err = _run(capsys, [*TINY["sweep"], "--out", tmp_path / "s"])
+        monkeypatch.setattr(sweeps, "sweep", no_work)
+        code, _, err = _run(capsys, [*TINY["sweep"], "--out", tmp_path / "s"])
+    finally:
+        for name in h5netcdf_modules():
+            del sys.modules[name]
     assert code == 1
     line = _one_line(err)
     assert line.startswith("tether-jax: error: missing dependency:") and "h5py" in line
     assert os.listdir(tmp_path) == []
+
+
+def test_a_missing_h5py_leaves_later_netcdf_writes_working(tmp_path, capsys, monkeypatch):
+    """The test above, run where h5netcdf was never imported (its modules set aside first), leaves
+    no h5netcdf behind that believes h5py missing: a fresh import after it sees h5py."""
+    for name in [k for k in sys.modules if k == "h5netcdf" or k.startswith("h5netcdf.")]:
+        monkeypatch.delitem(sys.modules, name)
+    (tmp_path / "a").mkdir()
+    test_sweep_without_h5py_fails_before_computing(tmp_path / "a", capsys, monkeypatch)
+    monkeypatch.delitem(sys.modules, "h5py")  # (the block's None; the real h5py imports again)
+    import h5netcdf.core
+
+    from tether_jax.sweeps.dataset import check_writable
+
+    assert not h5netcdf.core.no_h5py
+    check_writable(tmp_path / "ok.nc")
 
 
 def test_check_writable_names_an_unwritable_folder(tmp_path):
