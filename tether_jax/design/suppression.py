@@ -300,23 +300,28 @@ def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list, trip_
     iters = [0]  # L-BFGS-B's iterations so far (its callback)
     bar = evaluation_bar(3 * int(iterations) + 2, f"suppress {'+'.join(setup.means)} n = {setup.params.n_segments}")
 
+    def stop(why: str):
+        """At the start: a SimulationError (the CLI: "simulation failed", exit 1); later the search
+        stops at its best design so far (design_suppression), saying why."""
+        from ..integrate.diagnosis import SimulationError
+
+        bar.close()
+        return SimulationError(why) if not history else _Failed(why, iters[0])
+
     def fun(x):
         key = np.asarray(x, float).tobytes()
         if key not in cache:
             if "profile" in setup.means:
-                reason, own = _stale(setup, design_at(jnp.asarray(x), setup)[0], math.inf if trip_change is None else trip_change)
+                limit = math.inf if trip_change is None else trip_change
+                reason, own = _stale(setup, design_at(jnp.asarray(x), setup)[0], limit)
                 nodes = own.plan.cross_nodes
                 again = sorted({k for k in nodes if nodes.count(k) > 1})
-                if again:  # no plan serves it: stop (at the start: fail), saying why
-                    bar.close()
-                    why = (
+                if again:  # no plan serves it
+                    raise stop(
                         f"the design at x = {np.asarray(x).tolist()} backs the climber over node(s) {again} "
                         "(crossed more than once): beyond the traced ros2w plan, which crosses each node once; "
                         "narrow the profile's box (--max-profile-coefficient) or --harmonics"
                     )
-                    from ..integrate.diagnosis import SimulationError
-
-                    raise SimulationError(why) if not history else _Failed(why, iters[0])
                 if trip_change is not None and reason is not None:
                     bar.close()
                     raise _Stale(np.array(x, float), own, reason, iters[0])
@@ -324,17 +329,11 @@ def _minimise(setup: SuppressionSetup, x0, iterations: int, history: list, trip_
             bar.update(1)
             bar.set_postfix(residual_km=f"{j / 1e3:.4g}")
             if not (bool(out.successful) and np.isfinite(j) and np.all(np.isfinite(g))):
-                from ..integrate.diagnosis import SimulationError
-
-                why = (
+                raise stop(
                     f"the design's climb failed at x = {np.asarray(x).tolist()} (not finite or not successful; "
                     "for one, a profile whose climber re-crosses a node backwards is beyond the traced ros2w "
                     "plan, which crosses each node once: narrow the profile's box, --harmonics or the bounds)"
                 )
-                bar.close()
-                # at the start: a SimulationError (the CLI: "simulation failed", exit 1); later the
-                # search stops at its best design so far (design_suppression), saying why
-                raise SimulationError(why) if not history else _Failed(why, iters[0])
             lateral, vertical = float(out.residual_rms_lateral), float(out.residual_rms_vertical)
             history.append(dict(objective_m=j, lateral_m=lateral, vertical_m=vertical, x=np.array(x, float)))
             history[-1]["gradient_norm"] = float(np.linalg.norm(g))
