@@ -12,6 +12,7 @@ import re
 
 import numpy as np
 import pytest
+from helpers import patch_everywhere
 
 import tether_jax as tj
 from tether_jax.cli import build_parser, main
@@ -49,7 +50,7 @@ def no_solve(monkeypatch):
     def forbidden(*a, **k):
         raise Compiled("a solve was started: the input was not refused before compiling")
 
-    monkeypatch.setattr(equilibrium, "solve_equilibrium", forbidden)
+    patch_everywhere(monkeypatch, equilibrium, "solve_equilibrium", forbidden)
     for module in (sweep_runs, sweep_climbs, sweep_modal):
         monkeypatch.setattr(module, "solve_equilibria", forbidden)
     monkeypatch.setattr(climbing, "first_track", forbidden)

@@ -16,6 +16,7 @@ import os
 import sys
 
 import pytest
+from helpers import patch_everywhere
 
 from tether_jax._base.outputs import NOT_SAVED
 from tether_jax.cli import main
@@ -79,7 +80,7 @@ def test_existing_folder_refused_before_any_work(name, tmp_path, capsys, monkeyp
     def no_work(*a, **k):
         raise AssertionError("work started before the --out check")
 
-    monkeypatch.setattr(equilibrium, "solve_equilibrium", no_work)
+    assert patch_everywhere(monkeypatch, equilibrium, "solve_equilibrium", no_work) > 1
     out = tmp_path / "out"
     out.mkdir()
     (out / "keep.txt").write_text("mine")
