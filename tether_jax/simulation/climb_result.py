@@ -422,24 +422,36 @@ def dominant_period(
         return float("nan")
     span = t[-1] - t[0]
     tt = t - t[0]
+    xc = x - np.mean(x)
 
-    def misfit(period):
-        w = 2 * np.pi / period
-        basis = np.stack([np.ones_like(tt), np.cos(w * tt), np.sin(w * tt)], axis=1)
-        coef, *_ = np.linalg.lstsq(basis, x, rcond=None)
-        return float(np.sum((basis @ coef - x) ** 2))
+    def misfits(periods):
+        """Each period's least-squares misfit: the 3 x 3 normal equations of the basis (1, cos, sin),
+        well conditioned here (a period is at most four spans), solved in blocks of 64 periods, and
+        the residual summed directly (no cancellation where the fit is good)."""
+        out = []
+        for block in np.array_split(periods, max(1, len(periods) // 64)):
+            w = (2 * np.pi / block)[:, None] * tt
+            basis = np.stack([np.ones_like(w), np.cos(w), np.sin(w)], axis=1)  # (P, 3, N)
+            gram = np.einsum("pin,pjn->pij", basis, basis)
+            coef = np.linalg.solve(gram, np.einsum("pin,n->pi", basis, xc)[..., None])
+            out.append(np.sum((np.einsum("pin,pi->pn", basis, coef[..., 0]) - xc) ** 2, axis=1))
+        return np.concatenate(out)
 
     hi = min(max_period, 4 * span)
     grid = np.geomspace(min_period, hi, 400)
-    costs = np.array([misfit(p) for p in grid])
+    costs = misfits(grid)
     i = int(np.argmin(costs))
     a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
     g = (np.sqrt(5) - 1) / 2
     c, d = b - g * (b - a), a + g * (b - a)
-    for _ in range(60):
-        if misfit(c) < misfit(d):
-            b = d
+    fc, fd = misfits(np.array([c, d]))
+    for _ in range(60):  # golden section: one new misfit a step
+        if fc < fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = misfits(np.array([c]))[0]
         else:
-            a = c
-        c, d = b - g * (b - a), a + g * (b - a)
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = misfits(np.array([d]))[0]
     return float(0.5 * (a + b))
