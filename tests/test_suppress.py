@@ -291,13 +291,14 @@ def test_design_keeps_its_bounds(designed):
 @pytest.mark.slow
 def test_gradient_matches_central_differences(designed):
     """d residual_rms / dx by jax.value_and_grad against a central difference, one coefficient of each means
-    (the profile's first sine, the anchor's first east sine, the damper on spring 0) at a generic point."""
+    (the profile's first sine and its trip-time stretch, the anchor's first east sine, the damper on
+    spring 0) at a generic point."""
     _, design = designed
     setup = design.setup
     x = np.full(sum(setup.sizes), 0.05)
     _, g, _ = evaluate(x, setup)
     p, a = setup.sizes[0], setup.sizes[1]
-    for i, h in ((0, 1e-3), (p, 1e-3), (p + a, 1e-3)):
+    for i, h in ((0, 1e-3), (p - 1, 1e-3), (p, 1e-3), (p + a, 1e-3)):
         up, down = x.copy(), x.copy()
         up[i] += h
         down[i] -= h
