@@ -288,7 +288,7 @@ if trades:
         for ax, key in zip(row, ("lateral", "vertical"), strict=True):
             ax.plot(v, [r[f"residual_{key}_final_km"] for r in pts], "o-", label="design")
             ax.axhline(pts[0][f"residual_{key}_initial_km"], ls="--", color="gray", label="no suppression")
-            ax.set(xscale="log", xlabel=f"--{bound}", ylabel=f"residual {key} (km)", title=f"{name}: {key}")
+            ax.set(xscale="log" if min(v) > 0 else "linear", xlabel=f"--{bound}", ylabel=f"residual {key} (km)", title=f"{name}: {key}")
             ax.legend()
         for r in pts:
             print(f"{name}: --{bound} {r[bound]:g}: lateral {r['residual_lateral_final_km']:.3g} km, vertical "
