@@ -11,7 +11,5 @@ jax.config.update("jax_enable_x64", True)
 
 from helpers import import_every_module  # noqa: E402
 
-import tether_jax  # noqa: E402, F401
-
 # every module imported now, before any test monkeypatches a function that a module binds at import
 import_every_module()

@@ -199,6 +199,11 @@ def test_study_tides_out_and_resume_beside_it(tmp_path, capsys):
 
 
 # ---------------------------------------------------------------- item 1: the sweep's file
+def h5netcdf_modules() -> list:
+    """The names of h5netcdf's modules in sys.modules."""
+    return [k for k in sys.modules if k == "h5netcdf" or k.startswith("h5netcdf.")]
+
+
 def test_sweep_without_h5py_fails_before_computing(tmp_path, capsys, monkeypatch):
     """h5py missing (as on a fresh install of h5netcdf >= 1.9 without its extra): one line, exit 1, no work."""
     import tether_jax.sweeps as sweeps
@@ -208,9 +213,6 @@ def test_sweep_without_h5py_fails_before_computing(tmp_path, capsys, monkeypatch
     # that: a first import under the block below would leave every later NetCDF write of this
     # worker failing (seen: the sweep tests after this one, on the same xdist worker). So its
     # modules are set aside for the test and whatever it imports under the block is dropped.
-    def h5netcdf_modules():
-        return [k for k in sys.modules if k == "h5netcdf" or k.startswith("h5netcdf.")]
-
     for name in h5netcdf_modules():
         monkeypatch.delitem(sys.modules, name)  # (restored at teardown)
     monkeypatch.setitem(sys.modules, "h5py", None)  # `import h5py` now raises ImportError
@@ -235,7 +237,7 @@ def test_sweep_without_h5py_fails_before_computing(tmp_path, capsys, monkeypatch
 def test_a_missing_h5py_leaves_later_netcdf_writes_working(tmp_path, capsys, monkeypatch):
     """The test above, run where h5netcdf was never imported (its modules set aside first), leaves
     no h5netcdf behind that believes h5py missing: a fresh import after it sees h5py."""
-    for name in [k for k in sys.modules if k == "h5netcdf" or k.startswith("h5netcdf.")]:
+    for name in h5netcdf_modules():
         monkeypatch.delitem(sys.modules, name)
     (tmp_path / "a").mkdir()
     test_sweep_without_h5py_fails_before_computing(tmp_path / "a", capsys, monkeypatch)
