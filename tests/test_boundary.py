@@ -244,6 +244,41 @@ def test_bad_checkpoint_chunk_is_named_and_dropped(tmp_path, damage):
     assert not (tmp_path / "c" / "chunk_00002.npz").exists()
 
 
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_signal_inside_a_checkpoint_write_waits_for_the_write(tmp_path, monkeypatch, signum):
+    # The CI failure of 78e43e2: a Ctrl-C inside np.savez left a half-closed zip ("Can't close the
+    # ZIP file while there is an open writing handle on it") and was reported as that error. The
+    # signal is now raised by the process itself in the middle of the write, at the worst point.
+    from tether_jax._base.outputs import Terminated, signals_as_interrupts
+
+    real_savez = np.savez
+
+    def savez_interrupted(file, **arrays):
+        os.kill(os.getpid(), signum)  # delivered to Python's handler at the next bytecode
+        time.sleep(0.01)
+        real_savez(file, **arrays)
+
+    store = _store(tmp_path / "c")
+    store.load()
+    recs = _records()
+    store.write(recs[0])
+    monkeypatch.setattr(ck.np, "savez", savez_interrupted)
+    with signals_as_interrupts(), pytest.raises(KeyboardInterrupt) as info:
+        store.write(recs[1])
+    assert isinstance(info.value, Terminated) == (signum == signal.SIGTERM)
+    man = json.loads((tmp_path / "c" / "manifest.json").read_text())
+    assert man["completed"] == 2 == store.completed  # the chunk and its manifest entry both landed
+    monkeypatch.setattr(ck.np, "savez", real_savez)
+    loaded = _store(tmp_path / "c").load()  # every digest checks: no warning, nothing dropped
+    assert [r["index"] for r in loaded] == [0, 1] and np.array_equal(loaded[1]["x"], recs[1]["x"])
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert sorted(p.name for p in (tmp_path / "c").iterdir()) == [
+        "chunk_00000.npz",
+        "chunk_00001.npz",
+        "manifest.json",
+    ]
+
+
 @pytest.mark.parametrize("text", ["[]", "{", "", '{"format": "test/1"}'])
 def test_unreadable_manifest_is_refused_with_the_command_that_clears_it(tmp_path, text):
     store = _store(tmp_path / "c")

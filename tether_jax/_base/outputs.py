@@ -12,6 +12,8 @@ Shared by every subcommand (a later ``climb`` uses the same helpers):
   with it an :class:`OutputDir`.
 * :func:`one_line_warnings`, :func:`signals_as_interrupts`: warnings as one
   line each on stderr; SIGTERM handled like Ctrl-C, so cleanup runs.
+* :func:`deferred_signals`: Ctrl-C and SIGTERM held back while a block runs
+  (a checkpoint's write and rename), then delivered as they would have been.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ __all__ = [
     "OutputDir",
     "finite_or_none",
     "one_line",
+    "deferred_signals",
     "one_line_warnings",
     "output_dir",
     "saved_path",
@@ -261,3 +264,41 @@ def signals_as_interrupts():
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+@contextlib.contextmanager
+def deferred_signals(signums=(signal.SIGINT, signal.SIGTERM)):
+    """Hold SIGINT and SIGTERM while the block runs, then deliver them to their handlers.
+
+    A Ctrl-C that lands inside a file write (``np.savez`` into a zip, a rename)
+    would otherwise raise in the middle of it and leave a half-closed archive,
+    reported as that error instead of as the interrupt. Inside the block a
+    signal is only recorded; on exit the handlers that were in place get every
+    recorded signal, in order (so Ctrl-C still raises KeyboardInterrupt, after
+    the write). Blocks nest. Outside the main thread it does nothing.
+    """
+    received = []
+
+    def hold(signum, frame):
+        received.append((signum, frame))
+
+    previous = {}
+    try:
+        for s in signums:
+            previous[s] = signal.signal(s, hold)
+    except ValueError:  # not the main thread: signals cannot be handled here
+        for s, h in previous.items():
+            signal.signal(s, h)
+        yield
+        return
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+        for signum, frame in received:
+            handler = previous[signum]
+            if callable(handler):
+                handler(signum, frame)
+            elif handler == signal.SIG_DFL:
+                os.kill(os.getpid(), signum)  # the default action, now that the block is done

@@ -29,6 +29,8 @@ from collections.abc import Callable, Sequence
 import jax
 import numpy as np
 
+from .._base.outputs import deferred_signals
+
 __all__ = ["CheckpointError", "CheckpointWarning", "Checkpoints", "atomic_write", "fingerprint"]
 
 
@@ -248,6 +250,11 @@ class Checkpoints:
         k = record["index"]
         if k != len(self._digests):
             raise ValueError(f"chunk {k} written after {len(self._digests)} chunks: call load() first")
+        # The chunk and the manifest that names it are one step: an interrupt waits until both are on disk.
+        with deferred_signals():
+            self._write_chunk(k, record)
+
+    def _write_chunk(self, k: int, record: dict) -> None:
         payload = {key: record[key] for key in self.array_keys}
         payload.update({key: np.asarray(record[key]) for key in self.scalar_keys})
         payload["fingerprint"] = np.asarray(self.fingerprint)
