@@ -51,6 +51,44 @@ def test_thomas_solve_matches_a_dense_solve():
     np.testing.assert_allclose(xs.reshape(n * b, 4), np.linalg.solve(dense, many.reshape(n * b, 4)), atol=1e-12)
 
 
+def test_thomas_solve_derivatives_are_the_dense_solve_s():
+    """thomas_solve's own jvp (a second solve of the tangent when the factor is constant, the
+    elimination's jvp when it moves) and the reverse mode, against the dense inverse's closed forms:
+    d x = A^-1 d r with A fixed, d x = -A^-1 dA x when the blocks move (through the factor)."""
+    rng = np.random.default_rng(1)
+    n, b = 6, 3
+    lower, upper = rng.normal(size=(2, n - 1, b, b))
+    diag = rng.normal(size=(n, b, b)) + 8.0 * np.eye(b)
+
+    def dense(lo, di, up):
+        a = np.zeros((n * b, n * b))
+        for i in range(n):
+            a[b * i : b * i + b, b * i : b * i + b] = di[i]
+        for i in range(n - 1):
+            a[b * (i + 1) : b * (i + 2), b * i : b * i + b] = lo[i]
+            a[b * i : b * i + b, b * (i + 1) : b * (i + 2)] = up[i]
+        return a
+
+    a = dense(lower, diag, upper)
+    rhs, dr = rng.normal(size=(2, n, b))
+    f = jax.lax.stop_gradient(thomas_factor(jnp.asarray(lower), jnp.asarray(diag), jnp.asarray(upper)))
+    x, dx = jax.jvp(lambda r: thomas_solve(f, r), (jnp.asarray(rhs),), (jnp.asarray(dr),))
+    np.testing.assert_allclose(np.asarray(dx).ravel(), np.linalg.solve(a, dr.ravel()), atol=1e-12)
+    w = rng.normal(size=(n, b))
+    g = jax.grad(lambda r: jnp.sum(w * thomas_solve(f, r)))(jnp.asarray(rhs))  # A^-T w
+    np.testing.assert_allclose(np.asarray(g).ravel(), np.linalg.solve(a.T, w.ravel()), atol=1e-12)
+    d_diag = rng.normal(size=diag.shape)
+
+    def moving(s):
+        return thomas_solve(thomas_factor(jnp.asarray(lower), jnp.asarray(diag) + s * d_diag, jnp.asarray(upper)), rhs)
+
+    _, dxs = jax.jvp(moving, (0.0,), (1.0,))
+    x_np = np.linalg.solve(a, rhs.ravel())
+    expect = -np.linalg.solve(a, dense(0 * lower, d_diag, 0 * upper) @ x_np)
+    np.testing.assert_allclose(np.asarray(dxs).ravel(), expect, atol=1e-11)
+    np.testing.assert_allclose(float(jax.grad(lambda s: jnp.sum(w * moving(s)))(0.0)), w.ravel() @ expect, rtol=1e-10)
+
+
 def test_ros2_is_second_order_with_an_inexact_matrix():
     """A W-method: the order holds whatever W's matrix is (here half the true Jacobian)."""
     a = jnp.array([[-1.0, 3.0], [-3.0, -1.0]])

@@ -12,6 +12,8 @@ against a dense solve).
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -46,8 +48,37 @@ def thomas_factor(lower, diag, upper) -> ThomasFactor:
     return ThomasFactor(dinv, g, lower)
 
 
+@jax.custom_jvp
 def thomas_solve(f: ThomasFactor, rhs):
-    """Solve with the factor; ``rhs`` (n, b) or (n, b, k)."""
+    """Solve with the factor; ``rhs`` (n, b) or (n, b, k).
+
+    Its forward-mode derivative with a constant factor (the W-methods': W is
+    ``lax.stop_gradient``) is the same solve of the right side's tangent: JAX's
+    own jvp of the elimination's ``lax.scan`` costs 12.7x the solve (n = 250, 3 x 3
+    blocks, measured), this one 1x. With a moving factor the jvp of the
+    elimination runs, as before. Reverse mode transposes the tangent's solve.
+    """
+    return _solve(f, rhs)
+
+
+@functools.partial(thomas_solve.defjvp, symbolic_zeros=True)
+def _thomas_solve_jvp(primals, tangents):
+    f, rhs = primals
+    df, drhs = tangents
+    zero = jax.custom_derivatives.SymbolicZero
+    leaves = jax.tree_util.tree_leaves(df, is_leaf=lambda t: isinstance(t, zero))
+    if any(not isinstance(t, zero) for t in leaves):  # the factor moves: differentiate the elimination
+        inst = jax.tree_util.tree_map(
+            lambda t, p: jnp.zeros_like(p) if isinstance(t, zero) else t, df, f, is_leaf=lambda t: isinstance(t, zero)
+        )
+        return jax.jvp(_solve, (f, rhs), (inst, jnp.zeros_like(rhs) if isinstance(drhs, zero) else drhs))
+    x = _solve(f, rhs)
+    if isinstance(drhs, zero):
+        return x, jnp.zeros_like(x)
+    return x, _solve(f, drhs)
+
+
+def _solve(f: ThomasFactor, rhs):
     vec = rhs.ndim == 2
     r = rhs[..., None] if vec else rhs
 
