@@ -31,17 +31,24 @@ from tether_jax.simulation.climb_w import (
 )
 
 
+def _dense_blocktri(lower, diag, upper):
+    """The dense matrix of the block-tridiagonal (lower (n-1, b, b), diag (n, b, b), upper)."""
+    n, b = diag.shape[:2]
+    a = np.zeros((n * b, n * b))
+    for i in range(n):
+        a[b * i : b * i + b, b * i : b * i + b] = diag[i]
+    for i in range(n - 1):
+        a[b * (i + 1) : b * (i + 2), b * i : b * i + b] = lower[i]
+        a[b * i : b * i + b, b * (i + 1) : b * (i + 2)] = upper[i]
+    return a
+
+
 def test_thomas_solve_matches_a_dense_solve():
     rng = np.random.default_rng(0)
     n, b = 7, 3
     lower, upper = rng.normal(size=(2, n - 1, b, b))
     diag = rng.normal(size=(n, b, b)) + 8.0 * np.eye(b)
-    dense = np.zeros((n * b, n * b))
-    for i in range(n):
-        dense[b * i : b * i + b, b * i : b * i + b] = diag[i]
-    for i in range(n - 1):
-        dense[b * (i + 1) : b * (i + 2), b * i : b * i + b] = lower[i]
-        dense[b * i : b * i + b, b * (i + 1) : b * (i + 2)] = upper[i]
+    dense = _dense_blocktri(lower, diag, upper)
     rhs = rng.normal(size=(n, b))
     f = thomas_factor(jnp.asarray(lower), jnp.asarray(diag), jnp.asarray(upper))
     x = np.asarray(thomas_solve(f, jnp.asarray(rhs)))
@@ -59,17 +66,7 @@ def test_thomas_solve_derivatives_are_the_dense_solve_s():
     n, b = 6, 3
     lower, upper = rng.normal(size=(2, n - 1, b, b))
     diag = rng.normal(size=(n, b, b)) + 8.0 * np.eye(b)
-
-    def dense(lo, di, up):
-        a = np.zeros((n * b, n * b))
-        for i in range(n):
-            a[b * i : b * i + b, b * i : b * i + b] = di[i]
-        for i in range(n - 1):
-            a[b * (i + 1) : b * (i + 2), b * i : b * i + b] = lo[i]
-            a[b * i : b * i + b, b * (i + 1) : b * (i + 2)] = up[i]
-        return a
-
-    a = dense(lower, diag, upper)
+    a = _dense_blocktri(lower, diag, upper)
     rhs, dr = rng.normal(size=(2, n, b))
     f = jax.lax.stop_gradient(thomas_factor(jnp.asarray(lower), jnp.asarray(diag), jnp.asarray(upper)))
     x, dx = jax.jvp(lambda r: thomas_solve(f, r), (jnp.asarray(rhs),), (jnp.asarray(dr),))
@@ -84,7 +81,7 @@ def test_thomas_solve_derivatives_are_the_dense_solve_s():
 
     _, dxs = jax.jvp(moving, (0.0,), (1.0,))
     x_np = np.linalg.solve(a, rhs.ravel())
-    expect = -np.linalg.solve(a, dense(0 * lower, d_diag, 0 * upper) @ x_np)
+    expect = -np.linalg.solve(a, _dense_blocktri(0 * lower, d_diag, 0 * upper) @ x_np)
     np.testing.assert_allclose(np.asarray(dxs).ravel(), expect, atol=1e-11)
     np.testing.assert_allclose(float(jax.grad(lambda s: jnp.sum(w * moving(s)))(0.0)), w.ravel() @ expect, rtol=1e-10)
 

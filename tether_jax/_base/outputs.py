@@ -33,9 +33,9 @@ import numpy as np
 __all__ = [
     "NOT_SAVED",
     "OutputDir",
+    "deferred_signals",
     "finite_or_none",
     "one_line",
-    "deferred_signals",
     "one_line_warnings",
     "output_dir",
     "saved_path",
