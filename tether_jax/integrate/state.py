@@ -53,6 +53,12 @@ class SimState(eqx.Module):
 
 
 def _derivative(t, y: SimState, system, reference, axis) -> SimState:
+    # jitted (as climb_field): a solver's stages reuse one trace of the physics; XLA inlines it
+    return _derivative_jit(jnp.asarray(t, dtype=float), y, system, reference, axis)
+
+
+@eqx.filter_jit
+def _derivative_jit(t, y: SimState, system, reference, axis) -> SimState:
     dev = y.tether
     acc = displacement_accelerations(system, reference, dev.displacements, dev.velocities, axis, t)
     work = None

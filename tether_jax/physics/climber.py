@@ -512,7 +512,21 @@ def climb_field(t, y: ClimbState, args: ClimbArgs, axis: int = -1):
 
     ``args``: a :class:`ClimbArgs`, its reference and geometry in the ``axis``
     layout. Returns ``(dy, terms)``.
+
+    One jitted function: a solver that calls it at every stage of every traced
+    step (Dopri8's 13, a derivative's copies) traces the physics once per
+    signature and reuses it, instead of re-tracing it at each call; XLA inlines
+    the calls, so the compiled program is the same.
     """
+    return _climb_field_jit(jnp.asarray(t, dtype=float), y, args, axis)
+
+
+@eqx.filter_jit
+def _climb_field_jit(t, y, args, axis):
+    return _climb_field(t, y, args, axis)
+
+
+def _climb_field(t, y: ClimbState, args: ClimbArgs, axis: int):
     reference, geometry = args.reference, args.geometry
     climbers, coupling = args.climbers, args.coupling
     system = posed_system(args.system, y, geometry, t, axis)  # a feedback anchor placed at y
