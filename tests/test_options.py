@@ -79,7 +79,7 @@ def test_every_field_has_a_test_value():
 @pytest.mark.parametrize("entry", ["simulate", "climb", "climb_batch"])
 def test_defaults_are_the_old_signatures(entry):
     resolved = resolve_options(entry)
-    if entry == "climb":  # "auto" stays for the climb to pick; below 500 segments it is the old dopri8
+    if entry != "simulate":  # "auto" stays for the climb to pick; below 500 segments it is the old dopri8
         assert resolved[0].solver == "auto"
         resolved = (auto_solver(resolved[0], AUTO_ROSW_MIN_SEGMENTS - 1, 1), *resolved[1:])
     fields = {f: getattr(obj, f) for obj in resolved for f in (x.name for x in dataclasses.fields(obj))}
@@ -338,9 +338,13 @@ def test_auto_picks_the_climb_engine(n, k, native, expected):
     assert auto_solver(tj.SolveOptions(solver="tsit5"), n, k).solver == "tsit5"
 
 
-def test_auto_is_dopri8_for_simulate_and_batches():
-    for entry in ("simulate", "climb_batch"):
-        assert resolve_options(entry)[0].solver == "dopri8"
+def test_auto_is_dopri8_for_simulate_and_picked_by_the_climbs():
+    assert resolve_options("simulate")[0].solver == "dopri8"
+    with pytest.raises(ValueError, match="solver = 'ros2w' is invalid for simulate"):
+        resolve_options("simulate", tj.SolveOptions(solver="ros2w"))
+    for entry in ("climb", "climb_batch"):  # tj.climb and climb_batch pick with auto_solver, at their call
+        assert resolve_options(entry)[0].solver == "auto"
+        assert resolve_options(entry, tj.SolveOptions(solver="ros2w"))[0].solver == "ros2w"
 
 
 def test_max_dt_needs_ros2w():

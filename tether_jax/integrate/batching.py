@@ -57,21 +57,21 @@ def to_host(tree):
 
 
 @eqx.filter_jit
-def _mapped_auto(fn, mesh, batched, shared):
+def _mapped_auto(fn, mesh, batched, shared, axis_name=None):
     del mesh  # the inputs carry their shardings; XLA's partitioner splits the vmapped batch
     b_arrays, b_static = eqx.partition(batched, eqx.is_array)
     s_full = shared
-    return jax.vmap(lambda one: fn(eqx.combine(one, b_static), s_full))(b_arrays)
+    return jax.vmap(lambda one: fn(eqx.combine(one, b_static), s_full), axis_name=axis_name)(b_arrays)
 
 
 @eqx.filter_jit
-def _mapped(fn, mesh, batched, shared):
+def _mapped(fn, mesh, batched, shared, axis_name=None):
     b_arrays, b_static = eqx.partition(batched, eqx.is_array)
     s_arrays, s_static = eqx.partition(shared, eqx.is_array)
 
     def local(b, s):
         s_full = eqx.combine(s, s_static)
-        return jax.vmap(lambda one: fn(eqx.combine(one, b_static), s_full))(b)
+        return jax.vmap(lambda one: fn(eqx.combine(one, b_static), s_full), axis_name=axis_name)(b)
 
     spec = PartitionSpec(AXIS)
     return jax.shard_map(local, mesh=mesh, in_specs=(spec, PartitionSpec()), out_specs=spec, check_vma=False)(
@@ -89,7 +89,9 @@ def batch_size(batched) -> int:
     return sizes.pop()
 
 
-def run_batched(fn, batched, shared=None, *, devices=None, host: bool = True, partition: str = "shard_map"):
+def run_batched(
+    fn, batched, shared=None, *, devices=None, host: bool = True, partition: str = "shard_map", axis_name=None
+):
     """``vmap(lambda case: fn(case, shared))(batched)`` in one compiled computation, sharded over devices.
 
     Args:
@@ -109,6 +111,8 @@ def run_batched(fn, batched, shared=None, *, devices=None, host: bool = True, pa
             optimistix's root find inside ``shard_map`` trips equinox's
             closure-conversion check on sharding metadata (diffrax issue 765,
             equinox PR 1261, open), which plain ``jit`` does not.
+        axis_name: the name of the ``vmap`` axis (for collectives in ``fn`` across the cases
+            of one device, as :func:`tether_jax.simulation.climb_rosw.advance`'s); default none.
 
     Returns:
         The vmapped output (leading axis = the batch, padding dropped when ``host``).
@@ -130,7 +134,7 @@ def run_batched(fn, batched, shared=None, *, devices=None, host: bool = True, pa
     if partition not in ("shard_map", "auto"):
         raise ValueError(f"partition = {partition!r} is invalid: valid values are 'shard_map', 'auto'")
     mapped = _mapped if partition == "shard_map" else _mapped_auto
-    out = mapped(fn, mesh, eqx.combine(b_arrays, b_static), eqx.combine(s_arrays, s_static))
+    out = mapped(fn, mesh, eqx.combine(b_arrays, b_static), eqx.combine(s_arrays, s_static), axis_name)
     if not host:
         return out
     return jax.tree_util.tree_map(lambda x: x[:size] if isinstance(x, np.ndarray) else x, to_host(out))

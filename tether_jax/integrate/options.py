@@ -261,6 +261,8 @@ _DEFAULTS = {
 }
 _DEFAULTS["simulate"]["run"] = {"throw": True}
 _DEFAULTS["climb_batch"] = {k: v for k, v in _DEFAULTS["climb"].items() if k != "run"}
+#: the entry points whose "auto" solver is picked at their call (auto_solver) and that take ros2w
+_CLIMBS = ("climb", "climb_batch")
 _CLASS_NAMES = {"solve": "SolveOptions", "save": "SaveOptions", "run": "RunOptions", "checks": "Checks"}
 
 
@@ -302,9 +304,9 @@ def resolve_options(entry: str, solve=None, save=None, run=None, checks=None, ol
                     f"{_CLASS_NAMES[group]}.{k} = {getattr(obj, k)!r} is invalid for {entry}: it has no {k} "
                     f"(leave it at {default!r})"
                 )
-        if group == "solve" and obj.solver == ROSW and entry != "climb":
-            raise ValueError(f"solver = 'ros2w' is invalid for {entry}: it is tether_jax.climb's engine")
-        if group == "solve" and obj.solver == AUTO and entry != "climb":
+        if group == "solve" and obj.solver == ROSW and entry not in _CLIMBS:
+            raise ValueError(f"solver = 'ros2w' is invalid for {entry}: it is the climbs' engine")
+        if group == "solve" and obj.solver == AUTO and entry not in _CLIMBS:
             obj = dataclasses.replace(obj, solver="dopri8")  # the climb picks at its own call (auto_solver)
         fill = {k: v for k, v in _DEFAULTS[entry].get(group, {}).items() if getattr(obj, k) is None}
         out.append(dataclasses.replace(obj, **fill) if fill else obj)

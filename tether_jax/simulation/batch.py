@@ -41,13 +41,24 @@ from ..equilibrium.chain import Equilibrium
 from ..equilibrium.feasibility import ensure_feasible
 from ..integrate.checkpoints import fingerprint
 from ..integrate.chunks import run_chunks
-from ..integrate.options import Checks, RunOptions, SaveOptions, SolveOptions, resolve_options
+from ..integrate.methods import SOLVERS
+from ..integrate.options import (
+    ROSW,
+    Checks,
+    RunOptions,
+    SaveOptions,
+    SolveOptions,
+    auto_solver,
+    resolve_options,
+)
 from ..physics.climber import Climber, stack_climbers
 from ..physics.elevator import Coupling, check_r_min
 from ..physics.params import TetherParams
 from .batch_chunks import CLIMB_BATCH_FORMAT, BatchChunks, open_store
 from .batch_result import CASE_CODES, ClimbBatch, assemble
+from .batch_rosw import RosWBatchChunks
 from .climb_chunk import climb_solvers
+from .climb_rosw import check_rosw
 from .climb_setup import (
     PAPER_RESIDUAL_TIME,
     ClimbBounds,
@@ -121,9 +132,17 @@ def climb_batch(
     params_l, climbers_l, couplings_l, residual_l = _validated(
         params, equilibria, climbers, couplings, residual_time
     )
-    solvers, native, native_reason = climb_solvers(
-        solve.native, equilibria[0].system(params_l[0]), climbers_l[0], couplings_l[0]
-    )
+    solve = auto_solver(solve, params_l[0].n_segments, int(np.size(np.asarray(climbers_l[0].mass))))
+    rosw = solve.solver == ROSW
+    if rosw:  # the Rosenbrock-W engine, each case on its own step plan (batch_rosw)
+        max_dt = check_rosw(climbers_l[0], solve)
+        if solve.native:
+            raise ValueError("native = True is invalid for solver = 'ros2w': the native kernel steps the explicit solvers")
+        solvers, native, native_reason = SOLVERS, False, "solver 'ros2w' is the pure-JAX Rosenbrock-W engine"
+    else:
+        solvers, native, native_reason = climb_solvers(
+            solve.native, equilibria[0].system(params_l[0]), climbers_l[0], couplings_l[0]
+        )
     arrivals = [float(np.max(np.asarray(cl.profile.end_time))) for cl in climbers_l]
     ends = np.array([a + r if t1 is None else float(t1) for a, r in zip(arrivals, residual_l, strict=True)])
     t_run = positive_float("t1", float(np.max(ends)), "s")
@@ -149,16 +168,21 @@ def climb_batch(
         ),
         ends,
         solve.solver,
-        (opts.rtol, opts.atol, opts.velocity_atol, solve.dt0, solve.fixed_dt),
+        (opts.rtol, opts.atol, opts.velocity_atol, solve.dt0, (solve.fixed_dt, max_dt) if rosw else solve.fixed_dt),
         (n_chunks, saves, snaps),
         snap_nodes,
     )
     store, records = open_store(run.checkpoint_dir, fp, n_chunks)
     start = time.perf_counter()
     times = (n_chunks, chunk_len, t_run, saves, snaps)
-    solve_chunks = BatchChunks(
-        y0, args, batched_jumps, controller, opts, bounds, times, snap_nodes, records, devices
-    )
+    if rosw:
+        solve_chunks = RosWBatchChunks(
+            y0, args, climbers_l, opts, bounds, times, snap_nodes, records, devices, max_dt
+        )
+    else:
+        solve_chunks = BatchChunks(
+            y0, args, batched_jumps, controller, opts, bounds, times, snap_nodes, records, devices
+        )
     records, _ = run_chunks(
         solve_chunks,
         solve_chunks.start(records),
@@ -177,6 +201,8 @@ def climb_batch(
         "devices": len(jax.devices()) if devices is None else len(list(devices)),
         "processes": jax.process_count(),
     }
+    if rosw:
+        stats.update(max_dt=max_dt)
     return assemble(
         records, solve_chunks.first, y0, args, snap_nodes, equilibria, climbers_l, ends, solve_chunks.cases, stats
     )

@@ -95,7 +95,7 @@ class ClimbBatch(eqx.Module):
             "rejected_steps": int(self.rejected_steps[i]),
             "wall_time_s": float(self.stats["wall_time_s"]) / max(self.size, 1),
             "batch_wall_time_s": float(self.stats["wall_time_s"]),
-            **{k: self.stats[k] for k in ("solver", "rtol", "atol", "native")},
+            **{k: self.stats[k] for k in ("solver", "rtol", "atol", "native", "max_dt") if k in self.stats},
         }
         return Climb(
             ts=self.ts[keep],

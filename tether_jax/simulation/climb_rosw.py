@@ -71,6 +71,7 @@ __all__ = [
     "advance",
     "check_rosw",
     "crossing_windows",
+    "padded_steps",
     "plan_steps",
     "ramp_dt",
     "profile_events",
@@ -230,7 +231,7 @@ def state_contact(args: ClimbArgs, parts: ClimbParts, y):
     return contact_spring(st.elevator.positions[0], r[:-1], args.geometry.tangents)
 
 
-def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axis=None):
+def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axis=None, padded=False):
     """``y0 = (yt, z)`` advanced over ``steps = (starts, lengths, contacts)`` by ROS2 with W frozen at
     ``y0`` (its tether part; the climber's part per step): ``(y_end, observe(y, y1) per step)``.
 
@@ -242,7 +243,10 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axi
     of W's border columns is batched and ``lax.cond`` would run both branches at every step (a
     6-column block solve per step and case); with the axis named, the test is made across the
     batch (any case crossing), so the columns are solved only at the steps where some case crosses,
-    and each case keeps its own columns elsewhere: the same numbers."""
+    and each case keeps its own columns elsewhere: the same numbers. ``padded`` (under a named
+    axis): the cases' steps end in padding (length 0; a batch of climbs, each on its own plan,
+    :mod:`tether_jax.simulation.batch_rosw`): a step is skipped where every case of the batch pads,
+    and a case that pads beside one that steps takes a step of length 0, the identity."""
     starts, lengths, contacts = steps
 
     def posed(yy, t):  # a feedback anchor placed at the state (W's tether and climber parts read it)
@@ -281,6 +285,9 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axi
             # a chunk's padding (steps of length 0 up to the longest chunk's count) costs nothing:
             # measured, the 2.5 s ramp steps of chunk 0 padded every chunk and doubled the solve
             y1, k, z = lax.cond(h > 0, live, lambda: (y, k_prev, z_prev))
+        elif padded:  # an unbatched predicate again: some case of the batch steps here
+            some = lax.pmax((h > 0).astype(jnp.int32), batch_axis) > 0
+            y1, k, z = lax.cond(some, live, lambda: (y, k_prev, z_prev))
         else:  # (vmapped, a cond would run both branches; the traced plans have no padding)
             y1, k, z = live()
         return (y1, k, z), observe(y, y1)
@@ -291,11 +298,14 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axi
 
 
 @eqx.filter_jit
-def rosw_chunk(y: ClimbState, steps, saves, snaps, snap_nodes, args: ClimbArgs, g):
+def rosw_chunk(y: ClimbState, steps, saves, snaps, snap_nodes, args: ClimbArgs, g, batch_axis=None):
     """One chunk: (track at the saves, snapshots, final state, all finite) of ``y`` advanced over
-    ``steps = (starts, lengths, contacts)``; ``saves``/``snaps`` = (step index, theta, time)."""
+    ``steps = (starts, lengths, contacts)``; ``saves``/``snaps`` = (step index, theta, time).
+    ``batch_axis``: the name of the ``vmap`` axis of a batch of climbs (padded plans)."""
     parts = ClimbParts.of(y)
-    y_end, ys = advance(args, parts, g, parts.split(y), steps, lambda y, y1: y)
+    y_end, ys = advance(
+        args, parts, g, parts.split(y), steps, lambda y, y1: y, batch_axis=batch_axis, padded=batch_axis is not None
+    )
     tm = jax.tree_util.tree_map
     ends = tm(lambda a, e: jnp.concatenate([a[1:], e[None]]), ys, y_end)
 
@@ -328,9 +338,11 @@ def _mix(key, a, b, theta):
     return (1.0 - theta) * a + theta * b
 
 
-def _padded(plan: StepPlan, k: int, tb: float):
+def padded_steps(plan: StepPlan, k: int, tb: float, size: int | None = None):
+    """(first, stop, (starts, lengths, contacts)) of chunk ``k``'s steps, padded with steps of length 0
+    at ``tb`` to ``size`` steps (default: the plan's longest chunk)."""
     a, b = plan.chunks[k]
-    pad = plan.per_chunk - (b - a)
+    pad = (plan.per_chunk if size is None else size) - (b - a)
     starts = np.concatenate([plan.starts[a:b], np.full(pad, tb)])
     lengths = np.concatenate([plan.lengths[a:b], np.zeros(pad)])
     contacts = np.concatenate([plan.contacts[a:b], np.full(pad, plan.contacts[b - 1])]).astype(np.int32)
@@ -345,7 +357,7 @@ def rosw_chunk_solver(plan: StepPlan, times, args, snap_nodes, energy0, first: i
 
     def solve_chunk(k, y):
         ta, tb, ts, snap_ts = times(k)
-        a, b, steps = _padded(plan, k, tb)
+        a, b, steps = padded_steps(plan, k, tb)
         real = (plan.starts[a:b], plan.lengths[a:b])
         saves = (*map(jnp.asarray, sample_steps(*real, ts)), jnp.asarray(ts))
         snaps = (*map(jnp.asarray, sample_steps(*real, snap_ts)), jnp.asarray(snap_ts))
