@@ -20,6 +20,12 @@ All in this process; ratios against the forward solve.
 16 cruise speeds (45-55 m/s), ``climb_outputs_batch`` (one ``vmap``, one plan made at the
 middle case) against the same 16 cases by one compiled unbatched ``climb_outputs`` on the
 same plan, called in a loop: seconds per case both, and their ratio.
+
+(d) ``climb_batch`` on the ros2w engine (:func:`climb_batch_row`): the same 16 cases to one end
+time (the slowest arrival plus 24 h), whole saved series per case, each case on its own plan,
+against ``tj.climb(solver="ros2w")`` of each case in a loop; per case seconds of a second call
+(everything compiled) and of the first (planning and compiles included: the loop compiles once
+per plan length, the batch once), and the largest difference of the residual amplitudes.
 """
 
 from __future__ import annotations
@@ -187,6 +193,45 @@ def batch() -> str:
     return row
 
 
+def climb_batch_row() -> str:
+    """The row (d): ``climb_batch`` (ros2w) against ``tj.climb`` (ros2w) in a loop, per case."""
+    import tether_jax as tj
+    from tether_jax.physics.climber import Climber
+    from tether_jax.physics.control import SpeedProfile
+    from tether_jax.simulation.batch import climb_batch
+
+    p = tj.TetherParams(n_segments=N)
+    eq = tj.solve_equilibrium(p, LATITUDE)
+    speeds = np.linspace(*BATCH_SPEEDS, BATCH)
+    climbers = [
+        Climber(SpeedProfile(distance=2.0e6, cruise_speed=float(v), accel_distance=25e3), mass=1000.0,
+                start_distance=100.0)
+        for v in speeds
+    ]  # fmt: skip
+    t1 = 2.0e6 / BATCH_SPEEDS[0] + 2000.0 + 24 * HOUR
+    kw = dict(t1=t1, solve=tj.SolveOptions(solver="ros2w"), run=tj.RunOptions(progress=False))
+
+    def twice(fn):  # (result, first call per case incl. planning and compiles, second call per case)
+        c0 = time.perf_counter()
+        fn()
+        c1 = time.perf_counter()
+        out = fn()
+        return out, (c1 - c0) / BATCH, (time.perf_counter() - c1) / BATCH
+
+    b, batch_all, batch_solve = twice(lambda: climb_batch(p, [eq] * BATCH, climbers, **kw))
+    loop, loop_all, loop_solve = twice(lambda: [tj.climb(p, eq, cl, **kw) for cl in climbers])
+    key = "residual_lateral_amplitude_km"
+    diff = max(abs(b.case(i).summary()[key] - c.summary()[key]) / abs(c.summary()[key]) for i, c in enumerate(loop))
+    steps = [int(c.stats["steps"]) for c in loop]
+    row = (
+        f"| {BATCH} x the 2,000 km climb to {t1 / HOUR:.1f} h ({BATCH_SPEEDS[0]:g}-{BATCH_SPEEDS[1]:g} m/s) | "
+        f"{min(steps):,}-{max(steps):,} | {batch_solve:.2f} / {batch_all:.2f} | {loop_solve:.2f} / {loop_all:.2f} | "
+        f"{batch_solve / loop_solve:.2f} / {batch_all / loop_all:.2f} | {diff:.1e} |"
+    )
+    print(row, flush=True)
+    return row
+
+
 def _grad_case_problem():
     """The forward problem of :func:`_grad_case` (False), unplanned."""
     from tether_jax.simulation.objective import ClimbProblem
@@ -216,6 +261,13 @@ def main() -> str:
         "plans and compile / one (s) | successful batch / loop | largest residual_rms difference batch vs loop |",
         "|---|---|---|---|---|---|---|---|",
         batch(),
+        "",
+        f"### `climb_batch` on the ros2w engine (n = {N}, {LATITUDE:g} deg, max_dt 100 s, a plan per case)",
+        "",
+        "| case | steps per case | batch per case: compiled / first call (s) | loop of tj.climb per "
+        "case: compiled / first call (s) | batch / loop: compiled / first | largest residual difference |",
+        "|---|---|---|---|---|---|",
+        climb_batch_row(),
         "",
     ]
     return "\n".join(lines)
