@@ -209,7 +209,7 @@ def climb_batch_row() -> str:
         for v in speeds
     ]  # fmt: skip
     t1 = 2.0e6 / BATCH_SPEEDS[0] + 2000.0 + 24 * HOUR
-    kw = dict(t1=t1, solve=tj.SolveOptions(solver="ros2w"), run=tj.RunOptions(progress=False))
+    options = dict(t1=t1, solve=tj.SolveOptions(solver="ros2w"), run=tj.RunOptions(progress=False))
 
     def twice(fn):  # (result, first call per case incl. planning and compiles, second call per case)
         c0 = time.perf_counter()
@@ -218,8 +218,8 @@ def climb_batch_row() -> str:
         out = fn()
         return out, (c1 - c0) / BATCH, (time.perf_counter() - c1) / BATCH
 
-    b, batch_all, batch_solve = twice(lambda: climb_batch(p, [eq] * BATCH, climbers, **kw))
-    loop, loop_all, loop_solve = twice(lambda: [tj.climb(p, eq, cl, **kw) for cl in climbers])
+    b, batch_all, batch_solve = twice(lambda: climb_batch(p, [eq] * BATCH, climbers, **options))
+    loop, loop_all, loop_solve = twice(lambda: [tj.climb(p, eq, cl, **options) for cl in climbers])
     key = "residual_lateral_amplitude_km"
     diff = max(abs(b.case(i).summary()[key] - c.summary()[key]) / abs(c.summary()[key]) for i, c in enumerate(loop))
     steps = [int(c.stats["steps"]) for c in loop]
