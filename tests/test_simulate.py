@@ -446,7 +446,7 @@ def test_cli_perturb_mode_uses_the_modal_shape(capsys, tmp_path):
 
 
 def test_killed_process_resumes_to_the_same_result(tether10, tmp_path):
-    """SIGKILL a run after its second checkpoint appears; the directory stays consistent and resumes."""
+    """SIGKILL a run after its second checkpoint is recorded; the directory stays consistent and resumes."""
     import signal
     import subprocess
     import sys
@@ -466,7 +466,14 @@ simulate(p, eq, 7200.0, counterweight_offset=300.0, chunk_duration=900.0, saves_
     proc = subprocess.Popen([sys.executable, "-c", script], env=env)
     try:
         deadline = time.time() + 120
-        while not (ckpt / "chunk_00001.npz").exists():
+
+        def completed():  # the manifest is replaced atomically: it is read whole, old or new
+            manifest = ckpt / "manifest.json"
+            return json.loads(manifest.read_text())["completed"] if manifest.exists() else 0
+
+        # (the manifest, not the chunk's file: a chunk's file is in place a moment before the
+        # manifest names it, and a kill in between leaves one chunk fewer done, by design)
+        while completed() < 2:
             assert proc.poll() is None, "the run ended before it could be interrupted"
             assert time.time() < deadline
             time.sleep(0.05)
