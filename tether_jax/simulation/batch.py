@@ -41,14 +41,11 @@ from ..equilibrium.chain import Equilibrium
 from ..equilibrium.feasibility import ensure_feasible
 from ..integrate.checkpoints import fingerprint
 from ..integrate.chunks import run_chunks
-from ..integrate.methods import SOLVERS
 from ..integrate.options import (
-    ROSW,
     Checks,
     RunOptions,
     SaveOptions,
     SolveOptions,
-    auto_solver,
     resolve_options,
 )
 from ..physics.climber import Climber, stack_climbers
@@ -57,8 +54,7 @@ from ..physics.params import TetherParams
 from .batch_chunks import CLIMB_BATCH_FORMAT, BatchChunks, open_store
 from .batch_result import CASE_CODES, ClimbBatch, assemble
 from .batch_rosw import RosWBatchChunks
-from .climb_chunk import climb_solvers
-from .climb_rosw import check_rosw
+from .climb_rosw import climb_engine
 from .climb_setup import (
     PAPER_RESIDUAL_TIME,
     ClimbBounds,
@@ -132,17 +128,10 @@ def climb_batch(
     params_l, climbers_l, couplings_l, residual_l = _validated(
         params, equilibria, climbers, couplings, residual_time
     )
-    solve = auto_solver(solve, params_l[0].n_segments, int(np.size(np.asarray(climbers_l[0].mass))))
-    rosw = solve.solver == ROSW
-    if rosw:  # the Rosenbrock-W engine, each case on its own step plan (batch_rosw)
-        max_dt = check_rosw(climbers_l[0], solve)
-        if solve.native:
-            raise ValueError("native = True is invalid for solver = 'ros2w': the native kernel steps the explicit solvers")
-        solvers, native, native_reason = SOLVERS, False, "solver 'ros2w' is the pure-JAX Rosenbrock-W engine"
-    else:
-        solvers, native, native_reason = climb_solvers(
-            solve.native, equilibria[0].system(params_l[0]), climbers_l[0], couplings_l[0]
-        )
+    solve, solvers, native, native_reason, max_dt = climb_engine(
+        solve, params_l[0].n_segments, equilibria[0].system(params_l[0]), climbers_l[0], couplings_l[0]
+    )
+    rosw = max_dt is not None  # the Rosenbrock-W engine, each case on its own step plan (batch_rosw)
     arrivals = [float(np.max(np.asarray(cl.profile.end_time))) for cl in climbers_l]
     ends = np.array([a + r if t1 is None else float(t1) for a, r in zip(arrivals, residual_l, strict=True)])
     t_run = positive_float("t1", float(np.max(ends)), "s")

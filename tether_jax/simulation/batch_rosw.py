@@ -63,12 +63,11 @@ class RosWBatchChunks(BatchChunks):
         for plan in self.plans:
             a, b, st = padded_steps(plan, k, tb, self.per_chunk)
             real = (plan.starts[a:b], plan.lengths[a:b])
-            steps.append(tuple(np.asarray(x) for x in st))
+            steps.append(st)
             saves.append((*sample_steps(*real, ts), np.asarray(ts)))
             snaps.append((*sample_steps(*real, snap_ts), np.asarray(snap_ts)))
             counts.append(b - a)
-        stack = _stack_tuples
-        batched = (y, self.args, stack(steps), stack(saves), stack(snaps))
+        batched = (y, self.args, _stack_tuples(steps), _stack_tuples(saves), _stack_tuples(snaps))
         shared = (self.nodes, jnp.asarray(GAMMA * self.max_dt), jnp.asarray(ta))
         track, first, snap, y_end, ok = run_batched(
             _rosw_case, batched, shared, devices=self.devices, axis_name=_AXIS

@@ -46,10 +46,12 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from ..integrate.methods import SOLVERS
+from ..integrate.options import ROSW, auto_solver
 from ..integrate.rosenbrock import GAMMA, plan_grid, ros2_step, sample_steps
 from ..physics.climber import ClimbArgs, ClimbState, posed_system
 from ..physics.elevator import contact_spring
-from .climb_chunk import final_arrays, record_keys, track_values
+from .climb_chunk import climb_solvers, final_arrays, record_keys, track_values
 from .climb_setup import climb_failure, energy_balance
 from .climb_w import (
     ClimbParts,
@@ -70,6 +72,7 @@ __all__ = [
     "StepPlan",
     "advance",
     "check_rosw",
+    "climb_engine",
     "crossing_windows",
     "padded_steps",
     "plan_steps",
@@ -81,8 +84,7 @@ __all__ = [
     "state_contact",
 ]
 
-#: the solver's name (SolveOptions.solver, --solver)
-ROSW = "ros2w"
+# ROSW, the solver's name (SolveOptions.solver, --solver), is integrate.options' (imported above)
 #: the default largest step (s): every summary number within 1e-3 of Dopri8 at n = 1000 (docs/climb.md)
 DEFAULT_DT = 100.0
 #: the largest step in the speed ramps (s). The ramps drive the PI loop's own oscillation (the
@@ -125,6 +127,20 @@ def check_rosw(climbers, solve) -> float:
     if k != 1:
         raise ValueError(f"solver = 'ros2w' carries one climber, got {k}: use solver='dopri8' for several")
     return DEFAULT_DT if solve.max_dt is None else float(solve.max_dt)
+
+
+def climb_engine(solve, n_segments: int, system, climbers, coupling):
+    """The engine of a climb (``tj.climb``) or a batch of climbs (``climb_batch``):
+    ``(solve with "auto" picked, solvers, native, native_reason, max_dt)``; ``max_dt`` is ros2w's
+    largest step (s), None for the explicit solvers. ``climbers`` stacked; what the choice cannot
+    carry is refused in one line."""
+    solve = auto_solver(solve, n_segments, int(np.size(np.asarray(climbers.mass))))
+    if solve.solver != ROSW:
+        return (solve, *climb_solvers(solve.native, system, climbers, coupling), None)
+    max_dt = check_rosw(climbers, solve)
+    if solve.native:
+        raise ValueError("native = True is invalid for solver = 'ros2w': the native kernel steps the explicit solvers")
+    return solve, SOLVERS, False, "solver 'ros2w' is the pure-JAX Rosenbrock-W engine", max_dt
 
 
 @eqx.filter_jit
@@ -340,13 +356,13 @@ def _mix(key, a, b, theta):
 
 def padded_steps(plan: StepPlan, k: int, tb: float, size: int | None = None):
     """(first, stop, (starts, lengths, contacts)) of chunk ``k``'s steps, padded with steps of length 0
-    at ``tb`` to ``size`` steps (default: the plan's longest chunk)."""
+    at ``tb`` to ``size`` steps (default: the plan's longest chunk); NumPy."""
     a, b = plan.chunks[k]
     pad = (plan.per_chunk if size is None else size) - (b - a)
     starts = np.concatenate([plan.starts[a:b], np.full(pad, tb)])
     lengths = np.concatenate([plan.lengths[a:b], np.zeros(pad)])
     contacts = np.concatenate([plan.contacts[a:b], np.full(pad, plan.contacts[b - 1])]).astype(np.int32)
-    return a, b, (jnp.asarray(starts), jnp.asarray(lengths), jnp.asarray(contacts))
+    return a, b, (starts, lengths, contacts)
 
 
 def rosw_chunk_solver(plan: StepPlan, times, args, snap_nodes, energy0, first: int, timing: dict):
@@ -358,6 +374,7 @@ def rosw_chunk_solver(plan: StepPlan, times, args, snap_nodes, energy0, first: i
     def solve_chunk(k, y):
         ta, tb, ts, snap_ts = times(k)
         a, b, steps = padded_steps(plan, k, tb)
+        steps = tuple(map(jnp.asarray, steps))
         real = (plan.starts[a:b], plan.lengths[a:b])
         saves = (*map(jnp.asarray, sample_steps(*real, ts)), jnp.asarray(ts))
         snaps = (*map(jnp.asarray, sample_steps(*real, snap_ts)), jnp.asarray(snap_ts))

@@ -28,14 +28,11 @@ from ..equilibrium.chain import Equilibrium
 from ..equilibrium.feasibility import ensure_feasible
 from ..integrate.checkpoints import Checkpoints, fingerprint
 from ..integrate.chunks import run_chunks
-from ..integrate.methods import SOLVERS
 from ..integrate.options import (
-    ROSW,
     Checks,
     RunOptions,
     SaveOptions,
     SolveOptions,
-    auto_solver,
     resolve_options,
 )
 from ..physics.climber import (
@@ -47,7 +44,6 @@ from ..physics.params import TetherParams
 from ..physics.suppression import Suppression
 from .climb_chunk import (
     SCALAR_FIELDS,
-    climb_solvers,
     compiled_climb_chunk,
     final_arrays,
     first_track,
@@ -55,7 +51,7 @@ from .climb_chunk import (
     state_from_record,
 )
 from .climb_result import Climb
-from .climb_rosw import check_rosw, plan_steps, rosw_chunk_solver
+from .climb_rosw import climb_engine, plan_steps, rosw_chunk_solver
 from .climb_setup import (
     FIELD_UNITS,
     PAPER_RESIDUAL_TIME,
@@ -165,15 +161,8 @@ def climb(
         raise ValueError(f"suppression must be a tether_jax.physics.Suppression, got {type(suppression).__name__}")
     climbers = stack_climbers(climbers)
     system = equilibrium.system(params) if suppression is None else suppression.apply(equilibrium.system(params))
-    solve = auto_solver(solve, params.n_segments, int(np.size(np.asarray(climbers.mass))))
-    rosw = solve.solver == ROSW
-    if rosw:  # the Rosenbrock-W engine: pure JAX, one climber (climb_rosw)
-        max_dt = check_rosw(climbers, solve)
-        if solve.native:
-            raise ValueError("native = True is invalid for solver = 'ros2w': the native kernel steps the explicit solvers")
-        solvers, native, native_reason = SOLVERS, False, "solver 'ros2w' is the pure-JAX Rosenbrock-W engine"
-    else:
-        solvers, native, native_reason = climb_solvers(solve.native, system, climbers, coupling)
+    solve, solvers, native, native_reason, max_dt = climb_engine(solve, params.n_segments, system, climbers, coupling)
+    rosw = max_dt is not None  # the Rosenbrock-W engine: pure JAX, one climber (climb_rosw)
     check_climbers(params, equilibrium, climbers)
     residual_time = choose_residual_time(residual_time)
     arrival = float(np.max(np.asarray(climbers.profile.end_time)))
