@@ -17,10 +17,11 @@ import pytest
 import tether_jax as tj
 from tether_jax.integrate.blocktri import thomas_factor, thomas_solve
 from tether_jax.integrate.rosenbrock import GAMMA, hermite, plan_grid, ros2_step, sample_steps
-from tether_jax.physics.climber import stack_climbers
+from tether_jax.physics.climber import climb_field, stack_climbers
 from tether_jax.physics.elevator import Coupling
 from tether_jax.simulation.climb_setup import climb_args, initial_climb_state, paper_climber
 from tether_jax.simulation.climb_w import (
+    NB,
     NC,
     ClimbParts,
     local_jacobian,
@@ -150,39 +151,52 @@ def test_plan_grid_ends_steps_at_every_event_and_bounds_them():
     np.testing.assert_allclose(starts[j] + theta * lengths[j], [0.0, 250.0, 500.0, 1000.0])
 
 
-def _dense_w(blocks, jl, g, gc, k, n, m):
-    """W = I - g A_tether - gc A_climber of the same approximate A, dense (tether ravel, then z)."""
+def _dense_a(blocks, jl, k, n, m):
+    """The structured approximate A, dense (tether ravel, then z): (tether part, climber part)."""
     lower, diag, upper = (np.asarray(x) for x in blocks)
     ka = max(k - 1, 0)
-    a = np.zeros((6 * n + m, 6 * n + m))
+    at = np.zeros((6 * n + m, 6 * n + m))
+    ac = np.zeros_like(at)
     for i in range(n):
-        a[6 * i : 6 * i + 3, 6 * i + 3 : 6 * i + 6] = g * np.eye(3)
-        a[6 * i + 3 : 6 * i + 6, 6 * i : 6 * i + 6] = g * diag[i]
+        at[6 * i : 6 * i + 3, 6 * i + 3 : 6 * i + 6] = np.eye(3)
+        at[6 * i + 3 : 6 * i + 6, 6 * i : 6 * i + 6] = diag[i]
     for i in range(n - 1):
-        a[6 * (i + 1) + 3 : 6 * (i + 1) + 6, 6 * i : 6 * i + 6] = g * lower[i]
-        a[6 * i + 3 : 6 * i + 6, 6 * (i + 1) : 6 * (i + 1) + 6] = g * upper[i]
+        at[6 * (i + 1) + 3 : 6 * (i + 1) + 6, 6 * i : 6 * i + 6] = lower[i]
+        at[6 * i + 3 : 6 * i + 6, 6 * (i + 1) : 6 * (i + 1) + 6] = upper[i]
     jl = np.asarray(jl)
     nodes = [ka, k]
-    cols = [6 * nodes[j // 3] + j % 3 for j in range(6)]
-    cols += [6 * nodes[j // 3] + 3 + j % 3 for j in range(6)] + list(range(6 * n, 6 * n + NC))
+    # the columns' nodes k - 2 .. k + 1; one off the chain has zero columns (np.add.at: duplicates add)
+    cn = [min(max(i, 0), n - 1) for i in range(k - 2, k + 2)]
+    cols = [6 * cn[j // 3] + j % 3 for j in range(3 * NB)]
+    cols += [6 * cn[j // 3] + 3 + j % 3 for j in range(3 * NB)] + list(range(6 * n, 6 * n + NC))
+    cols = np.asarray(cols)
     for r_i in range(6):
-        a[6 * nodes[r_i // 3] + 3 + r_i % 3, cols] += gc * jl[r_i]
+        np.add.at(ac, (6 * nodes[r_i // 3] + 3 + r_i % 3, cols), jl[r_i])
     for j in range(3):
-        a[6 * n + j, 6 * n + 3 + j] = gc
+        ac[6 * n + j, 6 * n + 3 + j] = 1.0
     for r_i in range(4):
-        a[6 * n + 3 + r_i, cols] += gc * jl[6 + r_i]
-    return np.eye(a.shape[0]) - a
+        np.add.at(ac, (6 * n + 3 + r_i, cols), jl[6 + r_i])
+    return at, ac
 
 
-@pytest.mark.parametrize("k", [0, 4])
-def test_structured_w_solve_matches_the_dense_matrix(k):
-    params = tj.TetherParams(n_segments=12)
-    eq = tj.solve_equilibrium(params, 30.0)
+def _dense_w(blocks, jl, g, gc, k, n, m):
+    """W = I - g A_tether - gc A_climber of the same approximate A, dense."""
+    at, ac = _dense_a(blocks, jl, k, n, m)
+    return np.eye(at.shape[0]) - g * at - gc * ac
+
+
+def _climb_case(n, latitude=30.0):
+    params = tj.TetherParams(n_segments=n)
+    eq = tj.solve_equilibrium(params, latitude)
     climbers = stack_climbers(paper_climber(eq, params))
     coupling = Coupling()
     y0 = initial_climb_state(params, eq, climbers, coupling)
-    args = climb_args(params, eq, climbers, coupling)
-    parts = ClimbParts.of(y0)
+    return climbers, climb_args(params, eq, climbers, coupling), ClimbParts.of(y0), y0
+
+
+@pytest.mark.parametrize("k", [0, 1, 4, 11])
+def test_structured_w_solve_matches_the_dense_matrix(k):
+    _, args, parts, y0 = _climb_case(12)
     yt, z = parts.split(y0)
     rng = np.random.default_rng(1)
     yt = yt + jnp.asarray(rng.normal(size=yt.shape)) * jnp.array([10.0, 10.0, 10.0, 0.01, 0.01, 0.01])
@@ -198,6 +212,39 @@ def test_structured_w_solve_matches_the_dense_matrix(k):
     want = np.linalg.solve(dense, np.concatenate([rt.ravel(), rz]))
     got = np.concatenate([np.asarray(xt).ravel(), np.asarray(xz)])
     np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-10 * np.max(np.abs(want)))
+
+
+@pytest.mark.parametrize("moving", [True, False])
+def test_structured_a_is_the_jacobian_of_the_climb_field(moving):
+    """The tether blocks plus the climber's local Jacobian are the whole field's Jacobian (jacfwd of
+    the ravelled field, dense, at n = 12) on the tether's and the climber's rows and columns: the
+    climber climbing (its PI drive) and parked (the friction hold, which reads the contact nodes'
+    free forces and so their outer neighbours). The books' rows and columns are left out of A."""
+    climbers, args, parts, y0 = _climb_case(12)
+    profile = jax.tree_util.tree_map(lambda x: x[0], climbers).profile
+    t = float(profile.start_time + 0.5 * (profile.end_time - profile.start_time)) if moving else float(
+        profile.end_time + 100.0
+    )
+    yt, z = parts.split(y0)
+    rng = np.random.default_rng(3)
+    yt = yt + jnp.asarray(rng.normal(size=yt.shape)) * jnp.array([10.0, 10.0, 10.0, 0.01, 0.01, 0.01])
+    n, m = yt.shape[0], parts.m
+    for k in (0, 5, n - 1):  # the climber put on spring k, a third of the way up it, moving with it
+        ref = args.reference.positions
+        lo = ref[k - 1] + yt[k - 1, :3] if k > 0 else args.system.anchor
+        r_e = lo + (ref[k] + yt[k, :3] - lo) / 3.0 + jnp.array([3.0, -2.0, 1.0])
+        v_e = (yt[k - 1, 3:] if k > 0 else 0.0) * 2.0 / 3.0 + yt[k, 3:] / 3.0 + 0.5
+        zk = z.at[:3].set(r_e).at[3:6].set(v_e).at[6].set(40.0)
+        field = lambda u: jnp.concatenate(  # noqa: E731
+            [a.ravel() for a in jax.tree_util.tree_leaves(parts.split(climb_field(t, parts.join(
+                u[: 6 * n].reshape(n, 6), u[6 * n :]), args, axis=-1)[0]))]
+        )
+        dense = np.asarray(jax.jacfwd(field)(jnp.concatenate([yt.ravel(), zk])))
+        at, ac = _dense_a(tether_blocks(args, yt, t), local_jacobian(args, t, yt, zk, jnp.asarray(k)), k, n, m)
+        keep = slice(0, 6 * n + NC)
+        want, got = dense[keep, keep], (at + ac)[keep, keep]
+        scale = np.maximum(np.max(np.abs(want), axis=1, keepdims=True), 1e-300)
+        np.testing.assert_allclose(got / scale, want / scale, rtol=0, atol=1e-9, err_msg=f"k = {k}")
 
 
 def test_rosw_refuses_what_it_does_not_carry():

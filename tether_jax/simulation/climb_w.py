@@ -38,13 +38,15 @@ from ..integrate.state import TetherDeviation
 from ..physics.climber import ClimbArgs, ClimbState, climb_field, climb_terms
 from ..physics.dampers import spring_damping
 from ..physics.dynamics import displacement_accelerations, spring_and_node_forces
-from ..physics.forces import chain_differences, spring_forces
+from ..physics.forces import chain_differences, gravity, spring_forces
 
 __all__ = [
+    "NB",
     "NC",
     "ClimbParts",
     "StepBorder",
     "TetherW",
+    "border_nodes",
     "state_field",
     "local_jacobian",
     "step_border",
@@ -144,14 +146,35 @@ def tether_w(args: ClimbArgs, yt, t, g) -> TetherW:
 # --- the climber's local coupling -----------------------------------------------------------------
 
 
-def local_jacobian(args: ClimbArgs, t, yt, z, k):
-    """d (node a, node b accelerations, climber's a_e, d integral) / d (x_a, x_b, v_a, v_b, c): (10, 19).
+#: the border's tether nodes: k - 2 .. k + 1 about the contact spring k (the two contact nodes and
+#: their outer neighbours, whose springs enter the contact nodes' free forces)
+NB = 4
 
-    Node a is k - 1 (absent at k = 0: its rows are zero), node b is k. One climber.
+
+def border_nodes(k, n):
+    """(indices clipped to [0, n), valid) of the border's nodes k - 2 .. k + 1 (``NB`` of them)."""
+    idx = k - 2 + jnp.arange(NB)
+    return jnp.clip(idx, 0, n - 1), (idx >= 0) & (idx < n)
+
+
+def local_jacobian(args: ClimbArgs, t, yt, z, k):
+    """d (node a, node b accelerations, climber's a_e, d integral) / d (x_C, v_C, c): (10, 31).
+
+    Node a is k - 1 (absent at k = 0: its rows are zero), node b is k; the columns' nodes C are
+    k - 2 .. k + 1 (:func:`border_nodes`; a node off the chain has zero columns). One climber.
+
+    The climber's terms read the free tether's forces at nodes a and b (a parked climber's friction
+    hold makes its acceleration the contact point's), and those forces depend on the springs
+    k - 1, k and k + 1: all three are recomputed from the local nodes, with the two nodes' gravity.
+    (Without the outer nodes' columns, W misses that the parked climber's mass loads the contact
+    nodes: measured, gamma = 1 - 1/sqrt(2) then drove a climber parked 24 h at n = 1000 off the
+    tether.)
     """
     system, reference, geometry, coupling = args.system, args.reference, args.geometry, args.coupling
     climber = jax.tree_util.tree_map(lambda x: x[0], args.climbers)
+    n = yt.shape[0]
     ka = jnp.maximum(k - 1, 0)
+    cn, valid = border_nodes(k, n)
     d0, v0 = yt[:, :3], yt[:, 3:]
     r0 = reference.positions + d0
     zero = jnp.zeros(3, yt.dtype)
@@ -161,37 +184,46 @@ def local_jacobian(args: ClimbArgs, t, yt, z, k):
     has_a = (k > 0).astype(yt.dtype)
     m_a, m_b = system.masses[ka], system.masses[k]
     damping = spring_damping(system)
+    earth = system.earth
 
     def terms(u):
-        xl, vl, c = u[:6].reshape(2, 3), u[6:12].reshape(2, 3), u[12:]
-        r = r0.at[ka].set(jnp.where(k > 0, reference.positions[ka] + xl[0], r0[ka]))
-        r = r.at[k].set(reference.positions[k] + xl[1])
-        vel = v0.at[ka].set(jnp.where(k > 0, vl[0], v0[ka])).at[k].set(vl[1])
-        # the contact spring's own force from the local nodes (so W does not count it twice: the
-        # climber's terms replace it by the series spring), and its share of the node forces a and b
-        r_a = jnp.where(k > 0, r[ka], system.anchor)
-        v_a = jnp.where(k > 0, vel[ka], 0.0)
-        fk = spring_forces(
-            (r[k] - r_a)[None],
-            (vel[k] - v_a)[None],
-            system.stiffness[k][None],
-            system.rest_lengths[k][None],
-            damping[k][None],
-        )[0]
-        dfk = fk - fs0[k]
-        fs = fs0.at[k].set(fk)
-        f = f0.at[ka].add(has_a * dfk).at[k].add(-dfk)
+        xl, vl, c = u[: 3 * NB].reshape(NB, 3), u[3 * NB : 6 * NB].reshape(NB, 3), u[6 * NB :]
+        r, vel = r0, v0
+        for j in range(NB):  # an invalid node keeps the value (and derivative) already there
+            r = r.at[cn[j]].set(jnp.where(valid[j], reference.positions[cn[j]] + xl[j], r[cn[j]]))
+            vel = vel.at[cn[j]].set(jnp.where(valid[j], vl[j], vel[cn[j]]))
+        # the springs k - 1, k, k + 1 from the local nodes (spring j joins node j - 1, or the
+        # anchor, to node j; it pulls its lower node with fs[j] and its upper one with -fs[j])
+        fs, f = fs0, f0
+        for s in (-1, 0, 1):
+            j = k + s
+            ok = ((j >= 0) & (j < n)).astype(yt.dtype)
+            jj, lo = jnp.clip(j, 0, n - 1), jnp.clip(j - 1, 0, n - 1)
+            r_lo = jnp.where(j > 0, r[lo], system.anchor)
+            v_lo = jnp.where(j > 0, vel[lo], 0.0)
+            fj = spring_forces(
+                (r[jj] - r_lo)[None],
+                (vel[jj] - v_lo)[None],
+                system.stiffness[jj][None],
+                system.rest_lengths[jj][None],
+                damping[jj][None],
+            )[0]
+            dfj = ok * (fj - fs0[jj])
+            fs = fs.at[jj].add(dfj)
+            f = f.at[lo].add(jnp.where(j > 0, dfj, 0.0)).at[jj].add(-dfj)
+        for i, m in ((ka, has_a * m_a), (k, m_b)):  # the contact nodes' gravity at their local positions
+            f = f.at[i].add(m * (gravity(r[i], earth) - gravity(r0[i], earth)))
         o = climb_terms(t, system, geometry, climber, coupling, r, vel, fs, f, c[:3], c[3:6], c[6], -1, k)
         return jnp.concatenate(
             [has_a * o["node_a"] / m_a, o["node_b"] / m_b, o["acceleration"], o["d_integral"][None]]
         )
 
-    u0 = jnp.concatenate([d0[ka], d0[k], v0[ka], v0[k], z[:NC]])
+    u0 = jnp.concatenate([d0[cn].ravel(), v0[cn].ravel(), z[:NC]])
     return jax.jacfwd(terms)(u0)
 
 
 class StepBorder(eqx.Module):
-    """One step's border of W: Z = T^-1 P^T (n, 3, 6), Bl (6, 13), S^-1 (13, 13), gc Lx (6, 6), gc Gx (7, 6)."""
+    """One step's border of W: Z = T^-1 P^T (n, 3, 6), Bl (6, 19), S^-1 (19, 19), gc Lx (6, 12), gc Gx (7, 12)."""
 
     z: jax.Array
     bl: jax.Array
@@ -215,36 +247,43 @@ def step_border(tw: TetherW, g, jl, k, gc=None, z=None) -> StepBorder:
     ``g = gamma h0`` is the frozen tether part's, ``gc = gamma h`` (default ``g``) the step's own for
     the climber's coupling: W = I - g A_tether - gc A_climber, one matrix (a W-method takes any),
     whose climber part follows the step, so that short steps (the ramps) resolve the controller.
-    ``z``: :func:`border_columns` of ``k``, if known."""
+    ``z``: :func:`border_columns` of ``k``, if known.
+
+    The coupling's rows are the contact nodes' (P: k - 1 and k), its columns the border nodes'
+    (Q: k - 2 .. k + 1) and the climber's: the Schur complement's unknowns are Q dv (12) and the
+    climber's 7."""
     gc = g if gc is None else gc
-    ka = jnp.maximum(k - 1, 0)
-    lx, lv, lc = jl[:6, :6], jl[:6, 6:12], jl[:6, 12:]
-    ax, av, ac = jl[6:, :6], jl[6:, 6:12], jl[6:, 12:]  # climber rows v_e' (3) and integral' (1)
-    # the climber's rows of A over (x_S, v_S, c): r_e' = v_e; v_e', I' from the local Jacobian
-    gx = jnp.concatenate([jnp.zeros((3, 6)), ax])
-    gv = jnp.concatenate([jnp.zeros((3, 6)), av])
+    nb = 3 * NB
+    cn, _ = border_nodes(k, tw.factor.dinv.shape[0])
+    lx, lv, lc = jl[:6, :nb], jl[:6, nb : 2 * nb], jl[:6, 2 * nb :]
+    ax, av, ac = jl[6:, :nb], jl[6:, nb : 2 * nb], jl[6:, 2 * nb :]  # climber rows v_e' (3), integral' (1)
+    # the climber's rows of A over (x_C, v_C, c): r_e' = v_e; v_e', I' from the local Jacobian
+    gx = jnp.concatenate([jnp.zeros((3, nb)), ax])
+    gv = jnp.concatenate([jnp.zeros((3, nb)), av])
     gcc = jnp.concatenate([jnp.zeros((3, NC)).at[:, 3:6].set(jnp.eye(3)), ac])
     # the x rows are eliminated with the tether's g (dx = rx + g dv): the coupling's x columns carry gc g
-    bl = jnp.concatenate([-(gc * lv + gc * g * lx), -gc * lc], axis=1)  # (6, 13)
+    bl = jnp.concatenate([-(gc * lv + gc * g * lx), -gc * lc], axis=1)  # (6, 19)
     z = border_columns(tw, k) if z is None else z  # (n, 3, 6)
-    pz = jnp.concatenate([z[ka], z[k]], axis=0)  # (6, 6): P Z
-    d = jnp.block([[jnp.eye(6), jnp.zeros((6, NC))], [-(gc * gv + gc * g * gx), jnp.eye(NC) - gc * gcc]])
-    s = d.at[:6].add(pz @ bl)
+    qz = z[cn].reshape(nb, 6)  # (12, 6): Q Z
+    d = jnp.block([[jnp.eye(nb), jnp.zeros((nb, NC))], [-(gc * gv + gc * g * gx), jnp.eye(NC) - gc * gcc]])
+    s = d.at[:nb].add(qz @ bl)
     return StepBorder(z, bl, jnp.linalg.inv(s), gc * lx, gc * gx)
 
 
 def w_solve(tw: TetherW, g, border: StepBorder, k, r):
     """W^-1 r for ``r = (rt (n, 6) = (rx, rv) per node, rz (m,) = the climber's 7, then the books)``."""
     rt, rz = r
+    nb = 3 * NB
     ka = jnp.maximum(k - 1, 0)
+    cn, _ = border_nodes(k, rt.shape[0])
     rx, rv = rt[:, :3], rt[:, 3:]
-    rxs = jnp.concatenate([rx[ka], rx[k]])
-    corr = border.lx @ rxs  # (gc lx) rx_S: the coupling's x columns on the eliminated dx = rx + ...
+    rxc = rx[cn].ravel()
+    corr = border.lx @ rxc  # (gc lx) rx_C: the coupling's x columns on the eliminated dx = rx + ...
     rhs_t = rv + g * tri_matvec(tw.kx, rx)
     rhs_t = rhs_t.at[ka].add(corr[:3]).at[k].add(corr[3:])
-    rhs_b = jnp.concatenate([jnp.zeros(6, rt.dtype), rz[:NC] + border.gx @ rxs])
     u = thomas_solve(tw.factor, rhs_t)
-    beta = border.s_inv @ (rhs_b + jnp.concatenate([u[ka], u[k], jnp.zeros(NC, rt.dtype)]))
+    rhs_b = jnp.concatenate([u[cn].ravel(), rz[:NC] + border.gx @ rxc])
+    beta = border.s_inv @ rhs_b
     dv = u - jnp.einsum("nas,s->na", border.z, border.bl @ beta)
     dx = rx + g * dv
-    return jnp.concatenate([dx, dv], axis=1), jnp.concatenate([beta[6:], rz[NC:]])
+    return jnp.concatenate([dx, dv], axis=1), jnp.concatenate([beta[nb:], rz[NC:]])
