@@ -3,7 +3,7 @@
 ROS2 (Verwer, Spee, Blom & Hundsdorfer, SIAM J. Sci. Comput. 20 (1999) 1456, eq. 2.2)::
 
     W k1 = f(t, y),   W k2 = f(t + h, y + h k1) - 2 k1,   y1 = y + 3/2 h k1 + 1/2 h k2,
-    W = I - gamma h0 A,   gamma = 1 + 1/sqrt(2),
+    W = I - gamma h0 A,   gamma = 1 - 1/sqrt(2),
 
 is L-stable and of order 2 for ANY matrix A (a W-method): A may be an
 approximate Jacobian, frozen over many steps, and a step h != h0 is the same
@@ -29,8 +29,16 @@ import numpy as np
 
 __all__ = ["GAMMA", "hermite", "plan_grid", "ros2_step", "sample_steps"]
 
-#: ROS2's gamma (L-stable)
-GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
+#: ROS2's gamma. Both 1 -+ 1/sqrt(2) make it L-stable (R(inf) = 0); the error constant of
+#: R(z) - e^z = C z^3 on y' = lambda y is C = gamma - gamma^2 - 1/6: 0.040 here against -1.374 for
+#: 1 + 1/sqrt(2) (Verwer et al.'s choice, robust to a W far from the Jacobian), so 34x less phase
+#: error on the resolved modes (ode23s's W-method uses this gamma, d = 1/(2 + sqrt 2)). Measured
+#: (docs/climb.md): the tether's bending modes (3.8-7.6 h) drifted in phase over a 344 h climb with
+#: 1 + 1/sqrt(2) at 100 s steps, 1.2-3.0e-3 on the residual amplitudes at n = 1000; 0.2-4e-4 with
+#: this one. The price: it is A-stable only while gamma h0 / h >= 1/4, so W is frozen at the
+#: longest step (h <= h0), and a W that underestimates a stiff mode by half amplifies it (|R| about
+#: 7 at h omega = 10), hence the crossing windows' lead (simulation.climb_rosw.CROSSING_LEAD)
+GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
 #: the stages are evaluated this fraction inside the step, so that a switch at a step end is seen
 #: from the step's own side
 _INSIDE = 1e-9

@@ -50,8 +50,9 @@ class RosWBatchChunks(BatchChunks):
         super().__init__(y0, args, None, None, opts, bounds, times, snap_nodes, records, devices)
         arcs = np.asarray(args.geometry.arc)
         self.max_dt = float(max_dt)
+        r_min = float(np.max(np.asarray(args.coupling.r_min)))
         self.plans = [
-            plan_steps(_one(cl), arc, self.t_run, self.n_chunks, self.chunk_len, self.max_dt)
+            plan_steps(_one(cl), arc, self.t_run, self.n_chunks, self.chunk_len, self.max_dt, r_min)
             for cl, arc in zip(climbers, arcs, strict=True)
         ]
         self.per_chunk = max(plan.per_chunk for plan in self.plans)
@@ -67,7 +68,7 @@ class RosWBatchChunks(BatchChunks):
             snaps.append(sn)
             counts.append(count)
         batched = (y, self.args, _stack_tuples(steps), _stack_tuples(saves), _stack_tuples(snaps))
-        shared = (self.nodes, jnp.asarray(GAMMA * self.max_dt), jnp.asarray(ta))
+        shared = (self.nodes, jnp.asarray(GAMMA * max(float(np.max(plan.lengths)) for plan in self.plans)), jnp.asarray(ta))
         track, first, snap, y_end, ok = run_batched(
             _rosw_case, batched, shared, devices=self.devices, axis_name=_AXIS
         )

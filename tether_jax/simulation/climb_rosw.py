@@ -109,9 +109,25 @@ RAMP_DT_MAX = 20.0
 #: At n = 1000 the windows (2 % of 106 km: +-42 s) do not reach the actual crossing (75 s early),
 #: and every summary number of the longest case is within 5.4e-4 of Dopri8 all the same
 CROSSING_WINDOW = 40.0
+#: the coupling's default R_min (m), :class:`tether_jax.physics.elevator.Coupling`
+DEFAULT_R_MIN = 2000.0
 CROSSING_REACH = 0.02
 CROSSING_REACH_MAX = 8e3
 CROSSING_DT = 5.0
+#: a window opens at least CROSSING_LEAD + R_min (m) before the predicted crossing, at the profile's
+#: speed: the climber runs ahead of its profile by the PI loop's quasi-static offset, measured
+#: (Dopri8, 30 deg, n = 1000) growing from 0 to 4.0 km over the climb at 100 m/s (3.7-3.9 km at
+#: 50 m/s), and the contact's transverse stiffness T / |q|_R rises to T / R_min as it enters the
+#: node's R_min sphere. A long step that enters the sphere has W at the stiffness of its start, as
+#: little as half the stiffness it reaches, and ROS2 with gamma = 1 - 1/sqrt(2) amplifies a mode W
+#: underestimates so (|R| about 7 at half the stiffness, h omega = 10; 0.67 with gamma = 1 + 1/sqrt(2)):
+#: measured at 100 m/s, a 79 s step into the sphere broke the energy books by 1.6e-3 of the
+#: drive's work for one save, and the run stopped. (The other side keeps its half-width.)
+CROSSING_LEAD = 4e3
+#: in the lead (before the window proper) a step moves the climber at most this fraction of R_min:
+#: the step that enters the sphere then has W at no less than 1 / 1.25 of the stiffness it reaches
+#: (|R| <= 1.6 for that one step, at any h omega; the steps inside the sphere have it exact)
+LEAD_TRAVEL = 0.25
 #: the profile's distance is sampled this often to find the node crossings (s)
 _SAMPLE = 1.0
 
@@ -189,28 +205,34 @@ def profile_events(climber, arc):
     return np.asarray(crossings), np.asarray(nodes, np.int64), (t_start, arrival), ramps
 
 
-def crossing_windows(crossings, nodes, arc, climber, max_dt: float) -> list:
+def crossing_windows(crossings, nodes, arc, climber, max_dt: float, r_min: float = DEFAULT_R_MIN) -> list:
     """The fine windows ``(a, b, dt)`` about the predicted crossings (merged where they overlap).
 
     Half-width: CROSSING_REACH of the longer of the node's two springs, at most CROSSING_REACH_MAX
-    (m), at the profile's speed there (at least CROSSING_WINDOW s): the climber's actual crossing is
-    up to about 3.8 km ahead of the predicted one (see CROSSING_REACH_MAX)."""
+    (m), at the profile's speed there (at least CROSSING_WINDOW s); before the crossing at least
+    CROSSING_LEAD + ``r_min`` (m, the coupling's R_min): the climber's actual crossing is up to
+    about 4 km ahead of the predicted one, and its approach into the node's R_min sphere is where
+    the contact stiffens (see CROSSING_LEAD)."""
     if len(crossings) == 0:
         return []
     dt = min(CROSSING_DT, max_dt)
     arc0 = np.concatenate([[0.0], np.asarray(arc)])
     springs = np.diff(arc0)
     speed = np.abs(profile_map(climber.profile, crossings, speed=True))
-    out = []
+    out, leads = [], []
     for c, node, v in sorted(zip(crossings, nodes, speed, strict=True)):
+        v = max(v, 1.0)
         longer = max(springs[node], springs[min(node + 1, len(springs) - 1)])
-        half = max(CROSSING_WINDOW, min(CROSSING_REACH * longer, CROSSING_REACH_MAX) / max(v, 1.0))
+        half = max(CROSSING_WINDOW, min(CROSSING_REACH * longer, CROSSING_REACH_MAX) / v)
         a, b = c - half, c + half
         if out and a <= out[-1][1]:
             out[-1] = (out[-1][0], b, dt)
         else:
             out.append((a, b, dt))
-    return out
+        lead = (CROSSING_LEAD + r_min) / v
+        if lead > half:  # the lead: steps that move the climber at most LEAD_TRAVEL R_min each
+            leads.append((c - lead, a, min(max_dt, max(dt, LEAD_TRAVEL * r_min / v))))
+    return out + leads
 
 
 class StepPlan(eqx.Module):
@@ -225,13 +247,16 @@ class StepPlan(eqx.Module):
     max_dt: float
 
 
-def plan_steps(climber, arc, t1: float, n_chunks: int, chunk_len: float, max_dt: float) -> StepPlan:
-    """The step grid on [0, t1] of one (unstacked) climber over the equilibrium's node ``arc`` (m)."""
+def plan_steps(
+    climber, arc, t1: float, n_chunks: int, chunk_len: float, max_dt: float, r_min: float = DEFAULT_R_MIN
+) -> StepPlan:
+    """The step grid on [0, t1] of one (unstacked) climber over the equilibrium's node ``arc`` (m),
+    ``r_min`` the coupling's R_min (m)."""
     arc = np.asarray(arc)
     crossings, nodes, (t_start, arrival), ramps = profile_events(climber, arc)
     bounds = [k * chunk_len for k in range(1, n_chunks)]
     events = np.concatenate([crossings, [t_start, arrival], bounds])
-    fine = [(a, b, ramp_dt(max_dt)) for a, b in ramps] + crossing_windows(crossings, nodes, arc, climber, max_dt)
+    fine = [(a, b, ramp_dt(max_dt)) for a, b in ramps] + crossing_windows(crossings, nodes, arc, climber, max_dt, r_min)
     starts, lengths = plan_grid(0.0, t1, max_dt, events, fine)
     d_mid = _distance(climber, starts + 0.5 * lengths)
     contacts = np.clip(np.searchsorted(arc, d_mid, side="left"), 0, arc.shape[0] - 1).astype(np.int32)
@@ -380,7 +405,7 @@ def chunk_inputs(plan: StepPlan, k: int, tb: float, ts, snap_ts, size: int | Non
 def rosw_chunk_solver(plan: StepPlan, times, args, snap_nodes, energy0, first: int, timing: dict):
     """``solve_chunk(k, y) -> (record, final state, failure or None)`` of a ros2w climb for
     :func:`tether_jax.integrate.chunks.run_chunks`; ``times(k) = (ta, tb, ts, snap_ts)``."""
-    g = jnp.asarray(GAMMA * plan.max_dt)
+    g = jnp.asarray(GAMMA * float(np.max(plan.lengths)))  # the longest step (a sliver merge makes 1.1 max_dt)
     nodes_j = jnp.asarray(snap_nodes)
 
     def solve_chunk(k, y):

@@ -13,16 +13,20 @@ back, and a feedback platform's offsets (e, n): W's rows for them are the identi
   of (I - g A) on (x, v) is (I - g Kv - g^2 Kx) dv = rv + g Kx rx, dx = rx + g dv:
   T = I - g Kv - g^2 Kx is factored once per chunk (block Thomas, 3 x 3).
 * The climber's coupling, per step: ``jax.jacfwd`` of the one climber's coupling
-  terms as a function of its 7 unknowns and the contact spring's two nodes
-  (x, v), the free tether's other forces held (19 directions through O(1) work):
-  a border of 6 node unknowns and the climber's 7, a 13 x 13 Schur complement.
+  terms as a function of its 7 unknowns and the border nodes k - 2 .. k + 1 about
+  its contact spring k (x, v): the contact spring's two nodes, and their outer
+  neighbours, whose springs enter the two nodes' free forces, which a parked
+  climber's friction hold reads (31 directions through O(1) work). Its rows are
+  the two contact nodes' and the climber's: a border of 12 node unknowns and the
+  climber's 7, a 19 x 19 Schur complement.
 
-Dropped from A (the W-method tolerates it, the order holds): the friction hold's
-dependence on the neighbours' free node forces, the moving anchor's and the
-tides' time dependence, the feedback platform's coupling (its law's dependence on
-the counterweight, spring 0's on its offsets: the anchor is placed at each step's
-state), and the contact spring's free stiffness is counted beside the series
-spring's. One climber (``supports`` refuses more).
+With these, A is the field's Jacobian on the tether's and the climber's unknowns
+(tested against ``jax.jacfwd`` of the whole field, climbing and parked) but for
+what is dropped (the W-method tolerates it, the order holds): the moving anchor's
+and the tides' time dependence, the feedback platform's coupling (its law's
+dependence on the counterweight, spring 0's on its offsets: the anchor is placed
+at each step's state); the tether part is frozen per chunk and the climber's
+part per step. One climber (``supports`` refuses more).
 """
 
 from __future__ import annotations

@@ -185,7 +185,9 @@ def climb(
     energy0 = float(first_track(y0, args)["energy"])  # the Jacobi integral at t = 0
     if rosw:
         one = jax.tree_util.tree_map(lambda x: x[0], climbers)
-        plan = plan_steps(one, np.asarray(args.geometry.arc), t1, n_chunks, opts.chunks(t1)[1], max_dt)
+        plan = plan_steps(
+            one, np.asarray(args.geometry.arc), t1, n_chunks, opts.chunks(t1)[1], max_dt, float(coupling.r_min)
+        )
         solve_chunk = rosw_chunk_solver(plan, _times(opts, t1), args, snap_nodes, energy0, len(records), timing)
     else:
         solve_chunk = _chunk_solver(

@@ -105,7 +105,7 @@ def nominal_plan(params, climber, problem) -> NominalPlan:
             keep.append(i)
     ev = times[keep]
     fine = [(a, b, ramp_dt(problem.max_dt)) for a, b in ramps]
-    fine += crossing_windows(crossings, nodes, arc, climber, problem.max_dt)  # tj.climb's grid, less its chunks
+    fine += crossing_windows(crossings, nodes, arc, climber, problem.max_dt, float(problem.coupling.r_min))  # tj.climb's grid, less its chunks
     starts, lengths = plan_grid(
         0.0, t_end, problem.max_dt, np.concatenate([crossings, [t_start, arrival]]), fine
     )
@@ -263,7 +263,11 @@ def _steps(args, y0, bounds, plan: NominalPlan, batch_axis=None):
     starts = jnp.concatenate([bounds[:-1], jnp.full(pad, bounds[-1])]).reshape(blocks, r)
     lengths = jnp.concatenate([jnp.diff(bounds), jnp.zeros(pad)]).reshape(blocks, r)
     contacts = np.asarray(plan.contacts + (plan.contacts[-1],) * pad, np.int32).reshape(blocks, r)
-    g = GAMMA * plan.max_dt
+    # W's frozen factor at the longest step: the grid moves with the design's events, and a step
+    # longer than W's own h0 is ROS2 with the Jacobian underestimated, which gamma = 1 - 1/sqrt(2)
+    # does not survive (A-stable only for gamma h0 / h >= 1/4; measured: a case 20 % slower than
+    # its batch's plan went to NaN at n = 40). Shorter steps see it overestimated: damped, stable.
+    g = GAMMA * lax.stop_gradient(jnp.max(jnp.diff(bounds)))
 
     def observe(_, y1):
         return _observe(args.geometry, y1[0][:, :3])
