@@ -273,7 +273,7 @@ def state_contact(args: ClimbArgs, parts: ClimbParts, y):
     return contact_spring(st.elevator.positions[0], r[:-1], args.geometry.tangents)
 
 
-def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axis=None, padded=False):
+def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axis=None, padded=False, count=None):
     """``y0 = (yt, z)`` advanced over ``steps = (starts, lengths, contacts)`` by ROS2 with W frozen at
     ``y0`` (its tether part; the climber's part per step): ``(y_end, observe(y, y1) per step)``.
 
@@ -288,7 +288,14 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axi
     and each case keeps its own columns elsewhere: the same numbers. ``padded`` (under a named
     axis): the cases' steps end in padding (length 0; a batch of climbs, each on its own plan,
     :mod:`tether_jax.simulation.batch_rosw`): a step is skipped where every case of the batch pads,
-    and a case that pads beside one that steps takes a step of length 0, the identity."""
+    and a case that pads beside one that steps takes a step of length 0, the identity.
+
+    ``count`` (unbatched: ``tj.climb``'s chunks, padded to the longest chunk's steps): the number of
+    real steps; a ``lax.while_loop`` takes those alone, and the observations of the padding are
+    zeros but the first, ``observe`` of the final state. (Before, every step ran under a
+    ``lax.cond`` on h > 0: measured at n = 1000, about 100 us of a 650 us step.) Without it and
+    unbatched (the traced outputs, whose plans pad less than one W block), every step runs: a step
+    of length 0 is the identity."""
     starts, lengths, contacts = steps
 
     def posed(yy, t):  # a feedback anchor placed at the state (W's tether and climber parts read it)
@@ -324,9 +331,7 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axi
             return y1, k, z
 
         if batch_axis is None:
-            # a chunk's padding (steps of length 0 up to the longest chunk's count) costs nothing:
-            # measured, the 2.5 s ramp steps of chunk 0 padded every chunk and doubled the solve
-            y1, k, z = lax.cond(h > 0, live, lambda: (y, k_prev, z_prev))
+            y1, k, z = live()
         elif padded:  # an unbatched predicate again: some case of the batch steps here
             some = lax.pmax((h > 0).astype(jnp.int32), batch_axis) > 0
             y1, k, z = lax.cond(some, live, lambda: (y, k_prev, z_prev))
@@ -335,18 +340,37 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axi
         return (y1, k, z), observe(y, y1)
 
     k0 = state_contact(args, parts, y0)
-    (y_end, _, _), out = lax.scan(body, (y0, k0, border_columns(tw, k0)), (starts, lengths, contacts))
+    carry0 = (y0, k0, border_columns(tw, k0))
+    if count is None:
+        (y_end, _, _), out = lax.scan(body, carry0, (starts, lengths, contacts))
+        return y_end, out
+    # a chunk's padding (steps of length 0 up to the longest chunk's count) costs nothing: measured,
+    # the 2.5 s ramp steps of chunk 0 padded every chunk and doubled the solve
+    tm = jax.tree_util.tree_map
+    size = starts.shape[0]
+    buf0 = tm(lambda v: jnp.zeros((size, *v.shape), v.dtype), observe(y0, y0))
+
+    def step(c):
+        i, carry, buf = c
+        carry, o = body(carry, (starts[i], lengths[i], contacts[i]))
+        return i + 1, carry, tm(lambda b, v: b.at[i].set(v), buf, o)
+
+    _, (y_end, _, _), out = lax.while_loop(lambda c: c[0] < count, step, (0, carry0, buf0))
+    # the observation after the last real step is the final state's (rosw_chunk's step ends)
+    out = tm(lambda b, v: b.at[count].set(v, mode="drop"), out, observe(y_end, y_end))
     return y_end, out
 
 
 @eqx.filter_jit
-def rosw_chunk(y: ClimbState, steps, saves, snaps, snap_nodes, args: ClimbArgs, g, batch_axis=None):
+def rosw_chunk(y: ClimbState, steps, saves, snaps, snap_nodes, args: ClimbArgs, g, batch_axis=None, count=None):
     """One chunk: (track at the saves, snapshots, final state, all finite) of ``y`` advanced over
     ``steps = (starts, lengths, contacts)``; ``saves``/``snaps`` = (step index, theta, time).
-    ``batch_axis``: the name of the ``vmap`` axis of a batch of climbs (padded plans)."""
+    ``batch_axis``: the name of the ``vmap`` axis of a batch of climbs (padded plans); ``count``
+    (unbatched): the number of real steps, the rest padding."""
     parts = ClimbParts.of(y)
+    padded = batch_axis is not None
     y_end, ys = advance(
-        args, parts, g, parts.split(y), steps, lambda y, y1: y, batch_axis=batch_axis, padded=batch_axis is not None
+        args, parts, g, parts.split(y), steps, lambda y, y1: y, batch_axis=batch_axis, padded=padded, count=count
     )
     tm = jax.tree_util.tree_map
     ends = tm(lambda a, e: jnp.concatenate([a[1:], e[None]]), ys, y_end)
@@ -412,7 +436,7 @@ def rosw_chunk_solver(plan: StepPlan, times, args, snap_nodes, energy0, first: i
         ta, tb, ts, snap_ts = times(k)
         count, *inputs = chunk_inputs(plan, k, tb, ts, snap_ts)
         steps, saves, snaps = (tuple(map(jnp.asarray, x)) for x in inputs)
-        call = (y, steps, saves, snaps, nodes_j, args, g)
+        call = (y, steps, saves, snaps, nodes_j, args, g, None, jnp.asarray(count, jnp.int32))
         if k == first:
             c0 = time.perf_counter()
             rosw_chunk.lower(*call).compile()

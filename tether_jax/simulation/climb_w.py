@@ -31,6 +31,8 @@ part per step. One climber (``supports`` refuses more).
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -172,52 +174,74 @@ def local_jacobian(args: ClimbArgs, t, yt, z, k):
     k - 1, k and k + 1: all three are recomputed from the local nodes, with the two nodes' gravity.
     (Without the outer nodes' columns, W misses that the parked climber's mass loads the contact
     nodes: measured, gamma = 1 - 1/sqrt(2) then drove a climber parked 24 h at n = 1000 off the
-    tether.)
+    tether.) The terms are evaluated on a window of NB nodes about k (the system's per-node
+    arrays sliced, the contact index shifted), so the 31 directions cost O(1), not O(n): at
+    n = 1000 the whole-chain version was a third of a step.
     """
     system, reference, geometry, coupling = args.system, args.reference, args.geometry, args.coupling
     climber = jax.tree_util.tree_map(lambda x: x[0], args.climbers)
     n = yt.shape[0]
-    ka = jnp.maximum(k - 1, 0)
+    if n < NB:
+        raise ValueError(f"the climb's W border needs at least {NB} tether nodes, got {n}")
+    # the window w = s0 .. s0 + NB - 1 holds every node the terms read: k - 2 .. k + 1 (shifted at the ends)
+    s0 = jnp.clip(k - 2, 0, n - NB)
+    w = s0 + jnp.arange(NB)
+    kl, kal = k - s0, jnp.maximum(k - 1, 0) - s0  # kl > 0 exactly when k > 0: node a is the anchor the same
     cn, valid = border_nodes(k, n)
     d0, v0 = yt[:, :3], yt[:, 3:]
-    r0 = reference.positions + d0
     zero = jnp.zeros(3, yt.dtype)
     fs0, f0 = spring_and_node_forces(
-        system, r0, reference.differences + chain_differences(zero, d0), chain_differences(zero, v0)
+        system,
+        reference.positions + d0,
+        reference.differences + chain_differences(zero, d0),
+        chain_differences(zero, v0),
     )
-    has_a = (k > 0).astype(yt.dtype)
-    m_a, m_b = system.masses[ka], system.masses[k]
     damping = spring_damping(system)
+    local = dataclasses.replace(
+        system,
+        masses=system.masses[w],
+        stiffness=system.stiffness[w],
+        rest_lengths=system.rest_lengths[w],
+        damping=damping[w],
+        dampers=None,  # their coefficients are in the sliced damping
+    )
+    geo = dataclasses.replace(geometry, arc=geometry.arc[w])
+    ref_w = reference.positions[w]
+    r0, vel0, fs_w0, f_w0 = ref_w + d0[w], v0[w], fs0[w], f0[w]
+    has_a = (k > 0).astype(yt.dtype)
+    m_a, m_b = local.masses[kal], local.masses[kl]
     earth = system.earth
+    li = cn - s0  # the border nodes' window indices (valid ones)
 
     def terms(u):
         xl, vl, c = u[: 3 * NB].reshape(NB, 3), u[3 * NB : 6 * NB].reshape(NB, 3), u[6 * NB :]
-        r, vel = r0, v0
+        r, vel = r0, vel0
         for j in range(NB):  # an invalid node keeps the value (and derivative) already there
-            r = r.at[cn[j]].set(jnp.where(valid[j], reference.positions[cn[j]] + xl[j], r[cn[j]]))
-            vel = vel.at[cn[j]].set(jnp.where(valid[j], vl[j], vel[cn[j]]))
+            r = r.at[li[j]].set(jnp.where(valid[j], ref_w[li[j]] + xl[j], r[li[j]]))
+            vel = vel.at[li[j]].set(jnp.where(valid[j], vl[j], vel[li[j]]))
         # the springs k - 1, k, k + 1 from the local nodes (spring j joins node j - 1, or the
         # anchor, to node j; it pulls its lower node with fs[j] and its upper one with -fs[j])
-        fs, f = fs0, f0
-        for s in (-1, 0, 1):
-            j = k + s
+        fs, f = fs_w0, f_w0
+        for sh in (-1, 0, 1):
+            j = k + sh
             ok = ((j >= 0) & (j < n)).astype(yt.dtype)
-            jj, lo = jnp.clip(j, 0, n - 1), jnp.clip(j - 1, 0, n - 1)
+            jj, lo = jnp.clip(j, 0, n - 1) - s0, jnp.clip(j - 1, 0, n - 1) - s0
+            jj, lo = jnp.clip(jj, 0, NB - 1), jnp.clip(lo, 0, NB - 1)  # (in the window whenever ok)
             r_lo = jnp.where(j > 0, r[lo], system.anchor)
             v_lo = jnp.where(j > 0, vel[lo], 0.0)
             fj = spring_forces(
                 (r[jj] - r_lo)[None],
                 (vel[jj] - v_lo)[None],
-                system.stiffness[jj][None],
-                system.rest_lengths[jj][None],
-                damping[jj][None],
+                local.stiffness[jj][None],
+                local.rest_lengths[jj][None],
+                local.damping[jj][None],
             )[0]
-            dfj = ok * (fj - fs0[jj])
+            dfj = ok * (fj - fs_w0[jj])
             fs = fs.at[jj].add(dfj)
             f = f.at[lo].add(jnp.where(j > 0, dfj, 0.0)).at[jj].add(-dfj)
-        for i, m in ((ka, has_a * m_a), (k, m_b)):  # the contact nodes' gravity at their local positions
+        for i, m in ((kal, has_a * m_a), (kl, m_b)):  # the contact nodes' gravity at their local positions
             f = f.at[i].add(m * (gravity(r[i], earth) - gravity(r0[i], earth)))
-        o = climb_terms(t, system, geometry, climber, coupling, r, vel, fs, f, c[:3], c[3:6], c[6], -1, k)
+        o = climb_terms(t, local, geo, climber, coupling, r, vel, fs, f, c[:3], c[3:6], c[6], -1, kl)
         return jnp.concatenate(
             [has_a * o["node_a"] / m_a, o["node_b"] / m_b, o["acceleration"], o["d_integral"][None]]
         )
