@@ -64,7 +64,24 @@ def test_a_ros2w_batch_refuses_what_the_engine_does_not_carry():
     params = tj.TetherParams(n_segments=10)
     eq = tj.solve_equilibrium(params, 0.0)
     one = _climber(50.0, 1000.0, 1.0e6)
-    with pytest.raises(ValueError, match="one climber"):
-        climb_batch(params, [eq], [[one, one]], solve=tj.SolveOptions(solver="ros2w"))
     with pytest.raises(ValueError, match="native = True"):
         climb_batch(params, [eq], [one], solve=tj.SolveOptions(solver="ros2w", native=True))
+
+
+def test_a_ros2w_batch_of_two_climbers_a_case_is_its_single_run():
+    """K = 2 climbers a case (one up, one down, starting apart), two cases on their own plans: each
+    case's track is its single ros2w run's to rounding, both climbers' rows."""
+    params = tj.TetherParams(n_segments=20)
+    eq = tj.solve_equilibrium(params, 30.0)
+    down = Climber(SpeedProfile(distance=1.0e6, cruise_speed=40.0), mass=800.0, start_distance=2.45e7, direction=-1.0)
+    cases = [[_climber(50.0, 1000.0, 1.0e6), down], [_climber(60.0, 900.0, 0.8e6), down]]
+    kw = dict(t1=2.6e4, solve=tj.SolveOptions(solver="ros2w"), run=tj.RunOptions(progress=False))
+    batch = climb_batch(params, [eq, eq], cases, **kw)
+    for i, cl in enumerate(cases):
+        single, case = tj.climb(params, eq, cl, **kw), batch.case(i)
+        assert case.stats["steps"] == single.stats["steps"]
+        for key in KEYS:
+            a, b = np.asarray(single.track[key]), np.asarray(case.track[key])
+            assert a.shape[-1] == 2 or key in ("positions", "velocities")
+            scale = max(float(np.max(np.abs(a))), 1e-30)
+            assert np.max(np.abs(b - a)) <= 1e-9 * scale, (i, key, float(np.max(np.abs(b - a))), scale)

@@ -81,7 +81,7 @@ def test_defaults_are_the_old_signatures(entry):
     resolved = resolve_options(entry)
     if entry != "simulate":  # "auto" stays for the climb to pick; below 500 segments it is the old dopri8
         assert resolved[0].solver == "auto"
-        resolved = (auto_solver(resolved[0], AUTO_ROSW_MIN_SEGMENTS - 1, 1), *resolved[1:])
+        resolved = (auto_solver(resolved[0], AUTO_ROSW_MIN_SEGMENTS - 1), *resolved[1:])
     fields = {f: getattr(obj, f) for obj in resolved for f in (x.name for x in dataclasses.fields(obj))}
     for name, value in OLD_DEFAULTS[entry].items():
         assert fields[name] == value, name
@@ -325,17 +325,17 @@ def test_our_code_uses_the_option_objects():
         (AUTO_ROSW_MIN_SEGMENTS, 1, None, "ros2w"),
         (AUTO_ROSW_MIN_SEGMENTS, 1, False, "ros2w"),
         (1000, 1, True, "dopri8"),  # the native kernel required: the explicit solver it steps
-        (1000, 2, None, "dopri8"),  # ros2w carries one climber
+        (1000, 2, None, "ros2w"),  # ros2w carries K climbers (since 2026-12-25)
         (AUTO_ROSW_MIN_SEGMENTS - 1, 1, None, "dopri8"),  # the node waves are slow and physical there
     ],
 )
 def test_auto_picks_the_climb_engine(n, k, native, expected):
-    solve = auto_solver(tj.SolveOptions(native=native), n, k)
+    solve = auto_solver(tj.SolveOptions(native=native), n)
     assert solve.solver == expected
     # nothing else moves: the run below the threshold is the run of before, fingerprints included
     assert dataclasses.replace(solve, solver="auto") == tj.SolveOptions(native=native)
     # a solver given is kept
-    assert auto_solver(tj.SolveOptions(solver="tsit5"), n, k).solver == "tsit5"
+    assert auto_solver(tj.SolveOptions(solver="tsit5"), n).solver == "tsit5"
 
 
 def test_auto_is_dopri8_for_simulate_and_picked_by_the_climbs():

@@ -25,6 +25,7 @@ from tether_jax.simulation.climb_w import (
     NC,
     ClimbParts,
     local_jacobian,
+    local_jacobians,
     step_border,
     tether_blocks,
     tether_w,
@@ -152,9 +153,9 @@ def test_plan_grid_ends_steps_at_every_event_and_bounds_them():
 
 
 def _dense_a(blocks, jl, k, n, m):
-    """The structured approximate A, dense (tether ravel, then z): (tether part, climber part)."""
+    """The structured approximate A, dense (tether ravel, then z): (tether part, climber part).
+    ``k``: an int (one climber, ``jl`` (10, 31)) or a list of K (``jl`` (K, 10, 31))."""
     lower, diag, upper = (np.asarray(x) for x in blocks)
-    ka = max(k - 1, 0)
     at = np.zeros((6 * n + m, 6 * n + m))
     ac = np.zeros_like(at)
     for i in range(n):
@@ -163,19 +164,24 @@ def _dense_a(blocks, jl, k, n, m):
     for i in range(n - 1):
         at[6 * (i + 1) + 3 : 6 * (i + 1) + 6, 6 * i : 6 * i + 6] = lower[i]
         at[6 * i + 3 : 6 * i + 6, 6 * (i + 1) : 6 * (i + 1) + 6] = upper[i]
-    jl = np.asarray(jl)
-    nodes = [ka, k]
-    # the columns' nodes k - 2 .. k + 1; one off the chain has zero columns (np.add.at: duplicates add)
-    cn = [min(max(i, 0), n - 1) for i in range(k - 2, k + 2)]
-    cols = [6 * cn[j // 3] + j % 3 for j in range(3 * NB)]
-    cols += [6 * cn[j // 3] + 3 + j % 3 for j in range(3 * NB)] + list(range(6 * n, 6 * n + NC))
-    cols = np.asarray(cols)
-    for r_i in range(6):
-        np.add.at(ac, (6 * nodes[r_i // 3] + 3 + r_i % 3, cols), jl[r_i])
-    for j in range(3):
-        ac[6 * n + j, 6 * n + 3 + j] = 1.0
-    for r_i in range(4):
-        np.add.at(ac, (6 * n + 3 + r_i, cols), jl[6 + r_i])
+    ks = [k] if np.ndim(k) == 0 else list(k)
+    jls = np.asarray(jl).reshape(len(ks), 10, -1)
+    n_c = len(ks)
+    for c, (kc, jc) in enumerate(zip(ks, jls, strict=True)):
+        nodes = [max(kc - 1, 0), kc]
+        # z ravels the positions (K, 3), the velocities (K, 3), the integrals (K): climber c's 7
+        own = [6 * n + 3 * c + j for j in range(3)] + [6 * n + 3 * n_c + 3 * c + j for j in range(3)]
+        own += [6 * n + 6 * n_c + c]
+        # the columns' nodes k - 2 .. k + 1; one off the chain has zero columns (np.add.at: duplicates add)
+        cn = [min(max(i, 0), n - 1) for i in range(kc - 2, kc + 2)]
+        cols = [6 * cn[j // 3] + j % 3 for j in range(3 * NB)]
+        cols = np.asarray(cols + [6 * cn[j // 3] + 3 + j % 3 for j in range(3 * NB)] + own)
+        for r_i in range(6):
+            np.add.at(ac, (6 * nodes[r_i // 3] + 3 + r_i % 3, cols), jc[r_i])
+        for j in range(3):
+            ac[own[j], own[3 + j]] = 1.0
+        for r_i in range(4):
+            np.add.at(ac, (own[3 + r_i], cols), jc[6 + r_i])
     return at, ac
 
 
@@ -185,13 +191,22 @@ def _dense_w(blocks, jl, g, gc, k, n, m):
     return np.eye(at.shape[0]) - g * at - gc * ac
 
 
-def _climb_case(n, latitude=30.0):
+def _climb_case(n, latitude=30.0, climbers=None):
     params = tj.TetherParams(n_segments=n)
     eq = tj.solve_equilibrium(params, latitude)
-    climbers = stack_climbers(paper_climber(eq, params))
+    climbers = stack_climbers(paper_climber(eq, params) if climbers is None else climbers)
     coupling = Coupling()
     y0 = initial_climb_state(params, eq, climbers, coupling)
     return climbers, climb_args(params, eq, climbers, coupling), ClimbParts.of(y0), y0
+
+
+def _two_climbers():
+    from tether_jax.physics.climber import Climber
+    from tether_jax.physics.control import SpeedProfile
+
+    up = Climber(SpeedProfile(distance=3.0e6, cruise_speed=50.0), mass=1000.0, start_distance=100.0)
+    down = Climber(SpeedProfile(distance=2.0e6, cruise_speed=40.0), mass=800.0, start_distance=2.45e7, direction=-1.0)
+    return [up, down]
 
 
 @pytest.mark.parametrize("k", [0, 1, 4, 11])
@@ -214,45 +229,79 @@ def test_structured_w_solve_matches_the_dense_matrix(k):
     np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-10 * np.max(np.abs(want)))
 
 
-@pytest.mark.parametrize("moving", [True, False])
-def test_structured_a_is_the_jacobian_of_the_climb_field(moving):
-    """The tether blocks plus the climber's local Jacobian are the whole field's Jacobian (jacfwd of
-    the ravelled field, dense, at n = 12) on the tether's and the climber's rows and columns: the
-    climber climbing (its PI drive) and parked (the friction hold, which reads the contact nodes'
-    free forces and so their outer neighbours). The books' rows and columns are left out of A."""
-    climbers, args, parts, y0 = _climb_case(12)
+@pytest.mark.parametrize("ks", [(4, 5), (0, 11), (6, 6)])
+def test_structured_w_solve_for_two_climbers_matches_the_dense_matrix(ks):
+    """Two climbers: each its own border (its contact nodes' rows, its border nodes' and its own
+    columns), coupled through the tether's solve; neighbours and a shared spring share rows."""
+    _, args, parts, y0 = _climb_case(12, climbers=_two_climbers())
+    yt, z = parts.split(y0)
+    rng = np.random.default_rng(2)
+    yt = yt + jnp.asarray(rng.normal(size=yt.shape)) * jnp.array([10.0, 10.0, 10.0, 0.01, 0.01, 0.01])
+    z = z + jnp.asarray(rng.normal(size=z.shape))
+    g, gc = GAMMA * 100.0, GAMMA * 20.0
+    tw = tether_w(args, yt, 0.0, g)
+    kk = jnp.asarray(ks)
+    jl = local_jacobians(args, 0.0, yt, z, kk)
+    border = step_border(tw, g, jl, kk, gc)
+    n, m = yt.shape[0], parts.m
+    rt, rz = rng.normal(size=(n, 6)), rng.normal(size=m)
+    xt, xz = w_solve(tw, g, border, kk, (jnp.asarray(rt), jnp.asarray(rz)))
+    dense = _dense_w(tether_blocks(args, yt, 0.0), jl, g, gc, list(ks), n, m)
+    want = np.linalg.solve(dense, np.concatenate([rt.ravel(), rz]))
+    got = np.concatenate([np.asarray(xt).ravel(), np.asarray(xz)])
+    np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-10 * np.max(np.abs(want)))
+
+
+def _put_on_spring(args, yt, z, c, n_c, k):
+    """z with climber c (of n_c) a third of the way up spring k, off its chord, moving with it."""
+    ref = args.reference.positions
+    lo = ref[k - 1] + yt[k - 1, :3] if k > 0 else args.system.anchor
+    r_e = lo + (ref[k] + yt[k, :3] - lo) / 3.0 + jnp.array([3.0, -2.0, 1.0])
+    v_e = (yt[k - 1, 3:] if k > 0 else 0.0) * 2.0 / 3.0 + yt[k, 3:] / 3.0 + 0.5
+    return z.at[3 * c : 3 * c + 3].set(r_e).at[3 * n_c + 3 * c : 3 * n_c + 3 * c + 3].set(v_e).at[6 * n_c + c].set(40.0)
+
+
+@pytest.mark.parametrize("case", ["moving", "parked", "two"])
+def test_structured_a_is_the_jacobian_of_the_climb_field(case):
+    """The tether blocks plus the climbers' local Jacobians are the whole field's Jacobian (jacfwd of
+    the ravelled field, dense, at n = 12) on the tether's and the climbers' rows and columns: one
+    climber climbing (its PI drive), parked (the friction hold, which reads the contact nodes' free
+    forces and so their outer neighbours), and two, one climbing and one parked, on neighbouring
+    springs and far apart. The books' rows and columns are left out of A."""
+    climbers, args, parts, y0 = _climb_case(12, climbers=_two_climbers() if case == "two" else None)
+    n_c = int(np.size(climbers.mass))
     profile = jax.tree_util.tree_map(lambda x: x[0], climbers).profile
-    t = float(profile.start_time + 0.5 * (profile.end_time - profile.start_time)) if moving else float(
-        profile.end_time + 100.0
-    )
+    t0, t1 = float(profile.start_time), float(profile.end_time)
+    t = t1 + 100.0 if case == "parked" else (t0 + 0.5 * (t1 - t0) if case == "moving" else 55_000.0)
+    if case == "two":  # the first climbs at 55,000 s, the second has arrived and is parked
+        ends = np.asarray(climbers.profile.end_time)
+        assert ends[0] > t > ends[1]
     yt, z = parts.split(y0)
     rng = np.random.default_rng(3)
     yt = yt + jnp.asarray(rng.normal(size=yt.shape)) * jnp.array([10.0, 10.0, 10.0, 0.01, 0.01, 0.01])
     n, m = yt.shape[0], parts.m
-    for k in (0, 5, n - 1):  # the climber put on spring k, a third of the way up it, moving with it
-        ref = args.reference.positions
-        lo = ref[k - 1] + yt[k - 1, :3] if k > 0 else args.system.anchor
-        r_e = lo + (ref[k] + yt[k, :3] - lo) / 3.0 + jnp.array([3.0, -2.0, 1.0])
-        v_e = (yt[k - 1, 3:] if k > 0 else 0.0) * 2.0 / 3.0 + yt[k, 3:] / 3.0 + 0.5
-        zk = z.at[:3].set(r_e).at[3:6].set(v_e).at[6].set(40.0)
+    placements = [(0,), (5,), (n - 1,)] if n_c == 1 else [(4, 5), (0, n - 1), (7, 7)]
+    for ks in placements:
+        zk = z
+        for c, k in enumerate(ks):
+            zk = _put_on_spring(args, yt, zk, c, n_c, k)
         field = lambda u: jnp.concatenate(  # noqa: E731
             [a.ravel() for a in jax.tree_util.tree_leaves(parts.split(climb_field(t, parts.join(
                 u[: 6 * n].reshape(n, 6), u[6 * n :]), args, axis=-1)[0]))]
         )
         dense = np.asarray(jax.jacfwd(field)(jnp.concatenate([yt.ravel(), zk])))
-        at, ac = _dense_a(tether_blocks(args, yt, t), local_jacobian(args, t, yt, zk, jnp.asarray(k)), k, n, m)
-        keep = slice(0, 6 * n + NC)
+        jl = local_jacobians(args, t, yt, zk, jnp.asarray(ks))
+        at, ac = _dense_a(tether_blocks(args, yt, t), jl, list(ks), n, m)
+        keep = slice(0, 6 * n + NC * n_c)
         want, got = dense[keep, keep], (at + ac)[keep, keep]
         scale = np.maximum(np.max(np.abs(want), axis=1, keepdims=True), 1e-300)
-        np.testing.assert_allclose(got / scale, want / scale, rtol=0, atol=1e-9, err_msg=f"k = {k}")
+        np.testing.assert_allclose(got / scale, want / scale, rtol=0, atol=1e-9, err_msg=f"springs {ks}")
 
 
 def test_rosw_refuses_what_it_does_not_carry():
     params = tj.TetherParams(n_segments=10)
     eq = tj.solve_equilibrium(params, 0.0)
     one = paper_climber(eq, params)
-    with pytest.raises(ValueError, match="one climber"):
-        tj.climb(params, eq, [one, one], solve=tj.SolveOptions(solver="ros2w"))
     with pytest.raises(ValueError, match="native = True"):
         tj.climb(params, eq, one, solve=tj.SolveOptions(solver="ros2w", native=True))
     with pytest.raises(ValueError, match="max_dt"):
@@ -302,6 +351,37 @@ def test_rosw_climb_matches_dopri8(small_climb):
     assert abs(bal_ros - bal_ref) < 1e-3 * drive, (bal_ros, bal_ref, drive)
     assert ros.stats["solver"] == "ros2w" and ros.stats["rejected_steps"] == 0
     assert ros.stats["node_crossings"] >= 1  # the case crosses a node: the window and border are tested
+
+
+def test_rosw_two_climbers_match_dopri8():
+    """Two climbers on ros2w (one up from the anchor, one down from 24,500 km, each crossing a node,
+    both parked at the end) against Dopri8 at n = 20: every deflection and residual number of the
+    summary within 1e-3, each climber's final distance within 1e-5 of its travel, and the energy
+    books closed as well as the reference's. (The distance is not closer: a node crossing excites
+    the PI loop's own 89 s oscillation, 0.7 m/s at 30 deg, which the W steps damp, so the parked
+    position, where the friction takes hold, differs by its integral: 14 m of 3,000 km for the one
+    climber alone, at max_dt 50 s, 25 s and 12.5 s alike (14, 15, 26 m); Dopri8 at 1e-10 moves it
+    3 cm.)"""
+    params = tj.TetherParams(n_segments=20)
+    eq = tj.solve_equilibrium(params, 30.0)
+    kw = dict(residual_time=4 * 3600.0, run=tj.RunOptions(progress=False))
+    ref = tj.climb(params, eq, _two_climbers(), solve=tj.SolveOptions(solver="dopri8"), **kw)
+    ros = tj.climb(params, eq, _two_climbers(), solve=tj.SolveOptions(solver="ros2w", max_dt=50.0), **kw)
+    a, b = ref.summary(), ros.summary()
+    for key in (
+        "max_lateral_deflection_km",
+        "max_vertical_deflection_km",
+        "residual_lateral_amplitude_km",
+        "residual_vertical_amplitude_km",
+    ):
+        assert abs(b[key] - a[key]) <= 1e-3 * abs(a[key]), (key, a[key], b[key])
+    da, db = np.asarray(ref.track["distance"])[-1], np.asarray(ros.track["distance"])[-1]
+    travel = np.array([3.0e6, 2.0e6])
+    assert da.shape == (2,) and np.all(np.abs(db - da) < 1e-5 * travel), (da, db)
+    drive = float(np.max(np.abs(np.sum(np.asarray(ros.track["drive_work"]), axis=-1))))
+    bal_ros, bal_ref = float(np.max(np.abs(ros.energy_balance))), float(np.max(np.abs(ref.energy_balance)))
+    assert abs(bal_ros - bal_ref) < 1e-3 * drive, (bal_ros, bal_ref, drive)
+    assert ros.stats["solver"] == "ros2w" and ros.stats["node_crossings"] >= 2
 
 
 def test_rosw_ramp_at_the_equator_without_reaction_with_tides():

@@ -248,7 +248,7 @@ def run_options(args, save: dict, checks: dict) -> dict:
 #: the solvers of --solver, the default first (tether_jax.integrate.methods.SOLVERS, not imported here:
 #: building the parser never loads the solvers)
 SOLVER_CHOICES = ("dopri8", "tsit5", "dopri5", "rk4_fixed")
-#: the climb's --solver, the default first: "auto" (ros2w for one climber at n >= 500, else dopri8:
+#: the climb's --solver, the default first: "auto" (ros2w at n >= 500, else dopri8:
 #: tether_jax.integrate.options.auto_solver), the explicit methods and the Rosenbrock-W engine
 CLIMB_SOLVER_CHOICES = ("auto", *SOLVER_CHOICES, "ros2w")
 
@@ -279,7 +279,7 @@ def add_solve_options(
         choices=solvers,
         default=solvers[0],
         help=(
-            "default auto: ros2w (the Rosenbrock-W engine) for one climber at --segments >= 500, else dopri8"
+            "default auto: ros2w (the Rosenbrock-W engine) at --segments >= 500, else dopri8"
             if "auto" in solvers
             else "default dopri8"
         ),

@@ -52,7 +52,7 @@ __all__ = [
 ROSW = "ros2w"
 #: the default: the entry point picks (see :func:`auto_solver`)
 AUTO = "auto"
-#: "auto" climbs on ros2w from this many segments (one climber, native not required): there its
+#: "auto" climbs on ros2w from this many segments (native not required): there its
 #: 100 s steps are within 1e-3 of Dopri8 and 3x faster than Dopri8 with the native kernel (n = 1000,
 #: benchmarks/RESULTS.md); below it the node-scale waves are slow (2 c / l is 0.06 rad/s at n = 100)
 #: and physical, ros2w would have to resolve them, and Dopri8 is the cheaper of the two
@@ -79,14 +79,15 @@ class SolveOptions:
     """How the state is advanced: the solver, its tolerances and step limits.
 
     Attributes:
-        solver: "auto" (default: "ros2w" for a ``climb`` of one climber at
+        solver: "auto" (default: "ros2w" for a ``climb`` at
             ``n_segments`` >= :data:`AUTO_ROSW_MIN_SEGMENTS` unless ``native`` is
             True, else "dopri8"; :func:`auto_solver`; ``stats["solver"]`` names the
             one that ran), "dopri8", "tsit5", "dopri5" (adaptive, PID step
             control), "rk4_fixed" (classical RK4 at the constant ``fixed_dt``)
             or, climbs only, "ros2w" (the Rosenbrock-W engine: ROS2 with a
             frozen structured W on a planned grid of steps of at most
-            ``max_dt``, :mod:`tether_jax.simulation.climb_rosw`; one climber).
+            ``max_dt``, :mod:`tether_jax.simulation.climb_rosw`; any number of
+            climbers in ``climb`` and ``climb_batch``, one in the traced climb outputs).
         rtol: relative tolerance of the adaptive solvers.
         atol: absolute tolerance of the displacements (m); None: the entry
             point's default (1e-6 for ``simulate``, 1 m for ``climb``).
@@ -315,13 +316,14 @@ def resolve_options(entry: str, solve=None, save=None, run=None, checks=None, ol
     return tuple(out)
 
 
-def auto_solver(solve: SolveOptions, n_segments: int, n_climbers: int) -> SolveOptions:
-    """``solve`` with "auto" made the climb's solver: "ros2w" for one climber at ``n_segments`` >=
-    :data:`AUTO_ROSW_MIN_SEGMENTS` unless the native kernel is required (``native=True``), else
-    "dopri8" (so that a run below the threshold is the run of before, checkpoints included)."""
+def auto_solver(solve: SolveOptions, n_segments: int) -> SolveOptions:
+    """``solve`` with "auto" made the climb's solver: "ros2w" at ``n_segments`` >=
+    :data:`AUTO_ROSW_MIN_SEGMENTS` (any number of climbers) unless the native kernel is required
+    (``native=True``), else "dopri8" (so that a run below the threshold is the run of before,
+    checkpoints included)."""
     if solve.solver != AUTO:
         return solve
-    rosw = n_segments >= AUTO_ROSW_MIN_SEGMENTS and n_climbers == 1 and solve.native is not True
+    rosw = n_segments >= AUTO_ROSW_MIN_SEGMENTS and solve.native is not True
     return dataclasses.replace(solve, solver=ROSW if rosw else "dopri8")
 
 

@@ -14,7 +14,6 @@ Everything else (records, failures, restarts, checkpoints) is :class:`BatchChunk
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -44,7 +43,7 @@ def _rosw_case(case, shared):
 class RosWBatchChunks(BatchChunks):
     """:class:`BatchChunks` whose chunk solve is the ros2w engine's, each case on its own plan.
 
-    ``climbers``: the cases' (stacked, one each) climbers; ``max_dt``: the largest step (s)."""
+    ``climbers``: the cases' climbers (stacked, K each); ``max_dt``: the largest step (s)."""
 
     def __init__(self, y0, args, climbers, opts, bounds, times, snap_nodes, records, devices, max_dt):
         super().__init__(y0, args, None, None, opts, bounds, times, snap_nodes, records, devices)
@@ -52,7 +51,7 @@ class RosWBatchChunks(BatchChunks):
         self.max_dt = float(max_dt)
         r_min = float(np.max(np.asarray(args.coupling.r_min)))
         self.plans = [
-            plan_steps(_one(cl), arc, self.t_run, self.n_chunks, self.chunk_len, self.max_dt, r_min)
+            plan_steps(cl, arc, self.t_run, self.n_chunks, self.chunk_len, self.max_dt, r_min)
             for cl, arc in zip(climbers, arcs, strict=True)
         ]
         self.per_chunk = max(plan.per_chunk for plan in self.plans)
@@ -77,11 +76,6 @@ class RosWBatchChunks(BatchChunks):
         t_end = np.full(self.size, float(tb))
         out = (track, first, snap, t_end, y_end, ok, np.zeros(self.size, bool), stats)
         return (ta, tb, ts, snap_ts), out
-
-
-def _one(climbers):
-    """The one climber of a stacked climber (ros2w carries one)."""
-    return jax.tree_util.tree_map(lambda x: x[0], climbers)
 
 
 def _stack_tuples(rows):

@@ -56,7 +56,7 @@ from .climb_setup import climb_failure, energy_balance
 from .climb_w import (
     ClimbParts,
     border_columns,
-    local_jacobian,
+    local_jacobians,
     state_field,
     step_border,
     tether_w,
@@ -138,11 +138,8 @@ def ramp_dt(max_dt: float) -> float:
     return min(float(max_dt), min(max(float(max_dt) / RAMP_RATIO, RAMP_DT), RAMP_DT_MAX))
 
 
-def check_rosw(climbers, solve) -> float:
-    """The largest step of a ros2w climb (s), or the one-line ValueError of what it does not carry."""
-    k = int(np.size(np.asarray(climbers.mass)))
-    if k != 1:
-        raise ValueError(f"solver = 'ros2w' carries one climber, got {k}: use solver='dopri8' for several")
+def check_rosw(solve) -> float:
+    """The largest step of a ros2w climb (s)."""
     return DEFAULT_DT if solve.max_dt is None else float(solve.max_dt)
 
 
@@ -151,10 +148,10 @@ def climb_engine(solve, n_segments: int, system, climbers, coupling):
     ``(solve with "auto" picked, solvers, native, native_reason, max_dt)``; ``max_dt`` is ros2w's
     largest step (s), None for the explicit solvers. ``climbers`` stacked; what the choice cannot
     carry is refused in one line."""
-    solve = auto_solver(solve, n_segments, int(np.size(np.asarray(climbers.mass))))
+    solve = auto_solver(solve, n_segments)
     if solve.solver != ROSW:
         return (solve, *climb_solvers(solve.native, system, climbers, coupling), None)
-    max_dt = check_rosw(climbers, solve)
+    max_dt = check_rosw(solve)
     if solve.native:
         raise ValueError("native = True is invalid for solver = 'ros2w': the native kernel steps the explicit solvers")
     return solve, SOLVERS, False, "solver 'ros2w' is the pure-JAX Rosenbrock-W engine", max_dt
@@ -250,27 +247,38 @@ class StepPlan(eqx.Module):
 def plan_steps(
     climber, arc, t1: float, n_chunks: int, chunk_len: float, max_dt: float, r_min: float = DEFAULT_R_MIN
 ) -> StepPlan:
-    """The step grid on [0, t1] of one (unstacked) climber over the equilibrium's node ``arc`` (m),
-    ``r_min`` the coupling's R_min (m)."""
+    """The step grid on [0, t1] of a climber (unstacked) or of K climbers (stacked: every climber's
+    events and fine windows) over the equilibrium's node ``arc`` (m), ``r_min`` the coupling's R_min
+    (m). ``contacts`` are the first climber's."""
     arc = np.asarray(arc)
-    crossings, nodes, (t_start, arrival), ramps = profile_events(climber, arc)
-    bounds = [k * chunk_len for k in range(1, n_chunks)]
-    events = np.concatenate([crossings, [t_start, arrival], bounds])
-    fine = [(a, b, ramp_dt(max_dt)) for a, b in ramps] + crossing_windows(crossings, nodes, arc, climber, max_dt, r_min)
-    starts, lengths = plan_grid(0.0, t1, max_dt, events, fine)
+    stacked = np.ndim(np.asarray(climber.mass)) == 1
+    each = (
+        [jax.tree_util.tree_map(lambda x, i=i: x[i], climber) for i in range(np.size(climber.mass))]
+        if stacked
+        else [climber]
+    )
+    events, fine, n_cross = [[k * chunk_len for k in range(1, n_chunks)]], [], 0
+    for one in each:
+        crossings, nodes, (t_start, arrival), ramps = profile_events(one, arc)
+        events += [crossings, [t_start, arrival]]
+        fine += [(a, b, ramp_dt(max_dt)) for a, b in ramps]
+        fine += crossing_windows(crossings, nodes, arc, one, max_dt, r_min)
+        n_cross += len(crossings)
+    starts, lengths = plan_grid(0.0, t1, max_dt, np.concatenate(events), fine)
+    climber = each[0]
     d_mid = _distance(climber, starts + 0.5 * lengths)
     contacts = np.clip(np.searchsorted(arc, d_mid, side="left"), 0, arc.shape[0] - 1).astype(np.int32)
     edges = np.searchsorted(starts, [k * chunk_len - 1e-6 for k in range(n_chunks)] + [t1], side="left")
     chunks = tuple((int(edges[k]), int(edges[k + 1])) for k in range(n_chunks))
     per_chunk = max(b - a for a, b in chunks)
-    return StepPlan(starts, lengths, contacts, chunks, per_chunk, len(crossings), float(max_dt))
+    return StepPlan(starts, lengths, contacts, chunks, per_chunk, n_cross, float(max_dt))
 
 
 def state_contact(args: ClimbArgs, parts: ClimbParts, y):
-    """The (one) climber's contact spring in the state ``y = (yt, z)`` (rule 22)."""
+    """The climbers' contact springs (K,) in the state ``y = (yt, z)`` (rule 22)."""
     st = parts.join(*y)
     r = args.reference.positions + st.tether.displacements
-    return contact_spring(st.elevator.positions[0], r[:-1], args.geometry.tangents)
+    return jax.vmap(lambda r_e: contact_spring(r_e, r[:-1], args.geometry.tangents))(st.elevator.positions)
 
 
 def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axis=None, padded=False, count=None):
@@ -319,12 +327,13 @@ def advance(args: ClimbArgs, parts: ClimbParts, g, y0, steps, observe, batch_axi
             k = state_contact(args, parts, y)
             f = field  # the physics' own contact rule (22): a crossing the plan misses by the climber's lag
             # W's border columns change only at a node crossing
+            same = jnp.all(k == k_prev)
             if batch_axis is None:
-                z = lax.cond(k == k_prev, lambda: z_prev, lambda: border_columns(tw, k))
+                z = lax.cond(same, lambda: z_prev, lambda: border_columns(tw, k))
             else:  # an unbatched predicate: some case of the batch crosses here
-                some = lax.pmax((k != k_prev).astype(jnp.int32), batch_axis) > 0
-                z = lax.cond(some, lambda: jnp.where(k == k_prev, z_prev, border_columns(tw, k)), lambda: z_prev)
-            jl = local_jacobian(posed(lax.stop_gradient(y), t), t, *lax.stop_gradient(y), k)
+                some = lax.pmax((~same).astype(jnp.int32), batch_axis) > 0
+                z = lax.cond(some, lambda: jnp.where(same, z_prev, border_columns(tw, k)), lambda: z_prev)
+            jl = local_jacobians(posed(lax.stop_gradient(y), t), t, *lax.stop_gradient(y), k)
             gc = lax.stop_gradient(jnp.minimum(GAMMA * h, g))
             border = step_border(tw, g, lax.stop_gradient(jl), k, gc, z)
             y1, _ = ros2_step(f, lambda r: w_solve(tw, g, border, k, r), t, h, y)

@@ -4,29 +4,31 @@ No physics is written here: A approximates the Jacobian of the one climb vector
 field (:func:`tether_jax.physics.climber.climb_field`) from JAX derivatives of
 the physics functions, and a W-method keeps its order with any A
 (:mod:`tether_jax.integrate.rosenbrock`). The state is split into the tether,
-node by node (dx_i, v_i): an (N, 6) array, and the border z (the climber's
-position, velocity and PI integral, then the energy books, which feed nothing
+node by node (dx_i, v_i): an (N, 6) array, and the border z (the climbers'
+positions, velocities and PI integrals, then their drives' work and the energy books, which feed nothing
 back, and a feedback platform's offsets (e, n): W's rows for them are the identity).
 
 * The free tether: its 3 x 3 block-tridiagonal Kx = d a / d x and Kv = d a / d v
   from 18 compressed JVPs (colours node % 3), frozen per chunk. The reduced solve
   of (I - g A) on (x, v) is (I - g Kv - g^2 Kx) dv = rv + g Kx rx, dx = rx + g dv:
   T = I - g Kv - g^2 Kx is factored once per chunk (block Thomas, 3 x 3).
-* The climber's coupling, per step: ``jax.jacfwd`` of the one climber's coupling
-  terms as a function of its 7 unknowns and the border nodes k - 2 .. k + 1 about
-  its contact spring k (x, v): the contact spring's two nodes, and their outer
+* Each climber's coupling, per step: ``jax.jacfwd`` of its coupling terms as a
+  function of its 7 unknowns and the border nodes k - 2 .. k + 1 about its
+  contact spring k (x, v): the contact spring's two nodes, and their outer
   neighbours, whose springs enter the two nodes' free forces, which a parked
-  climber's friction hold reads (31 directions through O(1) work). Its rows are
-  the two contact nodes' and the climber's: a border of 12 node unknowns and the
-  climber's 7, a 19 x 19 Schur complement.
+  climber's friction hold reads (31 directions through O(1) work, on a window of
+  4 nodes). Its rows are the two contact nodes' and the climber's: a border of 12
+  node unknowns and the climber's 7, a 19 K x 19 K Schur complement for K
+  climbers (block-diagonal but for T^-1, through which the climbers couple).
 
-With these, A is the field's Jacobian on the tether's and the climber's unknowns
-(tested against ``jax.jacfwd`` of the whole field, climbing and parked) but for
+With these, A is the field's Jacobian on the tether's and the climbers' unknowns
+(tested against ``jax.jacfwd`` of the whole field: one climber climbing and
+parked, two at once) but for
 what is dropped (the W-method tolerates it, the order holds): the moving anchor's
 and the tides' time dependence, the feedback platform's coupling (its law's
 dependence on the counterweight, spring 0's on its offsets: the anchor is placed
 at each step's state); the tether part is frozen per chunk and the climber's
-part per step. One climber (``supports`` refuses more).
+part per step.
 """
 
 from __future__ import annotations
@@ -53,6 +55,8 @@ __all__ = [
     "StepBorder",
     "TetherW",
     "border_nodes",
+    "climber_unknowns",
+    "local_jacobians",
     "state_field",
     "local_jacobian",
     "step_border",
@@ -163,11 +167,26 @@ def border_nodes(k, n):
     return jnp.clip(idx, 0, n - 1), (idx >= 0) & (idx < n)
 
 
-def local_jacobian(args: ClimbArgs, t, yt, z, k):
+def climber_unknowns(n_climbers: int) -> np.ndarray:
+    """(K, NC) indices into the border z of each climber's unknowns: r_e (3), v_e (3), PI integral
+    (z ravels the elevators' positions (K, 3), velocities (K, 3), integrals (K), then the rest)."""
+    i = np.arange(n_climbers)[:, None]
+    return np.concatenate([3 * i + np.arange(3), 3 * n_climbers + 3 * i + np.arange(3), 6 * n_climbers + i], axis=1)
+
+
+def local_jacobians(args: ClimbArgs, t, yt, z, ks):
+    """:func:`local_jacobian` of every climber, ``ks`` (K,) their contact springs: (K, 10, 31).
+    Each climber's terms read the free tether (not the other climbers' loads), so the climbers
+    couple in W through the tether's part alone, as in the field."""
+    return jax.vmap(lambda k, i: local_jacobian(args, t, yt, z, k, i))(ks, jnp.arange(ks.shape[0]))
+
+
+def local_jacobian(args: ClimbArgs, t, yt, z, k, i=0):
     """d (node a, node b accelerations, climber's a_e, d integral) / d (x_C, v_C, c): (10, 31).
 
     Node a is k - 1 (absent at k = 0: its rows are zero), node b is k; the columns' nodes C are
-    k - 2 .. k + 1 (:func:`border_nodes`; a node off the chain has zero columns). One climber.
+    k - 2 .. k + 1 (:func:`border_nodes`; a node off the chain has zero columns). Climber ``i``
+    (its 7 unknowns from z by :func:`climber_unknowns`).
 
     The climber's terms read the free tether's forces at nodes a and b (a parked climber's friction
     hold makes its acceleration the contact point's), and those forces depend on the springs
@@ -179,7 +198,8 @@ def local_jacobian(args: ClimbArgs, t, yt, z, k):
     n = 1000 the whole-chain version was a third of a step.
     """
     system, reference, geometry, coupling = args.system, args.reference, args.geometry, args.coupling
-    climber = jax.tree_util.tree_map(lambda x: x[0], args.climbers)
+    climber = jax.tree_util.tree_map(lambda x: x[i], args.climbers)
+    unknowns = jnp.asarray(climber_unknowns(int(np.size(args.climbers.mass))))[i]
     n = yt.shape[0]
     if n < NB:
         raise ValueError(f"the climb's W border needs at least {NB} tether nodes, got {n}")
@@ -246,12 +266,13 @@ def local_jacobian(args: ClimbArgs, t, yt, z, k):
             [has_a * o["node_a"] / m_a, o["node_b"] / m_b, o["acceleration"], o["d_integral"][None]]
         )
 
-    u0 = jnp.concatenate([d0[cn].ravel(), v0[cn].ravel(), z[:NC]])
+    u0 = jnp.concatenate([d0[cn].ravel(), v0[cn].ravel(), z[unknowns]])
     return jax.jacfwd(terms)(u0)
 
 
 class StepBorder(eqx.Module):
-    """One step's border of W: Z = T^-1 P^T (n, 3, 6), Bl (6, 19), S^-1 (19, 19), gc Lx (6, 12), gc Gx (7, 12)."""
+    """One step's border of W for K climbers: Z = T^-1 P^T (n, 3, 6K), Bl (6K, 19K), S^-1 (19K, 19K),
+    gc Lx (6K, 12K), gc Gx (7K, 12K) (block-diagonal over the climbers)."""
 
     z: jax.Array
     bl: jax.Array
@@ -260,58 +281,87 @@ class StepBorder(eqx.Module):
     gx: jax.Array
 
 
+def _contacts(k):
+    """The contact springs as (K,) (a scalar: one climber)."""
+    return jnp.atleast_1d(jnp.asarray(k))
+
+
 def border_columns(tw: TetherW, k):
-    """Z = T^-1 P^T (n, 3, 6): T's solve of the unit columns at the contact spring ``k``'s two nodes'
-    velocities (k - 1 and k). It changes only with k and T, so a chunk's steps reuse it."""
-    ka = jnp.maximum(k - 1, 0)
+    """Z = T^-1 P^T (n, 3, 6K): T's solve of the unit columns at each climber's contact spring's two
+    nodes' velocities (k - 1 and k). It changes only with the k and T, so a chunk's steps reuse it."""
+    ks = _contacts(k)
+    n_c = ks.shape[0]
+    kas = jnp.maximum(ks - 1, 0)
     n = tw.factor.dinv.shape[0]
-    unit = jnp.zeros((n, 3, 6)).at[ka, :, :3].set(jnp.eye(3)).at[k, :, 3:].add(jnp.eye(3))
+    unit = jnp.zeros((n, 3, 6 * n_c))
+    for c in range(n_c):
+        unit = unit.at[kas[c], :, 6 * c : 6 * c + 3].set(jnp.eye(3)).at[ks[c], :, 6 * c + 3 : 6 * c + 6].add(jnp.eye(3))
     return thomas_solve(tw.factor, unit)
 
 
+def _block_diag(blocks):
+    return jax.scipy.linalg.block_diag(*blocks)
+
+
 def step_border(tw: TetherW, g, jl, k, gc=None, z=None) -> StepBorder:
-    """The border of W for the contact spring ``k`` and the local Jacobian ``jl``.
+    """The border of W for the contact springs ``k`` ((K,), or a scalar for one climber) and the local
+    Jacobians ``jl`` ((K, 10, 31), or (10, 31)).
 
     ``g = gamma h0`` is the frozen tether part's, ``gc = gamma h`` (default ``g``) the step's own for
-    the climber's coupling: W = I - g A_tether - gc A_climber, one matrix (a W-method takes any),
+    the climbers' coupling: W = I - g A_tether - gc A_climber, one matrix (a W-method takes any),
     whose climber part follows the step, so that short steps (the ramps) resolve the controller.
     ``z``: :func:`border_columns` of ``k``, if known.
 
-    The coupling's rows are the contact nodes' (P: k - 1 and k), its columns the border nodes'
-    (Q: k - 2 .. k + 1) and the climber's: the Schur complement's unknowns are Q dv (12) and the
-    climber's 7."""
+    The coupling's rows are each climber's contact nodes' (P: k - 1 and k), its columns the border
+    nodes' (Q: k - 2 .. k + 1) and the climber's own: the Schur complement's unknowns are Q dv (12 a
+    climber) and the climbers' 7 each. Two climbers near the same nodes share rows: their terms add."""
     gc = g if gc is None else gc
-    nb = 3 * NB
-    cn, _ = border_nodes(k, tw.factor.dinv.shape[0])
-    lx, lv, lc = jl[:6, :nb], jl[:6, nb : 2 * nb], jl[:6, 2 * nb :]
-    ax, av, ac = jl[6:, :nb], jl[6:, nb : 2 * nb], jl[6:, 2 * nb :]  # climber rows v_e' (3), integral' (1)
-    # the climber's rows of A over (x_C, v_C, c): r_e' = v_e; v_e', I' from the local Jacobian
-    gx = jnp.concatenate([jnp.zeros((3, nb)), ax])
-    gv = jnp.concatenate([jnp.zeros((3, nb)), av])
-    gcc = jnp.concatenate([jnp.zeros((3, NC)).at[:, 3:6].set(jnp.eye(3)), ac])
+    ks = _contacts(k)
+    jl = jl.reshape(-1, 10, 2 * 3 * NB + NC)
+    n_c, nb = ks.shape[0], 3 * NB
+    n = tw.factor.dinv.shape[0]
+    lx, lv, lc = jl[:, :6, :nb], jl[:, :6, nb : 2 * nb], jl[:, :6, 2 * nb :]
+    ax, av, ac = jl[:, 6:, :nb], jl[:, 6:, nb : 2 * nb], jl[:, 6:, 2 * nb :]  # rows v_e' (3), integral' (1)
+    # each climber's rows of A over (x_C, v_C, c): r_e' = v_e; v_e', I' from its local Jacobian
+    zeros3 = jnp.zeros((n_c, 3, nb))
+    gx, gv = jnp.concatenate([zeros3, ax], axis=1), jnp.concatenate([zeros3, av], axis=1)
+    ident = jnp.broadcast_to(jnp.zeros((3, NC)).at[:, 3:6].set(jnp.eye(3)), (n_c, 3, NC))
+    gcc = jnp.concatenate([ident, ac], axis=1)
     # the x rows are eliminated with the tether's g (dx = rx + g dv): the coupling's x columns carry gc g
-    bl = jnp.concatenate([-(gc * lv + gc * g * lx), -gc * lc], axis=1)  # (6, 19)
-    z = border_columns(tw, k) if z is None else z  # (n, 3, 6)
-    qz = z[cn].reshape(nb, 6)  # (12, 6): Q Z
-    d = jnp.block([[jnp.eye(nb), jnp.zeros((nb, NC))], [-(gc * gv + gc * g * gx), jnp.eye(NC) - gc * gcc]])
-    s = d.at[:nb].add(qz @ bl)
-    return StepBorder(z, bl, jnp.linalg.inv(s), gc * lx, gc * gx)
+    bl = jnp.concatenate(
+        [_block_diag(list(-(gc * lv + gc * g * lx))), _block_diag(list(-gc * lc))], axis=1
+    )  # (6K, 19K)
+    z = border_columns(tw, ks) if z is None else z  # (n, 3, 6K)
+    cn = jax.vmap(lambda kk: border_nodes(kk, n)[0])(ks).ravel()
+    qz = z[cn].reshape(nb * n_c, 6 * n_c)  # Q Z
+    d = jnp.block(
+        [
+            [jnp.eye(nb * n_c), jnp.zeros((nb * n_c, NC * n_c))],
+            [_block_diag(list(-(gc * gv + gc * g * gx))), jnp.eye(NC * n_c) - _block_diag(list(gc * gcc))],
+        ]
+    )
+    s = d.at[: nb * n_c].add(qz @ bl)
+    return StepBorder(z, bl, jnp.linalg.inv(s), _block_diag(list(gc * lx)), _block_diag(list(gc * gx)))
 
 
 def w_solve(tw: TetherW, g, border: StepBorder, k, r):
-    """W^-1 r for ``r = (rt (n, 6) = (rx, rv) per node, rz (m,) = the climber's 7, then the books)``."""
+    """W^-1 r for ``r = (rt (n, 6) = (rx, rv) per node, rz (m,) = the climbers' unknowns, then the
+    books)``, ``k`` the contact springs as for :func:`step_border`."""
     rt, rz = r
-    nb = 3 * NB
-    ka = jnp.maximum(k - 1, 0)
-    cn, _ = border_nodes(k, rt.shape[0])
+    ks = _contacts(k)
+    n_c, nb = ks.shape[0], 3 * NB
+    n = rt.shape[0]
+    kas = jnp.maximum(ks - 1, 0)
+    cn = jax.vmap(lambda kk: border_nodes(kk, n)[0])(ks).ravel()
+    unknowns = jnp.asarray(climber_unknowns(n_c).ravel())
     rx, rv = rt[:, :3], rt[:, 3:]
     rxc = rx[cn].ravel()
-    corr = border.lx @ rxc  # (gc lx) rx_C: the coupling's x columns on the eliminated dx = rx + ...
+    corr = (border.lx @ rxc).reshape(n_c, 2, 3)  # (gc lx) rx_C: the coupling's x columns on dx = rx + ...
     rhs_t = rv + g * tri_matvec(tw.kx, rx)
-    rhs_t = rhs_t.at[ka].add(corr[:3]).at[k].add(corr[3:])
+    rhs_t = rhs_t.at[kas].add(corr[:, 0]).at[ks].add(corr[:, 1])
     u = thomas_solve(tw.factor, rhs_t)
-    rhs_b = jnp.concatenate([u[cn].ravel(), rz[:NC] + border.gx @ rxc])
+    rhs_b = jnp.concatenate([u[cn].ravel(), rz[unknowns] + border.gx @ rxc])
     beta = border.s_inv @ rhs_b
     dv = u - jnp.einsum("nas,s->na", border.z, border.bl @ beta)
     dx = rx + g * dv
-    return jnp.concatenate([dx, dv], axis=1), jnp.concatenate([beta[nb:], rz[NC:]])
+    return jnp.concatenate([dx, dv], axis=1), rz.at[unknowns].set(beta[nb * n_c :])

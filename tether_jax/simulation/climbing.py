@@ -162,7 +162,7 @@ def climb(
     climbers = stack_climbers(climbers)
     system = equilibrium.system(params) if suppression is None else suppression.apply(equilibrium.system(params))
     solve, solvers, native, native_reason, max_dt = climb_engine(solve, params.n_segments, system, climbers, coupling)
-    rosw = max_dt is not None  # the Rosenbrock-W engine: pure JAX, one climber (climb_rosw)
+    rosw = max_dt is not None  # the Rosenbrock-W engine: pure JAX (climb_rosw)
     check_climbers(params, equilibrium, climbers)
     residual_time = choose_residual_time(residual_time)
     arrival = float(np.max(np.asarray(climbers.profile.end_time)))
@@ -184,9 +184,8 @@ def climb(
     timing = {"compile": 0.0}
     energy0 = float(first_track(y0, args)["energy"])  # the Jacobi integral at t = 0
     if rosw:
-        one = jax.tree_util.tree_map(lambda x: x[0], climbers)
         plan = plan_steps(
-            one, np.asarray(args.geometry.arc), t1, n_chunks, opts.chunks(t1)[1], max_dt, float(coupling.r_min)
+            climbers, np.asarray(args.geometry.arc), t1, n_chunks, opts.chunks(t1)[1], max_dt, float(coupling.r_min)
         )
         solve_chunk = rosw_chunk_solver(plan, _times(opts, t1), args, snap_nodes, energy0, len(records), timing)
     else:
