@@ -247,16 +247,11 @@ class StepPlan(eqx.Module):
 def plan_steps(
     climber, arc, t1: float, n_chunks: int, chunk_len: float, max_dt: float, r_min: float = DEFAULT_R_MIN
 ) -> StepPlan:
-    """The step grid on [0, t1] of a climber (unstacked) or of K climbers (stacked: every climber's
-    events and fine windows) over the equilibrium's node ``arc`` (m), ``r_min`` the coupling's R_min
-    (m). ``contacts`` are the first climber's."""
+    """The step grid on [0, t1] of the K (stacked) climbers ``climber`` (every climber's events and
+    fine windows) over the equilibrium's node ``arc`` (m), ``r_min`` the coupling's R_min (m).
+    ``contacts`` are the first climber's."""
     arc = np.asarray(arc)
-    stacked = np.ndim(np.asarray(climber.mass)) == 1
-    each = (
-        [jax.tree_util.tree_map(lambda x, i=i: x[i], climber) for i in range(np.size(climber.mass))]
-        if stacked
-        else [climber]
-    )
+    each = [jax.tree_util.tree_map(lambda x, i=i: x[i], climber) for i in range(np.size(climber.mass))]
     events, fine, n_cross = [[k * chunk_len for k in range(1, n_chunks)]], [], 0
     for one in each:
         crossings, nodes, (t_start, arrival), ramps = profile_events(one, arc)

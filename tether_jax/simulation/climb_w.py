@@ -162,8 +162,9 @@ NB = 4
 
 
 def border_nodes(k, n):
-    """(indices clipped to [0, n), valid) of the border's nodes k - 2 .. k + 1 (``NB`` of them)."""
-    idx = k - 2 + jnp.arange(NB)
+    """(indices clipped to [0, n), valid) of the border's nodes k - 2 .. k + 1 (``NB`` of them):
+    (NB,) for a contact spring ``k``, (K, NB) for K of them."""
+    idx = jnp.asarray(k)[..., None] - 2 + jnp.arange(NB)
     return jnp.clip(idx, 0, n - 1), (idx >= 0) & (idx < n)
 
 
@@ -245,8 +246,8 @@ def local_jacobian(args: ClimbArgs, t, yt, z, k, i=0):
         for sh in (-1, 0, 1):
             j = k + sh
             ok = ((j >= 0) & (j < n)).astype(yt.dtype)
-            jj, lo = jnp.clip(j, 0, n - 1) - s0, jnp.clip(j - 1, 0, n - 1) - s0
-            jj, lo = jnp.clip(jj, 0, NB - 1), jnp.clip(lo, 0, NB - 1)  # (in the window whenever ok)
+            # their window indices (in the window whenever ok; unused, but in range, otherwise)
+            jj, lo = jnp.clip(j - s0, 0, NB - 1), jnp.clip(j - 1 - s0, 0, NB - 1)
             r_lo = jnp.where(j > 0, r[lo], system.anchor)
             v_lo = jnp.where(j > 0, vel[lo], 0.0)
             fj = spring_forces(
@@ -332,7 +333,7 @@ def step_border(tw: TetherW, g, jl, k, gc=None, z=None) -> StepBorder:
         [_block_diag(list(-(gc * lv + gc * g * lx))), _block_diag(list(-gc * lc))], axis=1
     )  # (6K, 19K)
     z = border_columns(tw, ks) if z is None else z  # (n, 3, 6K)
-    cn = jax.vmap(lambda kk: border_nodes(kk, n)[0])(ks).ravel()
+    cn = border_nodes(ks, n)[0].ravel()
     qz = z[cn].reshape(nb * n_c, 6 * n_c)  # Q Z
     d = jnp.block(
         [
@@ -352,7 +353,7 @@ def w_solve(tw: TetherW, g, border: StepBorder, k, r):
     n_c, nb = ks.shape[0], 3 * NB
     n = rt.shape[0]
     kas = jnp.maximum(ks - 1, 0)
-    cn = jax.vmap(lambda kk: border_nodes(kk, n)[0])(ks).ravel()
+    cn = border_nodes(ks, n)[0].ravel()
     unknowns = jnp.asarray(climber_unknowns(n_c).ravel())
     rx, rv = rt[:, :3], rt[:, 3:]
     rxc = rx[cn].ravel()
