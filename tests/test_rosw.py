@@ -209,47 +209,39 @@ def _two_climbers():
     return [up, down]
 
 
-@pytest.mark.parametrize("k", [0, 1, 4, 11])
-def test_structured_w_solve_matches_the_dense_matrix(k):
-    _, args, parts, y0 = _climb_case(12)
+def _check_w_solve(ks, climbers=None, seed=1, shift_z=False):
+    """The structured W solve against a dense solve of the same W, at a perturbed state (n = 12):
+    ``ks`` one contact spring (an int, one climber: the scalar path) or one per climber."""
+    _, args, parts, y0 = _climb_case(12, climbers=climbers)
     yt, z = parts.split(y0)
-    rng = np.random.default_rng(1)
+    rng = np.random.default_rng(seed)
     yt = yt + jnp.asarray(rng.normal(size=yt.shape)) * jnp.array([10.0, 10.0, 10.0, 0.01, 0.01, 0.01])
+    if shift_z:
+        z = z + jnp.asarray(rng.normal(size=z.shape))
     g, gc = GAMMA * 100.0, GAMMA * 20.0
     tw = tether_w(args, yt, 0.0, g)
-    kk = jnp.asarray(k)
-    jl = local_jacobian(args, 0.0, yt, z, kk)
+    kk = jnp.asarray(ks)
+    jl = (local_jacobian if np.ndim(ks) == 0 else local_jacobians)(args, 0.0, yt, z, kk)
     border = step_border(tw, g, jl, kk, gc)
     n, m = yt.shape[0], parts.m
     rt, rz = rng.normal(size=(n, 6)), rng.normal(size=m)
     xt, xz = w_solve(tw, g, border, kk, (jnp.asarray(rt), jnp.asarray(rz)))
-    dense = _dense_w(tether_blocks(args, yt, 0.0), jl, g, gc, k, n, m)
+    dense = _dense_w(tether_blocks(args, yt, 0.0), jl, g, gc, ks if np.ndim(ks) == 0 else list(ks), n, m)
     want = np.linalg.solve(dense, np.concatenate([rt.ravel(), rz]))
     got = np.concatenate([np.asarray(xt).ravel(), np.asarray(xz)])
     np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-10 * np.max(np.abs(want)))
+
+
+@pytest.mark.parametrize("k", [0, 1, 4, 11])
+def test_structured_w_solve_matches_the_dense_matrix(k):
+    _check_w_solve(k)
 
 
 @pytest.mark.parametrize("ks", [(4, 5), (0, 11), (6, 6)])
 def test_structured_w_solve_for_two_climbers_matches_the_dense_matrix(ks):
     """Two climbers: each its own border (its contact nodes' rows, its border nodes' and its own
     columns), coupled through the tether's solve; neighbours and a shared spring share rows."""
-    _, args, parts, y0 = _climb_case(12, climbers=_two_climbers())
-    yt, z = parts.split(y0)
-    rng = np.random.default_rng(2)
-    yt = yt + jnp.asarray(rng.normal(size=yt.shape)) * jnp.array([10.0, 10.0, 10.0, 0.01, 0.01, 0.01])
-    z = z + jnp.asarray(rng.normal(size=z.shape))
-    g, gc = GAMMA * 100.0, GAMMA * 20.0
-    tw = tether_w(args, yt, 0.0, g)
-    kk = jnp.asarray(ks)
-    jl = local_jacobians(args, 0.0, yt, z, kk)
-    border = step_border(tw, g, jl, kk, gc)
-    n, m = yt.shape[0], parts.m
-    rt, rz = rng.normal(size=(n, 6)), rng.normal(size=m)
-    xt, xz = w_solve(tw, g, border, kk, (jnp.asarray(rt), jnp.asarray(rz)))
-    dense = _dense_w(tether_blocks(args, yt, 0.0), jl, g, gc, list(ks), n, m)
-    want = np.linalg.solve(dense, np.concatenate([rt.ravel(), rz]))
-    got = np.concatenate([np.asarray(xt).ravel(), np.asarray(xz)])
-    np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-10 * np.max(np.abs(want)))
+    _check_w_solve(ks, climbers=_two_climbers(), seed=2, shift_z=True)
 
 
 def _put_on_spring(args, yt, z, c, n_c, k):
